@@ -1,0 +1,188 @@
+//! Building an app from a validated scene, and running it headless.
+
+use crate::clock::{ClockMode, SimClock, tick_clock};
+use crate::diagnostics::{Diagnostics, begin_frame_mark, end_frame_mark, phase_mark};
+use crate::frame::{FrameCapture, FrameImage, write_frame};
+use crate::phase::{EngineSet, Frame, Phase};
+use crate::scene::{SceneCommon, ScenePlan};
+use bevy_app::{App, Plugin};
+use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::ScheduleLabel;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// How the installation runs this app.
+#[derive(Resource, Clone, Debug)]
+pub struct EngineOptions {
+    pub clock_mode: ClockMode,
+    /// Write PNG frames here (`--out`).
+    pub frames_dir: Option<PathBuf>,
+    /// Resolve GPU timestamps each frame (costs a readback; for `--stats` and benches).
+    pub gpu_timing: bool,
+    /// No window: render offscreen.
+    pub headless: bool,
+}
+
+impl Default for EngineOptions {
+    fn default() -> Self {
+        EngineOptions {
+            clock_mode: ClockMode::Lockstep,
+            frames_dir: None,
+            gpu_timing: false,
+            headless: true,
+        }
+    }
+}
+
+/// Problems plugins met while building (no GPU, a file they could not load).
+/// [`ScenePlan::build_app`] turns them into an error instead of a half-built app.
+#[derive(Resource, Default, Debug)]
+pub struct StartupErrors(pub Vec<String>);
+
+/// Reports a plugin's failure to build; the installation prints it and exits non-zero.
+pub fn startup_error(app: &mut App, message: impl Into<String>) {
+    app.world_mut()
+        .get_resource_or_insert_with(StartupErrors::default)
+        .0
+        .push(message.into());
+}
+
+/// The engine's own plugin: the frame schedule and its phases, the clock, diagnostics
+/// and frame output. Always added first.
+pub struct EnginePlugin {
+    pub common: SceneCommon,
+    pub options: EngineOptions,
+}
+
+impl Plugin for EnginePlugin {
+    fn build(&self, app: &mut App) {
+        app.init_schedule(Frame);
+        app.main_mut().update_schedule = Some(Frame.intern());
+        app.configure_sets(
+            Frame,
+            (
+                EngineSet::BeginFrame,
+                Phase::Input,
+                Phase::Simulate,
+                Phase::Effects,
+                Phase::Output,
+                Phase::Render,
+                EngineSet::EndFrame,
+            )
+                .chain(),
+        );
+        app.insert_resource(SimClock::new(self.common.clock, self.options.clock_mode))
+            .insert_resource(self.common.tank)
+            .insert_resource(self.common.info.clone())
+            .insert_resource(self.common.output.clone())
+            .insert_resource(self.options.clone())
+            .insert_resource(Diagnostics::new(self.options.gpu_timing))
+            .insert_resource(FrameCapture::new(self.options.frames_dir.clone()))
+            .init_resource::<FrameImage>()
+            .init_resource::<StartupErrors>();
+        app.add_systems(
+            Frame,
+            (tick_clock, begin_frame_mark)
+                .chain()
+                .in_set(EngineSet::BeginFrame),
+        )
+        .add_systems(
+            Frame,
+            (
+                phase_mark::<1>.after(Phase::Input).before(Phase::Simulate),
+                phase_mark::<2>.after(Phase::Simulate).before(Phase::Effects),
+                phase_mark::<3>.after(Phase::Effects).before(Phase::Output),
+                phase_mark::<4>.after(Phase::Output).before(Phase::Render),
+            ),
+        )
+        .add_systems(
+            Frame,
+            (end_frame_mark, write_frame)
+                .chain()
+                .in_set(EngineSet::EndFrame),
+        );
+    }
+}
+
+impl ScenePlan {
+    /// Builds the app: the engine, then the plugins of the scene's effects only.
+    pub fn build_app(self, options: EngineOptions) -> Result<App, Vec<String>> {
+        let mut app = App::empty();
+        if let Some(dir) = &options.frames_dir
+            && let Err(e) = std::fs::create_dir_all(dir)
+        {
+            return Err(vec![format!(
+                "cannot create the frames directory {}: {e}",
+                dir.display()
+            )]);
+        }
+        if options.gpu_timing {
+            // GPU timing is switched on for the context when a plugin creates it.
+            app.insert_resource(GpuTimingWanted);
+        }
+        app.add_plugins(EnginePlugin {
+            common: self.common,
+            options,
+        });
+        for (_, add) in self.plugins {
+            add(&mut app);
+        }
+        app.finish();
+        app.cleanup();
+        let errors = std::mem::take(&mut app.world_mut().resource_mut::<StartupErrors>().0);
+        if let Some(ctx) = app.world().get_resource::<crate::gpu::GpuContext>()
+            && app.world().contains_resource::<GpuTimingWanted>()
+        {
+            ctx.profiler.lock().expect("profiler").set_enabled(true);
+        }
+        if errors.is_empty() { Ok(app) } else { Err(errors) }
+    }
+}
+
+#[derive(Resource)]
+struct GpuTimingWanted;
+
+/// When a run stops.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RunLimits {
+    pub frames: Option<u64>,
+    /// Simulated seconds.
+    pub seconds: Option<f64>,
+}
+
+impl RunLimits {
+    pub fn reached(&self, app: &App) -> bool {
+        let clock = app.world().resource::<SimClock>();
+        let frames_done = app.world().resource::<Diagnostics>().frames;
+        self.frames.is_some_and(|n| frames_done >= n)
+            || self
+                .seconds
+                .is_some_and(|s| clock.sim_time + clock.frame_dt() >= s - 1e-9)
+    }
+}
+
+#[derive(Debug)]
+pub struct RunOutcome {
+    pub frames: u64,
+    pub interrupted: bool,
+}
+
+/// Runs frames until the limits are reached or `stop` is set (Ctrl-C, SIGTERM). The
+/// frame in flight always completes, so its image and the stats are still written.
+pub fn run_headless(app: &mut App, limits: RunLimits, stop: &AtomicBool) -> RunOutcome {
+    let mut interrupted = false;
+    loop {
+        if stop.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        app.update();
+        if limits.reached(app) {
+            break;
+        }
+    }
+    RunOutcome {
+        frames: app.world().resource::<Diagnostics>().frames,
+        interrupted,
+    }
+}

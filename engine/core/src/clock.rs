@@ -1,0 +1,153 @@
+//! The simulation clock: fixed steps, independent of the display rate.
+//!
+//! Each frame the clock decides how many fixed steps of simulated time the
+//! simulate phase must cover ([`SimClock::frame_dt`]); plugins choose their own
+//! substeps inside that time. In [`ClockMode::Realtime`] wall time feeds an
+//! accumulator (a window at any refresh rate sees the same physics); in
+//! [`ClockMode::Lockstep`] every frame is exactly one step (headless runs are
+//! reproducible and do not depend on how fast the machine renders).
+
+use crate::scene::{Bounds, SectionReader};
+use bevy_ecs::prelude::*;
+use std::time::Instant;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClockSettings {
+    /// Simulated seconds per fixed step.
+    pub fixed_dt: f64,
+    /// Steps one frame may take to catch up; beyond it, simulated time slows down
+    /// instead of the frame rate collapsing.
+    pub max_steps_per_frame: u32,
+}
+
+impl Default for ClockSettings {
+    fn default() -> Self {
+        ClockSettings {
+            fixed_dt: 1.0 / 60.0,
+            max_steps_per_frame: 4,
+        }
+    }
+}
+
+impl ClockSettings {
+    pub fn read(r: &SectionReader) -> Self {
+        let d = ClockSettings::default();
+        let s = ClockSettings {
+            fixed_dt: r.f64("fixed_dt", d.fixed_dt, Bounds::above_to(0.0, 1.0)),
+            max_steps_per_frame: r.u32("max_steps_per_frame", d.max_steps_per_frame, 1, 64),
+        };
+        r.finish();
+        s
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ClockMode {
+    Realtime,
+    Lockstep,
+}
+
+#[derive(Resource, Debug)]
+pub struct SimClock {
+    pub settings: ClockSettings,
+    pub mode: ClockMode,
+    /// Frames begun so far (0 during the first frame).
+    pub frame: u64,
+    /// Fixed steps this frame covers.
+    pub steps_this_frame: u32,
+    /// Simulated seconds at the start of this frame.
+    pub sim_time: f64,
+    accumulator: f64,
+    last: Option<Instant>,
+    started: bool,
+}
+
+impl SimClock {
+    pub fn new(settings: ClockSettings, mode: ClockMode) -> Self {
+        SimClock {
+            settings,
+            mode,
+            frame: 0,
+            steps_this_frame: 0,
+            sim_time: 0.0,
+            accumulator: 0.0,
+            last: None,
+            started: false,
+        }
+    }
+
+    /// Simulated seconds the simulate phase must advance this frame.
+    pub fn frame_dt(&self) -> f64 {
+        self.steps_this_frame as f64 * self.settings.fixed_dt
+    }
+
+    /// Begins a frame given the wall time elapsed since the last one.
+    pub fn begin_frame(&mut self, wall_elapsed: f64) {
+        if self.started {
+            self.sim_time += self.frame_dt();
+            self.frame += 1;
+        }
+        self.started = true;
+        self.steps_this_frame = match self.mode {
+            ClockMode::Lockstep => 1,
+            ClockMode::Realtime => {
+                self.accumulator += wall_elapsed.max(0.0);
+                let dt = self.settings.fixed_dt;
+                let n = (self.accumulator / dt).floor() as u64;
+                let capped = n.min(self.settings.max_steps_per_frame as u64);
+                // Time beyond the cap is dropped: the simulation slows rather than spirals.
+                self.accumulator = if n > capped { 0.0 } else { self.accumulator - n as f64 * dt };
+                capped as u32
+            }
+        };
+    }
+}
+
+/// First system of every frame.
+pub(crate) fn tick_clock(mut clock: ResMut<SimClock>) {
+    let now = Instant::now();
+    let elapsed = clock.last.map_or(0.0, |t| (now - t).as_secs_f64());
+    clock.last = Some(now);
+    clock.begin_frame(elapsed);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lockstep_advances_one_step_per_frame() {
+        let mut c = SimClock::new(ClockSettings::default(), ClockMode::Lockstep);
+        for _ in 0..10 {
+            c.begin_frame(5.0); // wall time is irrelevant in lockstep
+            assert_eq!(c.steps_this_frame, 1);
+        }
+        assert_eq!(c.frame, 9);
+        assert!((c.sim_time - 9.0 / 60.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn realtime_is_independent_of_display_rate() {
+        // One simulated second at 30 Hz and at 144 Hz display: same number of steps.
+        let total = |hz: f64| {
+            let mut c = SimClock::new(ClockSettings::default(), ClockMode::Realtime);
+            let mut steps = 0;
+            for _ in 0..(hz as usize) {
+                c.begin_frame(1.0 / hz);
+                steps += c.steps_this_frame;
+            }
+            steps
+        };
+        let (a, b) = (total(30.0), total(144.0));
+        assert!((a as i64 - 60).abs() <= 1 && (b as i64 - 60).abs() <= 1, "{a} {b}");
+    }
+
+    #[test]
+    fn realtime_caps_catch_up() {
+        let mut c = SimClock::new(ClockSettings::default(), ClockMode::Realtime);
+        c.begin_frame(10.0);
+        assert_eq!(c.steps_this_frame, 4);
+        c.begin_frame(0.0);
+        assert_eq!(c.steps_this_frame, 0, "dropped time must not come back");
+    }
+}

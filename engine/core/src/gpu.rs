@@ -1,0 +1,271 @@
+//! The GPU context (wgpu 30) as a resource, and GPU pass timing.
+//!
+//! Created on demand by the first plugin that needs it ([`GpuContext::require`]), so a
+//! scene with only CPU work never opens a device. Without a hardware GPU it uses the
+//! software Vulkan adapter (Mesa lavapipe).
+
+use bevy_app::App;
+use bevy_ecs::prelude::*;
+use std::sync::{Arc, Mutex};
+
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    #[error(
+        "no usable GPU adapter (wgpu found none for backends {backends}). On a machine without \
+         a GPU install Mesa's software Vulkan driver: `apt-get install mesa-vulkan-drivers` \
+         (Debian/Ubuntu), then check with `vulkaninfo --summary`. WGPU_BACKEND selects \
+         backends (vulkan, gl)."
+    )]
+    NoAdapter { backends: String },
+    #[error("the GPU adapter `{adapter}` refused a device: {source}")]
+    Device {
+        adapter: String,
+        source: wgpu::RequestDeviceError,
+    },
+}
+
+/// Instance, adapter, device and queue, shared by every GPU plugin.
+#[derive(Resource, Clone)]
+pub struct GpuContext {
+    pub instance: wgpu::Instance,
+    pub adapter: wgpu::Adapter,
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    pub profiler: Arc<Mutex<GpuProfiler>>,
+}
+
+impl GpuContext {
+    /// Opens the best adapter: a hardware one if present, else the software fallback.
+    pub fn new() -> Result<Self, GpuError> {
+        let desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        let backends = desc.backends;
+        let instance = wgpu::Instance::new(desc);
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            force_fallback_adapter: false,
+            compatible_surface: None,
+            apply_limit_buckets: false,
+        }))
+        .or_else(|_| {
+            pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::HighPerformance,
+                force_fallback_adapter: true,
+                compatible_surface: None,
+                apply_limit_buckets: false,
+            }))
+        })
+        .map_err(|_| GpuError::NoAdapter {
+            backends: format!("{backends:?}"),
+        })?;
+        let info = adapter.get_info();
+        // Timestamps are optional: diagnostics report GPU pass times only where they exist.
+        let wanted = wgpu::Features::TIMESTAMP_QUERY;
+        let features = adapter.features() & wanted;
+        let adapter_limits = adapter.limits();
+        let limits = wgpu::Limits {
+            max_storage_buffers_per_shader_stage: adapter_limits
+                .max_storage_buffers_per_shader_stage
+                .min(16),
+            max_storage_buffer_binding_size: adapter_limits.max_storage_buffer_binding_size,
+            max_buffer_size: adapter_limits.max_buffer_size,
+            max_compute_workgroups_per_dimension: adapter_limits
+                .max_compute_workgroups_per_dimension,
+            ..wgpu::Limits::default()
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("noctiluca"),
+            required_features: features,
+            required_limits: limits,
+            ..Default::default()
+        }))
+        .map_err(|source| GpuError::Device {
+            adapter: info.name.clone(),
+            source,
+        })?;
+        tracing::info!(
+            "GPU adapter: {} ({:?}, {:?}, driver {} {}){}",
+            info.name,
+            info.backend,
+            info.device_type,
+            info.driver,
+            info.driver_info,
+            if info.device_type == wgpu::DeviceType::Cpu {
+                " — software rendering: timings say nothing about a real GPU"
+            } else {
+                ""
+            }
+        );
+        let profiler = GpuProfiler::new(&device, &queue, features.contains(wanted));
+        Ok(GpuContext {
+            instance,
+            adapter,
+            device,
+            queue,
+            info,
+            profiler: Arc::new(Mutex::new(profiler)),
+        })
+    }
+
+    /// The app's context, created now if no plugin asked before. Plugins call this
+    /// in `build`; the error goes up to the installation, which prints it and exits.
+    pub fn require(app: &mut App) -> Result<GpuContext, GpuError> {
+        if let Some(ctx) = app.world().get_resource::<GpuContext>() {
+            return Ok(ctx.clone());
+        }
+        let ctx = GpuContext::new()?;
+        app.insert_resource(ctx.clone());
+        Ok(ctx)
+    }
+
+    /// Copies a buffer's bytes back to the CPU (blocking). For tests, diagnostics and
+    /// consumers that ask; never on a hot path by default.
+    pub fn read_buffer(&self, buffer: &wgpu::Buffer, offset: u64, size: u64) -> Vec<u8> {
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(buffer, offset, &staging, 0, size);
+        self.queue.submit([enc.finish()]);
+        map_blocking(&self.device, &staging)
+    }
+}
+
+/// Maps a MAP_READ buffer, waits, and returns its bytes.
+pub fn map_blocking(device: &wgpu::Device, buffer: &wgpu::Buffer) -> Vec<u8> {
+    let slice = buffer.slice(..);
+    slice.map_async(wgpu::MapMode::Read, |r| {
+        if let Err(e) = r {
+            tracing::error!("GPU readback failed: {e}");
+        }
+    });
+    let _ = device.poll(wgpu::PollType::wait_indefinitely());
+    let bytes = slice
+        .get_mapped_range()
+        .map(|v| v.to_vec())
+        .unwrap_or_default();
+    buffer.unmap();
+    bytes
+}
+
+const MAX_TIMED_PASSES: u32 = 64;
+
+/// Timestamp queries around compute and render passes, resolved once per frame.
+///
+/// A plugin asks [`GpuProfiler::compute_pass`] for the timestamp writes of a pass it is
+/// about to begin; the engine resolves and reads them back at the end of the frame,
+/// only when diagnostics want GPU times (a readback stalls the pipeline).
+pub struct GpuProfiler {
+    enabled: bool,
+    supported: bool,
+    period_ns: f32,
+    queries: Option<wgpu::QuerySet>,
+    resolve: Option<wgpu::Buffer>,
+    labels: Vec<&'static str>,
+}
+
+impl GpuProfiler {
+    fn new(device: &wgpu::Device, queue: &wgpu::Queue, supported: bool) -> Self {
+        let (queries, resolve) = if supported {
+            (
+                Some(device.create_query_set(&wgpu::QuerySetDescriptor {
+                    label: Some("pass timestamps"),
+                    ty: wgpu::QueryType::Timestamp,
+                    count: MAX_TIMED_PASSES * 2,
+                })),
+                Some(device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("timestamp resolve"),
+                    size: MAX_TIMED_PASSES as u64 * 16,
+                    usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                    mapped_at_creation: false,
+                })),
+            )
+        } else {
+            (None, None)
+        };
+        GpuProfiler {
+            enabled: false,
+            supported,
+            period_ns: queue.get_timestamp_period(),
+            queries,
+            resolve,
+            labels: Vec::new(),
+        }
+    }
+
+    pub fn supported(&self) -> bool {
+        self.supported
+    }
+
+    pub fn set_enabled(&mut self, on: bool) {
+        self.enabled = on && self.supported;
+    }
+
+    /// Timestamp writes for a compute pass labelled `label`, if timing is on.
+    pub fn compute_pass(&mut self, label: &'static str) -> Option<wgpu::ComputePassTimestampWrites<'_>> {
+        let i = self.slot(label)?;
+        Some(wgpu::ComputePassTimestampWrites {
+            query_set: self.queries.as_ref()?,
+            beginning_of_pass_write_index: Some(2 * i),
+            end_of_pass_write_index: Some(2 * i + 1),
+        })
+    }
+
+    /// Timestamp writes for a render pass labelled `label`, if timing is on.
+    pub fn render_pass(&mut self, label: &'static str) -> Option<wgpu::RenderPassTimestampWrites<'_>> {
+        let i = self.slot(label)?;
+        Some(wgpu::RenderPassTimestampWrites {
+            query_set: self.queries.as_ref()?,
+            beginning_of_pass_write_index: Some(2 * i),
+            end_of_pass_write_index: Some(2 * i + 1),
+        })
+    }
+
+    fn slot(&mut self, label: &'static str) -> Option<u32> {
+        if !self.enabled || self.labels.len() as u32 >= MAX_TIMED_PASSES {
+            return None;
+        }
+        self.labels.push(label);
+        Some(self.labels.len() as u32 - 1)
+    }
+
+    /// Resolves this frame's timestamps and returns (label, seconds) per pass.
+    pub fn collect(&mut self, ctx_device: &wgpu::Device, queue: &wgpu::Queue) -> Vec<(&'static str, f64)> {
+        if self.labels.is_empty() {
+            return Vec::new();
+        }
+        let (Some(qs), Some(resolve)) = (&self.queries, &self.resolve) else {
+            return Vec::new();
+        };
+        let n = self.labels.len() as u32;
+        let staging = ctx_device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("timestamp readback"),
+            size: n as u64 * 16,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = ctx_device.create_command_encoder(&Default::default());
+        enc.resolve_query_set(qs, 0..2 * n, resolve, 0);
+        enc.copy_buffer_to_buffer(resolve, 0, &staging, 0, n as u64 * 16);
+        queue.submit([enc.finish()]);
+        let bytes = map_blocking(ctx_device, &staging);
+        let ticks: Vec<u64> = bytes
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
+            .collect();
+        let out = self
+            .labels
+            .drain(..)
+            .enumerate()
+            .filter_map(|(i, l)| {
+                let (a, b) = (*ticks.get(2 * i)?, *ticks.get(2 * i + 1)?);
+                Some((l, b.saturating_sub(a) as f64 * self.period_ns as f64 * 1e-9))
+            })
+            .collect();
+        out
+    }
+}
+

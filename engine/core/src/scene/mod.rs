@@ -1,0 +1,231 @@
+//! Scenes (TOML): the common part the engine reads, and each effect's own section.
+//!
+//! ```toml
+//! name = "Dark tank"
+//! effects = ["water", "render"]
+//! [tank]
+//! min = [0.0, 0.0, 0.0]
+//! max = [2.0, 1.5, 0.5]
+//! [clock]
+//! fixed_dt = 0.016666
+//! [water]          # read by the plugin of the `water` effect
+//! ```
+
+mod error;
+mod reader;
+mod source;
+mod value;
+
+pub use error::{SceneError, SceneErrors};
+pub use reader::{Bounds, ErrorSink, SectionReader, did_you_mean};
+pub use source::{SourceFile, Span};
+pub use value::{Spanned, Table, Value};
+
+use crate::clock::ClockSettings;
+use crate::effect::EffectRegistry;
+use bevy_app::App;
+use bevy_ecs::resource::Resource;
+use glam::Vec3;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+
+/// The tank, an axis-aligned box in metres, y up (shared by every plugin).
+#[derive(Resource, Clone, Copy, Debug, PartialEq)]
+pub struct Tank {
+    pub min: Vec3,
+    pub max: Vec3,
+}
+
+impl Tank {
+    pub fn size(&self) -> Vec3 {
+        self.max - self.min
+    }
+    pub fn center(&self) -> Vec3 {
+        (self.min + self.max) * 0.5
+    }
+    pub fn contains(&self, p: Vec3) -> bool {
+        p.cmpge(self.min).all() && p.cmple(self.max).all()
+    }
+}
+
+/// Where and how big the output frames are.
+#[derive(Resource, Clone, Debug, PartialEq)]
+pub struct OutputSettings {
+    pub width: u32,
+    pub height: u32,
+}
+
+/// What the engine knows of the running scene.
+#[derive(Resource, Clone, Debug)]
+pub struct SceneInfo {
+    pub name: String,
+    pub path: PathBuf,
+    pub effects: Vec<String>,
+}
+
+/// The part of a scene every plugin may read.
+#[derive(Clone, Debug)]
+pub struct SceneCommon {
+    pub info: SceneInfo,
+    pub tank: Tank,
+    pub clock: ClockSettings,
+    pub output: OutputSettings,
+}
+
+/// A validated scene: the common part and the configured plugins of its effects,
+/// ready to be built into an [`App`]. Nothing is allocated for an effect until then.
+pub struct ScenePlan {
+    pub common: SceneCommon,
+    /// Effect name and the closure that adds its plugin, prerequisites first.
+    pub(crate) plugins: Vec<(&'static str, Box<dyn FnOnce(&mut App)>)>,
+}
+
+impl std::fmt::Debug for ScenePlan {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ScenePlan")
+            .field("common", &self.common)
+            .field(
+                "plugins",
+                &self.plugins.iter().map(|(n, _)| *n).collect::<Vec<_>>(),
+            )
+            .finish()
+    }
+}
+
+impl ScenePlan {
+    /// Reads and validates a scene file; all errors of the file come back at once.
+    pub fn load(path: &Path, registry: &EffectRegistry) -> Result<ScenePlan, SceneErrors> {
+        match SourceFile::read(path) {
+            Ok(source) => Self::parse(source, registry),
+            Err(e) => Err(SceneErrors(vec![SceneError {
+                file: path.to_path_buf(),
+                line: 0,
+                column: 0,
+                field: String::new(),
+                message: format!("cannot read the scene file: {e}"),
+            }])),
+        }
+    }
+
+    /// Validates scene text (`path` only names it in messages).
+    pub fn parse(source: SourceFile, registry: &EffectRegistry) -> Result<ScenePlan, SceneErrors> {
+        let source = Rc::new(source);
+        let sink = ErrorSink::new(source.clone());
+        let (root, syntax) = value::parse(&source.text);
+        for e in &syntax {
+            sink.error(e.span, "", format!("TOML syntax error: {}", e.message));
+        }
+        let span = Span {
+            start: 0,
+            end: source.text.len(),
+        };
+        let top = SectionReader::new(sink.clone(), "", root, span);
+
+        let name = top.string("name", "untitled");
+        let tank_r = top.table("tank");
+        let min = tank_r.vec3("min", Vec3::ZERO, Bounds::ANY);
+        let max = tank_r.vec3("max", Vec3::new(2.0, 1.5, 0.5), Bounds::ANY);
+        if !(max.cmpgt(min).all()) {
+            tank_r.error(
+                "max",
+                format!("tank max {max} must be greater than min {min} on every axis"),
+            );
+        }
+        tank_r.finish();
+        let clock = ClockSettings::read(&top.table("clock"));
+        let out_r = top.table("output");
+        let output = OutputSettings {
+            width: out_r.u32("width", 640, 16, 8192),
+            height: out_r.u32("height", 360, 16, 8192),
+        };
+        out_r.finish();
+
+        // Effects: known names, no duplicates, prerequisites present.
+        let requested = top.string_list("effects");
+        let mut effects: Vec<&'static str> = Vec::new();
+        for (i, e) in requested.iter().enumerate() {
+            let field = format!("effects[{i}]");
+            match registry.get(&e.value) {
+                None => {
+                    let hint = did_you_mean(&e.value, registry.names());
+                    sink.error(
+                        e.span,
+                        &field,
+                        format!(
+                            "unknown effect \"{}\": expected one of {}{hint}",
+                            e.value,
+                            {
+                                let mut names: Vec<_> = registry.names().collect();
+                                names.sort_unstable();
+                                names.join(", ")
+                            }
+                        ),
+                    );
+                }
+                Some(spec) if effects.contains(&spec.name) => {
+                    sink.error(e.span, &field, format!("effect \"{}\" is listed twice", e.value))
+                }
+                Some(spec) => effects.push(spec.name),
+            }
+        }
+        for e in &requested {
+            let Some(spec) = registry.get(&e.value) else {
+                continue;
+            };
+            for req in spec.requires {
+                if !effects.contains(req) {
+                    sink.error(
+                        e.span,
+                        "effects",
+                        format!(
+                            "effect \"{}\" needs effect \"{req}\": add \"{req}\" to `effects`",
+                            spec.name
+                        ),
+                    );
+                }
+            }
+        }
+
+        let common = SceneCommon {
+            info: SceneInfo {
+                name,
+                path: source.path.clone(),
+                effects: effects.iter().map(|s| s.to_string()).collect(),
+            },
+            tank: Tank { min, max },
+            clock,
+            output,
+        };
+
+        // Each requested effect reads its own section, prerequisites first.
+        let mut plugins = Vec::new();
+        for spec in registry.in_dependency_order(&effects) {
+            let section = top.table(spec.name);
+            let add = (spec.configure)(&common, &section);
+            section.finish();
+            plugins.push((spec.name, add));
+        }
+        // Sections of known effects that the scene does not ask for are allowed (an
+        // artist can switch an effect off by removing it from `effects`), but said.
+        for name in registry.names() {
+            if !effects.contains(&name) && top.contains(name) {
+                tracing::info!(
+                    "{}: section [{name}] is ignored: \"{name}\" is not in `effects`",
+                    source.path.display()
+                );
+            }
+        }
+        top.finish();
+
+        let errors = sink.take();
+        if errors.is_empty() {
+            Ok(ScenePlan { common, plugins })
+        } else {
+            Err(SceneErrors(errors))
+        }
+    }
+
+    pub fn effects(&self) -> impl Iterator<Item = &'static str> + '_ {
+        self.plugins.iter().map(|(n, _)| *n)
+    }
+}

@@ -1,0 +1,17 @@
+// HDR accumulation → display colours (render plugin). A fullscreen triangle.
+
+@group(0) @binding(0) var hdr: texture_2d<f32>;
+
+@vertex
+fn vs_fullscreen(@builtin(vertex_index) vi: u32) -> @builtin(position) vec4<f32> {
+    let uv = vec2<f32>(f32((vi << 1u) & 2u), f32(vi & 2u));
+    return vec4<f32>(uv * 2.0 - 1.0, 0.0, 1.0);
+}
+
+@fragment
+fn fs_tonemap(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
+    let c = textureLoad(hdr, vec2<i32>(frag.xy), 0).rgb;
+    // Reinhard: bright glow saturates softly instead of clipping to white.
+    let mapped = c / (1.0 + c);
+    return vec4<f32>(mapped, 1.0);
+}
