@@ -1,1 +1,226 @@
-fn main() {}
+//! `noctiluca`: the installation binary.
+//!
+//! Exit codes: 0 success (also after Ctrl-C/SIGTERM, which end a run cleanly),
+//! 1 runtime failure (no GPU, an output that cannot be written), 2 bad input
+//! (invalid scene, bad arguments).
+
+mod bench;
+
+use clap::{Parser, Subcommand};
+use noctiluca_engine::app::{EngineOptions, RunLimits, run_headless};
+use noctiluca_engine::clock::ClockMode;
+use noctiluca_engine::diagnostics::Diagnostics;
+use noctiluca::registry;
+use noctiluca_engine::frame::FrameCapture;
+use noctiluca_engine::scene::ScenePlan;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+#[derive(Parser)]
+#[command(name = "noctiluca", version, about = "Glowing water you stir with your hands (Aida & Nagata, Virtual Noctiluca)")]
+struct Cli {
+    /// More log output (-v debug, -vv trace).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    /// Less log output (-q warnings, -qq errors).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    quiet: u8,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scene: a window when a display exists, else headless PNG frames.
+    Run(RunArgs),
+    /// Validate scene files without running them; reports every error of each file.
+    Check {
+        #[arg(required = true)]
+        scenes: Vec<PathBuf>,
+    },
+    /// List the effects a scene can ask for.
+    Effects,
+    /// Benchmarks (see `noctiluca bench --help`).
+    Bench(bench::BenchArgs),
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    /// The scene file (TOML).
+    scene: PathBuf,
+    /// Render offscreen even if a display exists (chosen automatically without one).
+    #[arg(long)]
+    headless: bool,
+    /// Stop after N frames.
+    #[arg(long)]
+    frames: Option<u64>,
+    /// Stop after S seconds of simulated time.
+    #[arg(long)]
+    seconds: Option<f64>,
+    /// Write PNG frames to DIR (headless default: out/<scene name>).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Write diagnostics as JSON to FILE at exit.
+    #[arg(long, value_name = "FILE")]
+    stats: Option<PathBuf>,
+    /// Headless: advance the clock by wall time instead of one fixed step per frame.
+    #[arg(long)]
+    realtime: bool,
+}
+
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    noctiluca_engine::logging::init(cli.verbose as i8 - cli.quiet as i8);
+    match cli.command {
+        Command::Run(args) => run(args),
+        Command::Check { scenes } => check(&scenes),
+        Command::Effects => {
+            for spec in registry().specs() {
+                let req = if spec.requires.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (needs {})", spec.requires.join(", "))
+                };
+                println!("{:<10} {}{req}", spec.name, spec.summary);
+            }
+            ExitCode::SUCCESS
+        }
+        Command::Bench(args) => bench::run(args),
+    }
+}
+
+fn check(scenes: &[PathBuf]) -> ExitCode {
+    let reg = registry();
+    let mut bad = 0;
+    for path in scenes {
+        match ScenePlan::load(path, &reg) {
+            Ok(plan) => println!(
+                "{}: ok (effects: {})",
+                path.display(),
+                plan.effects().collect::<Vec<_>>().join(", ")
+            ),
+            Err(errors) => {
+                bad += 1;
+                eprintln!("{errors}");
+            }
+        }
+    }
+    if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(2) }
+}
+
+fn has_display() -> bool {
+    ["DISPLAY", "WAYLAND_DISPLAY"]
+        .iter()
+        .any(|v| std::env::var_os(v).is_some_and(|s| !s.is_empty()))
+}
+
+fn run(args: RunArgs) -> ExitCode {
+    let reg = registry();
+    let plan = match ScenePlan::load(&args.scene, &reg) {
+        Ok(p) => p,
+        Err(errors) => {
+            eprintln!("{errors}");
+            return ExitCode::from(2);
+        }
+    };
+    let headless = args.headless || !has_display();
+    if !args.headless && headless {
+        tracing::info!("no display found (DISPLAY and WAYLAND_DISPLAY unset): running headless");
+    }
+    let frames_dir = args.out.clone().or_else(|| {
+        headless.then(|| Path::new("out").join(scene_stem(&args.scene)))
+    });
+    let options = EngineOptions {
+        clock_mode: if headless && !args.realtime { ClockMode::Lockstep } else { ClockMode::Realtime },
+        frames_dir: frames_dir.clone(),
+        gpu_timing: args.stats.is_some(),
+        headless,
+    };
+    let limits = RunLimits {
+        frames: args.frames,
+        seconds: args.seconds,
+    };
+    let mut app = match plan.build_app(options) {
+        Ok(app) => app,
+        Err(errors) => {
+            for e in errors {
+                eprintln!("error: {e}");
+            }
+            return ExitCode::from(1);
+        }
+    };
+    if limits.frames.is_none() && limits.seconds.is_none() {
+        tracing::info!("running until Ctrl-C (bound the run with --frames or --seconds)");
+    }
+
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        if let Err(e) = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)) {
+            tracing::warn!("cannot install the Ctrl-C/SIGTERM handler: {e}");
+        }
+    }
+    let outcome = if headless {
+        run_headless(&mut app, limits, &stop)
+    } else {
+        match noctiluca_render::window::run_windowed(app, limits, stop.clone()) {
+            Ok((a, o)) => {
+                app = a;
+                o
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(1);
+            }
+        }
+    };
+    if outcome.interrupted {
+        tracing::info!("interrupted: stopping after frame {}", outcome.frames);
+    }
+
+    let world = app.world();
+    let diag = world.resource::<Diagnostics>();
+    println!("{}", diag.summary_table());
+    let capture = world.resource::<FrameCapture>();
+    match (&capture.dir, &capture.last_path) {
+        (Some(dir), Some(last)) => println!(
+            "frames: {} PNG files in {} (last: {})",
+            capture.written,
+            dir.display(),
+            last.display()
+        ),
+        (Some(dir), None) => println!(
+            "frames: none written to {} (the scene has no \"render\" effect)",
+            dir.display()
+        ),
+        _ => {}
+    }
+    let mut code = ExitCode::SUCCESS;
+    if let Some(path) = &args.stats {
+        let mut json = diag.to_json();
+        json["scene"] = serde_json::json!(args.scene.display().to_string());
+        json["interrupted"] = serde_json::json!(outcome.interrupted);
+        json["frames_written"] = serde_json::json!(capture.written);
+        match std::fs::write(path, serde_json::to_string_pretty(&json).unwrap_or_default()) {
+            Ok(()) => println!("stats: {}", path.display()),
+            Err(e) => {
+                eprintln!("error: cannot write stats to {}: {e}", path.display());
+                code = ExitCode::from(1);
+            }
+        }
+    }
+    if capture.errors > 0 {
+        eprintln!("error: {} frames could not be written", capture.errors);
+        code = ExitCode::from(1);
+    }
+    code
+}
+
+fn scene_stem(path: &Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scene".into())
+}

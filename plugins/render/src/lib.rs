@@ -1,1 +1,89 @@
+//! Noctiluca rendering (effect `render`): glowing particles over black, offscreen
+//! (PNG frames) or in a window.
+//!
+//! Particles are drawn as soft additive splats into an HDR target, then tone-mapped.
+//! With the GPU water backend the splats read the simulation's buffers directly;
+//! with the CPU backend the positions are uploaded once per frame.
 
+mod renderer;
+pub mod window;
+
+pub use renderer::{Camera, RenderSettings, Renderer};
+
+use noctiluca_engine::prelude::*;
+use noctiluca_engine::scene::Bounds;
+use noctiluca_sph::Water;
+
+/// System sets of this plugin, for ordering against it.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum RenderSet {
+    Draw,
+}
+
+pub struct RenderPlugin {
+    pub settings: RenderSettings,
+}
+
+impl Effect for RenderPlugin {
+    const NAME: &'static str = "render";
+    const SUMMARY: &'static str = "glowing particles over black: a window, or PNG frames headless";
+    const REQUIRES: &'static [&'static str] = &["water"];
+
+    fn from_scene(scene: &SceneCommon, r: &SectionReader) -> Self {
+        let d = RenderSettings::for_tank(&scene.tank);
+        let cam = r.table("camera");
+        let camera = Camera {
+            eye: cam.vec3("eye", d.camera.eye, Bounds::ANY),
+            target: cam.vec3("target", d.camera.target, Bounds::ANY),
+            fov_y_deg: cam.f32("fov_y_deg", d.camera.fov_y_deg, Bounds::between(5.0, 150.0)),
+        };
+        if camera.eye.distance(camera.target) < 1e-4 {
+            cam.error("eye", "camera eye and target must differ");
+        }
+        cam.finish();
+        RenderPlugin {
+            settings: RenderSettings {
+                camera,
+                splat_radius: r.f32("splat_radius", d.splat_radius, Bounds::above_to(0.0, 1.0)),
+                exposure: r.f32("exposure", d.exposure, Bounds::above_to(0.0, 1000.0)),
+                glow_speed: r.f32("glow_speed", d.glow_speed, Bounds::above_to(0.0, 100.0)),
+                water_light: r.f32("water_light", d.water_light, Bounds::between(0.0, 1.0)),
+                fullscreen: r.bool("fullscreen", d.fullscreen),
+                vsync: r.bool("vsync", d.vsync),
+                ..d
+            },
+        }
+    }
+}
+
+impl Plugin for RenderPlugin {
+    fn build(&self, app: &mut App) {
+        let ctx = match GpuContext::require(app) {
+            Ok(c) => c,
+            Err(e) => return startup_error(app, format!("render: {e}")),
+        };
+        let output = app
+            .world()
+            .resource::<noctiluca_engine::scene::OutputSettings>()
+            .clone();
+        let tank = *app.world().resource::<Tank>();
+        let renderer = Renderer::new(&ctx, self.settings.clone(), tank, output.width, output.height);
+        app.insert_resource(renderer)
+            .add_systems(Frame, draw.in_set(RenderSet::Draw).in_set(Phase::Render));
+    }
+}
+
+fn draw(
+    mut renderer: ResMut<Renderer>,
+    ctx: Res<GpuContext>,
+    water: Res<Water>,
+    capture: Res<FrameCapture>,
+    clock: Res<SimClock>,
+    mut image: ResMut<FrameImage>,
+    present: Option<Res<window::PresentTarget>>,
+) {
+    renderer.draw(&ctx, &water, present.as_ref().map(|p| (&p.view, p.format)));
+    if capture.wants_frame() {
+        renderer.read_back(&ctx, &mut image, clock.frame);
+    }
+}

@@ -1,0 +1,197 @@
+//! The installation binary end to end: exit codes, headless frames, stats, signals.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn noctiluca() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_noctiluca"));
+    // Headless whatever the developer's session has.
+    c.env_remove("DISPLAY").env_remove("WAYLAND_DISPLAY").env_remove("RUST_LOG");
+    c
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn show(out: &Output) -> String {
+    format!(
+        "status {:?}\n--- stdout\n{}\n--- stderr\n{}",
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+/// A small, fast scene: few particles, small frames.
+const SMALL: &str = r#"
+name = "small"
+effects = ["water", "render"]
+[tank]
+min = [0, 0, 0]
+max = [0.4, 0.4, 0.2]
+[output]
+width = 64
+height = 48
+[water]
+spacing = 0.04
+[[water.block]]
+min = [0, 0, 0]
+max = [0.2, 0.2, 0.2]
+"#;
+
+fn small_scene(dir: &Path) -> PathBuf {
+    let p = dir.join("small.toml");
+    std::fs::write(&p, SMALL).unwrap();
+    p
+}
+
+#[test]
+fn headless_run_writes_frames_and_stats() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = small_scene(dir.path());
+    let frames = dir.path().join("frames");
+    let stats = dir.path().join("stats.json");
+    let out = noctiluca()
+        .args(["run", scene.to_str().unwrap(), "--frames", "5", "--out"])
+        .arg(&frames)
+        .arg("--stats")
+        .arg(&stats)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", show(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("no display found"), "{}", show(&out));
+    assert!(stdout.contains(&format!("5 PNG files in {}", frames.display())), "{}", show(&out));
+    for i in 0..5 {
+        let f = frames.join(format!("frame_{i:06}.png"));
+        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&f).unwrap()));
+        let info = dec.read_info().unwrap().info().clone();
+        assert_eq!((info.width, info.height), (64, 48));
+    }
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert_eq!(json["frames"], 5);
+    assert_eq!(json["frames_written"], 5);
+    assert_eq!(json["counts"]["particles"], 125);
+    let sim = &json["phase_cpu_ms"]["simulate"];
+    assert_eq!(sim["count"], 5);
+    assert!(sim["mean"].as_f64().unwrap() > 0.0);
+    assert!(json["frame_cpu_ms"]["mean"].as_f64().unwrap() >= sim["mean"].as_f64().unwrap());
+    // Per-system timing comes from bevy's spans.
+    let systems = json["system_cpu_ms"].as_object().unwrap();
+    assert!(systems.keys().any(|k| k.contains("step_water")), "{systems:?}");
+    assert!(json["values"]["water.substeps"]["mean"].as_f64().unwrap() >= 1.0);
+}
+
+#[test]
+fn headless_without_out_says_where_frames_went() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = small_scene(dir.path());
+    let out = noctiluca()
+        .current_dir(dir.path())
+        .args(["run", scene.to_str().unwrap(), "--frames", "2"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", show(&out));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("2 PNG files in out/small"), "{}", show(&out));
+    assert!(dir.path().join("out/small/frame_000001.png").exists());
+}
+
+#[test]
+fn check_reports_every_error_and_exits_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "effects = [\"water\", \"glitter\"]\n[water]\nspacing = -1\nsolver = \"sph\"\n",
+    )
+    .unwrap();
+    let out = noctiluca().arg("check").arg(&bad).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", show(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let b = bad.display();
+    assert!(err.contains(&format!("{b}:1:21: `effects[1]`: unknown effect \"glitter\"")), "{err}");
+    assert!(err.contains(&format!("{b}:3:11: `water.spacing`: value -1 is out of range")), "{err}");
+    assert!(err.contains(&format!("{b}:4:10: `water.solver`: unknown value \"sph\"")), "{err}");
+    assert!(err.contains("3 errors in scene"), "{err}");
+}
+
+#[test]
+fn check_accepts_the_shipped_scenes() {
+    let scenes: Vec<_> = std::fs::read_dir(repo().join("scenes"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    let out = noctiluca().arg("check").args(&scenes).output().unwrap();
+    assert!(out.status.success(), "{}", show(&out));
+}
+
+#[test]
+fn bad_input_exit_codes() {
+    // Unknown subcommand / bad argument: clap's usage error.
+    let out = noctiluca().arg("fly").output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", show(&out));
+    let out = noctiluca().args(["run", "x.toml", "--frames", "many"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", show(&out));
+    // Missing scene file: a message naming it.
+    let out = noctiluca().args(["run", "/nonexistent.toml", "--frames", "1"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", show(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent.toml: cannot read the scene file"));
+    // Output directory that cannot be created: runtime failure with the path.
+    let dir = tempfile::tempdir().unwrap();
+    let scene = small_scene(dir.path());
+    let blocker = dir.path().join("file");
+    std::fs::write(&blocker, "").unwrap();
+    let out = noctiluca()
+        .args(["run", scene.to_str().unwrap(), "--frames", "1", "--out"])
+        .arg(blocker.join("sub"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", show(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot create the frames directory"));
+}
+
+#[test]
+fn sigterm_and_ctrl_c_end_a_run_cleanly_with_stats() {
+    for signal in [libc::SIGTERM, libc::SIGINT] {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = small_scene(dir.path());
+        let stats = dir.path().join("stats.json");
+        let frames = dir.path().join("frames");
+        let child = noctiluca()
+            .args(["run", scene.to_str().unwrap(), "--out"])
+            .arg(&frames)
+            .arg("--stats")
+            .arg(&stats)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Wait until it is running frames, then signal it.
+        let t0 = std::time::Instant::now();
+        while !frames.join("frame_000002.png").exists() {
+            assert!(t0.elapsed().as_secs() < 120, "no frames written");
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        unsafe { libc::kill(child.id() as i32, signal) };
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "signal {signal}: {}", show(&out));
+        let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+        assert_eq!(json["interrupted"], true);
+        let n = json["frames"].as_u64().unwrap();
+        assert!(n >= 3);
+        // The last frame was completed and written.
+        assert_eq!(json["frames_written"].as_u64().unwrap(), n);
+        assert!(frames.join(format!("frame_{:06}.png", n - 1)).exists());
+    }
+}
+
+#[test]
+fn effects_lists_what_scenes_can_ask_for() {
+    let out = noctiluca().arg("effects").output().unwrap();
+    assert!(out.status.success());
+    let s = String::from_utf8_lossy(&out.stdout);
+    assert!(s.contains("water") && s.contains("render") && s.contains("(needs water)"), "{s}");
+}

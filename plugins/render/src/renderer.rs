@@ -1,0 +1,506 @@
+//! GPU resources and the two passes: splats into HDR, tone-map into the target.
+
+use bytemuck::{Pod, Zeroable};
+use noctiluca_engine::bevy_ecs::prelude::*;
+use noctiluca_engine::frame::FrameImage;
+use noctiluca_engine::gpu::{GpuContext, map_blocking};
+use noctiluca_engine::glam::{self, Vec3, Vec4};
+use noctiluca_engine::scene::Tank;
+use noctiluca_engine::wgpu;
+use noctiluca_sph::{ParticleData, Water};
+
+const HDR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
+/// sRGB storage: the tone-mapped linear colour is encoded once, by the hardware.
+pub const OUTPUT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera {
+    pub eye: Vec3,
+    pub target: Vec3,
+    pub fov_y_deg: f32,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct RenderSettings {
+    pub camera: Camera,
+    /// Splat radius in metres.
+    pub splat_radius: f32,
+    pub exposure: f32,
+    /// Flow speed (m/s) at which a particle glows fully (until the glow plugin exists).
+    pub glow_speed: f32,
+    /// Brightness of still water, so the operator sees the fluid; 0 for pure darkness.
+    pub water_light: f32,
+    /// Emission colour: Noctiluca's light peaks near 472–475 nm (DESIGN.md §6).
+    pub glow_color: Vec3,
+    pub water_color: Vec3,
+    pub fullscreen: bool,
+    pub vsync: bool,
+}
+
+impl RenderSettings {
+    /// A view from the front and a little above, framing the whole tank.
+    pub fn for_tank(tank: &Tank) -> Self {
+        let c = tank.center();
+        let s = tank.size();
+        let dist = s.x.max(s.y) * 1.3 + s.z;
+        RenderSettings {
+            camera: Camera {
+                eye: c + Vec3::new(0.0, s.y * 0.35, dist),
+                target: c,
+                fov_y_deg: 45.0,
+            },
+            splat_radius: 0.02,
+            exposure: 1.0,
+            glow_speed: 1.5,
+            water_light: 0.04,
+            glow_color: Vec3::new(0.05, 0.55, 1.0),
+            water_color: Vec3::new(0.2, 0.45, 0.6),
+            fullscreen: false,
+            vsync: true,
+        }
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct CameraUniform {
+    view_proj: [[f32; 4]; 4],
+    right: [f32; 4],
+    up: [f32; 4],
+    params: [f32; 4],
+    glow_color: [f32; 4],
+    water_color: [f32; 4],
+    tank_min: [f32; 4],
+    tank_max: [f32; 4],
+}
+
+/// Draws the water; owns its targets and pipelines.
+#[derive(Resource)]
+pub struct Renderer {
+    pub settings: RenderSettings,
+    tank: Tank,
+    width: u32,
+    height: u32,
+    camera_buf: wgpu::Buffer,
+    scene_layout: wgpu::BindGroupLayout,
+    tonemap_layout: wgpu::BindGroupLayout,
+    splat: wgpu::RenderPipeline,
+    tank_lines: wgpu::RenderPipeline,
+    tonemap_pipeline_layout: wgpu::PipelineLayout,
+    tonemap_module: wgpu::ShaderModule,
+    tonemaps: Vec<(wgpu::TextureFormat, wgpu::RenderPipeline)>,
+    hdr_view: wgpu::TextureView,
+    output: wgpu::Texture,
+    output_view: wgpu::TextureView,
+    // CPU-backend uploads, grown on demand (never per frame).
+    upload_pos: Option<wgpu::Buffer>,
+    upload_vel: Option<wgpu::Buffer>,
+    upload_capacity: u64,
+    readback: wgpu::Buffer,
+    padded_row: u32,
+}
+
+impl Renderer {
+    pub fn new(ctx: &GpuContext, settings: RenderSettings, tank: Tank, width: u32, height: u32) -> Self {
+        let device = &ctx.device;
+        let camera_buf = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("render camera"),
+            size: std::mem::size_of::<CameraUniform>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let storage = |binding| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::VERTEX,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only: true },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let scene_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("render scene"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                },
+                storage(1),
+                storage(2),
+            ],
+        });
+        let tonemap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("render tonemap"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                    view_dimension: wgpu::TextureViewDimension::D2,
+                    multisampled: false,
+                },
+                count: None,
+            }],
+        });
+        let splat_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("render_splat.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("../../../shaders/render_splat.wgsl").into()),
+        });
+        let tonemap_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("render_tonemap.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("../../../shaders/render_tonemap.wgsl").into()),
+        });
+        let scene_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("render scene"),
+            bind_group_layouts: &[Some(&scene_layout)],
+            immediate_size: 0,
+        });
+        let additive = wgpu::BlendState {
+            color: wgpu::BlendComponent {
+                src_factor: wgpu::BlendFactor::One,
+                dst_factor: wgpu::BlendFactor::One,
+                operation: wgpu::BlendOperation::Add,
+            },
+            alpha: wgpu::BlendComponent::REPLACE,
+        };
+        let make = |label, vs, fs, topology| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(label),
+                layout: Some(&scene_pl),
+                vertex: wgpu::VertexState {
+                    module: &splat_module,
+                    entry_point: Some(vs),
+                    compilation_options: Default::default(),
+                    buffers: &[],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology,
+                    ..Default::default()
+                },
+                depth_stencil: None,
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &splat_module,
+                    entry_point: Some(fs),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: HDR_FORMAT,
+                        blend: Some(additive),
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let splat = make("splats", "vs_splat", "fs_splat", wgpu::PrimitiveTopology::TriangleList);
+        let tank_lines = make("tank edges", "vs_tank", "fs_tank", wgpu::PrimitiveTopology::LineList);
+        let tonemap_pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("render tonemap"),
+            bind_group_layouts: &[Some(&tonemap_layout)],
+            immediate_size: 0,
+        });
+        let (hdr_view, output, output_view, readback, padded_row) = Self::targets(device, width, height);
+        let mut r = Renderer {
+            settings,
+            tank,
+            width,
+            height,
+            camera_buf,
+            scene_layout,
+            tonemap_layout,
+            splat,
+            tank_lines,
+            tonemap_pipeline_layout,
+            tonemap_module,
+            tonemaps: Vec::new(),
+            hdr_view,
+            output,
+            output_view,
+            upload_pos: None,
+            upload_vel: None,
+            upload_capacity: 0,
+            readback,
+            padded_row,
+        };
+        r.tonemap_for(device, OUTPUT_FORMAT);
+        r
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn targets(
+        device: &wgpu::Device,
+        width: u32,
+        height: u32,
+    ) -> (wgpu::TextureView, wgpu::Texture, wgpu::TextureView, wgpu::Buffer, u32) {
+        let tex = |label, format, usage| {
+            device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size: wgpu::Extent3d {
+                    width,
+                    height,
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            })
+        };
+        let hdr = tex(
+            "hdr",
+            HDR_FORMAT,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+        );
+        let output = tex(
+            "output",
+            OUTPUT_FORMAT,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        );
+        // Texture-to-buffer copies need rows padded to 256 bytes.
+        let padded_row = (width * 4).div_ceil(256) * 256;
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("frame readback"),
+            size: padded_row as u64 * height as u64,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let hdr_view = hdr.create_view(&Default::default());
+        let output_view = output.create_view(&Default::default());
+        (hdr_view, output, output_view, readback, padded_row)
+    }
+
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    /// New target size (a resized window, another output size).
+    pub fn resize(&mut self, ctx: &GpuContext, width: u32, height: u32) {
+        let (width, height) = (width.max(1), height.max(1));
+        if (width, height) == (self.width, self.height) {
+            return;
+        }
+        let (hdr_view, output, output_view, readback, padded_row) = Self::targets(&ctx.device, width, height);
+        self.hdr_view = hdr_view;
+        self.output = output;
+        self.output_view = output_view;
+        self.readback = readback;
+        self.padded_row = padded_row;
+        self.width = width;
+        self.height = height;
+    }
+
+    fn tonemap_for(&mut self, device: &wgpu::Device, format: wgpu::TextureFormat) -> usize {
+        if let Some(i) = self.tonemaps.iter().position(|(f, _)| *f == format) {
+            return i;
+        }
+        let p = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("tonemap"),
+            layout: Some(&self.tonemap_pipeline_layout),
+            vertex: wgpu::VertexState {
+                module: &self.tonemap_module,
+                entry_point: Some("vs_fullscreen"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: Default::default(),
+            depth_stencil: None,
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &self.tonemap_module,
+                entry_point: Some("fs_tonemap"),
+                compilation_options: Default::default(),
+                targets: &[Some(format.into())],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        self.tonemaps.push((format, p));
+        self.tonemaps.len() - 1
+    }
+
+    fn camera_uniform(&self, count: usize) -> CameraUniform {
+        let s = &self.settings;
+        let aspect = self.width as f32 / self.height as f32;
+        // wgpu clip space is y-up with depth in [0, 1], as Direct3D.
+        let view = glam::camera::rh::view::look_at_mat4(s.camera.eye, s.camera.target, Vec3::Y);
+        let proj = glam::camera::rh::proj::directx::perspective(s.camera.fov_y_deg.to_radians(), aspect, 0.01, 100.0);
+        let inv = view.inverse();
+        let v4 = |v: Vec3, w: f32| Vec4::from((v, w)).to_array();
+        CameraUniform {
+            view_proj: (proj * view).to_cols_array_2d(),
+            right: v4(inv.x_axis.truncate(), 0.0),
+            up: v4(inv.y_axis.truncate(), 0.0),
+            params: [s.splat_radius, s.exposure, s.glow_speed, s.water_light],
+            glow_color: v4(s.glow_color, count as f32),
+            water_color: v4(s.water_color, 0.0),
+            tank_min: v4(self.tank.min, 0.0),
+            tank_max: v4(self.tank.max, 0.0),
+        }
+    }
+
+    fn ensure_upload(&mut self, device: &wgpu::Device, n: u64) {
+        if n <= self.upload_capacity && self.upload_pos.is_some() {
+            return;
+        }
+        let cap = n.max(1).next_power_of_two();
+        let make = |label| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: cap * 16,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        };
+        self.upload_pos = Some(make("render positions"));
+        self.upload_vel = Some(make("render velocities"));
+        self.upload_capacity = cap;
+    }
+
+    /// Renders the water; into `surface` too when given (a window), else only offscreen.
+    pub fn draw(&mut self, ctx: &GpuContext, water: &Water, surface: Option<(&wgpu::TextureView, wgpu::TextureFormat)>) {
+        let device = &ctx.device;
+        let n = water.len();
+        ctx.queue
+            .write_buffer(&self.camera_buf, 0, bytemuck::bytes_of(&self.camera_uniform(n)));
+        let (pos_buf, vel_buf) = match water.particles() {
+            ParticleData::Gpu { positions, velocities } => (positions.clone(), velocities.clone()),
+            ParticleData::Cpu { positions, velocities } => {
+                self.ensure_upload(device, n as u64);
+                let (p, v) = (self.upload_pos.clone().unwrap(), self.upload_vel.clone().unwrap());
+                if n > 0 {
+                    ctx.queue.write_buffer(&p, 0, bytemuck::cast_slice(positions));
+                    ctx.queue.write_buffer(&v, 0, bytemuck::cast_slice(velocities));
+                }
+                (p, v)
+            }
+        };
+        let scene_bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("render scene"),
+            layout: &self.scene_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: self.camera_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: pos_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: vel_buf.as_entire_binding(),
+                },
+            ],
+        });
+        let tone_bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("render tonemap"),
+            layout: &self.tonemap_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::TextureView(&self.hdr_view),
+            }],
+        });
+        let out_i = self.tonemap_for(device, OUTPUT_FORMAT);
+        let surf_i = surface.map(|(_, f)| self.tonemap_for(device, f));
+        let mut profiler = ctx.profiler.lock().expect("profiler");
+        let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("render"),
+        });
+        {
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("splats"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &self.hdr_view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: None,
+                timestamp_writes: profiler.render_pass("render.splats"),
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_bind_group(0, &scene_bg, &[]);
+            pass.set_pipeline(&self.tank_lines);
+            pass.draw(0..24, 0..1);
+            if n > 0 {
+                pass.set_pipeline(&self.splat);
+                pass.draw(0..6, 0..n as u32);
+            }
+        }
+        let targets = std::iter::once((&self.output_view, out_i)).chain(surface.map(|(v, _)| v).zip(surf_i));
+        for (view, i) in targets {
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("tonemap"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: None,
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.tonemaps[i].1);
+            pass.set_bind_group(0, &tone_bg, &[]);
+            pass.draw(0..3, 0..1);
+        }
+        drop(profiler);
+        ctx.queue.submit([enc.finish()]);
+    }
+
+    /// Copies the last offscreen image into `image` (blocking readback).
+    pub fn read_back(&self, ctx: &GpuContext, image: &mut FrameImage, frame: u64) {
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        enc.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture: &self.output,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &self.readback,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(self.padded_row),
+                    rows_per_image: Some(self.height),
+                },
+            },
+            wgpu::Extent3d {
+                width: self.width,
+                height: self.height,
+                depth_or_array_layers: 1,
+            },
+        );
+        ctx.queue.submit([enc.finish()]);
+        let bytes = map_blocking(&ctx.device, &self.readback);
+        let row = (self.width * 4) as usize;
+        image.rgba.clear();
+        for y in 0..self.height as usize {
+            let start = y * self.padded_row as usize;
+            image.rgba.extend_from_slice(&bytes[start..start + row]);
+        }
+        image.width = self.width;
+        image.height = self.height;
+        image.frame = Some(frame);
+    }
+}

@@ -1,0 +1,276 @@
+//! The installation window (winit): the same frames as headless, presented on screen,
+//! with an orbit / pan / zoom camera (left drag, right drag, wheel), F11 for
+//! fullscreen, Esc to quit.
+
+use crate::Renderer;
+use noctiluca_engine::app::{RunLimits, RunOutcome};
+use noctiluca_engine::bevy_app::App;
+use noctiluca_engine::bevy_ecs::prelude::*;
+use noctiluca_engine::diagnostics::Diagnostics;
+use noctiluca_engine::glam::Vec3;
+use noctiluca_engine::gpu::GpuContext;
+use noctiluca_engine::scene::SceneInfo;
+use noctiluca_engine::wgpu;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use winit::application::ApplicationHandler;
+use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
+use winit::event_loop::{ActiveEventLoop, EventLoop};
+use winit::keyboard::{Key, NamedKey};
+use winit::window::{Fullscreen, Window, WindowId};
+
+/// The surface texture of the frame being drawn, for the render system.
+#[derive(Resource)]
+pub struct PresentTarget {
+    pub view: wgpu::TextureView,
+    pub format: wgpu::TextureFormat,
+}
+
+struct Runner {
+    app: Option<App>,
+    limits: RunLimits,
+    stop: Arc<AtomicBool>,
+    window: Option<Arc<Window>>,
+    surface: Option<(wgpu::Surface<'static>, wgpu::SurfaceConfiguration)>,
+    error: Option<String>,
+    interrupted: bool,
+    drag: Option<(MouseButton, (f64, f64))>,
+    cursor: (f64, f64),
+}
+
+/// Runs the app in a window until closed, Esc, the limits, or `stop`.
+pub fn run_windowed(app: App, limits: RunLimits, stop: Arc<AtomicBool>) -> Result<(App, RunOutcome), String> {
+    if !app.world().contains_resource::<Renderer>() {
+        return Err("a window needs the \"render\" effect in the scene (or run with --headless)".into());
+    }
+    let event_loop = EventLoop::new().map_err(|e| format!("cannot open the display: {e}"))?;
+    let mut runner = Runner {
+        app: Some(app),
+        limits,
+        stop,
+        window: None,
+        surface: None,
+        error: None,
+        interrupted: false,
+        drag: None,
+        cursor: (0.0, 0.0),
+    };
+    event_loop
+        .run_app(&mut runner)
+        .map_err(|e| format!("window event loop: {e}"))?;
+    if let Some(e) = runner.error {
+        return Err(e);
+    }
+    let app = runner.app.take().expect("app");
+    let frames = app.world().resource::<Diagnostics>().frames;
+    Ok((
+        app,
+        RunOutcome {
+            frames,
+            interrupted: runner.interrupted,
+        },
+    ))
+}
+
+impl Runner {
+    fn app(&mut self) -> &mut App {
+        self.app.as_mut().expect("app")
+    }
+
+    fn configure(&mut self, width: u32, height: u32) {
+        let ctx = self.app().world().resource::<GpuContext>().clone();
+        if let Some((surface, config)) = &mut self.surface {
+            config.width = width.max(1);
+            config.height = height.max(1);
+            surface.configure(&ctx.device, config);
+        }
+        self.app()
+            .world_mut()
+            .resource_mut::<Renderer>()
+            .resize(&ctx, width, height);
+    }
+
+    fn frame(&mut self, event_loop: &ActiveEventLoop) {
+        let ctx = self.app().world().resource::<GpuContext>().clone();
+        let Some((surface, config)) = &self.surface else { return };
+        let texture = match surface.get_current_texture() {
+            wgpu::CurrentSurfaceTexture::Success(t) | wgpu::CurrentSurfaceTexture::Suboptimal(t) => t,
+            wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
+                surface.configure(&ctx.device, config);
+                return;
+            }
+            other => {
+                tracing::warn!("surface not ready: {other:?}");
+                return;
+            }
+        };
+        let format = config.format;
+        let view = texture.texture.create_view(&Default::default());
+        let app = self.app();
+        app.world_mut().insert_resource(PresentTarget { view, format });
+        app.update();
+        app.world_mut().remove_resource::<PresentTarget>();
+        let ctx = self.app().world().resource::<GpuContext>().clone();
+        ctx.queue.present(texture);
+        if self.stop.load(Ordering::SeqCst) {
+            self.interrupted = true;
+            event_loop.exit();
+        } else if self.limits.reached(self.app.as_ref().expect("app")) {
+            event_loop.exit();
+        }
+    }
+
+    fn camera_input(&mut self, dx: f32, dy: f32, zoom: f32, button: Option<MouseButton>) {
+        let mut r = self.app().world_mut().resource_mut::<Renderer>();
+        let cam = &mut r.settings.camera;
+        let offset = cam.eye - cam.target;
+        let dist = offset.length();
+        match button {
+            Some(MouseButton::Left) => {
+                // Orbit about the target: yaw around y, pitch within ±85°.
+                let yaw = -dx * 0.005;
+                let mut pitch = (offset.y / dist).asin() + dy * 0.005;
+                pitch = pitch.clamp(-1.48, 1.48);
+                let horiz = Vec3::new(offset.x, 0.0, offset.z);
+                let ang = horiz.z.atan2(horiz.x) + yaw;
+                cam.eye = cam.target
+                    + Vec3::new(ang.cos() * pitch.cos(), pitch.sin(), ang.sin() * pitch.cos()) * dist;
+            }
+            Some(MouseButton::Right) => {
+                let fwd = -offset / dist;
+                let right = fwd.cross(Vec3::Y).normalize_or_zero();
+                let up = right.cross(fwd);
+                let shift = (-right * dx + up * dy) * dist * 0.0015;
+                cam.eye += shift;
+                cam.target += shift;
+            }
+            _ => {}
+        }
+        if zoom != 0.0 {
+            cam.eye = cam.target + offset * (1.0 - zoom * 0.1).clamp(0.2, 5.0);
+        }
+    }
+}
+
+impl ApplicationHandler for Runner {
+    fn resumed(&mut self, event_loop: &ActiveEventLoop) {
+        if self.window.is_some() {
+            return;
+        }
+        let (title, settings, (w, h)) = {
+            let world = self.app().world();
+            let r = world.resource::<Renderer>();
+            (
+                format!("Noctiluca — {}", world.resource::<SceneInfo>().name),
+                r.settings.clone(),
+                r.size(),
+            )
+        };
+        let mut attrs = Window::default_attributes()
+            .with_title(title)
+            .with_inner_size(winit::dpi::PhysicalSize::new(w, h));
+        if settings.fullscreen {
+            attrs = attrs.with_fullscreen(Some(Fullscreen::Borderless(None)));
+        }
+        let window = match event_loop.create_window(attrs) {
+            Ok(w) => Arc::new(w),
+            Err(e) => {
+                self.error = Some(format!("cannot create a window: {e}"));
+                event_loop.exit();
+                return;
+            }
+        };
+        let ctx = self.app().world().resource::<GpuContext>().clone();
+        let surface = match ctx.instance.create_surface(window.clone()) {
+            Ok(s) => s,
+            Err(e) => {
+                self.error = Some(format!("cannot draw into the window: {e}"));
+                event_loop.exit();
+                return;
+            }
+        };
+        let caps = surface.get_capabilities(&ctx.adapter);
+        let Some(format) = caps
+            .formats
+            .iter()
+            .copied()
+            .find(|f| f.is_srgb())
+            .or(caps.formats.first().copied())
+        else {
+            self.error = Some(format!("the GPU `{}` cannot present to this window", ctx.info.name));
+            event_loop.exit();
+            return;
+        };
+        let size = window.inner_size();
+        let config = wgpu::SurfaceConfiguration {
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            format,
+            width: size.width.max(1),
+            height: size.height.max(1),
+            present_mode: if settings.vsync {
+                wgpu::PresentMode::AutoVsync
+            } else {
+                wgpu::PresentMode::AutoNoVsync
+            },
+            desired_maximum_frame_latency: 2,
+            alpha_mode: caps.alpha_modes[0],
+            view_formats: vec![],
+            color_space: wgpu::SurfaceColorSpace::Auto,
+        };
+        surface.configure(&ctx.device, &config);
+        tracing::info!("window {}×{} ({format:?})", config.width, config.height);
+        self.surface = Some((surface, config));
+        self.window = Some(window);
+        self.configure(size.width, size.height);
+    }
+
+    fn window_event(&mut self, event_loop: &ActiveEventLoop, _id: WindowId, event: WindowEvent) {
+        match event {
+            WindowEvent::CloseRequested => event_loop.exit(),
+            WindowEvent::Resized(size) => self.configure(size.width, size.height),
+            WindowEvent::KeyboardInput { event, .. } if event.state == ElementState::Pressed => {
+                match event.logical_key {
+                    Key::Named(NamedKey::Escape) => event_loop.exit(),
+                    Key::Named(NamedKey::F11) => {
+                        if let Some(w) = &self.window {
+                            let full = w.fullscreen().is_some();
+                            w.set_fullscreen((!full).then_some(Fullscreen::Borderless(None)));
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            WindowEvent::MouseInput { state, button, .. } => {
+                self.drag = (state == ElementState::Pressed).then_some((button, self.cursor));
+            }
+            WindowEvent::CursorMoved { position, .. } => {
+                let prev = self.cursor;
+                self.cursor = (position.x, position.y);
+                if let Some((button, _)) = self.drag {
+                    let (dx, dy) = ((position.x - prev.0) as f32, (position.y - prev.1) as f32);
+                    self.camera_input(dx, dy, 0.0, Some(button));
+                }
+            }
+            WindowEvent::MouseWheel { delta, .. } => {
+                let z = match delta {
+                    MouseScrollDelta::LineDelta(_, y) => y,
+                    MouseScrollDelta::PixelDelta(p) => p.y as f32 / 50.0,
+                };
+                self.camera_input(0.0, 0.0, z, None);
+            }
+            WindowEvent::RedrawRequested => self.frame(event_loop),
+            _ => {}
+        }
+    }
+
+    fn about_to_wait(&mut self, event_loop: &ActiveEventLoop) {
+        if self.stop.load(Ordering::SeqCst) {
+            self.interrupted = true;
+            event_loop.exit();
+            return;
+        }
+        if let Some(w) = &self.window {
+            w.request_redraw();
+        }
+    }
+}
