@@ -38,7 +38,10 @@ pub struct GpuContext {
 impl GpuContext {
     /// Opens the best adapter: a hardware one if present, else the software fallback.
     pub fn new() -> Result<Self, GpuError> {
-        let desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        // Vulkan/Metal/DX12 by default (lavapipe where there is no GPU); WGPU_BACKEND=gl
+        // selects OpenGL. Probing GL by default only adds EGL noise to the log.
+        desc.backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY);
         let backends = desc.backends;
         let instance = wgpu::Instance::new(desc);
         let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {

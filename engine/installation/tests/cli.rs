@@ -195,3 +195,35 @@ fn effects_lists_what_scenes_can_ask_for() {
     let s = String::from_utf8_lossy(&out.stdout);
     assert!(s.contains("water") && s.contains("render") && s.contains("(needs water)"), "{s}");
 }
+
+/// With a display (a private Xvfb server), `run` opens a window and presents frames.
+/// Skipped, saying so, where Xvfb is not installed (`.ci/setup` installs it).
+#[test]
+fn run_opens_a_window_when_a_display_exists() {
+    if Command::new("Xvfb").arg("-help").stderr(Stdio::null()).status().is_err() {
+        eprintln!("skipped: Xvfb is not installed");
+        return;
+    }
+    let display = format!(":{}", 100 + std::process::id() % 800);
+    let mut xvfb = Command::new("Xvfb")
+        .args([display.as_str(), "-screen", "0", "800x600x24", "-nolisten", "tcp"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let dir = tempfile::tempdir().unwrap();
+    let scene = small_scene(dir.path());
+    let out = noctiluca()
+        .env("DISPLAY", &display)
+        .args(["run", scene.to_str().unwrap(), "--frames", "3"])
+        .output()
+        .unwrap();
+    xvfb.kill().ok();
+    xvfb.wait().ok();
+    assert!(out.status.success(), "{}", show(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("window 64×48"), "{}", show(&out));
+    assert!(!err.contains("running headless"), "{}", show(&out));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("3 frames"), "{}", show(&out));
+}
