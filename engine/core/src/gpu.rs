@@ -99,6 +99,11 @@ impl GpuContext {
                 ""
             }
         );
+        // A GPU validation error is a bug of ours, not of the visitor's input: log it with
+        // its whole cause chain and keep the installation running (wgpu would panic).
+        device.on_uncaptured_error(Arc::new(|e: wgpu::Error| {
+            tracing::error!("GPU error: {e}");
+        }));
         let profiler = GpuProfiler::new(&device, &queue, features.contains(wanted));
         Ok(GpuContext {
             instance,

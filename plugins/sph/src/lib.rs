@@ -8,11 +8,24 @@
 //! - [`timestep`]  adaptive time step (CFL, viscous, force conditions)
 //! - [`setup`]     initial particle lattices (blocks, the reference dam break)
 //! - [`cpu`]       the CPU reference backend (rayon)
+//! - [`gpu`]       the GPU backend (wgpu compute, `shaders/sph.wgsl`)
+//! - [`plugin`]    the `water` effect: scene section, [`Water`] resource, systems
 
 pub mod boundary;
 pub mod cpu;
+pub mod gpu;
 pub mod grid;
 pub mod kernels;
 pub mod params;
+pub mod plugin;
 pub mod setup;
 pub mod timestep;
+
+pub use cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
+pub use gpu::GpuSolver;
+pub use params::{SolverKind, SphParams};
+pub use plugin::{Backend, FluidBlock, ParticleData, SphPlugin, Water, WaterConfig, WaterSet};
+
+pub mod prelude {
+    pub use crate::{Backend, SolverKind, SphPlugin, VelocityInput, Water, WaterSet};
+}

@@ -1,0 +1,217 @@
+//! Boundary particles (Akinci, Ihmsen, Akinci, Solenthaler & Teschner 2012, "Versatile
+//! rigid-fluid coupling for incompressible SPH", ACM TOG 31(4)).
+//!
+//! Each boundary particle b carries ψ_b, its "mass" seen by the fluid (Akinci eq. 4:
+//! ψ_b = ρ0 V_b). It contributes
+//! - to the fluid density: ρ_i += Σ_b ψ_b W(x_i − x_b)  (Akinci eq. 6);
+//! - to the pressure acceleration: a_i −= Σ_b ψ_b · f · p_i/ρ_i² · ∇W(x_i − x_b), with f = 1
+//!   as in Akinci eq. (10) (energy-consistent) for mueller2003 and wcsph, and f = 2 (pressure
+//!   mirroring p_b = p_i, ρ_b = ρ_i in the symmetric formula) for dfsph; `cpu::mirror` gives
+//!   the measured reasons.
+//! - the reaction on the boundary particle is the opposite force (Akinci eq. 11), which is
+//!   what [`BoundarySet::forces`] holds, for props to sum force and torque.
+//!
+//! **Sampling choice.** The tank walls are sampled with the fluid spacing in
+//! ⌈h/s⌉ = 2 layers behind the wall surface (at depths s/2 and 3s/2, like fluid particles that
+//! sit half a spacing inside), edges and corners included, and every boundary particle gets
+//! ψ_b = ρ0·s³ — exactly the fluid particle mass. The cubic
+//! spline at h = 2s sums to 1 on this lattice (see `kernels` tests), so a fluid particle at the
+//! wall sees the same density as in the interior: no deficit near the wall (which makes
+//! particles stick) and no excess near edges and corners, where Akinci's single-layer volume
+//! ψ_b = ρ0 / Σ_k W(x_b − x_k) (eq. 5) is only an approximation. The single-layer form is
+//! provided as [`BoundarySet::compute_akinci_psi`] for surfaces sampled in one layer
+//! (moving props later).
+
+use crate::grid::{UniformGrid, permute};
+use crate::params::Tank;
+use glam::{Vec3, Vec4};
+
+/// Boundary particles with their neighbour grid. All arrays are in the grid's slot order.
+#[derive(Clone, Debug)]
+pub struct BoundarySet {
+    /// Positions (xyz; w = 0).
+    pub positions: Vec<Vec4>,
+    /// ψ_b = ρ0·V_b (kg): the boundary particle's mass as seen by the fluid (Akinci eq. 4).
+    pub psi: Vec<f32>,
+    /// Velocities (xyz; zero for the static tank; moving props set them).
+    pub velocities: Vec<Vec4>,
+    /// Force of the fluid on each boundary particle (N), filled each substep when
+    /// `SphParams::compute_boundary_forces` is set.
+    pub forces: Vec<Vec4>,
+    /// Neighbour grid over the boundary particles.
+    pub grid: UniformGrid,
+}
+
+impl BoundarySet {
+    /// Boundary particles from arbitrary points with given ψ, sorted into a grid of cell size
+    /// `h` covering `[min, max]` (which should contain all points).
+    pub fn from_points(points: &[Vec3], psi: &[f32], min: Vec3, max: Vec3, h: f32) -> Self {
+        assert_eq!(points.len(), psi.len());
+        let n = points.len();
+        let pos: Vec<Vec4> = points.iter().map(|p| p.extend(0.0)).collect();
+        let mut grid = UniformGrid::new(min, max, h, n);
+        grid.build(&pos);
+        let mut positions = vec![Vec4::ZERO; n];
+        let mut psi_sorted = vec![0.0; n];
+        permute(&grid.sorted[..n], &pos, &mut positions);
+        permute(&grid.sorted[..n], psi, &mut psi_sorted);
+        // The grid's cell ranges now refer to the permuted arrays.
+        Self {
+            positions,
+            psi: psi_sorted,
+            velocities: vec![Vec4::ZERO; n],
+            forces: vec![Vec4::ZERO; n],
+            grid,
+        }
+    }
+
+    /// The tank walls: a hollow lattice of ⌈h/s⌉ layers behind each wall surface, at depths
+    /// s/2, 3s/2, … (edges and corners included), spacing ≈ `spacing` (adjusted per axis so
+    /// the lattice fits the tank exactly), ψ = ρ0·(cell volume). Each boundary particle stands
+    /// for one lattice cell outside the tank, just as a fluid particle stands for one inside,
+    /// so fluid filling the tank from half a spacing off the walls continues the lattice.
+    pub fn tank(tank: &Tank, spacing: f32, h: f32, rest_density: f32) -> Self {
+        let ext = tank.size();
+        let n = (ext / spacing).round().max(Vec3::ONE).as_ivec3();
+        let s = ext / n.as_vec3();
+        // Depths (k + ½)s for k < L; the first omitted one, (L + ½)s, is beyond h for L = ⌈h/s⌉,
+        // so a fluid particle even on the wall surface has complete support.
+        let layers = ((h / spacing) - 1e-4).ceil().max(1.0) as i32;
+        let mut pts = Vec::new();
+        for k in -layers..n.z + layers {
+            for j in -layers..n.y + layers {
+                for i in -layers..n.x + layers {
+                    let interior = i >= 0 && i < n.x && j >= 0 && j < n.y && k >= 0 && k < n.z;
+                    if !interior {
+                        let c = Vec3::new(i as f32, j as f32, k as f32) + Vec3::splat(0.5);
+                        pts.push(tank.min + c * s);
+                    }
+                }
+            }
+        }
+        let psi = vec![rest_density * s.x * s.y * s.z; pts.len()];
+        let pad = Vec3::splat(layers as f32 * spacing);
+        Self::from_points(&pts, &psi, tank.min - pad, tank.max + pad, h)
+    }
+
+    /// Akinci eq. (5): ψ_b = ρ0 / Σ_k W(x_b − x_k) over boundary neighbours k (b included),
+    /// for surfaces sampled in a single layer. `w(r)` is the density kernel.
+    pub fn compute_akinci_psi(&mut self, rest_density: f32, h: f32, w: impl Fn(f32) -> f32) {
+        for b in 0..self.positions.len() {
+            let mut sum = 0.0;
+            self.grid.for_each_neighbor(
+                self.positions[b].truncate(),
+                &self.positions,
+                h,
+                |_, _, r| sum += w(r),
+            );
+            self.psi[b] = if sum > 0.0 { rest_density / sum } else { 0.0 };
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// Σ_b F_b: the fluid's total force on the boundary (N).
+    pub fn total_force(&self) -> Vec3 {
+        self.forces.iter().map(|f| f.truncate()).sum()
+    }
+
+    /// Σ_b (x_b − c) × F_b: the fluid's torque about `c` (N·m).
+    pub fn torque_about(&self, c: Vec3) -> Vec3 {
+        self.positions
+            .iter()
+            .zip(&self.forces)
+            .map(|(p, f)| (p.truncate() - c).cross(f.truncate()))
+            .sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::KernelConstants;
+
+    #[test]
+    fn tank_shell_counts_and_psi() {
+        let tank = Tank::new(Vec3::ZERO, Vec3::new(0.4, 0.3, 0.2));
+        let s = 0.05;
+        let b = BoundarySet::tank(&tank, s, 2.0 * s, 1000.0);
+        // 2 layers: cell centres −2..N+2 per axis minus the N interior cells.
+        let (nx, ny, nz) = (8, 6, 4);
+        let full = (nx + 4) * (ny + 4) * (nz + 4);
+        let inner = nx * ny * nz;
+        assert_eq!(b.len(), full - inner);
+        assert!(b.psi.iter().all(|&p| (p - 1000.0 * s * s * s).abs() < 1e-6));
+        // Every boundary particle is outside the tank, by s/2 or 3s/2 along some axis.
+        for p in &b.positions {
+            let p = p.truncate();
+            let out = (tank.min - p).max(p - tank.max).max_element();
+            assert!(
+                (out - 0.5 * s).abs() < 1e-5 || (out - 1.5 * s).abs() < 1e-5,
+                "{p}"
+            );
+        }
+    }
+
+    #[test]
+    fn wall_completes_the_density_of_a_fluid_particle_on_the_lattice() {
+        // A fluid lattice from half a spacing above the floor: boundary + fluid density ≈ ρ0
+        // (lattice sum of the cubic at h = 2s is 1, module docs), here at the first layer.
+        let tank = Tank::new(Vec3::ZERO, Vec3::new(0.5, 0.5, 0.5));
+        let s = 0.05f32;
+        let h = 2.0 * s;
+        let k = KernelConstants::new(h);
+        let b = BoundarySet::tank(&tank, s, h, 1000.0);
+        let x = Vec3::new(0.275, 0.5 * s, 0.275);
+        let mut rho = 0.0;
+        b.grid
+            .for_each_neighbor(x, &b.positions, h, |j, _, r| rho += b.psi[j] * k.cubic(r));
+        // Fluid neighbours: the lattice at y ≥ s/2 (the half space above and including x's layer).
+        for dx in -2..=2 {
+            for dy in 0..=2 {
+                for dz in -2..=2 {
+                    let r = (Vec3::new(dx as f32, dy as f32, dz as f32) * s).length();
+                    rho += 1000.0 * s * s * s * k.cubic(r);
+                }
+            }
+        }
+        assert!((rho / 1000.0 - 1.0).abs() < 2e-3, "rho {rho}");
+    }
+
+    #[test]
+    fn akinci_psi_of_a_plane_is_larger_than_the_layer_mass() {
+        // One layer sees fewer neighbours than a 3D lattice, so ψ compensates (Akinci eq. 5).
+        let s = 0.05f32;
+        let h = 2.0 * s;
+        let k = KernelConstants::new(h);
+        let mut pts = Vec::new();
+        for i in 0..10 {
+            for j in 0..10 {
+                pts.push(Vec3::new(i as f32 * s, 0.0, j as f32 * s));
+            }
+        }
+        let psi = vec![0.0; pts.len()];
+        let mut b = BoundarySet::from_points(&pts, &psi, Vec3::ZERO, Vec3::new(0.5, 0.1, 0.5), h);
+        b.compute_akinci_psi(1000.0, h, |r| k.cubic(r));
+        let m = 1000.0 * s * s * s;
+        let centre = b
+            .positions
+            .iter()
+            .position(|p| (p.truncate() - Vec3::new(0.25, 0.0, 0.25)).length() < 1e-4)
+            .unwrap();
+        // In-plane sum: W(0) + 4W(s) + 4W(√2 s) = (1 + 4·0.25 + 4·0.050253)/(π s³),
+        // so ψ/m = π/2.20101 ≈ 1.4273.
+        let expect = std::f32::consts::PI / 2.20101;
+        assert!(
+            (b.psi[centre] / m - expect).abs() < 1e-3 * expect,
+            "{}",
+            b.psi[centre] / m
+        );
+    }
+}

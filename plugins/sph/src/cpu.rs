@@ -1,0 +1,971 @@
+//! The CPU reference backend (rayon), structure of arrays.
+//!
+//! Every per-step computation is a *pass*: a loop over particles (in parallel) that reads its
+//! neighbours' data written by earlier passes and writes only its own particle's entries, so
+//! the GPU backend can run each pass as one compute dispatch over the same buffers.
+//!
+//! Pass sequence per substep (all solvers start with 1–2):
+//! 1. **grid**: cell per particle, counts, exclusive prefix sum, scatter → `sorted`.
+//! 2. **reorder**: permute `pos`, `vel`, `id` into slot order (ping-pong buffers).
+//!
+//! `mueller2003` (Müller et al. 2003, seed §3 with DESIGN §4 corrections; poly6 / spiky / visc):
+//! 3. **density**: ρ_i = Σ_j m W_poly6 + Σ_b ψ_b W_poly6 (eq. 5 + Akinci eq. 6); p_i = k(ρ_i − ρ0).
+//! 4. **forces**: a_i = (f_press + f_vis)/ρ_i + g (eqs. 7, 8, 12) plus the boundary terms.
+//! 5. **integrate**: v += dt a; velocity inputs; x += dt v (eq. 13); clamp into the tank.
+//!
+//! `wcsph` (Becker & Teschner 2007; cubic spline): as mueller2003 with the Tait equation in 3,
+//! the symmetric pressure acceleration and the Monaghan viscosity in 4.
+//!
+//! `dfsph` (Bender & Koschier 2015/2017, Alg. 1; cubic spline):
+//! 3. **density + α**: ρ_i, α_i = 1/(|Σ_j m∇W_ij + Σ_b ψ_b∇W_ib|² + Σ_j |m∇W_ij|²), neighbour count.
+//! 4. **divergence solve**, repeated: (a) Dρ_i = Σ_j m v_ij·∇W_ij + Σ_b ψ_b v_ib·∇W_ib,
+//!    κ_i = max(Dρ_i, 0)/dt · α_i (0 with < 20 neighbours), mean error; stop if below tolerance;
+//!    (b) v_i −= dt (Σ_j m (κ_i + κ_j)∇W_ij + Σ_b ψ_b κ_i ∇W_ib).
+//! 5. **non-pressure accel**: a_i = g + viscosity. 6. **predict**: v += dt a; velocity inputs.
+//! 7. **density solve**, repeated: (a) ρ*_i = ρ_i + dt (Σ_j m v_ij·∇W_ij + Σ_b ψ_b v_ib·∇W_ib),
+//!    κ_i = max(ρ*_i − ρ0, 0)/dt² · α_i, mean error; stop if ≥ min_iterations and below
+//!    tolerance; (b) the same velocity update as 4(b).
+//! 8. **advect**: x += dt v; clamp into the tank.
+//!
+//! Last, when `SphParams::compute_boundary_forces` is set: **boundary forces**, a pass over
+//! boundary particles gathering from fluid neighbours the opposite of the force each boundary
+//! particle exerted (Akinci eq. 11).
+
+use crate::boundary::BoundarySet;
+use crate::grid::{UniformGrid, permute};
+use crate::kernels::KernelConstants;
+use crate::params::{SolverKind, SphParams, Tank};
+use crate::setup::fluid_height;
+use crate::timestep::{adaptive_dt, substeps_for_frame};
+use glam::{Mat3, Vec3, Vec4};
+use rayon::prelude::*;
+
+/// A sphere in which fluid velocity is forced (the hand, a stirrer).
+///
+/// Each substep, every fluid particle with |x − center| < radius gets
+/// v ← v + strength·(velocity − v), after the non-pressure forces and before the pressure
+/// solve (DFSPH) or the position update (explicit solvers). `strength` ∈ [0, 1] is per
+/// substep: 1 sets the velocity outright.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VelocityInput {
+    pub center: Vec3,
+    pub radius: f32,
+    pub velocity: Vec3,
+    pub strength: f32,
+}
+
+/// Fields computed only on request (DESIGN §3: a term nobody reads is not computed).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DerivedFields {
+    /// |v| per particle.
+    pub speed: bool,
+    /// Shear rate γ̇ = √(2 D:D) per particle, D the symmetric part of the velocity gradient.
+    pub shear_rate: bool,
+}
+
+/// What one `advance` call did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepReport {
+    pub substeps: u32,
+    pub dt_min: f32,
+    pub dt_max: f32,
+    /// Σ dt actually simulated (s).
+    pub simulated_time: f32,
+    /// The frame time asked for (s).
+    pub requested_time: f32,
+    /// The substep cap bound: `simulated_time < requested_time`.
+    pub capped: bool,
+    /// Largest, over the substeps, mean relative compression ⟨max(ρ − ρ0, 0)⟩/ρ0
+    /// (DFSPH: of the predicted density at the end of the density solve).
+    pub max_density_error: f32,
+    /// DFSPH: total iterations of both solvers over all substeps (0 for the others).
+    pub iterations: u32,
+    /// DFSPH: largest density-solve iteration count of one substep.
+    pub max_iterations_in_substep: u32,
+    /// Particle-substeps clamped back into the tank by the safety net.
+    pub clamped: u32,
+    /// Largest particle speed after the last substep (m/s).
+    pub v_max: f32,
+}
+
+/// Per-substep statistics.
+#[derive(Clone, Copy, Debug, Default)]
+struct SubstepStats {
+    density_error: f32,
+    iterations: u32,
+    density_iterations: u32,
+    clamped: u32,
+}
+
+/// Read-only view used by the neighbour loops (no velocities, so passes may write those).
+#[derive(Clone, Copy)]
+struct Ctx<'a> {
+    kc: KernelConstants,
+    m: f32,
+    pos: &'a [Vec4],
+    grid: &'a UniformGrid,
+    b: &'a BoundarySet,
+}
+
+impl Ctx<'_> {
+    #[inline]
+    fn fluid(&self, x: Vec3, f: impl FnMut(usize, Vec3, f32)) {
+        self.grid.for_each_neighbor(x, self.pos, self.kc.h, f)
+    }
+    #[inline]
+    fn boundary(&self, x: Vec3, f: impl FnMut(usize, Vec3, f32)) {
+        self.b
+            .grid
+            .for_each_neighbor(x, &self.b.positions, self.kc.h, f)
+    }
+    /// Density kernel of the solver.
+    #[inline]
+    fn w(&self, solver: SolverKind, r: f32) -> f32 {
+        match solver {
+            SolverKind::Mueller2003 => self.kc.poly6(r * r),
+            _ => self.kc.cubic(r),
+        }
+    }
+    #[inline]
+    fn grad(&self, solver: SolverKind, x: Vec3, r: f32) -> Vec3 {
+        grad(&self.kc, solver, x, r)
+    }
+}
+
+/// Pressure-gradient kernel of the solver: spiky for mueller2003, cubic spline otherwise.
+#[inline]
+fn grad(kc: &KernelConstants, solver: SolverKind, x: Vec3, r: f32) -> Vec3 {
+    match solver {
+        SolverKind::Mueller2003 => kc.spiky_grad(x, r),
+        _ => kc.cubic_grad(x, r),
+    }
+}
+
+/// Viscosity of Monaghan 2005 ("Smoothed particle hydrodynamics", Rep. Prog. Phys. 68,
+/// eq. 6.14 with α-free form; SPlisHSPlasH `Viscosity_Standard`):
+/// a_i += 2(d+2) ν Σ_j V_j (v_ij·x_ij)/(|x_ij|² + 0.01h²) ∇W_ij, d = 3, V_j = m_j/ρ_j.
+#[inline]
+fn visc_monaghan(nu: f32, vol: f32, vij: Vec3, xij: Vec3, r: f32, h2: f32, grad: Vec3) -> Vec3 {
+    grad * (10.0 * nu * vol * vij.dot(xij) / (r * r + 0.01 * h2))
+}
+
+/// The fluid–boundary pressure factor in a_i −= Σ_b ψ_b · factor · (p_i/ρ_i²) ∇W_ib.
+/// - mueller2003 and wcsph: 1, Akinci eq. (10): the energy-consistent (Lagrangian) wall force,
+///   the gradient of the internal energy the wall's density contribution stores. With 2
+///   ("pressure mirroring", p_b = p_i) wcsph's hydrostatic bottom layer is exact, but each wall
+///   impact returns more energy than it stored: without viscosity the energy doubled within
+///   0.3 s (`tests/hard_cases.rs::near_zero_viscosity`). The price of 1: the bottom layer
+///   crowds the wall a little and its pressure is too high (the slope fit through it gave 1.41×).
+///   For mueller2003, 1 with its (p_i + p_j)/2 form is the same mirrored average.
+/// - dfsph: 2 (κ_i plays p_i/ρ_i²). With 1 (SPlisHSPlasH) the bottom layer cannot carry the
+///   column without crowding the wall (dp/dy 1.5×); DFSPH stores no elastic energy, so the
+///   energy pump above does not arise (the inviscid case holds 15 %). α keeps the standard
+///   diagonal (a step size only: the fixed point ρ* = ρ0 does not depend on it).
+#[inline]
+fn mirror(solver: SolverKind) -> f32 {
+    match solver {
+        SolverKind::Dfsph => 2.0,
+        _ => 1.0,
+    }
+}
+
+/// Acceleration of fluid particle i by boundary particle b: pressure (Akinci 2012 eq. 10 with
+/// the [`mirror`] factor) plus optional wall viscosity. `p_rho2` is p_i/ρ_i² (or DFSPH's κ_i).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn boundary_accel(
+    kc: &KernelConstants,
+    solver: SolverKind,
+    nu_b: f32,
+    rho0: f32,
+    xib: Vec3,
+    r: f32,
+    psi: f32,
+    vib: Vec3,
+    rho_i: f32,
+    p_rho2: f32,
+) -> Vec3 {
+    let grad = grad(kc, solver, xib, r);
+    let mut a = grad * (-psi * mirror(solver) * p_rho2);
+    if nu_b > 0.0 {
+        a += match solver {
+            // Müller eq. 8 with v_b and μ = ρ0 ν_b, divided by ρ_i; boundary volume ψ/ρ0.
+            SolverKind::Mueller2003 => -vib * (nu_b * psi / rho_i * kc.visc_laplacian(r)),
+            _ => visc_monaghan(nu_b, psi / rho0, vib, xib, r, kc.h2, grad),
+        };
+    }
+    a
+}
+
+/// The CPU SPH solver. Arrays are in grid-slot order, which changes every substep; follow a
+/// particle with [`CpuSolver::particle_ids`].
+pub struct CpuSolver {
+    params: SphParams,
+    tank: Tank,
+    kc: KernelConstants,
+    mass: f32,
+    /// Sound speed used by the CFL condition (m/s).
+    sound_speed: f32,
+    grid: UniformGrid,
+    boundary: BoundarySet,
+
+    pos: Vec<Vec4>,
+    vel: Vec<Vec4>,
+    id: Vec<u32>,
+    density: Vec<f32>,
+    /// Pressure (Pa). DFSPH: the equivalent (κ_density + κ_divergence)·ρ².
+    pressure: Vec<f32>,
+    /// p/ρ² (mueller2003: p⁺/ρ²; dfsph: κ of the current iteration).
+    p_rho2: Vec<f32>,
+    accel: Vec<Vec4>,
+    // DFSPH.
+    alpha: Vec<f32>,
+    neighbours: Vec<u32>,
+    kappa_sum: Vec<f32>,
+    // Ping-pong scratch for the reorder.
+    tmp4: Vec<Vec4>,
+    tmp_u32: Vec<u32>,
+
+    inputs: Vec<VelocityInput>,
+    derived: DerivedFields,
+    speed: Vec<f32>,
+    shear: Vec<f32>,
+
+    v_max: f32,
+    a_max: f32,
+    /// Largest density at the last density pass (kg/m³), for the Tait sound speed.
+    rho_max: f32,
+    time: f64,
+}
+
+impl CpuSolver {
+    /// A solver for fluid particles at `positions` with `velocities` (same length) in `tank`.
+    /// Allocates every buffer here; `step`/`advance` allocate nothing afterwards.
+    pub fn new(
+        params: SphParams,
+        tank: Tank,
+        positions: &[Vec3],
+        velocities: &[Vec3],
+    ) -> Result<Self, String> {
+        params.validate()?;
+        if positions.len() != velocities.len() {
+            return Err(format!(
+                "{} positions but {} velocities",
+                positions.len(),
+                velocities.len()
+            ));
+        }
+        if !(tank.max.cmpgt(tank.min).all() && tank.min.is_finite() && tank.max.is_finite()) {
+            return Err(format!(
+                "tank min {} must be below max {}",
+                tank.min, tank.max
+            ));
+        }
+        if let Some(i) = positions.iter().position(|p| !tank.contains(*p)) {
+            return Err(format!(
+                "particle {i} at {} is outside the tank",
+                positions[i]
+            ));
+        }
+        if let Some(i) = velocities.iter().position(|v| !v.is_finite()) {
+            return Err(format!("particle {i} has a non-finite velocity"));
+        }
+        let n = positions.len();
+        let h = params.support_radius();
+        let kc = KernelConstants::new(h);
+        let sound_speed = params.effective_sound_speed(fluid_height(positions, params.spacing));
+        let boundary = BoundarySet::tank(&tank, params.spacing, h, params.rest_density);
+        let mut s = Self {
+            mass: params.particle_mass(),
+            grid: UniformGrid::new(tank.min, tank.max, h, n),
+            boundary,
+            kc,
+            sound_speed,
+            pos: positions.iter().map(|p| p.extend(0.0)).collect(),
+            vel: velocities.iter().map(|v| v.extend(0.0)).collect(),
+            id: (0..n as u32).collect(),
+            density: vec![params.rest_density; n],
+            pressure: vec![0.0; n],
+            p_rho2: vec![0.0; n],
+            accel: vec![Vec4::ZERO; n],
+            alpha: vec![0.0; n],
+            neighbours: vec![0; n],
+            kappa_sum: vec![0.0; n],
+            tmp4: vec![Vec4::ZERO; n],
+            tmp_u32: vec![0; n],
+            inputs: Vec::with_capacity(16),
+            derived: DerivedFields::default(),
+            speed: Vec::new(),
+            shear: Vec::new(),
+            v_max: 0.0,
+            a_max: params.gravity.length(),
+            rho_max: params.rest_density,
+            time: 0.0,
+            params,
+            tank,
+        };
+        s.v_max = s.max_speed();
+        s.sort_and_density();
+        // The first step's force condition needs the initial accelerations (overlapping
+        // starts have huge ones).
+        if s.params.solver != SolverKind::Dfsph {
+            s.explicit_forces();
+        }
+        Ok(s)
+    }
+
+    // ---------------------------------------------------------------- public API
+
+    /// One substep of length `dt` (s).
+    pub fn step(&mut self, dt: f32) {
+        self.substep(dt);
+    }
+
+    /// Advance by `frame_dt` in adaptive substeps (each bounded by the CFL, viscous and force
+    /// conditions, spread evenly over what remains) so that Σ dt = frame_dt, unless
+    /// `max_substeps_per_frame` binds (then `StepReport::capped`). Derived fields, if
+    /// requested, are computed at the end.
+    pub fn advance(&mut self, frame_dt: f32) -> StepReport {
+        let mut rep = StepReport {
+            requested_time: frame_dt.max(0.0),
+            dt_min: f32::INFINITY,
+            ..Default::default()
+        };
+        let cap = self.params.max_substeps_per_frame;
+        let mut remaining = frame_dt.max(0.0);
+        // Stop at a rounding residue rather than taking a tiny last substep.
+        let eps = 1e-6 * frame_dt.max(0.0);
+        while remaining > eps && rep.substeps < cap {
+            let (n, dt) = substeps_for_frame(remaining, self.dt_limit(), cap - rep.substeps);
+            if n == 0 {
+                break;
+            }
+            let st = self.substep(dt);
+            rep.substeps += 1;
+            rep.dt_min = rep.dt_min.min(dt);
+            rep.dt_max = rep.dt_max.max(dt);
+            rep.simulated_time += dt;
+            rep.max_density_error = rep.max_density_error.max(st.density_error);
+            rep.iterations += st.iterations;
+            rep.max_iterations_in_substep =
+                rep.max_iterations_in_substep.max(st.density_iterations);
+            rep.clamped += st.clamped;
+            remaining -= dt;
+        }
+        if rep.substeps == 0 {
+            rep.dt_min = 0.0;
+        }
+        rep.capped = remaining > eps;
+        rep.v_max = self.v_max;
+        if self.derived.speed || self.derived.shear_rate {
+            self.update_derived();
+        }
+        rep
+    }
+
+    /// The adaptive step limit for the current state (s).
+    pub fn dt_limit(&self) -> f32 {
+        // Tait: the local sound speed grows with compression, c = c0 (ρ/ρ0)^((γ−1)/2)
+        // (dp/dρ = c0² (ρ/ρ0)^(γ−1)); use the most compressed particle.
+        let c = if self.params.solver == SolverKind::Wcsph {
+            let x = (self.rho_max / self.params.rest_density).max(1.0);
+            self.sound_speed * x.powf(0.5 * (self.params.tait_gamma - 1.0))
+        } else {
+            self.sound_speed
+        };
+        adaptive_dt(&self.params, self.kc.h, c, self.v_max, self.a_max).0
+    }
+
+    /// Replace the velocity inputs (applied every substep until replaced; `&[]` clears).
+    pub fn set_velocity_inputs(&mut self, inputs: &[VelocityInput]) {
+        self.inputs.clear();
+        self.inputs.extend_from_slice(inputs);
+    }
+
+    /// Choose the derived fields computed at the end of each `advance` (buffers are allocated
+    /// here, not per step).
+    pub fn set_derived(&mut self, derived: DerivedFields) {
+        self.derived = derived;
+        let n = self.len();
+        self.speed = if derived.speed {
+            vec![0.0; n]
+        } else {
+            Vec::new()
+        };
+        self.shear = if derived.shear_rate {
+            vec![0.0; n]
+        } else {
+            Vec::new()
+        };
+    }
+
+    /// Re-sort, recompute density and the requested derived fields for the current state.
+    /// `advance` calls it; call it directly after `step` or `new`.
+    pub fn update_derived(&mut self) {
+        self.sort_and_density();
+        let c = Ctx {
+            kc: self.kc,
+            m: self.mass,
+            pos: &self.pos,
+            grid: &self.grid,
+            b: &self.boundary,
+        };
+        let solver = self.params.solver;
+        let rho0 = self.params.rest_density;
+        let (vel, rho) = (&self.vel, &self.density);
+        if self.derived.speed {
+            self.speed
+                .par_iter_mut()
+                .zip(vel.par_iter())
+                .for_each(|(s, v)| *s = v.truncate().length());
+        }
+        if self.derived.shear_rate {
+            // ∇v_i ≈ Σ_j V_j (v_j − v_i) ⊗ ∇W_ij (Monaghan 2005 §4, the difference form that is
+            // exact for constant fields), walls with V_b = ψ_b/ρ0 and their velocity;
+            // γ̇ = √(2 D:D), D = ½(∇v + ∇vᵀ), so simple shear u = γ̇ y gives γ̇.
+            self.shear.par_iter_mut().enumerate().for_each(|(i, out)| {
+                let xi = c.pos[i].truncate();
+                let vi = vel[i].truncate();
+                let mut l = Mat3::ZERO;
+                let mut add = |dv: Vec3, g: Vec3, vol: f32| {
+                    l += Mat3::from_cols(dv * g.x, dv * g.y, dv * g.z) * vol;
+                };
+                c.fluid(xi, |j, x, r| {
+                    add(vel[j].truncate() - vi, c.grad(solver, x, r), c.m / rho[j])
+                });
+                c.boundary(xi, |b, x, r| {
+                    add(
+                        c.b.velocities[b].truncate() - vi,
+                        c.grad(solver, x, r),
+                        c.b.psi[b] / rho0,
+                    )
+                });
+                let d = (l + l.transpose()) * 0.5;
+                let dd = d.x_axis.length_squared()
+                    + d.y_axis.length_squared()
+                    + d.z_axis.length_squared();
+                *out = (2.0 * dd).sqrt();
+            });
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.pos.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.pos.is_empty()
+    }
+    /// Positions (xyz; w = 0), slot order.
+    pub fn positions(&self) -> &[Vec4] {
+        &self.pos
+    }
+    /// Velocities (xyz; w = 0), slot order.
+    pub fn velocities(&self) -> &[Vec4] {
+        &self.vel
+    }
+    /// Densities from the start of the last substep (kg/m³).
+    pub fn densities(&self) -> &[f32] {
+        &self.density
+    }
+    /// Pressures from the last substep (Pa); DFSPH: the equivalent pressure κ·ρ².
+    pub fn pressures(&self) -> &[f32] {
+        &self.pressure
+    }
+    /// `particle_ids()[k]` is the input index of the particle now in slot k.
+    pub fn particle_ids(&self) -> &[u32] {
+        &self.id
+    }
+    /// |v| per particle, if requested in [`Self::set_derived`] (else empty).
+    pub fn speed(&self) -> &[f32] {
+        &self.speed
+    }
+    /// Shear rate (1/s) per particle, if requested (else empty).
+    pub fn shear_rate(&self) -> &[f32] {
+        &self.shear
+    }
+    pub fn boundary(&self) -> &BoundarySet {
+        &self.boundary
+    }
+    pub fn params(&self) -> &SphParams {
+        &self.params
+    }
+    pub fn tank(&self) -> &Tank {
+        &self.tank
+    }
+    /// Mass of each fluid particle (kg).
+    pub fn particle_mass(&self) -> f32 {
+        self.mass
+    }
+    /// The sound speed in the CFL condition (m/s).
+    pub fn sound_speed(&self) -> f32 {
+        self.sound_speed
+    }
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    /// Particles the neighbour grid had to clamp at the last sort (0 while all are in the tank).
+    pub fn grid_clamped(&self) -> u32 {
+        self.grid.clamped
+    }
+
+    // ---------------------------------------------------------------- passes
+
+    fn max_speed(&self) -> f32 {
+        self.vel
+            .par_iter()
+            .map(|v| v.truncate().length())
+            .reduce(|| 0.0, f32::max)
+    }
+
+    /// Passes 1–2 (grid, reorder) and the density pass.
+    fn sort_and_density(&mut self) {
+        let n = self.len();
+        self.grid.build(&self.pos);
+        let sorted = &self.grid.sorted[..n];
+        permute(sorted, &self.pos, &mut self.tmp4);
+        std::mem::swap(&mut self.pos, &mut self.tmp4);
+        permute(sorted, &self.vel, &mut self.tmp4);
+        std::mem::swap(&mut self.vel, &mut self.tmp4);
+        permute(sorted, &self.id, &mut self.tmp_u32);
+        std::mem::swap(&mut self.id, &mut self.tmp_u32);
+        self.density_pass();
+        self.rho_max = self.density.par_iter().copied().reduce(|| 0.0, f32::max);
+    }
+
+    /// ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib (seed eq. 5 corrected; Akinci eq. 6), the equation of
+    /// state, and for DFSPH the factor α_i and the neighbour count.
+    fn density_pass(&mut self) {
+        let c = Ctx {
+            kc: self.kc,
+            m: self.mass,
+            pos: &self.pos,
+            grid: &self.grid,
+            b: &self.boundary,
+        };
+        let p = &self.params;
+        let solver = p.solver;
+        let rho0 = p.rest_density;
+        // Tait (Becker & Teschner 2007 eq. 7): B = ρ0 c0²/γ.
+        let gamma = p.tait_gamma;
+        let tait_b = rho0 * self.sound_speed * self.sound_speed / gamma;
+        let k = p.stiffness;
+        let clamp_neg = p.clamp_negative_pressure;
+        // Below this, α_i = 0: a particle with no neighbours cannot be corrected.
+        let alpha_eps = 1e-6 * (c.m * c.kc.cubic_l * c.kc.inv_h).powi(2);
+        self.density
+            .par_iter_mut()
+            .zip(self.pressure.par_iter_mut())
+            .zip(self.p_rho2.par_iter_mut())
+            .zip(
+                self.alpha
+                    .par_iter_mut()
+                    .zip(self.neighbours.par_iter_mut()),
+            )
+            .enumerate()
+            .for_each(|(i, (((rho, pr), prr), (alpha, nb)))| {
+                let xi = c.pos[i].truncate();
+                let mut d = 0.0;
+                let mut count = 0u32;
+                let mut g_sum = Vec3::ZERO;
+                let mut g2 = 0.0;
+                c.fluid(xi, |_, x, r| {
+                    d += c.m * c.w(solver, r);
+                    count += 1;
+                    if solver == SolverKind::Dfsph {
+                        let g = c.kc.cubic_grad(x, r) * c.m;
+                        g_sum += g;
+                        g2 += g.length_squared();
+                    }
+                });
+                c.boundary(xi, |b, x, r| {
+                    d += c.b.psi[b] * c.w(solver, r);
+                    count += 1;
+                    if solver == SolverKind::Dfsph {
+                        g_sum += c.kc.cubic_grad(x, r) * c.b.psi[b];
+                    }
+                });
+                *rho = d;
+                *nb = count;
+                match solver {
+                    SolverKind::Mueller2003 => {
+                        // DESIGN eq. (6): p = k(ρ − ρ0). Unclamped, negative values are the
+                        // paper's cohesion (see `SphParams::clamp_negative_pressure`); walls
+                        // always see only p⁺ (they push, never pull).
+                        *pr = k * (d - rho0);
+                        if clamp_neg {
+                            *pr = pr.max(0.0);
+                        }
+                        *prr = pr.max(0.0) / (d * d);
+                    }
+                    SolverKind::Wcsph => {
+                        // Tait, clamped at 0: at the free surface the neighbourhood is
+                        // incomplete, ρ < ρ0 and a negative pressure would pull particles
+                        // together (tensile instability / clumping), so only compression pushes.
+                        *pr = (tait_b * ((d / rho0).powf(gamma) - 1.0)).max(0.0);
+                        *prr = *pr / (d * d);
+                    }
+                    SolverKind::Dfsph => {
+                        let denom = g_sum.length_squared() + g2;
+                        *alpha = if denom > alpha_eps { 1.0 / denom } else { 0.0 };
+                    }
+                }
+            });
+    }
+
+    /// One substep: the pass sequence in the module docs.
+    fn substep(&mut self, dt: f32) -> SubstepStats {
+        if self.is_empty() || !(dt > 0.0) {
+            return SubstepStats::default();
+        }
+        self.sort_and_density();
+        let mut st = SubstepStats {
+            density_error: self.mean_compression(),
+            ..Default::default()
+        };
+        match self.params.solver {
+            SolverKind::Mueller2003 | SolverKind::Wcsph => {
+                self.explicit_forces();
+                self.integrate_velocity(dt);
+            }
+            SolverKind::Dfsph => {
+                self.kappa_sum.fill(0.0);
+                let (div_it, _) = self.dfsph_solve(dt, true);
+                self.nonpressure_accel();
+                self.integrate_velocity(dt);
+                let (dens_it, err) = self.dfsph_solve(dt, false);
+                st.iterations = div_it + dens_it;
+                st.density_iterations = dens_it;
+                st.density_error = err;
+                // Equivalent pressure for output and boundary forces: κ ≡ p/ρ².
+                let ks = &self.kappa_sum;
+                self.pressure
+                    .par_iter_mut()
+                    .zip(self.p_rho2.par_iter_mut())
+                    .zip(self.density.par_iter())
+                    .enumerate()
+                    .for_each(|(i, ((p, prr), rho))| {
+                        *prr = ks[i];
+                        *p = ks[i] * rho * rho;
+                    });
+            }
+        }
+        st.clamped = self.advect(dt);
+        if self.params.compute_boundary_forces {
+            self.boundary_forces();
+        }
+        self.time += dt as f64;
+        st
+    }
+
+    /// ⟨max(ρ − ρ0, 0)⟩/ρ0 over the particles.
+    fn mean_compression(&self) -> f32 {
+        let rho0 = self.params.rest_density;
+        let s: f64 = self
+            .density
+            .par_iter()
+            .map(|&r| ((r - rho0).max(0.0) / rho0) as f64)
+            .sum();
+        (s / self.len().max(1) as f64) as f32
+    }
+
+    /// Pass "forces" of mueller2003 and wcsph: a_i from pressure, viscosity, walls and gravity.
+    fn explicit_forces(&mut self) {
+        let c = Ctx {
+            kc: self.kc,
+            m: self.mass,
+            pos: &self.pos,
+            grid: &self.grid,
+            b: &self.boundary,
+        };
+        let p = &self.params;
+        let (solver, g, nu, nu_b, rho0) = (
+            p.solver,
+            p.gravity,
+            p.kinematic_viscosity,
+            p.boundary_viscosity,
+            p.rest_density,
+        );
+        let mu = rho0 * nu;
+        let (vel, rho, pr, prr) = (&self.vel, &self.density, &self.pressure, &self.p_rho2);
+        self.a_max = self
+            .accel
+            .par_iter_mut()
+            .enumerate()
+            .map(|(i, out)| {
+                let xi = c.pos[i].truncate();
+                let vi = vel[i].truncate();
+                let (rho_i, p_i, prr_i) = (rho[i], pr[i], prr[i]);
+                let mut a = Vec3::ZERO;
+                match solver {
+                    SolverKind::Mueller2003 => {
+                        // Seed eqs. (7), (8) corrected (DESIGN §4), then divided by ρ_i (eq. 12).
+                        let mut f = Vec3::ZERO;
+                        c.fluid(xi, |j, x, r| {
+                            let mj = c.m / rho[j];
+                            f -= c.kc.spiky_grad(x, r) * (mj * (p_i + pr[j]) * 0.5);
+                            f += (vel[j].truncate() - vi) * (mu * mj * c.kc.visc_laplacian(r));
+                        });
+                        a += f / rho_i;
+                    }
+                    _ => {
+                        // Symmetric pressure acceleration (Monaghan 1992; Becker & Teschner
+                        // 2007 eq. 6) and the Monaghan 2005 viscosity.
+                        c.fluid(xi, |j, x, r| {
+                            let grad = c.kc.cubic_grad(x, r);
+                            a -= grad * (c.m * (prr_i + prr[j]));
+                            let vij = vi - vel[j].truncate();
+                            a += visc_monaghan(nu, c.m / rho[j], vij, x, r, c.kc.h2, grad);
+                        });
+                    }
+                }
+                c.boundary(xi, |b, x, r| {
+                    let vib = vi - c.b.velocities[b].truncate();
+                    a += boundary_accel(
+                        &c.kc, solver, nu_b, rho0, x, r, c.b.psi[b], vib, rho_i, prr_i,
+                    );
+                });
+                a += g;
+                *out = a.extend(0.0);
+                a.length()
+            })
+            .reduce(|| 0.0, f32::max);
+    }
+
+    /// DFSPH pass "non-pressure accel": gravity and viscosity (Monaghan 2005 form).
+    fn nonpressure_accel(&mut self) {
+        let c = Ctx {
+            kc: self.kc,
+            m: self.mass,
+            pos: &self.pos,
+            grid: &self.grid,
+            b: &self.boundary,
+        };
+        let p = &self.params;
+        let (solver, g, nu, nu_b, rho0) = (
+            p.solver,
+            p.gravity,
+            p.kinematic_viscosity,
+            p.boundary_viscosity,
+            p.rest_density,
+        );
+        let (vel, rho) = (&self.vel, &self.density);
+        self.a_max = self
+            .accel
+            .par_iter_mut()
+            .enumerate()
+            .map(|(i, out)| {
+                let xi = c.pos[i].truncate();
+                let vi = vel[i].truncate();
+                let mut a = g;
+                if nu > 0.0 {
+                    c.fluid(xi, |j, x, r| {
+                        let grad = c.kc.cubic_grad(x, r);
+                        a += visc_monaghan(
+                            nu,
+                            c.m / rho[j],
+                            vi - vel[j].truncate(),
+                            x,
+                            r,
+                            c.kc.h2,
+                            grad,
+                        );
+                    });
+                }
+                if nu_b > 0.0 {
+                    c.boundary(xi, |b, x, r| {
+                        let vib = vi - c.b.velocities[b].truncate();
+                        a += boundary_accel(
+                            &c.kc, solver, nu_b, rho0, x, r, c.b.psi[b], vib, rho[i], 0.0,
+                        );
+                    });
+                }
+                *out = a.extend(0.0);
+                a.length()
+            })
+            .reduce(|| 0.0, f32::max);
+    }
+
+    /// Pass "integrate"/"predict": v += dt a, then the velocity inputs.
+    fn integrate_velocity(&mut self, dt: f32) {
+        let (acc, pos, inputs) = (&self.accel, &self.pos, &self.inputs);
+        self.vel.par_iter_mut().enumerate().for_each(|(i, v)| {
+            let mut vi = v.truncate() + acc[i].truncate() * dt;
+            let xi = pos[i].truncate();
+            for inp in inputs {
+                if (xi - inp.center).length_squared() < inp.radius * inp.radius {
+                    vi += (inp.velocity - vi) * inp.strength.clamp(0.0, 1.0);
+                }
+            }
+            *v = vi.extend(0.0);
+        });
+    }
+
+    /// Pass "advect": x += dt v (seed eq. 13, symplectic Euler), then the safety net: clamp into
+    /// the tank (a tiny margin inside) and drop the outward normal velocity. Returns how many
+    /// particles were clamped; updates v_max.
+    fn advect(&mut self, dt: f32) -> u32 {
+        let margin = 1e-3 * self.params.spacing;
+        let lo = self.tank.min + Vec3::splat(margin);
+        let hi = self.tank.max - Vec3::splat(margin);
+        let (clamped, vmax) = self
+            .pos
+            .par_iter_mut()
+            .zip(self.vel.par_iter_mut())
+            .map(|(x, v)| {
+                let mut vi = v.truncate();
+                let xn = x.truncate() + vi * dt;
+                let xc = xn.clamp(lo, hi);
+                let hit = xc != xn;
+                if hit {
+                    // Remove the velocity component that points out through the face hit.
+                    let out_lo = xn.cmplt(lo) & vi.cmplt(Vec3::ZERO);
+                    let out_hi = xn.cmpgt(hi) & vi.cmpgt(Vec3::ZERO);
+                    vi = Vec3::select(out_lo | out_hi, Vec3::ZERO, vi);
+                    *v = vi.extend(0.0);
+                }
+                *x = xc.extend(0.0);
+                (hit as u32, vi.length())
+            })
+            .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)));
+        self.v_max = vmax;
+        clamped
+    }
+
+    /// DFSPH divergence (`divergence = true`) or constant-density solve (Bender & Koschier
+    /// 2017, Alg. 2 and 3), Jacobi-style with the κ of one iteration in `p_rho2`.
+    /// Returns (iterations, final mean relative density error per step).
+    fn dfsph_solve(&mut self, dt: f32, divergence: bool) -> (u32, f32) {
+        let rho0 = self.params.rest_density;
+        let tol = self.params.density_tolerance;
+        let (min_it, max_it) = if divergence {
+            (0, self.params.max_iterations)
+        } else {
+            (self.params.min_iterations, self.params.max_iterations)
+        };
+        let n = self.len().max(1) as f64;
+        let mut it = 0;
+        loop {
+            // (a) density change predicted from the current velocities → κ_i and the error.
+            let err = {
+                let c = Ctx {
+                    kc: self.kc,
+                    m: self.mass,
+                    pos: &self.pos,
+                    grid: &self.grid,
+                    b: &self.boundary,
+                };
+                let (vel, rho, alpha, nb) =
+                    (&self.vel, &self.density, &self.alpha, &self.neighbours);
+                let sum: f64 = self
+                    .p_rho2
+                    .par_iter_mut()
+                    .enumerate()
+                    .map(|(i, k)| {
+                        let xi = c.pos[i].truncate();
+                        let vi = vel[i].truncate();
+                        let mut drho = 0.0;
+                        c.fluid(xi, |j, x, r| {
+                            drho += c.m * (vi - vel[j].truncate()).dot(c.kc.cubic_grad(x, r));
+                        });
+                        c.boundary(xi, |b, x, r| {
+                            let vib = vi - c.b.velocities[b].truncate();
+                            drho += c.b.psi[b] * vib.dot(c.kc.cubic_grad(x, r));
+                        });
+                        let e = if divergence {
+                            // Only compression is corrected, and not at a sparse free surface
+                            // (SPlisHSPlasH: fewer than 20 neighbours in 3D).
+                            let d = if nb[i] < 20 { 0.0 } else { drho.max(0.0) };
+                            *k = d / dt * alpha[i];
+                            d * dt
+                        } else {
+                            let e = (rho[i] + dt * drho - rho0).max(0.0);
+                            *k = e / (dt * dt) * alpha[i];
+                            e
+                        };
+                        (e / rho0) as f64
+                    })
+                    .sum();
+                (sum / n) as f32
+            };
+            if (it >= min_it && err <= tol) || it >= max_it {
+                return (it, err);
+            }
+            // (b) velocity update from the κ of all neighbours.
+            {
+                let c = Ctx {
+                    kc: self.kc,
+                    m: self.mass,
+                    pos: &self.pos,
+                    grid: &self.grid,
+                    b: &self.boundary,
+                };
+                let kap = &self.p_rho2;
+                let mir = mirror(SolverKind::Dfsph);
+                self.vel
+                    .par_iter_mut()
+                    .zip(self.kappa_sum.par_iter_mut())
+                    .enumerate()
+                    .for_each(|(i, (v, ks))| {
+                        let xi = c.pos[i].truncate();
+                        let ki = kap[i];
+                        let mut dv = Vec3::ZERO;
+                        c.fluid(xi, |j, x, r| {
+                            dv += c.kc.cubic_grad(x, r) * (c.m * (ki + kap[j]))
+                        });
+                        if ki != 0.0 {
+                            c.boundary(xi, |b, x, r| {
+                                dv += c.kc.cubic_grad(x, r) * (c.b.psi[b] * mir * ki)
+                            });
+                        }
+                        *v -= (dv * dt).extend(0.0);
+                        *ks += ki;
+                    });
+            }
+            it += 1;
+        }
+    }
+
+    /// Pass over boundary particles: F_b = −Σ_i m a_{i←b} (Akinci eq. 11), gathering from the
+    /// fluid neighbours the same pair term the fluid pass used.
+    fn boundary_forces(&mut self) {
+        let solver = self.params.solver;
+        let nu_b = self.params.boundary_viscosity;
+        let rho0 = self.params.rest_density;
+        // Gather only needs the fluid grid and fluid arrays; the boundary set is split so its
+        // forces can be written while its positions are read.
+        let BoundarySet {
+            positions,
+            psi,
+            velocities,
+            forces,
+            ..
+        } = &mut self.boundary;
+        let (fpos, grid, vel, rho, prr) = (
+            &self.pos,
+            &self.grid,
+            &self.vel,
+            &self.density,
+            &self.p_rho2,
+        );
+        let kc = self.kc;
+        let m = self.mass;
+        forces
+            .par_iter_mut()
+            .zip(positions.par_iter())
+            .zip(psi.par_iter().zip(velocities.par_iter()))
+            .for_each(|((f, xb), (&psi_b, vb))| {
+                let xb = xb.truncate();
+                let vb = vb.truncate();
+                let mut sum = Vec3::ZERO;
+                grid.for_each_neighbor(xb, fpos, kc.h, |i, x, r| {
+                    // x = x_b − x_i; the pair term takes x_i − x_b.
+                    let vib = vel[i].truncate() - vb;
+                    sum -=
+                        boundary_accel(&kc, solver, nu_b, rho0, -x, r, psi_b, vib, rho[i], prr[i])
+                            * m;
+                });
+                *f = sum.extend(0.0);
+            });
+    }
+}

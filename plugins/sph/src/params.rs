@@ -1,0 +1,302 @@
+//! Solver parameters, the tank, and the solver kinds.
+
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+/// Which fluid solver runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum SolverKind {
+    /// The seed paper's method (Müller et al. 2003, with DESIGN §4 corrections):
+    /// poly6 density, p = k(ρ − ρ0), spiky pressure, visc-Laplacian viscosity.
+    Mueller2003,
+    /// Weakly compressible SPH (Becker & Teschner 2007): Tait equation of state.
+    #[default]
+    Wcsph,
+    /// Divergence-free SPH (Bender & Koschier 2015): incompressible, iterative.
+    Dfsph,
+}
+
+impl SolverKind {
+    /// All kinds, in a fixed order.
+    pub const ALL: [SolverKind; 3] = [
+        SolverKind::Mueller2003,
+        SolverKind::Wcsph,
+        SolverKind::Dfsph,
+    ];
+
+    /// The scene-file name: "mueller2003", "wcsph" or "dfsph".
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SolverKind::Mueller2003 => "mueller2003",
+            SolverKind::Wcsph => "wcsph",
+            SolverKind::Dfsph => "dfsph",
+        }
+    }
+
+    /// Parse a scene-file name (exact, lowercase).
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.as_str() == s)
+    }
+}
+
+impl std::str::FromStr for SolverKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::parse(s).ok_or_else(|| {
+            format!("unknown solver '{s}' (expected one of: mueller2003, wcsph, dfsph)")
+        })
+    }
+}
+
+impl std::fmt::Display for SolverKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// The closed tank, an axis-aligned box in metres (y up).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Tank {
+    pub min: Vec3,
+    pub max: Vec3,
+}
+
+impl Tank {
+    pub fn new(min: Vec3, max: Vec3) -> Self {
+        Self { min, max }
+    }
+
+    /// The DESIGN §9 reference tank [0,2]×[0,1.5]×[0,0.5] m.
+    pub fn reference() -> Self {
+        Self::new(Vec3::ZERO, Vec3::new(2.0, 1.5, 0.5))
+    }
+
+    pub fn size(&self) -> Vec3 {
+        self.max - self.min
+    }
+
+    /// True when `p` lies in the closed box.
+    pub fn contains(&self, p: Vec3) -> bool {
+        p.cmpge(self.min).all() && p.cmple(self.max).all()
+    }
+}
+
+/// All solver parameters. Public fields; `Default` is water in a metre-scale tank.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SphParams {
+    pub solver: SolverKind,
+    /// Particle spacing 2r (m). The support radius is 2·spacing (DESIGN §9: 4r).
+    pub spacing: f32,
+    /// Rest density ρ0 (kg/m³).
+    pub rest_density: f32,
+    /// Kinematic viscosity ν (m²/s). DESIGN §9 uses 0.01 (an artificial, numerical value).
+    pub kinematic_viscosity: f32,
+    /// Gravity (m/s²).
+    pub gravity: Vec3,
+    /// Gas constant k (J/kg = m²/s²) for `mueller2003`: p = k(ρ − ρ0) (DESIGN eq. 6).
+    /// Its sound speed is √k; 1000 gives ~1 % compression under 1 m of water.
+    pub stiffness: f32,
+    /// Tait exponent γ (Becker & Teschner 2007 use 7).
+    pub tait_gamma: f32,
+    /// Speed of sound c0 (m/s) for the Tait equation. 0 = choose from the fluid height H:
+    /// c0 = 10·√(2 g H) (see [`SphParams::sound_speed_for_height`]).
+    pub speed_of_sound: f32,
+    /// CFL number λ: dt ≤ λ h / (c + v_max).
+    pub cfl_factor: f32,
+    /// Scales the viscous condition dt ≤ factor · 0.125 h²/ν.
+    pub viscous_dt_factor: f32,
+    /// Force condition dt ≤ factor · √(h / a_max) (Monaghan 1992).
+    pub force_dt_factor: f32,
+    /// Upper bound on dt (s).
+    pub dt_max: f32,
+    /// At most this many substeps per `advance` call; beyond it the frame simulates less time.
+    pub max_substeps_per_frame: u32,
+    /// DFSPH: mean relative density error target per solve (e.g. 0.001 = 0.1 %).
+    pub density_tolerance: f32,
+    /// DFSPH: iteration cap per solve.
+    pub max_iterations: u32,
+    /// DFSPH: minimum iterations of the density solve.
+    pub min_iterations: u32,
+    /// `mueller2003` only: clamp p = k(ρ − ρ0) at 0. At a free surface the neighbourhood is
+    /// incomplete (ρ ≈ ρ0/2), so the paper's unclamped p ≈ −kρ0/2 is hundreds of times the
+    /// hydrostatic pressure for a water-like k and the surface collapses violently (energy
+    /// grows). `false` runs the paper exactly (its cohesion included).
+    pub clamp_negative_pressure: bool,
+    /// Kinematic viscosity against the walls (m²/s). 0 = free slip (walls push, no friction).
+    pub boundary_viscosity: f32,
+    /// Fill `BoundarySet::forces` every substep (fluid → boundary force, for props).
+    pub compute_boundary_forces: bool,
+}
+
+impl Default for SphParams {
+    fn default() -> Self {
+        Self {
+            solver: SolverKind::Wcsph,
+            spacing: 0.025,
+            rest_density: 1000.0,
+            kinematic_viscosity: 0.01,
+            gravity: Vec3::new(0.0, -9.81, 0.0),
+            stiffness: 1000.0,
+            tait_gamma: 7.0,
+            speed_of_sound: 0.0,
+            cfl_factor: 0.4,
+            // The explicit visc-Laplacian update is stable for dt < h²/(15ν) ≈ 0.067 h²/ν
+            // (Σ m/ρ ∇²W_visc ≈ 15/h²), i.e. about half of 0.125 h²/ν.
+            viscous_dt_factor: 0.5,
+            force_dt_factor: 0.25,
+            dt_max: 1.0 / 240.0,
+            max_substeps_per_frame: 200,
+            density_tolerance: 0.001,
+            max_iterations: 100,
+            min_iterations: 2,
+            clamp_negative_pressure: true,
+            boundary_viscosity: 0.0,
+            compute_boundary_forces: true,
+        }
+    }
+}
+
+impl SphParams {
+    /// Support radius h = 2·spacing (DESIGN §9: support 4r with spacing 2r).
+    pub fn support_radius(&self) -> f32 {
+        2.0 * self.spacing
+    }
+
+    /// Particle mass m = ρ0·spacing³ (one lattice cell of fluid per particle).
+    pub fn particle_mass(&self) -> f32 {
+        self.rest_density * self.spacing.powi(3)
+    }
+
+    /// c0 = 10·√(2 g H): the fastest flow from a column of height H is ≈ √(2gH) (free fall),
+    /// and a Mach number ≤ 0.1 keeps density variations ≲ 1 % (Monaghan 1994).
+    pub fn sound_speed_for_height(&self, fluid_height: f32) -> f32 {
+        10.0 * (2.0 * self.gravity.length() * fluid_height.max(self.spacing)).sqrt()
+    }
+
+    /// The sound speed the solver uses: `speed_of_sound` if set, else from the fluid height.
+    /// For `mueller2003` it is √k (dp/dρ = k); for `dfsph` it is 0 (incompressible).
+    pub fn effective_sound_speed(&self, fluid_height: f32) -> f32 {
+        match self.solver {
+            SolverKind::Mueller2003 => self.stiffness.max(0.0).sqrt(),
+            SolverKind::Wcsph => {
+                if self.speed_of_sound > 0.0 {
+                    self.speed_of_sound
+                } else {
+                    self.sound_speed_for_height(fluid_height)
+                }
+            }
+            SolverKind::Dfsph => 0.0,
+        }
+    }
+
+    /// Reject values that cannot run (non-finite, non-positive where a positive is needed).
+    pub fn validate(&self) -> Result<(), String> {
+        fn pos(name: &str, v: f32) -> Result<(), String> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} must be finite and > 0 (got {v})"))
+            }
+        }
+        fn nonneg(name: &str, v: f32) -> Result<(), String> {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} must be finite and >= 0 (got {v})"))
+            }
+        }
+        pos("spacing", self.spacing)?;
+        pos("rest_density", self.rest_density)?;
+        nonneg("kinematic_viscosity", self.kinematic_viscosity)?;
+        nonneg("boundary_viscosity", self.boundary_viscosity)?;
+        if !self.gravity.is_finite() {
+            return Err(format!("gravity must be finite (got {})", self.gravity));
+        }
+        if self.solver == SolverKind::Mueller2003 {
+            pos("stiffness", self.stiffness)?;
+        }
+        if !(self.tait_gamma.is_finite() && self.tait_gamma >= 1.0) {
+            return Err(format!("tait_gamma must be >= 1 (got {})", self.tait_gamma));
+        }
+        nonneg("speed_of_sound", self.speed_of_sound)?;
+        pos("cfl_factor", self.cfl_factor)?;
+        if self.cfl_factor > 1.0 {
+            return Err(format!("cfl_factor must be <= 1 (got {})", self.cfl_factor));
+        }
+        pos("viscous_dt_factor", self.viscous_dt_factor)?;
+        pos("force_dt_factor", self.force_dt_factor)?;
+        pos("dt_max", self.dt_max)?;
+        if self.max_substeps_per_frame == 0 {
+            return Err("max_substeps_per_frame must be >= 1".into());
+        }
+        pos("density_tolerance", self.density_tolerance)?;
+        if self.max_iterations == 0 {
+            return Err("max_iterations must be >= 1".into());
+        }
+        if self.min_iterations > self.max_iterations {
+            return Err(format!(
+                "min_iterations ({}) > max_iterations ({})",
+                self.min_iterations, self.max_iterations
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for k in SolverKind::ALL {
+            assert_eq!(SolverKind::parse(k.as_str()), Some(k));
+            assert_eq!(k.as_str().parse::<SolverKind>().unwrap(), k);
+        }
+        assert_eq!(SolverKind::Mueller2003.as_str(), "mueller2003");
+        assert!("WCSPH".parse::<SolverKind>().is_err());
+        assert!("pcisph".parse::<SolverKind>().is_err());
+    }
+
+    #[test]
+    fn derived_quantities_and_validation() {
+        let p = SphParams::default();
+        p.validate().unwrap();
+        assert_eq!(p.support_radius(), 2.0 * p.spacing);
+        assert!((p.particle_mass() - 1000.0 * p.spacing.powi(3)).abs() < 1e-9);
+        // 10·√(2·9.81·1) ≈ 44.29 m/s.
+        assert!((p.sound_speed_for_height(1.0) - 44.294).abs() < 1e-2);
+        let bad = [
+            SphParams {
+                spacing: 0.0,
+                ..p.clone()
+            },
+            SphParams {
+                rest_density: f32::NAN,
+                ..p.clone()
+            },
+            SphParams {
+                cfl_factor: 2.0,
+                ..p.clone()
+            },
+            SphParams {
+                max_substeps_per_frame: 0,
+                ..p.clone()
+            },
+            SphParams {
+                min_iterations: 5,
+                max_iterations: 2,
+                ..p.clone()
+            },
+            SphParams {
+                kinematic_viscosity: -1.0,
+                ..p.clone()
+            },
+        ];
+        for b in bad {
+            assert!(b.validate().is_err(), "{b:?}");
+        }
+    }
+}

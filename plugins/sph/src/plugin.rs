@@ -1,0 +1,369 @@
+//! The `water` effect: scene section, the [`Water`] resource, and the simulate system.
+
+use crate::cpu::{CpuSolver, StepReport, VelocityInput};
+use crate::gpu::GpuSolver;
+use crate::params::{SolverKind, SphParams};
+use crate::setup::lattice_block;
+use noctiluca_engine::prelude::*;
+use noctiluca_engine::scene::Bounds;
+
+/// Which backend steps the water.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    /// rayon on the CPU: the reference the GPU backend is tested against.
+    Cpu,
+    /// wgpu compute (WGSL in `shaders/`).
+    Gpu,
+}
+
+/// A box of water at the start, filled on the particle lattice.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FluidBlock {
+    pub min: Vec3,
+    pub max: Vec3,
+    pub velocity: Vec3,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct WaterConfig {
+    pub backend: Backend,
+    pub params: SphParams,
+    pub blocks: Vec<FluidBlock>,
+}
+
+impl WaterConfig {
+    /// Initial particle positions and velocities of all blocks.
+    pub fn particles(&self) -> (Vec<Vec3>, Vec<Vec3>) {
+        let s = self.params.spacing;
+        let mut pos = Vec::new();
+        let mut vel = Vec::new();
+        for b in &self.blocks {
+            let pts = lattice_block(b.min, b.max, s, 0.5 * s);
+            vel.extend(std::iter::repeat_n(b.velocity, pts.len()));
+            pos.extend(pts);
+        }
+        (pos, vel)
+    }
+}
+
+/// Particle state for consumers (render, glow): where it lives depends on the backend.
+pub enum ParticleData<'a> {
+    Cpu {
+        positions: &'a [Vec4],
+        velocities: &'a [Vec4],
+    },
+    Gpu {
+        /// `array<vec4<f32>>`, xyz in metres.
+        positions: &'a wgpu::Buffer,
+        /// `array<vec4<f32>>`, xyz in m/s.
+        velocities: &'a wgpu::Buffer,
+    },
+}
+
+use noctiluca_engine::wgpu;
+
+enum Solver {
+    Cpu(Box<CpuSolver>),
+    Gpu(Box<GpuSolver>),
+}
+
+/// The water: its solver and what the last frame did.
+#[derive(Resource)]
+pub struct Water {
+    solver: Solver,
+    pub config: WaterConfig,
+    /// The last frame's step report.
+    pub report: StepReport,
+    inputs: Vec<VelocityInput>,
+}
+
+impl Water {
+    /// `gpu` is needed for the GPU backend only.
+    pub fn new(config: WaterConfig, tank: &Tank, gpu: Option<&GpuContext>) -> Result<Self, String> {
+        let (pos, vel) = config.particles();
+        let sph_tank = crate::params::Tank::new(tank.min, tank.max);
+        let solver = match config.backend {
+            Backend::Cpu => Solver::Cpu(Box::new(CpuSolver::new(
+                config.params.clone(),
+                sph_tank,
+                &pos,
+                &vel,
+            )?)),
+            Backend::Gpu => {
+                let ctx = gpu.ok_or("the GPU backend needs a GPU context")?;
+                Solver::Gpu(Box::new(GpuSolver::new(
+                    ctx,
+                    config.params.clone(),
+                    sph_tank,
+                    &pos,
+                    &vel,
+                )?))
+            }
+        };
+        Ok(Water {
+            solver,
+            config,
+            report: StepReport::default(),
+            inputs: Vec::new(),
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        match &self.solver {
+            Solver::Cpu(s) => s.len(),
+            Solver::Gpu(s) => s.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn backend(&self) -> Backend {
+        self.config.backend
+    }
+
+    pub fn particles(&self) -> ParticleData<'_> {
+        match &self.solver {
+            Solver::Cpu(s) => ParticleData::Cpu {
+                positions: s.positions(),
+                velocities: s.velocities(),
+            },
+            Solver::Gpu(s) => ParticleData::Gpu {
+                positions: s.positions_buffer(),
+                velocities: s.velocities_buffer(),
+            },
+        }
+    }
+
+    /// Forcing for the next frame (the hand, a stirrer); replaces the previous set.
+    pub fn set_velocity_inputs(&mut self, inputs: &[VelocityInput]) {
+        self.inputs.clear();
+        self.inputs.extend_from_slice(inputs);
+    }
+
+    /// Advances by `frame_dt` simulated seconds in adaptive substeps.
+    pub fn advance(&mut self, frame_dt: f32) -> StepReport {
+        let report = match &mut self.solver {
+            Solver::Cpu(s) => {
+                s.set_velocity_inputs(&self.inputs);
+                s.advance(frame_dt)
+            }
+            Solver::Gpu(s) => {
+                s.set_velocity_inputs(&self.inputs);
+                s.advance(frame_dt)
+            }
+        };
+        self.report = report;
+        report
+    }
+
+    /// The CPU solver, when that is the backend (tests, benchmarks).
+    pub fn cpu(&self) -> Option<&CpuSolver> {
+        match &self.solver {
+            Solver::Cpu(s) => Some(s),
+            Solver::Gpu(_) => None,
+        }
+    }
+
+    /// The GPU solver, when that is the backend.
+    pub fn gpu(&self) -> Option<&GpuSolver> {
+        match &self.solver {
+            Solver::Gpu(s) => Some(s),
+            Solver::Cpu(_) => None,
+        }
+    }
+
+    pub fn gpu_mut(&mut self) -> Option<&mut GpuSolver> {
+        match &mut self.solver {
+            Solver::Gpu(s) => Some(s),
+            Solver::Cpu(_) => None,
+        }
+    }
+}
+
+/// System sets of the water plugin.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum WaterSet {
+    /// Advances the fluid by the frame's simulated time.
+    Step,
+}
+
+/// The `water` effect.
+pub struct SphPlugin {
+    pub config: WaterConfig,
+}
+
+const SOLVERS: &[(&str, SolverKind)] = &[
+    ("mueller2003", SolverKind::Mueller2003),
+    ("wcsph", SolverKind::Wcsph),
+    ("dfsph", SolverKind::Dfsph),
+];
+
+/// Beyond this a scene is almost surely a typo (a spacing in mm for a tank in m).
+pub const MAX_PARTICLES: u64 = 4_000_000;
+
+impl Effect for SphPlugin {
+    const NAME: &'static str = "water";
+    const SUMMARY: &'static str = "SPH water in the tank (GPU or CPU backend)";
+
+    fn from_scene(scene: &SceneCommon, r: &SectionReader) -> Self {
+        let d = SphParams::default();
+        let backend = r.choice(
+            "backend",
+            Backend::Cpu,
+            &[("cpu", Backend::Cpu), ("gpu", Backend::Gpu)],
+        );
+        let solver = r.choice("solver", d.solver, SOLVERS);
+        let params = SphParams {
+            solver,
+            spacing: r.f32("spacing", d.spacing, Bounds::above_to(0.0, 1.0)),
+            rest_density: r.f32("rest_density", d.rest_density, Bounds::between(1.0, 1e5)),
+            kinematic_viscosity: r.f32(
+                "kinematic_viscosity",
+                d.kinematic_viscosity,
+                Bounds::between(0.0, 10.0),
+            ),
+            boundary_viscosity: r.f32(
+                "boundary_viscosity",
+                d.boundary_viscosity,
+                Bounds::between(0.0, 10.0),
+            ),
+            gravity: r.vec3("gravity", d.gravity, Bounds::between(-1000.0, 1000.0)),
+            stiffness: r.f32("stiffness", d.stiffness, Bounds::above_to(0.0, 1e9)),
+            tait_gamma: r.f32("tait_gamma", d.tait_gamma, Bounds::between(1.0, 10.0)),
+            speed_of_sound: r.f32(
+                "speed_of_sound",
+                d.speed_of_sound,
+                Bounds::between(0.0, 1e5),
+            ),
+            cfl_factor: r.f32("cfl", d.cfl_factor, Bounds::above_to(0.0, 1.0)),
+            viscous_dt_factor: r.f32(
+                "viscous_dt_factor",
+                d.viscous_dt_factor,
+                Bounds::above_to(0.0, 1.0),
+            ),
+            force_dt_factor: r.f32(
+                "force_dt_factor",
+                d.force_dt_factor,
+                Bounds::above_to(0.0, 1.0),
+            ),
+            dt_max: r.f32("dt_max", d.dt_max, Bounds::above_to(0.0, 1.0)),
+            max_substeps_per_frame: r.u32("max_substeps", d.max_substeps_per_frame, 1, 100_000),
+            density_tolerance: r.f32(
+                "density_tolerance",
+                d.density_tolerance,
+                Bounds::above_to(0.0, 0.5),
+            ),
+            max_iterations: r.u32("max_iterations", d.max_iterations, 1, 10_000),
+            min_iterations: r.u32("min_iterations", d.min_iterations, 0, 10_000),
+            ..d
+        };
+        let tank = scene.tank;
+        let mut blocks = Vec::new();
+        for b in r.tables("block") {
+            let block = FluidBlock {
+                min: b.vec3("min", tank.min, Bounds::ANY),
+                max: b.vec3("max", tank.max, Bounds::ANY),
+                velocity: b.vec3("velocity", Vec3::ZERO, Bounds::between(-100.0, 100.0)),
+            };
+            if !tank.contains(block.min) || !tank.contains(block.max) {
+                b.error(
+                    "max",
+                    format!(
+                        "block [{}, {}] is not inside the tank [{}, {}]",
+                        block.min, block.max, tank.min, tank.max
+                    ),
+                );
+            } else if !block.max.cmpgt(block.min).all() {
+                b.error(
+                    "max",
+                    format!(
+                        "block max {} must exceed min {} on every axis",
+                        block.max, block.min
+                    ),
+                );
+            }
+            b.finish();
+            blocks.push(block);
+        }
+        if !r.contains("block") {
+            // Default: water fills the bottom 40 % of the tank.
+            let mut max = tank.max;
+            max.y = tank.min.y + 0.4 * tank.size().y;
+            blocks.push(FluidBlock {
+                min: tank.min,
+                max,
+                velocity: Vec3::ZERO,
+            });
+        }
+        let config = WaterConfig {
+            backend,
+            params,
+            blocks,
+        };
+        let estimate: f64 = config
+            .blocks
+            .iter()
+            .map(|b| {
+                let n = ((b.max - b.min) / config.params.spacing).max(Vec3::ZERO);
+                (n.x as f64 + 1.0) * (n.y as f64 + 1.0) * (n.z as f64 + 1.0)
+            })
+            .sum();
+        if estimate > MAX_PARTICLES as f64 {
+            r.error(
+                "spacing",
+                format!(
+                    "spacing {} m gives about {:.0} particles; at most {MAX_PARTICLES} are allowed (use a larger spacing)",
+                    config.params.spacing, estimate
+                ),
+            );
+        }
+        if let Err(e) = config.params.validate() {
+            r.error("solver", e);
+        }
+        SphPlugin { config }
+    }
+}
+
+impl Plugin for SphPlugin {
+    fn build(&self, app: &mut App) {
+        let tank = *app.world().resource::<Tank>();
+        let gpu = match self.config.backend {
+            Backend::Cpu => None,
+            Backend::Gpu => match GpuContext::require(app) {
+                Ok(ctx) => Some(ctx),
+                Err(e) => return startup_error(app, format!("water: {e}")),
+            },
+        };
+        match Water::new(self.config.clone(), &tank, gpu.as_ref()) {
+            Ok(water) => {
+                app.insert_resource(water).add_systems(
+                    Frame,
+                    step_water.in_set(WaterSet::Step).in_set(Phase::Simulate),
+                );
+            }
+            Err(e) => startup_error(app, format!("water: {e}")),
+        }
+    }
+}
+
+fn step_water(mut water: ResMut<Water>, clock: Res<SimClock>, mut diag: ResMut<Diagnostics>) {
+    let frame_dt = clock.frame_dt() as f32;
+    if frame_dt <= 0.0 {
+        return;
+    }
+    let r = water.advance(frame_dt);
+    diag.record("water.substeps", r.substeps as f64);
+    diag.record("water.dt_min_s", r.dt_min as f64);
+    diag.record("water.dt_max_s", r.dt_max as f64);
+    diag.record("water.density_error", r.max_density_error as f64);
+    diag.record("water.v_max_m_per_s", r.v_max as f64);
+    if r.iterations > 0 {
+        diag.record("water.solver_iterations", r.iterations as f64);
+    }
+    if r.capped {
+        diag.record("water.capped_frames", 1.0);
+    }
+    diag.set_count("particles", water.len() as u64);
+}

@@ -1,0 +1,130 @@
+//! Adaptive time step and frame substepping.
+//!
+//! dt = min of
+//! - CFL (Monaghan 1992; Becker & Teschner 2007 §5): λ h / (c + v_max), c the sound speed
+//!   (0 for the incompressible DFSPH, where the condition is the particle-motion one λ h / v_max);
+//! - viscous (Monaghan 1992, Morris et al. 1997): factor · 0.125 h² / ν;
+//! - force (Monaghan 1992): factor · √(h / a_max);
+//! - `dt_max`.
+
+use crate::params::SphParams;
+
+/// Which condition set the step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DtLimit {
+    Cfl,
+    Viscous,
+    Force,
+    Max,
+}
+
+/// The adaptive step for support radius `h`, sound speed `c` (m/s), the fastest particle
+/// speed `v_max` and the largest acceleration `a_max` (both ≥ 0; non-finite input yields the
+/// smallest positive candidate that is finite, never NaN).
+pub fn adaptive_dt(params: &SphParams, h: f32, c: f32, v_max: f32, a_max: f32) -> (f32, DtLimit) {
+    let mut best = (params.dt_max, DtLimit::Max);
+    let mut consider = |dt: f32, why: DtLimit| {
+        if dt.is_finite() && dt > 0.0 && dt < best.0 {
+            best = (dt, why);
+        }
+    };
+    let speed = c + v_max;
+    if speed > 0.0 {
+        consider(params.cfl_factor * h / speed, DtLimit::Cfl);
+    }
+    let nu = params.kinematic_viscosity.max(params.boundary_viscosity);
+    if nu > 0.0 {
+        consider(
+            params.viscous_dt_factor * 0.125 * h * h / nu,
+            DtLimit::Viscous,
+        );
+    }
+    if a_max > 0.0 {
+        consider(params.force_dt_factor * (h / a_max).sqrt(), DtLimit::Force);
+    }
+    best
+}
+
+/// Split `frame_dt` into `n` equal substeps no longer than `dt_limit`, with n ≤ `max_substeps`.
+/// Returns (n, dt) with n·dt = frame_dt, unless the cap binds: then (max_substeps, dt_limit),
+/// and the frame simulates only n·dt_limit < frame_dt ("a huge requested frame dt: substepping
+/// caps it"). `frame_dt` ≤ 0 gives (0, 0).
+pub fn substeps_for_frame(frame_dt: f32, dt_limit: f32, max_substeps: u32) -> (u32, f32) {
+    if !(frame_dt > 0.0) || !(dt_limit > 0.0) || max_substeps == 0 {
+        return (0, 0.0);
+    }
+    let n = (frame_dt / dt_limit).ceil();
+    // Guard against n·dt drifting above the limit through rounding of the division.
+    let n = if n.is_finite() { n.max(1.0) } else { f32::MAX };
+    if n > max_substeps as f32 {
+        (max_substeps, dt_limit)
+    } else {
+        let n = n as u32;
+        (n, frame_dt / n as f32)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn conditions_pick_the_smallest() {
+        let p = SphParams {
+            kinematic_viscosity: 0.0,
+            ..Default::default()
+        };
+        let h = 0.05;
+        // Fluid at rest, no force: dt_max.
+        assert_eq!(adaptive_dt(&p, h, 0.0, 0.0, 0.0), (p.dt_max, DtLimit::Max));
+        // Sound speed 40 m/s: CFL 0.4·0.05/40 = 5e-4.
+        let (dt, why) = adaptive_dt(&p, h, 40.0, 0.0, 0.0);
+        assert_eq!(why, DtLimit::Cfl);
+        assert!((dt - 5e-4).abs() < 1e-8);
+        // Viscous: 0.5·0.125·0.0025/1 = 1.5625e-4.
+        let pv = SphParams {
+            kinematic_viscosity: 1.0,
+            ..p.clone()
+        };
+        let (dt, why) = adaptive_dt(&pv, h, 40.0, 0.0, 0.0);
+        assert_eq!(why, DtLimit::Viscous);
+        assert!((dt - 1.5625e-4).abs() < 1e-9);
+        // Force: 0.25·√(0.05/1e4) = 5.59e-4 vs CFL with v = 10: 0.02/50 = 4e-4 → CFL.
+        let (dt, why) = adaptive_dt(&p, h, 40.0, 10.0, 1e4);
+        assert_eq!(why, DtLimit::Cfl);
+        assert!((dt - 4e-4).abs() < 1e-8);
+        let (dt, why) = adaptive_dt(&p, h, 0.0, 0.0, 1e6);
+        assert_eq!(why, DtLimit::Force);
+        assert!((dt - 0.25 * (0.05f32 / 1e6).sqrt()).abs() < 1e-9);
+        // Non-finite input never produces NaN.
+        let (dt, _) = adaptive_dt(&p, h, 0.0, f32::INFINITY, f32::NAN);
+        assert!(dt.is_finite() && dt > 0.0);
+    }
+
+    #[test]
+    fn substeps_cover_the_frame_exactly() {
+        for (frame, lim) in [
+            (1.0 / 60.0, 4e-4),
+            (1.0 / 60.0, 1.0),
+            (0.01, 0.01),
+            (0.02, 0.003),
+        ] {
+            let (n, dt) = substeps_for_frame(frame, lim, 1000);
+            assert!(
+                n >= 1 && dt <= lim * (1.0 + 1e-6),
+                "{frame} {lim}: {n} {dt}"
+            );
+            assert!((n as f32 * dt - frame).abs() < 1e-6 * frame);
+            // Not more substeps than needed.
+            assert!(n == 1 || frame / (n - 1) as f32 > lim);
+        }
+        assert_eq!(substeps_for_frame(0.0, 1e-3, 10), (0, 0.0));
+    }
+
+    #[test]
+    fn a_huge_requested_frame_dt_is_capped() {
+        let (n, dt) = substeps_for_frame(10.0, 1e-3, 200);
+        assert_eq!((n, dt), (200, 1e-3));
+        assert!(n as f32 * dt < 10.0);
+    }
+}

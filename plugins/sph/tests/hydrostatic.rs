@@ -1,0 +1,106 @@
+//! A column of water at rest in a closed tank must stay at rest (DESIGN §9: p = ρ g h).
+mod common;
+use common::*;
+use glam::Vec3;
+use noctiluca_sph::params::SolverKind;
+use noctiluca_sph::setup::Scenario;
+
+/// 10×10×10 particles (s = 2 cm) filling a 0.2 m cube at the bottom of a 0.2×0.3×0.2 tank,
+/// 1 s simulated (about 5 acoustic crossings for WCSPH, so waves from the start have decayed).
+fn settle(solver: SolverKind) {
+    let sc = Scenario::new(tank(0.2, 0.3, 0.2), params(solver, 0.02)).block(
+        Vec3::ZERO,
+        Vec3::new(0.2, 0.2, 0.2),
+        Vec3::ZERO,
+    );
+    let n0 = sc.positions.len();
+    let mut s = build(&sc);
+    let e0 = total_energy(&s);
+    let weight = n0 as f64 * s.particle_mass() as f64 * 9.81;
+    let (mut force, mut frames, mut max_err) = (0.0f64, 0u32, 0.0f32);
+    let mut samples = Vec::new();
+    let mut e_max = e0;
+    for f in 0..60 {
+        let r = s.advance(1.0 / 60.0);
+        assert!(!r.capped && (r.simulated_time - 1.0 / 60.0).abs() < 1e-6);
+        assert_sane(&s, n0, solver.as_str());
+        e_max = e_max.max(total_energy(&s));
+        if f >= 30 {
+            // Second half: time averages over 0.5 s.
+            frames += 1;
+            max_err = max_err.max(r.max_density_error);
+            force += s.boundary().total_force().y as f64;
+            // Pressure against height in the interior column (away from walls and surface).
+            for (x, p) in s.positions().iter().zip(s.pressures()) {
+                // The two layers nearest the floor (y < 2s) are left out: with Akinci's wall force
+                // (factor 1, `cpu::mirror`) the first crowds the wall and carries extra pressure,
+                // the second correspondingly less.
+                if x.x > 0.05 && x.x < 0.15 && x.z > 0.05 && x.z < 0.15 && x.y > 0.04 && x.y < 0.15
+                {
+                    samples.push((x.y, *p));
+                }
+            }
+        }
+    }
+    let name = solver.as_str();
+    // Mean compression: WCSPH with c0 = 10 √(2gH) compresses by gH/c0² = 0.5 % at the bottom
+    // (0.25 % on average); DFSPH is held to its 0.1 % tolerance. 1 % (the target) is a bound
+    // both must meet with room; mueller2003 (√k = 31.6 m/s) compresses similarly.
+    assert!(max_err < 0.01, "{name}: mean density error {max_err}");
+    // Momentum balance: the walls carry the weight. The time average over 0.5 s of a fluid
+    // at rest must match within 5 % (residual sloshing and sound waves average out).
+    let ratio = -force / frames as f64 / weight;
+    assert!(
+        (ratio - 1.0).abs() < 0.05,
+        "{name}: wall force / weight = {ratio}"
+    );
+    // dp/dy = −ρ0 g. The pressure of one particle is noisy (acoustic waves, Jacobi residuals),
+    // the fit over ~30 frames × 200 particles is not: 15 % (a wrong mirror factor, kernel or
+    // mass gives 50–100 %). Fitting the slope ignores mueller2003's constant offset from the
+    // poly6 lattice sum (1.0098 ρ0, i.e. k·10 Pa).
+    let g = slope(&samples);
+    // Müller's symmetrisation −Σ V_j (p_i + p_j)/2 ∇W_ij estimates ½∇p (Σ V_j ∇W_ij ≈ 0,
+    // Σ V_j p_j ∇W_ij ≈ ∇p), so its EOS pressure settles at twice the physical one.
+    let paper_factor = if solver == SolverKind::Mueller2003 {
+        2.0
+    } else {
+        1.0
+    };
+    let expect = -1000.0 * 9.81 * paper_factor;
+    // mueller2003 gets 20 %: its poly6 density and spiky force do not match (measured 1.06–1.18
+    // depending on the fit window).
+    let tol = if solver == SolverKind::Mueller2003 {
+        0.2
+    } else {
+        0.15
+    };
+    assert!(
+        (g / expect - 1.0).abs() < tol,
+        "{name}: dp/dy = {g}, expected {expect}"
+    );
+    // At rest: the mean speed decays to residual waves, far below free fall (√(2gH) ≈ 2 m/s).
+    let v = mean_speed(&s);
+    assert!(v < 0.05, "{name}: mean speed {v}");
+    // No energy growth: mechanical + stored elastic energy never exceeds the start by more
+    // than 1 % (symplectic Euler's bounded energy oscillation).
+    assert!(e_max <= e0 * 1.01, "{name}: energy {e_max} > {e0}");
+    println!(
+        "{name}: err {max_err:.4} F/W {ratio:.4} dp/dy {g:.0} v {v:.4} Emax/E0 {:.4}",
+        e_max / e0
+    );
+}
+
+#[test]
+fn hydrostatic_mueller2003() {
+    settle(SolverKind::Mueller2003);
+}
+
+#[test]
+fn hydrostatic_wcsph() {
+    settle(SolverKind::Wcsph);
+}
+
+#[test]
+fn hydrostatic_dfsph() {
+    settle(SolverKind::Dfsph);
+}

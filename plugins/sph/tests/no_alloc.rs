@@ -1,0 +1,72 @@
+//! After construction, stepping allocates nothing (a counting global allocator; one test in
+//! this binary so no other test allocates meanwhile).
+//!
+//! The solver's own code allocates nothing; rayon's global job *injector* (used when a
+//! parallel loop starts on a thread outside the pool) allocates a queue block every 63 jobs
+//! (crossbeam `Injector`), about 23 allocations in these 5 frames. Stepping from inside the
+//! pool (`ThreadPool::install`) uses the workers' own deques, which do not allocate once grown,
+//! so the test steps there — and so should a caller that needs a strictly allocation-free loop.
+mod common;
+use common::*;
+use glam::Vec3;
+use noctiluca_sph::cpu::{DerivedFields, VelocityInput};
+use noctiluca_sph::params::SolverKind;
+use noctiluca_sph::setup::Scenario;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+#[test]
+fn stepping_does_not_allocate() {
+    for solver in SolverKind::ALL {
+        let sc = Scenario::new(tank(0.3, 0.3, 0.1), params(solver, 0.025)).block(
+            Vec3::ZERO,
+            Vec3::new(0.1, 0.2, 0.1),
+            Vec3::ZERO,
+        );
+        let mut s = build(&sc);
+        s.set_derived(DerivedFields {
+            speed: true,
+            shear_rate: true,
+        });
+        s.set_velocity_inputs(&[VelocityInput {
+            center: Vec3::splat(0.05),
+            radius: 0.05,
+            velocity: Vec3::X,
+            strength: 0.2,
+        }]);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let n = pool.install(|| {
+            // Warm up: thread-locals and deques are created on first use.
+            s.advance(1.0 / 60.0);
+            let before = ALLOCS.load(Ordering::SeqCst);
+            for _ in 0..5 {
+                s.advance(1.0 / 60.0);
+            }
+            ALLOCS.load(Ordering::SeqCst) - before
+        });
+        assert_eq!(n, 0, "{solver}: {n} allocations in 5 frames");
+    }
+}
