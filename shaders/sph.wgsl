@@ -32,7 +32,7 @@ struct Params {
     fluid: vec4<f32>,        // ρ0, k (mueller2003), Tait B, γ
     visc: vec4<f32>,         // ν, ν_b, sound speed c, α threshold
     dt_cond: vec4<f32>,      // cfl λ, viscous factor, force factor, dt_max
-    solve: vec4<f32>,        // density tolerance, time epsilon, clamp negative p (0/1), 0
+    solve: vec4<f32>,        // density tolerance, time epsilon, clamp negative p (0/1), wall mirror factor
     counts: vec4<u32>,       // fluid n, boundary n, velocity inputs, scan blocks
     iters: vec4<u32>,        // dfsph min it, max it, max substeps per frame, boundary forces (0/1)
 };
@@ -161,9 +161,20 @@ fn w_grad(x: vec3<f32>, r: f32) -> vec3<f32> {
     return cubic_grad(x, r);
 }
 
+// (ρ/ρ0)^γ. For the usual γ = 7 by multiplication: a GPU's pow is exp2(γ log2 x), whose
+// error, multiplied by the stiffness B, would differ from the CPU's powf far more than
+// the summation order does.
+fn tait_power(x: f32) -> f32 {
+    if params.fluid.w == 7.0 {
+        let x2 = x * x;
+        return x2 * x2 * x2 * x;
+    }
+    return pow(x, params.fluid.w);
+}
+
+// The fluid–boundary pressure factor (cpu.rs mirror), set by the host.
 fn mirror() -> f32 {
-    if SOLVER == MUELLER { return 1.0; }
-    return 2.0;
+    return params.solve.w;
 }
 
 // Monaghan 2005 viscosity (cpu.rs visc_monaghan).
@@ -440,7 +451,7 @@ fn density_at(i: u32) {
         s.y = p;
         s.z = max(p, 0.0) / (d * d);
     } else if SOLVER == WCSPH {
-        let p = max(params.fluid.z * (pow(d / rho0, params.fluid.w) - 1.0), 0.0);
+        let p = max(params.fluid.z * (tait_power(d / rho0) - 1.0), 0.0);
         s.y = p;
         s.z = p / (d * d);
     } else {

@@ -162,7 +162,7 @@ fn visc_monaghan(nu: f32, vol: f32, vij: Vec3, xij: Vec3, r: f32, h2: f32, grad:
 ///   energy pump above does not arise (the inviscid case holds 15 %). α keeps the standard
 ///   diagonal (a step size only: the fixed point ρ* = ρ0 does not depend on it).
 #[inline]
-fn mirror(solver: SolverKind) -> f32 {
+pub(crate) fn mirror(solver: SolverKind) -> f32 {
     match solver {
         SolverKind::Dfsph => 2.0,
         _ => 1.0,
@@ -199,6 +199,10 @@ fn boundary_accel(
 
 /// The CPU SPH solver. Arrays are in grid-slot order, which changes every substep; follow a
 /// particle with [`CpuSolver::particle_ids`].
+///
+/// Stepping allocates nothing. (rayon itself allocates a queue block every 63 parallel loops
+/// started from a thread outside its pool; step inside `ThreadPool::install` to avoid even
+/// that — `tests/no_alloc.rs`.)
 pub struct CpuSolver {
     params: SphParams,
     tank: Tank,

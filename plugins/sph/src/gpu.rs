@@ -250,7 +250,7 @@ impl GpuSolver {
                 params.density_tolerance,
                 0.0,
                 params.clamp_negative_pressure as u32 as f32,
-                0.0,
+                crate::cpu::mirror(params.solver),
             ],
             counts: [n, nb, 0, blocks],
             iters: [

@@ -1,0 +1,162 @@
+//! The GPU backend held to the CPU reference: same initial state, same substeps.
+
+use glam::{Vec3, Vec4};
+use noctiluca_engine::gpu::GpuContext;
+use noctiluca_sph::params::{SolverKind, SphParams, Tank};
+use noctiluca_sph::setup::lattice_block;
+use noctiluca_sph::{CpuSolver, GpuSolver};
+
+fn gpu() -> GpuContext {
+    GpuContext::new().expect("a GPU adapter (lavapipe on CI)")
+}
+
+/// A column of water released in a small tank: 6×10×6 = 360 particles, it falls and
+/// spreads, so every pass (walls, pressure, viscosity) is exercised.
+fn scene(solver: SolverKind) -> (SphParams, Tank, Vec<Vec3>) {
+    let params = SphParams {
+        solver,
+        spacing: 0.02,
+        // DFSPH: both backends stop a solve when the mean error falls below the tolerance,
+        // but the CPU sums that error in f64 and the GPU in f32 workgroup partials, so near
+        // the threshold they can stop one iteration apart (measured: |Δv| 2e-2 m/s after 100
+        // steps). A tolerance no solve reaches makes both run exactly `max_iterations`, and
+        // then the per-pass arithmetic is what is compared.
+        max_iterations: 8,
+        density_tolerance: 1e-9,
+        ..Default::default()
+    };
+    let tank = Tank::new(Vec3::ZERO, Vec3::new(0.3, 0.3, 0.12));
+    let pts = lattice_block(Vec3::ZERO, Vec3::new(0.12, 0.2, 0.12), 0.02, 0.01);
+    (params, tank, pts)
+}
+
+/// Positions and velocities indexed by particle id.
+fn by_id(pos: &[Vec4], vel: &[Vec4], ids: &[u32]) -> (Vec<Vec3>, Vec<Vec3>) {
+    let mut p = vec![Vec3::ZERO; pos.len()];
+    let mut v = vec![Vec3::ZERO; pos.len()];
+    for (slot, &id) in ids.iter().enumerate() {
+        p[id as usize] = pos[slot].truncate();
+        v[id as usize] = vel[slot].truncate();
+    }
+    (p, v)
+}
+
+fn compare(solver: SolverKind, steps: usize, dt: f32) -> (f32, f32, f32) {
+    let ctx = gpu();
+    let (params, tank, pts) = scene(solver);
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
+    let mut gpu = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
+    for _ in 0..steps {
+        cpu.step(dt);
+        gpu.step(dt);
+    }
+    gpu.sync();
+    let (pc, vc) = by_id(cpu.positions(), cpu.velocities(), cpu.particle_ids());
+    let (pg, vg) = by_id(
+        &gpu.read_positions(),
+        &gpu.read_velocities(),
+        &gpu.read_ids(),
+    );
+    let dx = pc
+        .iter()
+        .zip(&pg)
+        .map(|(a, b)| a.distance(*b))
+        .fold(0.0f32, f32::max);
+    let dv = vc
+        .iter()
+        .zip(&vg)
+        .map(|(a, b)| a.distance(*b))
+        .fold(0.0f32, f32::max);
+    // Moved at all? (so agreement is not trivial)
+    let moved = pts
+        .iter()
+        .zip(&pc)
+        .map(|(a, b)| a.distance(*b))
+        .fold(0.0f32, f32::max);
+    (dx, dv, moved)
+}
+
+// Tolerance: the backends differ only in summation order (the GPU's counting sort puts
+// particles within a cell in atomic order) and in fused multiply-adds, ~1e-7 relative per
+// operation. Measured after 100 substeps: |Δx| ≤ 4e-7 m and |Δv| ≤ 7e-5 m/s for all three
+// solvers. Required: |Δx| < 1e-3 s (2e-5 m) and |Δv| < 1e-3 g t (5e-4 m/s), which leaves
+// room for the growth of rounding differences on other drivers, while a single wrong term
+// in any pass shows up as 1e-4 m or more (a wrong wall factor gave 0.1 m).
+#[test]
+fn gpu_matches_cpu_for_every_solver() {
+    let (steps, dt) = (100, 5e-4);
+    let s = 0.02;
+    for solver in [
+        SolverKind::Mueller2003,
+        SolverKind::Wcsph,
+        SolverKind::Dfsph,
+    ] {
+        let (dx, dv, moved) = compare(solver, steps, dt);
+        let g_t = 9.81 * steps as f32 * dt;
+        eprintln!(
+            "{solver:?}: max |Δx| = {dx:.3e} m, max |Δv| = {dv:.3e} m/s, moved {moved:.3e} m"
+        );
+        assert!(
+            moved > 0.1 * s,
+            "{solver:?}: the column did not move ({moved})"
+        );
+        assert!(dx < 1e-3 * s, "{solver:?}: positions differ by {dx} m");
+        assert!(dv < 1e-3 * g_t, "{solver:?}: velocities differ by {dv} m/s");
+    }
+}
+
+#[test]
+fn gpu_densities_agree_with_cpu() {
+    let ctx = gpu();
+    let (params, tank, pts) = scene(SolverKind::Wcsph);
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
+    let mut gpu = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
+    for _ in 0..20 {
+        cpu.step(5e-4);
+        gpu.step(5e-4);
+    }
+    gpu.sync();
+    let mean = |d: &[f32]| d.iter().map(|&x| x as f64).sum::<f64>() / d.len() as f64;
+    let (dc, dg) = (cpu.densities().to_vec(), gpu.read_densities());
+    let (mc, mg) = (mean(&dc), mean(&dg));
+    let (maxc, maxg) = (
+        dc.iter().cloned().fold(0.0f32, f32::max),
+        dg.iter().cloned().fold(0.0f32, f32::max),
+    );
+    assert!((mc - mg).abs() < 1e-3 * mc, "mean density {mc} vs {mg}");
+    assert!(
+        (maxc - maxg).abs() < 2e-3 * maxc,
+        "max density {maxc} vs {maxg}"
+    );
+}
+
+#[test]
+fn gpu_adaptive_frames_cover_the_frame_time_and_conserve_particles() {
+    let ctx = gpu();
+    let (params, tank, pts) = scene(SolverKind::Wcsph);
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut gpu = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
+    let frame = 1.0 / 60.0;
+    for _ in 0..5 {
+        gpu.advance(frame);
+    }
+    let rep = gpu.sync();
+    assert!(rep.substeps >= 1);
+    // Time not covered in one frame is carried, never lost: requested = frame + carry.
+    assert!(rep.requested_time >= frame * 0.999, "{rep:?}");
+    assert!(rep.dt_max > 0.0 && rep.dt_min <= rep.dt_max);
+    let p = gpu.read_positions();
+    assert_eq!(p.len(), pts.len());
+    let mut ids = gpu.read_ids();
+    ids.sort_unstable();
+    assert!(
+        ids.iter().enumerate().all(|(i, &id)| id == i as u32),
+        "every particle once"
+    );
+    assert!(
+        p.iter()
+            .all(|x| x.is_finite() && tank.contains(x.truncate()))
+    );
+}
