@@ -60,7 +60,7 @@ struct Step {
     v_max_prev: f32,         // what plan used
     a_max_prev: f32,
     fixed_dt: f32,           // > 0: every substep takes exactly this dt (CpuSolver::step)
-    _pad0: u32,
+    rho_max_bits: atomic<u32>, // max ρ of the last density pass (wcsph: the Tait sound speed in plan)
 };
 
 struct VelocityInput {
@@ -249,6 +249,7 @@ fn begin_frame() {
 fn plan() {
     let v_max = bitcast<f32>(atomicLoad(&step.v_max_bits));
     let a_max = bitcast<f32>(atomicLoad(&step.a_max_bits));
+    let rho_max = bitcast<f32>(atomicLoad(&step.rho_max_bits));
     step.v_max_prev = v_max;
     step.a_max_prev = a_max;
     step.it = 0u;
@@ -265,7 +266,18 @@ fn plan() {
     }
     let h = params.kern0.x;
     var dt = params.dt_cond.w;
-    let speed = params.visc.z + v_max;
+    // Tait: the local sound speed grows with compression, c = c0 (ρ/ρ0)^((γ−1)/2); use the
+    // most compressed particle (cpu.rs dt_limit).
+    var c = params.visc.z;
+    if SOLVER == WCSPH {
+        let x = max(rho_max / params.fluid.x, 1.0);
+        if params.fluid.w == 7.0 {
+            c *= x * x * x;
+        } else {
+            c *= pow(x, 0.5 * (params.fluid.w - 1.0));
+        }
+    }
+    let speed = c + v_max;
     if speed > 0.0 { let c = params.dt_cond.x * h / speed; if c > 0.0 && c < dt { dt = c; } }
     let nu = max(params.visc.x, params.visc.y);
     if nu > 0.0 { let c = params.dt_cond.y * 0.125 * h * h / nu; if c > 0.0 && c < dt { dt = c; } }
@@ -288,6 +300,7 @@ fn commit_dt(dt: f32) {
     step.dt_max = max(step.dt_max, dt);
     atomicStore(&step.v_max_bits, 0u);
     atomicStore(&step.a_max_bits, 0u);
+    atomicStore(&step.rho_max_bits, 0u);
 }
 
 // ---------------------------------------------------------------- sort passes
@@ -467,6 +480,7 @@ fn density_at(i: u32) {
 fn density(@builtin(global_invocation_id) gid: vec3<u32>) {
     if !live(gid.x) { return; }
     density_at(gid.x);
+    atomicMax(&step.rho_max_bits, float_bits(scal[gid.x].x));
 }
 
 // Density for the derived fields after the frame's last substep (whatever dt was).

@@ -90,7 +90,9 @@ impl Plugin for EnginePlugin {
             Frame,
             (
                 phase_mark::<1>.after(Phase::Input).before(Phase::Simulate),
-                phase_mark::<2>.after(Phase::Simulate).before(Phase::Effects),
+                phase_mark::<2>
+                    .after(Phase::Simulate)
+                    .before(Phase::Effects),
                 phase_mark::<3>.after(Phase::Effects).before(Phase::Output),
                 phase_mark::<4>.after(Phase::Output).before(Phase::Render),
             ),
@@ -135,7 +137,11 @@ impl ScenePlan {
         {
             ctx.profiler.lock().expect("profiler").set_enabled(true);
         }
-        if errors.is_empty() { Ok(app) } else { Err(errors) }
+        if errors.is_empty() {
+            Ok(app)
+        } else {
+            Err(errors)
+        }
     }
 }
 

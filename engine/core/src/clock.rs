@@ -96,7 +96,11 @@ impl SimClock {
                 let n = (self.accumulator / dt).floor() as u64;
                 let capped = n.min(self.settings.max_steps_per_frame as u64);
                 // Time beyond the cap is dropped: the simulation slows rather than spirals.
-                self.accumulator = if n > capped { 0.0 } else { self.accumulator - n as f64 * dt };
+                self.accumulator = if n > capped {
+                    0.0
+                } else {
+                    self.accumulator - n as f64 * dt
+                };
                 capped as u32
             }
         };
@@ -139,7 +143,10 @@ mod tests {
             steps
         };
         let (a, b) = (total(30.0), total(144.0));
-        assert!((a as i64 - 60).abs() <= 1 && (b as i64 - 60).abs() <= 1, "{a} {b}");
+        assert!(
+            (a as i64 - 60).abs() <= 1 && (b as i64 - 60).abs() <= 1,
+            "{a} {b}"
+        );
     }
 
     #[test]

@@ -40,7 +40,11 @@ impl Stat {
         self.last = x;
     }
     pub fn mean(&self) -> f64 {
-        if self.count == 0 { 0.0 } else { self.sum / self.count as f64 }
+        if self.count == 0 {
+            0.0
+        } else {
+            self.sum / self.count as f64
+        }
     }
     fn json(&self, scale: f64) -> serde_json::Value {
         json!({
@@ -181,22 +185,52 @@ impl Diagnostics {
             ms(self.percentile(0.95)),
             ms(self.frame_cpu.max)
         );
-        s += &format!("{:<44} {:>10} {:>10} {:>10}\n", "phase / system (CPU)", "mean ms", "max ms", "calls");
+        s += &format!(
+            "{:<44} {:>10} {:>10} {:>10}\n",
+            "phase / system (CPU)", "mean ms", "max ms", "calls"
+        );
         let systems = system_times().lock().map(|m| m.clone()).unwrap_or_default();
         for (p, st) in Phase::ALL.iter().zip(&self.phases) {
-            s += &format!("{:<44} {:>10.3} {:>10.3} {:>10}\n", p.name(), ms(st.mean()), ms(st.max), st.count);
+            s += &format!(
+                "{:<44} {:>10.3} {:>10.3} {:>10}\n",
+                p.name(),
+                ms(st.mean()),
+                ms(st.max),
+                st.count
+            );
         }
         for (name, st) in &systems {
-            s += &format!("  {:<42} {:>10.3} {:>10.3} {:>10}\n", short(name), ms(st.mean()), ms(st.max), st.count);
+            s += &format!(
+                "  {:<42} {:>10.3} {:>10.3} {:>10}\n",
+                short(name),
+                ms(st.mean()),
+                ms(st.max),
+                st.count
+            );
         }
         if !self.gpu_passes.is_empty() {
-            s += &format!("{:<44} {:>10} {:>10} {:>10}\n", "GPU pass", "mean ms", "max ms", "frames");
+            s += &format!(
+                "{:<44} {:>10} {:>10} {:>10}\n",
+                "GPU pass", "mean ms", "max ms", "frames"
+            );
             for (name, st) in &self.gpu_passes {
-                s += &format!("  {:<42} {:>10.3} {:>10.3} {:>10}\n", name, ms(st.mean()), ms(st.max), st.count);
+                s += &format!(
+                    "  {:<42} {:>10.3} {:>10.3} {:>10}\n",
+                    name,
+                    ms(st.mean()),
+                    ms(st.max),
+                    st.count
+                );
             }
         }
         for (name, st) in &self.values {
-            s += &format!("{:<44} mean {:.4e}  min {:.4e}  max {:.4e}\n", name, st.mean(), st.min, st.max);
+            s += &format!(
+                "{:<44} mean {:.4e}  min {:.4e}  max {:.4e}\n",
+                name,
+                st.mean(),
+                st.min,
+                st.max
+            );
         }
         for (name, n) in &self.counts {
             s += &format!("{name:<44} {n}\n");
@@ -208,7 +242,11 @@ impl Diagnostics {
 /// `noctiluca_sph::plugin::step_water` → `sph::plugin::step_water`, for narrow tables.
 fn short(name: &str) -> String {
     let n = name.strip_prefix("noctiluca_").unwrap_or(name);
-    if n.len() > 42 { format!("…{}", &n[n.len() - 41..]) } else { n.to_string() }
+    if n.len() > 42 {
+        format!("…{}", &n[n.len() - 41..])
+    } else {
+        n.to_string()
+    }
 }
 
 pub(crate) fn begin_frame_mark(mut d: ResMut<Diagnostics>) {
@@ -285,7 +323,10 @@ where
         let mut v = NameVisitor(None);
         attrs.record(&mut v);
         if let (Some(name), Some(span)) = (v.0, ctx.span(id)) {
-            span.extensions_mut().insert(SystemSpan { name, entered: None });
+            span.extensions_mut().insert(SystemSpan {
+                name,
+                entered: None,
+            });
         }
     }
 

@@ -81,7 +81,12 @@ impl EffectRegistry {
     /// The specs of `names`, each after the effects it requires.
     pub(crate) fn in_dependency_order(&self, names: &[&'static str]) -> Vec<&EffectSpec> {
         let mut out: Vec<&EffectSpec> = Vec::new();
-        fn visit<'a>(reg: &'a EffectRegistry, name: &str, out: &mut Vec<&'a EffectSpec>, depth: usize) {
+        fn visit<'a>(
+            reg: &'a EffectRegistry,
+            name: &str,
+            out: &mut Vec<&'a EffectSpec>,
+            depth: usize,
+        ) {
             let Some(spec) = reg.get(name) else { return };
             if depth > reg.specs.len() || out.iter().any(|s| s.name == spec.name) {
                 return;

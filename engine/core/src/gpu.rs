@@ -213,7 +213,10 @@ impl GpuProfiler {
     }
 
     /// Timestamp writes for a compute pass labelled `label`, if timing is on.
-    pub fn compute_pass(&mut self, label: &'static str) -> Option<wgpu::ComputePassTimestampWrites<'_>> {
+    pub fn compute_pass(
+        &mut self,
+        label: &'static str,
+    ) -> Option<wgpu::ComputePassTimestampWrites<'_>> {
         let i = self.slot(label)?;
         Some(wgpu::ComputePassTimestampWrites {
             query_set: self.queries.as_ref()?,
@@ -223,7 +226,10 @@ impl GpuProfiler {
     }
 
     /// Timestamp writes for a render pass labelled `label`, if timing is on.
-    pub fn render_pass(&mut self, label: &'static str) -> Option<wgpu::RenderPassTimestampWrites<'_>> {
+    pub fn render_pass(
+        &mut self,
+        label: &'static str,
+    ) -> Option<wgpu::RenderPassTimestampWrites<'_>> {
         let i = self.slot(label)?;
         Some(wgpu::RenderPassTimestampWrites {
             query_set: self.queries.as_ref()?,
@@ -241,7 +247,11 @@ impl GpuProfiler {
     }
 
     /// Resolves this frame's timestamps and returns (label, seconds) per pass.
-    pub fn collect(&mut self, ctx_device: &wgpu::Device, queue: &wgpu::Queue) -> Vec<(&'static str, f64)> {
+    pub fn collect(
+        &mut self,
+        ctx_device: &wgpu::Device,
+        queue: &wgpu::Queue,
+    ) -> Vec<(&'static str, f64)> {
         if self.labels.is_empty() {
             return Vec::new();
         }
@@ -276,4 +286,3 @@ impl GpuProfiler {
         out
     }
 }
-

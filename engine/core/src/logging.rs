@@ -20,7 +20,12 @@ pub fn init(verbosity: i8) {
     });
     // The timing layer is unfiltered: the log level must not switch system timing off.
     let _ = tracing_subscriber::registry()
-        .with(fmt::layer().with_writer(std::io::stderr).with_target(false).with_filter(filter))
+        .with(
+            fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_target(false)
+                .with_filter(filter),
+        )
         .with(SystemTimingLayer)
         .try_init();
 }

@@ -44,14 +44,25 @@ fn only_requested_effects_are_built() {
     assert!(!none.world().contains_resource::<AlphaState>());
     assert!(!none.world().contains_resource::<BetaState>());
     let names = system_names(&mut none);
-    assert!(names.iter().all(|n| !n.contains("alpha") && !n.contains("beta")), "{names:?}");
+    assert!(
+        names
+            .iter()
+            .all(|n| !n.contains("alpha") && !n.contains("beta")),
+        "{names:?}"
+    );
 
     let mut only_alpha = build("effects = [\"alpha\"]\n[alpha]\ngain = 3\n");
     assert_eq!(only_alpha.world().resource::<AlphaState>().gain, 3.0);
     assert!(!only_alpha.world().contains_resource::<BetaState>());
     let names = system_names(&mut only_alpha);
-    assert!(names.iter().any(|n| n.contains("alpha_system")), "{names:?}");
-    assert!(!names.iter().any(|n| n.contains("beta_system")), "{names:?}");
+    assert!(
+        names.iter().any(|n| n.contains("alpha_system")),
+        "{names:?}"
+    );
+    assert!(
+        !names.iter().any(|n| n.contains("beta_system")),
+        "{names:?}"
+    );
     // A scene without GPU effects never opens a GPU device.
     assert!(!only_alpha.world().contains_resource::<GpuContext>());
 }
@@ -100,10 +111,24 @@ fn run_limits_stop_on_frames_or_simulated_seconds() {
     use std::sync::atomic::AtomicBool;
     let stop = AtomicBool::new(false);
     let mut app = build("[clock]\nfixed_dt = 0.1\n");
-    let out = run_headless(&mut app, RunLimits { frames: Some(7), seconds: None }, &stop);
+    let out = run_headless(
+        &mut app,
+        RunLimits {
+            frames: Some(7),
+            seconds: None,
+        },
+        &stop,
+    );
     assert_eq!(out.frames, 7);
     let mut app = build("[clock]\nfixed_dt = 0.1\n");
-    let out = run_headless(&mut app, RunLimits { frames: None, seconds: Some(1.0) }, &stop);
+    let out = run_headless(
+        &mut app,
+        RunLimits {
+            frames: None,
+            seconds: Some(1.0),
+        },
+        &stop,
+    );
     assert_eq!(out.frames, 10);
     let stop = AtomicBool::new(true);
     let mut app = build("");
@@ -134,6 +159,8 @@ fn startup_errors_fail_the_build_with_the_message() {
         &reg,
     )
     .unwrap();
-    let err = plan.build_app(EngineOptions::default()).expect_err("must fail");
+    let err = plan
+        .build_app(EngineOptions::default())
+        .expect_err("must fail");
     assert_eq!(err, vec!["broken: the device is missing".to_string()]);
 }

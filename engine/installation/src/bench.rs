@@ -1,7 +1,15 @@
-//! `noctiluca bench ...`: benchmarks (tables on stdout, `--json FILE` for tools).
+//! `noctiluca bench ...`: benchmarks. Tables on stdout, the same figures as JSON with
+//! `--json FILE` (field names say what and in which unit).
 
-use clap::{Args, Subcommand};
+use clap::{Args, Subcommand, ValueEnum};
+use noctiluca_engine::gpu::GpuContext;
+use noctiluca_sph::params::SolverKind;
+use noctiluca_sph::setup::Scenario;
+use noctiluca_sph::{CpuSolver, GpuSolver};
+use serde_json::json;
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Instant;
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -10,8 +18,293 @@ pub struct BenchArgs {
 }
 
 #[derive(Subcommand)]
-pub enum Which {}
+pub enum Which {
+    /// SPH throughput: particle-steps per second and time per substep on the reference
+    /// dam break (DESIGN.md §9) for several particle counts, per backend and solver.
+    Sph(SphBench),
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BackendArg {
+    Cpu,
+    Gpu,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SolverArg {
+    Mueller2003,
+    Wcsph,
+    Dfsph,
+}
+
+impl SolverArg {
+    fn kind(self) -> SolverKind {
+        match self {
+            SolverArg::Mueller2003 => SolverKind::Mueller2003,
+            SolverArg::Wcsph => SolverKind::Wcsph,
+            SolverArg::Dfsph => SolverKind::Dfsph,
+        }
+    }
+}
+
+#[derive(Args)]
+pub struct SphBench {
+    /// Lattice parameters n of the reference dam break (n²(2n+2) particles):
+    /// 17 → 10,404, 30 → 55,800, 46 → 198,904.
+    #[arg(long, value_delimiter = ',', default_values_t = [17, 30, 46])]
+    pub n: Vec<u32>,
+    #[arg(long, value_delimiter = ',', value_enum, default_values_t = [BackendArg::Cpu, BackendArg::Gpu])]
+    pub backend: Vec<BackendArg>,
+    #[arg(long, value_delimiter = ',', value_enum, default_values_t = [SolverArg::Wcsph])]
+    pub solver: Vec<SolverArg>,
+    /// Particle-substeps to measure per case (the substep count is this over N, at least 3).
+    #[arg(long, default_value_t = 2_000_000)]
+    pub work: u64,
+    /// Substeps run before timing (first-touch, pipeline warm-up).
+    #[arg(long, default_value_t = 2)]
+    pub warmup: u32,
+    /// Write the figures as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+}
 
 pub fn run(args: BenchArgs) -> ExitCode {
-    match args.which {}
+    match args.which {
+        Which::Sph(a) => sph(a),
+    }
+}
+
+struct Row {
+    backend: &'static str,
+    solver: SolverKind,
+    n_lattice: u32,
+    particles: usize,
+    substeps: u32,
+    dt: f32,
+    wall_s: f64,
+    bytes_per_particle: usize,
+}
+
+impl Row {
+    fn s_per_substep(&self) -> f64 {
+        self.wall_s / self.substeps as f64
+    }
+    fn particle_steps_per_s(&self) -> f64 {
+        self.particles as f64 * self.substeps as f64 / self.wall_s
+    }
+}
+
+fn sph(a: SphBench) -> ExitCode {
+    let gpu = if a.backend.contains(&BackendArg::Gpu) {
+        match GpuContext::new() {
+            Ok(c) => Some(c),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(1);
+            }
+        }
+    } else {
+        None
+    };
+    let threads = rayon::current_num_threads();
+    println!(
+        "SPH benchmark: reference dam break (DESIGN.md §9), fixed dt = the adaptive dt of the initial state; CPU {threads} threads{}",
+        gpu.as_ref()
+            .map(|g| format!(", GPU {} ({:?})", g.info.name, g.info.device_type))
+            .unwrap_or_default()
+    );
+    if gpu
+        .as_ref()
+        .is_some_and(|g| g.info.device_type == noctiluca_engine::wgpu::DeviceType::Cpu)
+    {
+        println!(
+            "note: the GPU adapter is a software renderer; its timings say nothing about a real GPU"
+        );
+    }
+    let mut rows = Vec::new();
+    for &solver in &a.solver {
+        for &n in &a.n {
+            for &backend in &a.backend {
+                let sc = Scenario::dam_break(n, solver.kind());
+                let particles = sc.positions.len();
+                let substeps = (a.work / particles.max(1) as u64).max(3) as u32;
+                let row = match backend {
+                    BackendArg::Cpu => {
+                        let mut s = match CpuSolver::new(
+                            sc.params.clone(),
+                            sc.tank,
+                            &sc.positions,
+                            &sc.velocities,
+                        ) {
+                            Ok(s) => s,
+                            Err(e) => {
+                                eprintln!("error: {e}");
+                                return ExitCode::from(1);
+                            }
+                        };
+                        let dt = s.dt_limit();
+                        for _ in 0..a.warmup {
+                            s.step(dt);
+                        }
+                        let t0 = Instant::now();
+                        for _ in 0..substeps {
+                            s.step(dt);
+                        }
+                        Row {
+                            backend: "cpu",
+                            solver: solver.kind(),
+                            n_lattice: n,
+                            particles,
+                            substeps,
+                            dt,
+                            wall_s: t0.elapsed().as_secs_f64(),
+                            bytes_per_particle: s.bytes_per_particle(),
+                        }
+                    }
+                    BackendArg::Gpu => {
+                        let ctx = gpu.as_ref().expect("gpu");
+                        let dt = CpuSolver::new(
+                            sc.params.clone(),
+                            sc.tank,
+                            &sc.positions,
+                            &sc.velocities,
+                        )
+                        .map(|s| s.dt_limit())
+                        .unwrap_or(1e-4);
+                        let mut s = match GpuSolver::new(
+                            ctx,
+                            sc.params.clone(),
+                            sc.tank,
+                            &sc.positions,
+                            &sc.velocities,
+                        ) {
+                            Ok(s) => s,
+                            Err(e) => {
+                                eprintln!("error: {e}");
+                                return ExitCode::from(1);
+                            }
+                        };
+                        for _ in 0..a.warmup {
+                            s.step(dt);
+                        }
+                        s.sync();
+                        let t0 = Instant::now();
+                        for _ in 0..substeps {
+                            s.step(dt);
+                        }
+                        s.sync();
+                        Row {
+                            backend: "gpu",
+                            solver: solver.kind(),
+                            n_lattice: n,
+                            particles,
+                            substeps,
+                            dt,
+                            wall_s: t0.elapsed().as_secs_f64(),
+                            bytes_per_particle: GpuSolver::bytes_per_particle(),
+                        }
+                    }
+                };
+                eprintln!(
+                    "  {} {} n={} ({} particles): {:.3} ms/substep",
+                    row.backend,
+                    row.solver,
+                    n,
+                    particles,
+                    row.s_per_substep() * 1e3
+                );
+                rows.push(row);
+            }
+        }
+    }
+    println!(
+        "{:<8} {:<12} {:>10} {:>9} {:>14} {:>18} {:>10}",
+        "backend",
+        "solver",
+        "particles",
+        "substeps",
+        "ms/substep",
+        "particle-steps/s",
+        "B/particle"
+    );
+    for r in &rows {
+        println!(
+            "{:<8} {:<12} {:>10} {:>9} {:>14.3} {:>18.3e} {:>10}",
+            r.backend,
+            r.solver.as_str(),
+            r.particles,
+            r.substeps,
+            r.s_per_substep() * 1e3,
+            r.particle_steps_per_s(),
+            r.bytes_per_particle
+        );
+    }
+    // How time per substep grows with N: the exponent of a power-law fit per backend/solver.
+    let mut scaling = Vec::new();
+    for backend in ["cpu", "gpu"] {
+        for &solver in &a.solver {
+            let pts: Vec<(f64, f64)> = rows
+                .iter()
+                .filter(|r| r.backend == backend && r.solver == solver.kind())
+                .map(|r| ((r.particles as f64).ln(), r.s_per_substep().ln()))
+                .collect();
+            if pts.len() >= 2 {
+                let k = fit_slope(&pts);
+                println!(
+                    "{backend} {}: time per substep grows as N^{k:.2} over {}–{} particles",
+                    solver.kind().as_str(),
+                    rows.iter()
+                        .filter(|r| r.backend == backend)
+                        .map(|r| r.particles)
+                        .min()
+                        .unwrap_or(0),
+                    rows.iter()
+                        .filter(|r| r.backend == backend)
+                        .map(|r| r.particles)
+                        .max()
+                        .unwrap_or(0)
+                );
+                scaling.push(json!({"backend": backend, "solver": solver.kind().as_str(), "time_exponent": k}));
+            }
+        }
+    }
+    if let Some(path) = &a.json {
+        let out = json!({
+            "benchmark": "sph",
+            "scene": "reference dam break, DESIGN.md §9",
+            "cpu_threads": threads,
+            "gpu_adapter": gpu.as_ref().map(|g| g.info.name.clone()),
+            "gpu_device_type": gpu.as_ref().map(|g| format!("{:?}", g.info.device_type)),
+            "rows": rows.iter().map(|r| json!({
+                "backend": r.backend,
+                "solver": r.solver.as_str(),
+                "lattice_n": r.n_lattice,
+                "particles": r.particles,
+                "substeps": r.substeps,
+                "dt_s": r.dt,
+                "wall_s": r.wall_s,
+                "s_per_substep": r.s_per_substep(),
+                "particle_steps_per_s": r.particle_steps_per_s(),
+                "bytes_per_particle": r.bytes_per_particle,
+            })).collect::<Vec<_>>(),
+            "scaling": scaling,
+        });
+        if let Err(e) = std::fs::write(path, serde_json::to_string_pretty(&out).unwrap_or_default())
+        {
+            eprintln!("error: cannot write {}: {e}", path.display());
+            return ExitCode::from(1);
+        }
+        println!("json: {}", path.display());
+    }
+    ExitCode::SUCCESS
+}
+
+fn fit_slope(pts: &[(f64, f64)]) -> f64 {
+    let n = pts.len() as f64;
+    let (sx, sy) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+    let (mx, my) = (sx / n, sy / n);
+    let (num, den) = pts.iter().fold((0.0, 0.0), |a, p| {
+        (a.0 + (p.0 - mx) * (p.1 - my), a.1 + (p.0 - mx).powi(2))
+    });
+    if den > 0.0 { num / den } else { 0.0 }
 }

@@ -7,10 +7,10 @@
 mod bench;
 
 use clap::{Parser, Subcommand};
+use noctiluca::registry;
 use noctiluca_engine::app::{EngineOptions, RunLimits, run_headless};
 use noctiluca_engine::clock::ClockMode;
 use noctiluca_engine::diagnostics::Diagnostics;
-use noctiluca::registry;
 use noctiluca_engine::frame::FrameCapture;
 use noctiluca_engine::scene::ScenePlan;
 use std::path::{Path, PathBuf};
@@ -19,7 +19,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Parser)]
-#[command(name = "noctiluca", version, about = "Glowing water you stir with your hands (Aida & Nagata, Virtual Noctiluca)")]
+#[command(
+    name = "noctiluca",
+    version,
+    about = "Glowing water you stir with your hands (Aida & Nagata, Virtual Noctiluca)"
+)]
 struct Cli {
     /// More log output (-v debug, -vv trace).
     #[arg(short, long, action = clap::ArgAction::Count, global = true)]
@@ -70,7 +74,6 @@ struct RunArgs {
     realtime: bool,
 }
 
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
     noctiluca_engine::logging::init(cli.verbose as i8 - cli.quiet as i8);
@@ -108,7 +111,11 @@ fn check(scenes: &[PathBuf]) -> ExitCode {
             }
         }
     }
-    if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(2) }
+    if bad == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(2)
+    }
 }
 
 fn has_display() -> bool {
@@ -130,11 +137,16 @@ fn run(args: RunArgs) -> ExitCode {
     if !args.headless && headless {
         tracing::info!("no display found (DISPLAY and WAYLAND_DISPLAY unset): running headless");
     }
-    let frames_dir = args.out.clone().or_else(|| {
-        headless.then(|| Path::new("out").join(scene_stem(&args.scene)))
-    });
+    let frames_dir = args
+        .out
+        .clone()
+        .or_else(|| headless.then(|| Path::new("out").join(scene_stem(&args.scene))));
     let options = EngineOptions {
-        clock_mode: if headless && !args.realtime { ClockMode::Lockstep } else { ClockMode::Realtime },
+        clock_mode: if headless && !args.realtime {
+            ClockMode::Lockstep
+        } else {
+            ClockMode::Realtime
+        },
         frames_dir: frames_dir.clone(),
         gpu_timing: args.stats.is_some(),
         headless,
@@ -204,7 +216,10 @@ fn run(args: RunArgs) -> ExitCode {
         json["scene"] = serde_json::json!(args.scene.display().to_string());
         json["interrupted"] = serde_json::json!(outcome.interrupted);
         json["frames_written"] = serde_json::json!(capture.written);
-        match std::fs::write(path, serde_json::to_string_pretty(&json).unwrap_or_default()) {
+        match std::fs::write(
+            path,
+            serde_json::to_string_pretty(&json).unwrap_or_default(),
+        ) {
             Ok(()) => println!("stats: {}", path.display()),
             Err(e) => {
                 eprintln!("error: cannot write stats to {}: {e}", path.display());

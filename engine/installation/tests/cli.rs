@@ -6,7 +6,9 @@ use std::process::{Command, Output, Stdio};
 fn noctiluca() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_noctiluca"));
     // Headless whatever the developer's session has.
-    c.env_remove("DISPLAY").env_remove("WAYLAND_DISPLAY").env_remove("RUST_LOG");
+    c.env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .env_remove("RUST_LOG");
     c
 }
 
@@ -63,7 +65,11 @@ fn headless_run_writes_frames_and_stats() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("no display found"), "{}", show(&out));
-    assert!(stdout.contains(&format!("5 PNG files in {}", frames.display())), "{}", show(&out));
+    assert!(
+        stdout.contains(&format!("5 PNG files in {}", frames.display())),
+        "{}",
+        show(&out)
+    );
     for i in 0..5 {
         let f = frames.join(format!("frame_{i:06}.png"));
         let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&f).unwrap()));
@@ -80,7 +86,10 @@ fn headless_run_writes_frames_and_stats() {
     assert!(json["frame_cpu_ms"]["mean"].as_f64().unwrap() >= sim["mean"].as_f64().unwrap());
     // Per-system timing comes from bevy's spans.
     let systems = json["system_cpu_ms"].as_object().unwrap();
-    assert!(systems.keys().any(|k| k.contains("step_water")), "{systems:?}");
+    assert!(
+        systems.keys().any(|k| k.contains("step_water")),
+        "{systems:?}"
+    );
     assert!(json["values"]["water.substeps"]["mean"].as_f64().unwrap() >= 1.0);
 }
 
@@ -94,7 +103,11 @@ fn headless_without_out_says_where_frames_went() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", show(&out));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("2 PNG files in out/small"), "{}", show(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("2 PNG files in out/small"),
+        "{}",
+        show(&out)
+    );
     assert!(dir.path().join("out/small/frame_000001.png").exists());
 }
 
@@ -111,9 +124,22 @@ fn check_reports_every_error_and_exits_2() {
     assert_eq!(out.status.code(), Some(2), "{}", show(&out));
     let err = String::from_utf8_lossy(&out.stderr);
     let b = bad.display();
-    assert!(err.contains(&format!("{b}:1:21: `effects[1]`: unknown effect \"glitter\"")), "{err}");
-    assert!(err.contains(&format!("{b}:3:11: `water.spacing`: value -1 is out of range")), "{err}");
-    assert!(err.contains(&format!("{b}:4:10: `water.solver`: unknown value \"sph\"")), "{err}");
+    assert!(
+        err.contains(&format!(
+            "{b}:1:21: `effects[1]`: unknown effect \"glitter\""
+        )),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!(
+            "{b}:3:11: `water.spacing`: value -1 is out of range"
+        )),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!("{b}:4:10: `water.solver`: unknown value \"sph\"")),
+        "{err}"
+    );
     assert!(err.contains("3 errors in scene"), "{err}");
 }
 
@@ -133,12 +159,21 @@ fn bad_input_exit_codes() {
     // Unknown subcommand / bad argument: clap's usage error.
     let out = noctiluca().arg("fly").output().unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", show(&out));
-    let out = noctiluca().args(["run", "x.toml", "--frames", "many"]).output().unwrap();
+    let out = noctiluca()
+        .args(["run", "x.toml", "--frames", "many"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", show(&out));
     // Missing scene file: a message naming it.
-    let out = noctiluca().args(["run", "/nonexistent.toml", "--frames", "1"]).output().unwrap();
+    let out = noctiluca()
+        .args(["run", "/nonexistent.toml", "--frames", "1"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", show(&out));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent.toml: cannot read the scene file"));
+    assert!(
+        String::from_utf8_lossy(&out.stderr)
+            .contains("/nonexistent.toml: cannot read the scene file")
+    );
     // Output directory that cannot be created: runtime failure with the path.
     let dir = tempfile::tempdir().unwrap();
     let scene = small_scene(dir.path());
@@ -178,7 +213,8 @@ fn sigterm_and_ctrl_c_end_a_run_cleanly_with_stats() {
         unsafe { libc::kill(child.id() as i32, signal) };
         let out = child.wait_with_output().unwrap();
         assert!(out.status.success(), "signal {signal}: {}", show(&out));
-        let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
         assert_eq!(json["interrupted"], true);
         let n = json["frames"].as_u64().unwrap();
         assert!(n >= 3);
@@ -193,20 +229,35 @@ fn effects_lists_what_scenes_can_ask_for() {
     let out = noctiluca().arg("effects").output().unwrap();
     assert!(out.status.success());
     let s = String::from_utf8_lossy(&out.stdout);
-    assert!(s.contains("water") && s.contains("render") && s.contains("(needs water)"), "{s}");
+    assert!(
+        s.contains("water") && s.contains("render") && s.contains("(needs water)"),
+        "{s}"
+    );
 }
 
 /// With a display (a private Xvfb server), `run` opens a window and presents frames.
 /// Skipped, saying so, where Xvfb is not installed (`.ci/setup` installs it).
 #[test]
 fn run_opens_a_window_when_a_display_exists() {
-    if Command::new("Xvfb").arg("-help").stderr(Stdio::null()).status().is_err() {
+    if Command::new("Xvfb")
+        .arg("-help")
+        .stderr(Stdio::null())
+        .status()
+        .is_err()
+    {
         eprintln!("skipped: Xvfb is not installed");
         return;
     }
     let display = format!(":{}", 100 + std::process::id() % 800);
     let mut xvfb = Command::new("Xvfb")
-        .args([display.as_str(), "-screen", "0", "800x600x24", "-nolisten", "tcp"])
+        .args([
+            display.as_str(),
+            "-screen",
+            "0",
+            "800x600x24",
+            "-nolisten",
+            "tcp",
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -225,5 +276,9 @@ fn run_opens_a_window_when_a_display_exists() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("window 64×48"), "{}", show(&out));
     assert!(!err.contains("running headless"), "{}", show(&out));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("3 frames"), "{}", show(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("3 frames"),
+        "{}",
+        show(&out)
+    );
 }

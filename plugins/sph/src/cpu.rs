@@ -456,6 +456,31 @@ impl CpuSolver {
     pub fn len(&self) -> usize {
         self.pos.len()
     }
+
+    /// Bytes held by the per-particle arrays (fluid state, scratch, the grid's particle
+    /// arrays), per particle; the boundary and the grid's cells are not included.
+    pub fn bytes_per_particle(&self) -> usize {
+        fn b<T>(v: &Vec<T>) -> usize {
+            v.capacity() * std::mem::size_of::<T>()
+        }
+        let total = b(&self.pos)
+            + b(&self.vel)
+            + b(&self.id)
+            + b(&self.density)
+            + b(&self.pressure)
+            + b(&self.p_rho2)
+            + b(&self.accel)
+            + b(&self.alpha)
+            + b(&self.neighbours)
+            + b(&self.kappa_sum)
+            + b(&self.tmp4)
+            + b(&self.tmp_u32)
+            + b(&self.speed)
+            + b(&self.shear)
+            + b(&self.grid.particle_cell)
+            + b(&self.grid.sorted);
+        total / self.len().max(1)
+    }
     pub fn is_empty(&self) -> bool {
         self.pos.is_empty()
     }

@@ -18,7 +18,6 @@ use crate::cpu::{StepReport, VelocityInput};
 use crate::kernels::KernelConstants;
 use crate::params::{SolverKind, SphParams, Tank};
 use crate::setup::fluid_height;
-use crate::timestep::adaptive_dt;
 use bytemuck::{Pod, Zeroable};
 use glam::{Vec3, Vec4};
 use noctiluca_engine::gpu::GpuContext;
@@ -75,7 +74,7 @@ struct StepState {
     v_max_prev: f32,
     a_max_prev: f32,
     fixed_dt: f32,
-    _pad0: u32,
+    rho_max_bits: u32,
 }
 
 #[repr(C)]
@@ -113,7 +112,9 @@ struct Pipelines {
     reset_solve: wgpu::ComputePipeline,
     mode_report: wgpu::ComputePipeline,
     boundary_forces: wgpu::ComputePipeline,
-    derived: wgpu::ComputePipeline,
+    /// Speed only, and speed + shear rate: specialised, not branched per particle.
+    derived_speed: wgpu::ComputePipeline,
+    derived_shear: wgpu::ComputePipeline,
 }
 
 /// Which pipeline layout a pipeline has: (common, sort) or (common, empty, physics).
@@ -338,9 +339,23 @@ impl GpuSolver {
             .iter()
             .map(|v| v.truncate().length())
             .fold(0.0f32, f32::max);
+        // The first substep's dt as the CPU's (`CpuSolver::dt_limit` after `new`): its force
+        // condition uses the initial accelerations (huge for overlapping starts), its Tait sound
+        // speed the initial ρ_max. The CPU's a_max is private; the acceleration for which the
+        // force condition equals the CPU's limit gives `plan` the same first dt (every other
+        // condition is at least that limit).
+        let dt0 = cpu.dt_limit();
+        let a0 = h * (params.force_dt_factor / dt0).powi(2);
+        let a0 = if a0.is_finite() && a0 > 0.0 {
+            a0
+        } else {
+            params.gravity.length()
+        };
+        let rho_max0 = cpu.densities().iter().copied().fold(0.0f32, f32::max);
         let initial = StepState {
             v_max_bits: v_max.to_bits(),
-            a_max_bits: params.gravity.length().to_bits(),
+            a_max_bits: a0.to_bits(),
+            rho_max_bits: rho_max0.to_bits(),
             ..Default::default()
         };
         let step_buf = init("sph step", bytemuck::bytes_of(&initial));
@@ -498,7 +513,7 @@ impl GpuSolver {
         let phys = |e: &str| make(e, &phys_pl, &solver_c);
         let pipelines = Pipelines {
             begin_frame: make("begin_frame", &phys_pl, &[]),
-            plan: make("plan", &phys_pl, &[]),
+            plan: make("plan", &phys_pl, &solver_c),
             clear_counts: sort("clear_counts"),
             grid_count: sort("grid_count"),
             scan_blocks: sort("scan_blocks"),
@@ -521,7 +536,12 @@ impl GpuSolver {
             reset_solve: phys("reset_solve"),
             mode_report: phys("mode_report"),
             boundary_forces: phys("boundary_forces"),
-            derived: make(
+            derived_speed: make(
+                "derived",
+                &phys_pl,
+                &[("SOLVER", solver_id), ("DERIVED_SHEAR", 0.0)],
+            ),
+            derived_shear: make(
                 "derived",
                 &phys_pl,
                 &[("SOLVER", solver_id), ("DERIVED_SHEAR", 1.0)],
@@ -537,7 +557,7 @@ impl GpuSolver {
             ready: Arc::new(AtomicBool::new(false)),
             pending: false,
         };
-        let dt_estimate = adaptive_dt(&params, h, sound_speed, v_max, params.gravity.length()).0;
+        let dt_estimate = dt0;
         Ok(GpuSolver {
             ctx: ctx.clone(),
             iterations_estimate: params.max_iterations.min(10).max(params.min_iterations + 1),
@@ -839,7 +859,12 @@ impl GpuSolver {
                     Group::Physics,
                     n,
                 );
-                self.dispatch(&mut pass, &self.pipelines.derived, Group::Physics, n);
+                let derived = if self.derived_shear {
+                    &self.pipelines.derived_shear
+                } else {
+                    &self.pipelines.derived_speed
+                };
+                self.dispatch(&mut pass, derived, Group::Physics, n);
             }
         }
         // Report: copy the step state, map it when the GPU gets there; read next frame.

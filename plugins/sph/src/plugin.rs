@@ -1,6 +1,6 @@
 //! The `water` effect: scene section, the [`Water`] resource, and the simulate system.
 
-use crate::cpu::{CpuSolver, StepReport, VelocityInput};
+use crate::cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
 use crate::gpu::GpuSolver;
 use crate::params::{SolverKind, SphParams};
 use crate::setup::lattice_block;
@@ -140,6 +140,15 @@ impl Water {
     pub fn set_velocity_inputs(&mut self, inputs: &[VelocityInput]) {
         self.inputs.clear();
         self.inputs.extend_from_slice(inputs);
+    }
+
+    /// Asks for per-particle derived fields (speed, shear rate) for consumers such as the
+    /// glow. Nothing is computed for fields nobody asked for.
+    pub fn request_derived(&mut self, derived: DerivedFields) {
+        match &mut self.solver {
+            Solver::Cpu(s) => s.set_derived(derived),
+            Solver::Gpu(s) => s.set_derived(derived),
+        }
     }
 
     /// Advances by `frame_dt` simulated seconds in adaptive substeps.

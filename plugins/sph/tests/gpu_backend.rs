@@ -160,3 +160,59 @@ fn gpu_adaptive_frames_cover_the_frame_time_and_conserve_particles() {
             .all(|x| x.is_finite() && tank.contains(x.truncate()))
     );
 }
+
+/// Speed and shear rate, computed only on request, agree with the CPU's.
+#[test]
+fn gpu_derived_fields_match_cpu() {
+    use noctiluca_sph::DerivedFields;
+    let ctx = gpu();
+    let (params, tank, pts) = scene(SolverKind::Wcsph);
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
+    let mut gpu = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
+    let both = DerivedFields {
+        speed: true,
+        shear_rate: true,
+    };
+    cpu.set_derived(both);
+    gpu.set_derived(both);
+    for _ in 0..30 {
+        cpu.step(5e-4);
+        gpu.step(5e-4);
+    }
+    cpu.update_derived();
+    gpu.sync();
+    let per_id = |vals: &[f32], ids: &[u32]| {
+        let mut out = vec![0.0f32; vals.len()];
+        for (slot, &id) in ids.iter().enumerate() {
+            out[id as usize] = vals[slot];
+        }
+        out
+    };
+    let (gs, gh) = gpu.read_derived();
+    let gids = gpu.read_ids();
+    let (cs, ch) = (
+        per_id(cpu.speed(), cpu.particle_ids()),
+        per_id(cpu.shear_rate(), cpu.particle_ids()),
+    );
+    let (gs, gh) = (per_id(&gs, &gids), per_id(&gh, &gids));
+    let max_shear = ch.iter().cloned().fold(0.0f32, f32::max);
+    assert!(
+        max_shear > 1.0,
+        "the falling column shears ({max_shear} 1/s)"
+    );
+    for i in 0..cs.len() {
+        assert!(
+            (cs[i] - gs[i]).abs() < 1e-3 * cs[i].max(0.1),
+            "speed {i}: {} vs {}",
+            cs[i],
+            gs[i]
+        );
+        assert!(
+            (ch[i] - gh[i]).abs() < 1e-3 * max_shear,
+            "shear {i}: {} vs {}",
+            ch[i],
+            gh[i]
+        );
+    }
+}

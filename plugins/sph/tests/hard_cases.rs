@@ -3,7 +3,7 @@
 mod common;
 use common::*;
 use glam::Vec3;
-use noctiluca_sph::cpu::{CpuSolver, VelocityInput};
+use noctiluca_sph::cpu::VelocityInput;
 use noctiluca_sph::params::{SolverKind, SphParams};
 use noctiluca_sph::setup::{Scenario, lattice_block};
 
@@ -18,31 +18,39 @@ struct Limits {
     energy_growth: Option<f64>,
 }
 
-/// Runs `frames` frames of 1/60 s and checks the limits after every frame. Returns the solver
-/// and the peak mean speed over the frames.
+/// Runs `frames` frames of 1/60 s on `backend` and checks the limits after every frame.
+/// Returns the final state and the peak mean speed over the frames.
+///
+/// Frame time: the CPU never hits the substep cap; the GPU covers the requested time within
+/// one frame and never carries more than a frame ([`FrameClock`]).
 fn run(
     name: &str,
     sc: &Scenario,
-    frames: u32,
+    backend: Backend,
+    frames: PerBackend<u32>,
     inputs: &[VelocityInput],
     lim: &Limits,
-) -> (CpuSolver, f32) {
+) -> (Snapshot, f32) {
+    let t_wall = std::time::Instant::now();
+    let frame_dt = 1.0 / 60.0;
     let mut peak = 0.0f32;
     let n0 = sc.positions.len();
-    let mut s = build(sc);
+    let mut s = build_sim(sc, backend);
     s.set_velocity_inputs(inputs);
-    let e0 = total_energy(&s);
-    let tag = format!("{name}/{}", sc.params.solver);
-    for f in 0..frames {
-        let r = s.advance(1.0 / 60.0);
-        assert_sane(&s, n0, &tag);
-        assert!(
-            !r.capped,
-            "{tag}: frame {f} hit the substep cap ({} substeps)",
-            r.substeps
-        );
-        peak = peak.max(mean_speed(&s));
-        let v = max_speed(&s);
+    let mut snap = s.snapshot();
+    let e0 = total_energy(&snap);
+    let tag = format!("{name}/{}/{}", sc.params.solver, backend.as_str());
+    let mut clock = FrameClock::new(frame_dt);
+    let (mut v_peak, mut err_peak, mut e_peak) = (0.0f32, 0.0f32, e0);
+    for f in 0..frames.get(backend) {
+        let r = s.advance(frame_dt);
+        snap = s.snapshot();
+        assert_sane(&snap, n0, &tag);
+        clock.check(backend, &r, &tag);
+        peak = peak.max(mean_speed(&snap));
+        let v = max_speed(&snap);
+        v_peak = v_peak.max(v);
+        err_peak = err_peak.max(r.max_density_error);
         assert!(v <= lim.v_max, "{tag}: frame {f} speed {v} > {}", lim.v_max);
         assert!(
             r.max_density_error <= lim.density_error,
@@ -51,15 +59,51 @@ fn run(
             lim.density_error
         );
         if let Some(g) = lim.energy_growth {
-            let e = total_energy(&s);
+            let e = total_energy(&snap);
+            e_peak = e_peak.max(e);
             assert!(
                 e <= e0 * (1.0 + g) + 1e-9,
                 "{tag}: frame {f} energy {e} > {e0}·(1+{g})"
             );
         }
     }
-    (s, peak)
+    clock.finish(backend, &tag);
+    println!(
+        "{tag}: {} frames, v_max {v_peak:.3} m/s, peak mean speed {peak:.3}, density error {err_peak:.4}, E_max/E0 {:.4}, max carry {:.2e} s ({:.1} s wall)",
+        clock.frames,
+        e_peak / e0,
+        clock.max_carry,
+        t_wall.elapsed().as_secs_f32()
+    );
+    (snap, peak)
 }
+
+/// Each case is a function of the backend; this makes the tests `case::cpu` and `case::gpu`.
+macro_rules! on_both_backends {
+    ($($case:ident),* $(,)?) => {$(
+        mod $case {
+            #[test]
+            fn cpu() {
+                super::$case(super::Backend::Cpu)
+            }
+            #[test]
+            fn gpu() {
+                super::$case(super::Backend::Gpu)
+            }
+        }
+    )*};
+}
+
+on_both_backends!(
+    dam_break_slams_into_wall,
+    column_released_into_corner,
+    very_stiff_equation_of_state,
+    near_zero_viscosity,
+    particles_that_start_overlapping,
+    fast_stir,
+    tiny_counts,
+    huge_requested_frame_dt_is_capped,
+);
 
 fn p(solver: SolverKind) -> SphParams {
     params(solver, 0.025)
@@ -89,8 +133,7 @@ fn energy_growth(solver: SolverKind) -> Option<f64> {
     }
 }
 
-#[test]
-fn dam_break_slams_into_wall() {
+fn dam_break_slams_into_wall(backend: Backend) {
     for solver in SolverKind::ALL {
         // 8×12×6 = 576 particles; front reaches the far wall (0.4 m away) after ≈ 0.25 s.
         let sc = Scenario::new(tank(0.6, 0.4, 0.15), p(solver)).block(
@@ -104,12 +147,11 @@ fn dam_break_slams_into_wall() {
             density_error: err_bound(solver),
             energy_growth: energy_growth(solver),
         };
-        run("dam_break", &sc, 36, &[], &lim);
+        run("dam_break", &sc, backend, PerBackend::both(36), &[], &lim);
     }
 }
 
-#[test]
-fn column_released_into_corner() {
+fn column_released_into_corner(backend: Backend) {
     for solver in SolverKind::ALL {
         // A column off the floor thrown at 1 m/s towards the x = 0, z = 0 edge.
         let sc = Scenario::new(tank(0.3, 0.5, 0.3), p(solver)).block(
@@ -123,12 +165,11 @@ fn column_released_into_corner() {
             density_error: err_bound(solver),
             energy_growth: energy_growth(solver),
         };
-        run("corner", &sc, 30, &[], &lim);
+        run("corner", &sc, backend, PerBackend::both(30), &[], &lim);
     }
 }
 
-#[test]
-fn very_stiff_equation_of_state() {
+fn very_stiff_equation_of_state(backend: Backend) {
     for solver in SolverKind::ALL {
         // Ten times the default stiffness: c0 = 100·√(2gH) for WCSPH, k = 100× for mueller2003
         // (√k = 316 m/s), a 10× tighter tolerance and more iterations for DFSPH.
@@ -149,12 +190,11 @@ fn very_stiff_equation_of_state() {
             density_error: err_bound(solver),
             energy_growth: energy_growth(solver),
         };
-        run("stiff", &sc, 6, &[], &lim);
+        run("stiff", &sc, backend, PerBackend::both(6), &[], &lim);
     }
 }
 
-#[test]
-fn near_zero_viscosity() {
+fn near_zero_viscosity(backend: Backend) {
     for solver in SolverKind::ALL {
         let prm = SphParams {
             kinematic_viscosity: 1e-6,
@@ -178,22 +218,27 @@ fn near_zero_viscosity() {
         };
         // Free fall from 0.25 m is 2.2 m/s; splashes double it; the energy gains above let
         // mueller2003 and wcsph reach 5.2 m/s here, so they get 8.
-        let v_max = if solver == SolverKind::Dfsph {
-            5.0
-        } else {
-            8.0
+        // dfsph on the GPU gets 8 too: without viscosity the splash is chaotic, and the peak
+        // is one droplet. The GPU follows the CPU to ~1e-4 m/s for 10 frames, then a solve
+        // stops one iteration apart near the tolerance (f32 vs f64 error sums, see
+        // gpu_backend.rs) and the trajectories part: measured peak 5.59 m/s at frame 17, with
+        // the energy within 1 % of the CPU's. The CPU itself, with its start moved by 0.1 mm
+        // (10 patterns), peaks at 3.6–5.06 m/s, so 5 m/s is a tail of the CPU's own spread
+        // rather than a margin. A blow-up still fails 8 (it reaches 1e3 m/s within frames).
+        let v_max = match (solver, backend) {
+            (SolverKind::Dfsph, Backend::Cpu) => 5.0,
+            _ => 8.0,
         };
         let lim = Limits {
             v_max,
             density_error: err_bound(solver),
             energy_growth: growth,
         };
-        run("inviscid", &sc, 30, &[], &lim);
+        run("inviscid", &sc, backend, PerBackend::both(30), &[], &lim);
     }
 }
 
-#[test]
-fn particles_that_start_overlapping() {
+fn particles_that_start_overlapping(backend: Backend) {
     for solver in SolverKind::ALL {
         let prm = p(solver);
         let s = prm.spacing;
@@ -218,18 +263,18 @@ fn particles_that_start_overlapping() {
             density_error: 1.5,
             energy_growth: None,
         };
-        let (s, peak) = run("overlap", &sc, 30, &[], &lim);
+        let (s, peak) = run("overlap", &sc, backend, PerBackend::both(30), &[], &lim);
         // After 0.5 s the burst is dissipating: the mean speed is below half its peak.
         let v = mean_speed(&s);
         assert!(
             v < 0.5 * peak,
-            "overlap/{solver}: mean speed {v} after 0.5 s, peak {peak}"
+            "overlap/{solver}/{}: mean speed {v} after 0.5 s, peak {peak}",
+            backend.as_str()
         );
     }
 }
 
-#[test]
-fn fast_stir() {
+fn fast_stir(backend: Backend) {
     for solver in SolverKind::ALL {
         let sc = Scenario::new(tank(0.3, 0.2, 0.2), p(solver)).block(
             Vec3::ZERO,
@@ -249,14 +294,17 @@ fn fast_stir() {
             density_error: 2.0 * err_bound(solver),
             energy_growth: None,
         };
-        let (s, _) = run("stir", &sc, 20, &[stir], &lim);
+        let (s, _) = run("stir", &sc, backend, PerBackend::both(20), &[stir], &lim);
         // The stir did something: the water moves.
-        assert!(mean_speed(&s) > 0.1, "stir/{solver}: water did not move");
+        assert!(
+            mean_speed(&s) > 0.1,
+            "stir/{solver}/{}: water did not move",
+            backend.as_str()
+        );
     }
 }
 
-#[test]
-fn tiny_counts() {
+fn tiny_counts(backend: Backend) {
     for solver in SolverKind::ALL {
         for n in [1usize, 2, 8] {
             // Particles dropped from 0.2 m (a 2×2×2 cube for 8, side by side for 2).
@@ -275,15 +323,25 @@ fn tiny_counts() {
                 density_error: 0.5,
                 energy_growth: energy_growth(solver),
             };
-            let (s, _) = run(&format!("tiny{n}"), &sc, 20, &[], &lim);
+            let (s, _) = run(
+                &format!("tiny{n}"),
+                &sc,
+                backend,
+                PerBackend::both(20),
+                &[],
+                &lim,
+            );
             // They ended up on the floor, not stuck mid-air.
-            assert!(s.positions().iter().all(|x| x.y < 0.1), "tiny{n}/{solver}");
+            assert!(
+                s.positions.iter().all(|x| x.y < 0.1),
+                "tiny{n}/{solver}/{}",
+                backend.as_str()
+            );
         }
     }
 }
 
-#[test]
-fn huge_requested_frame_dt_is_capped() {
+fn huge_requested_frame_dt_is_capped(backend: Backend) {
     for solver in SolverKind::ALL {
         let prm = SphParams {
             max_substeps_per_frame: 40,
@@ -294,14 +352,129 @@ fn huge_requested_frame_dt_is_capped() {
             Vec3::new(0.1, 0.2, 0.1),
             Vec3::ZERO,
         );
-        let mut s = build(&sc);
-        let t0 = s.time();
+        let tag = format!("huge dt/{solver}/{}", backend.as_str());
+        let mut s = build_sim(&sc, backend);
         let r = s.advance(10.0);
-        assert!(r.capped, "{solver}");
-        assert_eq!(r.substeps, 40);
-        assert!(r.simulated_time < 10.0 && r.simulated_time > 0.0);
-        assert!(r.dt_max <= s.params().dt_max * (1.0 + 1e-6));
-        assert!(((s.time() - t0) as f32 - r.simulated_time).abs() < 1e-5);
-        assert_sane(&s, sc.positions.len(), "huge dt");
+        // CPU: the cap binds and the rest of the 10 s is dropped. GPU: the frame dispatches at
+        // most the cap, and what it could not cover is carried (requested = 10 s).
+        assert!(r.capped, "{tag}");
+        assert_eq!(r.substeps, 40, "{tag}");
+        assert!(
+            r.simulated_time < 10.0 && r.simulated_time > 0.0,
+            "{tag}: {r:?}"
+        );
+        assert!(r.dt_max <= s.params().dt_max * (1.0 + 1e-6), "{tag}: {r:?}");
+        match s {
+            Sim::Cpu(ref c) => {
+                assert!((c.time() as f32 - r.simulated_time).abs() < 1e-5, "{tag}");
+            }
+            Sim::Gpu { .. } => {
+                // f32 sum of 40 substeps: 1e-5 s as for the CPU's clock.
+                assert!((r.requested_time - 10.0).abs() < 1e-5, "{tag}: {r:?}");
+            }
+        }
+        assert_sane(&s, sc.positions.len(), &tag);
+        println!(
+            "{tag}: {} substeps, simulated {:.4} s of {} s",
+            r.substeps, r.simulated_time, r.requested_time
+        );
+    }
+}
+
+#[test]
+fn zz_diag() {
+    let which = std::env::var("DIAG").unwrap_or_default();
+    let mut sc_list = vec![];
+    if which == "stiff" {
+        let solver = SolverKind::Mueller2003;
+        let mut prm = p(solver);
+        prm.speed_of_sound = 10.0 * prm.sound_speed_for_height(0.15);
+        prm.stiffness *= 100.0;
+        prm.density_tolerance = 1e-4;
+        prm.max_iterations = 200;
+        prm.max_substeps_per_frame = 2000;
+        sc_list.push(Scenario::new(tank(0.3, 0.3, 0.1), prm).block(
+            Vec3::ZERO,
+            Vec3::new(0.1, 0.15, 0.1),
+            Vec3::ZERO,
+        ));
+    }
+    if which.starts_with("overlap") {
+        let solver = if which == "overlap" {
+            SolverKind::Wcsph
+        } else {
+            SolverKind::Mueller2003
+        };
+        let prm = p(solver);
+        let s = prm.spacing;
+        let mut pts = lattice_block(Vec3::ZERO, Vec3::new(0.12, 0.12, 0.1), 0.9 * s, 0.5 * s);
+        for (k, x) in pts.iter_mut().enumerate() {
+            let h = (k as f32 * 12.9898).sin() * 43758.547;
+            let j = Vec3::new(h.fract(), (h * 1.7).fract(), (h * 2.3).fract()) - 0.5;
+            *x += j * 0.3 * s;
+        }
+        pts.push(Vec3::new(0.2, 0.05, 0.05));
+        pts.push(Vec3::new(0.2, 0.05, 0.05));
+        sc_list.push(Scenario::new(tank(0.4, 0.3, 0.1), prm).particles(&pts, Vec3::ZERO));
+    }
+    if which == "inviscid" {
+        let prm = SphParams {
+            kinematic_viscosity: 1e-6,
+            ..p(SolverKind::Dfsph)
+        };
+        sc_list.push(Scenario::new(tank(0.4, 0.3, 0.1), prm).block(
+            Vec3::ZERO,
+            Vec3::new(0.15, 0.25, 0.1),
+            Vec3::ZERO,
+        ));
+    }
+    if which == "perturb" {
+        let prm = SphParams {
+            kinematic_viscosity: 1e-6,
+            ..p(SolverKind::Dfsph)
+        };
+        let base = Scenario::new(tank(0.4, 0.3, 0.1), prm).block(
+            Vec3::ZERO,
+            Vec3::new(0.15, 0.25, 0.1),
+            Vec3::ZERO,
+        );
+        for seed in 1..=10 {
+            let mut sc = base.clone();
+            for (k, x) in sc.positions.iter_mut().enumerate() {
+                let h = ((k * seed) as f32 * 12.9898).sin() * 43758.547;
+                *x += Vec3::new(h.fract() - 0.5, 0.0, 0.0) * 1e-4;
+            }
+            let mut s = build_sim(&sc, Backend::Cpu);
+            let mut vp = 0.0f32;
+            let mut ep = 0.0f64;
+            let e0 = total_energy(&s);
+            for _ in 0..30 {
+                s.advance(1.0 / 60.0);
+                let sn = s.snapshot();
+                vp = vp.max(max_speed(&sn));
+                ep = ep.max(total_energy(&sn) / e0);
+            }
+            println!("perturb seed {seed}: cpu v_max {vp} E_max/E0 {ep}");
+        }
+    }
+    let frames: u32 = std::env::var("DIAG_FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(3);
+    for sc in sc_list {
+        for backend in Backend::ALL {
+            let mut s = build_sim(&sc, backend);
+            let e0 = total_energy(&s);
+            println!("{backend:?} e0 {e0}");
+            for f in 0..frames {
+                let r = s.advance(1.0 / 60.0);
+                let sn = s.snapshot();
+                println!(
+                    "{backend:?} f{f} {r:?} E {} vmax {}",
+                    total_energy(&sn),
+                    max_speed(&sn)
+                );
+            }
+        }
     }
 }

@@ -7,31 +7,40 @@ use noctiluca_sph::setup::Scenario;
 
 /// 10×10×10 particles (s = 2 cm) filling a 0.2 m cube at the bottom of a 0.2×0.3×0.2 tank,
 /// 1 s simulated (about 5 acoustic crossings for WCSPH, so waves from the start have decayed).
-fn settle(solver: SolverKind) {
+fn settle(solver: SolverKind, backend: Backend) {
     let sc = Scenario::new(tank(0.2, 0.3, 0.2), params(solver, 0.02)).block(
         Vec3::ZERO,
         Vec3::new(0.2, 0.2, 0.2),
         Vec3::ZERO,
     );
     let n0 = sc.positions.len();
-    let mut s = build(&sc);
-    let e0 = total_energy(&s);
+    let mut s = build_sim(&sc, backend);
+    let mut snap = s.snapshot();
+    let e0 = total_energy(&snap);
     let weight = n0 as f64 * s.particle_mass() as f64 * 9.81;
     let (mut force, mut frames, mut max_err) = (0.0f64, 0u32, 0.0f32);
     let mut samples = Vec::new();
     let mut e_max = e0;
+    let name = format!("{solver}/{}", backend.as_str());
+    let frame_dt = 1.0 / 60.0;
+    let mut clock = FrameClock::new(frame_dt);
     for f in 0..60 {
-        let r = s.advance(1.0 / 60.0);
-        assert!(!r.capped && (r.simulated_time - 1.0 / 60.0).abs() < 1e-6);
-        assert_sane(&s, n0, solver.as_str());
-        e_max = e_max.max(total_energy(&s));
+        let r = s.advance(frame_dt);
+        if backend == Backend::Cpu {
+            assert!(!r.capped && (r.simulated_time - frame_dt).abs() < 1e-6);
+        }
+        // GPU: carried time instead of the cap (see `FrameClock`).
+        clock.check(backend, &r, &name);
+        snap = s.snapshot();
+        assert_sane(&snap, n0, &name);
+        e_max = e_max.max(total_energy(&snap));
         if f >= 30 {
             // Second half: time averages over 0.5 s.
             frames += 1;
             max_err = max_err.max(r.max_density_error);
-            force += s.boundary().total_force().y as f64;
+            force += s.boundary_force().y as f64;
             // Pressure against height in the interior column (away from walls and surface).
-            for (x, p) in s.positions().iter().zip(s.pressures()) {
+            for (x, p) in snap.positions.iter().zip(&snap.pressures) {
                 // The two layers nearest the floor (y < 2s) are left out: with Akinci's wall force
                 // (factor 1, `cpu::mirror`) the first crowds the wall and carries extra pressure,
                 // the second correspondingly less.
@@ -42,7 +51,7 @@ fn settle(solver: SolverKind) {
             }
         }
     }
-    let name = solver.as_str();
+    clock.finish(backend, &name);
     // Mean compression: WCSPH with c0 = 10 √(2gH) compresses by gH/c0² = 0.5 % at the bottom
     // (0.25 % on average); DFSPH is held to its 0.1 % tolerance. 1 % (the target) is a bound
     // both must meet with room; mueller2003 (√k = 31.6 m/s) compresses similarly.
@@ -79,7 +88,7 @@ fn settle(solver: SolverKind) {
         "{name}: dp/dy = {g}, expected {expect}"
     );
     // At rest: the mean speed decays to residual waves, far below free fall (√(2gH) ≈ 2 m/s).
-    let v = mean_speed(&s);
+    let v = mean_speed(&snap);
     assert!(v < 0.05, "{name}: mean speed {v}");
     // No energy growth: mechanical + stored elastic energy never exceeds the start by more
     // than 1 % (symplectic Euler's bounded energy oscillation).
@@ -91,16 +100,31 @@ fn settle(solver: SolverKind) {
 }
 
 #[test]
-fn hydrostatic_mueller2003() {
-    settle(SolverKind::Mueller2003);
+fn hydrostatic_mueller2003_cpu() {
+    settle(SolverKind::Mueller2003, Backend::Cpu);
 }
 
 #[test]
-fn hydrostatic_wcsph() {
-    settle(SolverKind::Wcsph);
+fn hydrostatic_wcsph_cpu() {
+    settle(SolverKind::Wcsph, Backend::Cpu);
 }
 
 #[test]
-fn hydrostatic_dfsph() {
-    settle(SolverKind::Dfsph);
+fn hydrostatic_dfsph_cpu() {
+    settle(SolverKind::Dfsph, Backend::Cpu);
+}
+
+#[test]
+fn hydrostatic_mueller2003_gpu() {
+    settle(SolverKind::Mueller2003, Backend::Gpu);
+}
+
+#[test]
+fn hydrostatic_wcsph_gpu() {
+    settle(SolverKind::Wcsph, Backend::Gpu);
+}
+
+#[test]
+fn hydrostatic_dfsph_gpu() {
+    settle(SolverKind::Dfsph, Backend::Gpu);
 }

@@ -162,9 +162,11 @@ impl ScenePlan {
                         ),
                     );
                 }
-                Some(spec) if effects.contains(&spec.name) => {
-                    sink.error(e.span, &field, format!("effect \"{}\" is listed twice", e.value))
-                }
+                Some(spec) if effects.contains(&spec.name) => sink.error(
+                    e.span,
+                    &field,
+                    format!("effect \"{}\" is listed twice", e.value),
+                ),
                 Some(spec) => effects.push(spec.name),
             }
         }

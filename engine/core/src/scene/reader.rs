@@ -104,8 +104,12 @@ impl Bounds {
         if !x.is_finite() {
             return false;
         }
-        let lo = self.min.is_none_or(|(m, inc)| if inc { x >= m } else { x > m });
-        let hi = self.max.is_none_or(|(m, inc)| if inc { x <= m } else { x < m });
+        let lo = self
+            .min
+            .is_none_or(|(m, inc)| if inc { x >= m } else { x > m });
+        let hi = self
+            .max
+            .is_none_or(|(m, inc)| if inc { x <= m } else { x < m });
         lo && hi
     }
 
@@ -340,7 +344,11 @@ impl SectionReader {
                     self.sink.error(
                         item.span,
                         &field,
-                        format!("expected {}, found {}", bounds.describe(), item.value.type_name()),
+                        format!(
+                            "expected {}, found {}",
+                            bounds.describe(),
+                            item.value.type_name()
+                        ),
                     );
                     ok = false;
                     continue;
@@ -485,4 +493,3 @@ fn edit_distance(a: &str, b: &str) -> usize {
     }
     row[b.len()]
 }
-

@@ -1,10 +1,16 @@
-//! Helpers shared by the integration tests.
+//! Helpers shared by the integration tests: one simulation handle over both backends
+//! ([`Sim`]), a host copy of its state ([`Snapshot`]) that every measurement takes, and the
+//! per-backend frame-time check ([`FrameClock`]).
 #![allow(dead_code)]
 
 use glam::{Vec3, Vec4};
-use noctiluca_sph::cpu::CpuSolver;
+use noctiluca_engine::gpu::GpuContext;
+use noctiluca_sph::cpu::{CpuSolver, StepReport, VelocityInput};
+use noctiluca_sph::gpu::GpuSolver;
 use noctiluca_sph::params::{SolverKind, SphParams, Tank};
-use noctiluca_sph::setup::Scenario;
+use noctiluca_sph::setup::{Scenario, fluid_height};
+use std::borrow::Cow;
+use std::sync::OnceLock;
 
 /// Test parameters: coarse spacing so a test is a few hundred to a few thousand particles.
 pub fn params(solver: SolverKind, spacing: f32) -> SphParams {
@@ -16,18 +22,346 @@ pub fn params(solver: SolverKind, spacing: f32) -> SphParams {
     }
 }
 
+/// Which solver implementation a test runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    Cpu,
+    Gpu,
+}
+
+impl Backend {
+    pub const ALL: [Backend; 2] = [Backend::Cpu, Backend::Gpu];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Cpu => "cpu",
+            Backend::Gpu => "gpu",
+        }
+    }
+}
+
+/// A per-backend value (frame counts, ...): the one place where a case differs by backend.
+#[derive(Clone, Copy, Debug)]
+pub struct PerBackend<T> {
+    pub cpu: T,
+    pub gpu: T,
+}
+
+impl<T: Copy> PerBackend<T> {
+    pub fn both(v: T) -> Self {
+        Self { cpu: v, gpu: v }
+    }
+    pub fn get(&self, b: Backend) -> T {
+        match b {
+            Backend::Cpu => self.cpu,
+            Backend::Gpu => self.gpu,
+        }
+    }
+}
+
+/// One GPU device for the whole test binary (opening lavapipe costs more than a small case).
+pub fn gpu_context() -> GpuContext {
+    static CTX: OnceLock<GpuContext> = OnceLock::new();
+    CTX.get_or_init(|| GpuContext::new().expect("a GPU adapter (lavapipe on CI)"))
+        .clone()
+}
+
+/// Either backend, driven the same way.
+pub enum Sim {
+    Cpu(CpuSolver),
+    Gpu {
+        solver: GpuSolver,
+        ctx: GpuContext,
+        tank: Tank,
+        sound_speed: f32,
+        /// Before the first frame: the initial state. `GpuSolver::new` uploads the state of a
+        /// `CpuSolver` built from the same input (positions, velocities, ids), but computes
+        /// densities only in the first substep, so its density buffer is still zero here;
+        /// this is the CPU's snapshot of that same initial state, densities included.
+        initial: Option<Snapshot>,
+    },
+}
+
+/// Host copy of a simulation's state. Every per-particle array is in slot order, the same
+/// order for all of them (slot k of `densities` belongs to the particle at `positions[k]`,
+/// whose original index is `ids[k]`). Densities and pressures are those of the last density
+/// pass, i.e. at the start of the last substep, on both backends.
+#[derive(Clone, Debug)]
+pub struct Snapshot {
+    pub positions: Vec<Vec4>,
+    pub velocities: Vec<Vec4>,
+    pub densities: Vec<f32>,
+    pub pressures: Vec<f32>,
+    pub ids: Vec<u32>,
+    pub params: SphParams,
+    pub tank: Tank,
+    pub mass: f32,
+    pub sound_speed: f32,
+}
+
+impl Snapshot {
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+}
+
+/// Anything the measurements below can read: a [`Snapshot`], a [`Sim`] (takes one), or a
+/// bare [`CpuSolver`] (the CPU-only tests, `api.rs` and `no_alloc.rs`).
+pub trait State {
+    fn view(&self) -> Cow<'_, Snapshot>;
+}
+
+impl State for Snapshot {
+    fn view(&self) -> Cow<'_, Snapshot> {
+        Cow::Borrowed(self)
+    }
+}
+
+impl State for Sim {
+    fn view(&self) -> Cow<'_, Snapshot> {
+        Cow::Owned(self.snapshot())
+    }
+}
+
+impl State for CpuSolver {
+    fn view(&self) -> Cow<'_, Snapshot> {
+        Cow::Owned(cpu_snapshot(self))
+    }
+}
+
+fn cpu_snapshot(s: &CpuSolver) -> Snapshot {
+    Snapshot {
+        positions: s.positions().to_vec(),
+        velocities: s.velocities().to_vec(),
+        densities: s.densities().to_vec(),
+        pressures: s.pressures().to_vec(),
+        ids: s.particle_ids().to_vec(),
+        params: s.params().clone(),
+        tank: *s.tank(),
+        mass: s.particle_mass(),
+        sound_speed: s.sound_speed(),
+    }
+}
+
+/// A CPU solver for `s` (the CPU-only tests; the two-backend tests use [`build_sim`]).
 pub fn build(s: &Scenario) -> CpuSolver {
     CpuSolver::new(s.params.clone(), s.tank, &s.positions, &s.velocities).expect("valid scenario")
 }
 
+/// A simulation of `s` on `backend`. (`build(&Scenario)` keeps its CPU-only signature for
+/// `api.rs` and `no_alloc.rs`.)
+pub fn build_sim(s: &Scenario, backend: Backend) -> Sim {
+    match backend {
+        Backend::Cpu => Sim::Cpu(build(s)),
+        Backend::Gpu => {
+            let ctx = gpu_context();
+            let solver =
+                GpuSolver::new(&ctx, s.params.clone(), s.tank, &s.positions, &s.velocities)
+                    .expect("valid scenario");
+            // The sound speed both backends use (cpu.rs new, gpu.rs new).
+            let sound_speed = s
+                .params
+                .effective_sound_speed(fluid_height(&s.positions, s.params.spacing));
+            Sim::Gpu {
+                solver,
+                ctx,
+                tank: s.tank,
+                sound_speed,
+                initial: Some(cpu_snapshot(&build(s))),
+            }
+        }
+    }
+}
+
+impl Sim {
+    pub fn backend(&self) -> Backend {
+        match self {
+            Sim::Cpu(_) => Backend::Cpu,
+            Sim::Gpu { .. } => Backend::Gpu,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        match self {
+            Sim::Cpu(s) => s.len(),
+            Sim::Gpu { solver, .. } => solver.len(),
+        }
+    }
+
+    pub fn params(&self) -> &SphParams {
+        match self {
+            Sim::Cpu(s) => s.params(),
+            Sim::Gpu { solver, .. } => solver.params(),
+        }
+    }
+
+    pub fn particle_mass(&self) -> f32 {
+        self.params().particle_mass()
+    }
+
+    /// One frame of `frame_dt`, and the report of that frame. The GPU's `advance` returns
+    /// the report of the last frame whose readback arrived, so wait for this one.
+    pub fn advance(&mut self, frame_dt: f32) -> StepReport {
+        match self {
+            Sim::Cpu(s) => s.advance(frame_dt),
+            Sim::Gpu {
+                solver, initial, ..
+            } => {
+                *initial = None;
+                solver.advance(frame_dt);
+                solver.sync()
+            }
+        }
+    }
+
+    pub fn set_velocity_inputs(&mut self, inputs: &[VelocityInput]) {
+        match self {
+            Sim::Cpu(s) => s.set_velocity_inputs(inputs),
+            Sim::Gpu { solver, .. } => solver.set_velocity_inputs(inputs),
+        }
+    }
+
+    /// The fluid's total force on the walls after the last substep (N).
+    pub fn boundary_force(&self) -> Vec3 {
+        match self {
+            Sim::Cpu(s) => s.boundary().total_force(),
+            Sim::Gpu { solver, .. } => solver
+                .read_boundary_forces()
+                .iter()
+                .map(|f| f.truncate())
+                .sum(),
+        }
+    }
+
+    /// The current state (blocking readbacks on the GPU).
+    pub fn snapshot(&self) -> Snapshot {
+        match self {
+            Sim::Cpu(s) => cpu_snapshot(s),
+            Sim::Gpu {
+                initial: Some(init),
+                ..
+            } => init.clone(),
+            Sim::Gpu {
+                solver,
+                ctx,
+                tank,
+                sound_speed,
+                initial: None,
+            } => {
+                let n = solver.len();
+                // Per slot vec4(ρ, p, p/ρ², α).
+                let scal: Vec<Vec4> = if n == 0 {
+                    Vec::new()
+                } else {
+                    let bytes = ctx.read_buffer(solver.scalars_buffer(), 0, n as u64 * 16);
+                    bytemuck::cast_slice(&bytes).to_vec()
+                };
+                Snapshot {
+                    positions: solver.read_positions(),
+                    velocities: solver.read_velocities(),
+                    densities: scal.iter().map(|s| s.x).collect(),
+                    pressures: scal.iter().map(|s| s.y).collect(),
+                    ids: solver.read_ids(),
+                    params: solver.params().clone(),
+                    tank: *tank,
+                    mass: solver.params().particle_mass(),
+                    sound_speed: *sound_speed,
+                }
+            }
+        }
+    }
+}
+
+/// Checks that the frames cover the requested time.
+///
+/// - CPU: every frame simulates exactly what it was asked (`!capped`).
+/// - GPU: the number of substeps a frame dispatches is estimated from the previous frame, and
+///   time they could not cover is carried into the next frame (`requested_time` includes the
+///   carry, `capped` means "carried"). So: each frame's request is the frame time plus the
+///   previous carry (no time lost or invented), the carry never exceeds one frame, and
+///   [`FrameClock::finish`] checks Σ simulated = Σ requested within one frame.
+pub struct FrameClock {
+    pub frame_dt: f32,
+    pub frames: u32,
+    pub requested: f64,
+    pub simulated: f64,
+    pub max_carry: f32,
+    carry: f32,
+}
+
+impl FrameClock {
+    pub fn new(frame_dt: f32) -> Self {
+        Self {
+            frame_dt,
+            frames: 0,
+            requested: 0.0,
+            simulated: 0.0,
+            max_carry: 0.0,
+            carry: 0.0,
+        }
+    }
+
+    pub fn check(&mut self, backend: Backend, r: &StepReport, tag: &str) {
+        let f = self.frames;
+        self.frames += 1;
+        self.requested += self.frame_dt as f64;
+        self.simulated += r.simulated_time as f64;
+        match backend {
+            Backend::Cpu => {
+                assert!(
+                    !r.capped,
+                    "{tag}: frame {f} hit the substep cap ({} substeps)",
+                    r.substeps
+                );
+            }
+            Backend::Gpu => {
+                // f32 bookkeeping on the GPU (remaining −= dt over ≤ a few hundred substeps):
+                // rounding is ~1e-9 s per operation; 1e-6 s is 6e-5 of a frame.
+                let tol = 1e-6;
+                assert!(
+                    (r.requested_time - (self.frame_dt + self.carry)).abs() < tol,
+                    "{tag}: frame {f} requested {} != frame {} + carry {}",
+                    r.requested_time,
+                    self.frame_dt,
+                    self.carry
+                );
+                let carry = (r.requested_time - r.simulated_time).max(0.0);
+                assert!(
+                    carry <= self.frame_dt + tol,
+                    "{tag}: frame {f} carries {carry} s (> one frame; {} substeps)",
+                    r.substeps
+                );
+                self.carry = carry;
+                self.max_carry = self.max_carry.max(carry);
+            }
+        }
+    }
+
+    /// Σ simulated = Σ requested: exactly (per frame) on the CPU, within one frame on the GPU.
+    pub fn finish(&self, backend: Backend, tag: &str) {
+        let lag = self.requested - self.simulated;
+        let tol = match backend {
+            Backend::Cpu => 1e-5 * self.frames as f64 * self.frame_dt as f64,
+            Backend::Gpu => self.frame_dt as f64 + 1e-6,
+        };
+        assert!(
+            lag.abs() <= tol,
+            "{tag}: simulated {} s of {} s requested",
+            self.simulated,
+            self.requested
+        );
+    }
+}
+
 /// (kinetic, potential) energy in J; potential measured from the tank floor (y = tank.min.y).
-pub fn energy(s: &CpuSolver) -> (f64, f64) {
-    let m = s.particle_mass() as f64;
-    let g = -s.params().gravity;
-    let floor = s.tank().min;
+pub fn energy(s: &impl State) -> (f64, f64) {
+    let s = &*s.view();
+    let m = s.mass as f64;
+    let g = -s.params.gravity;
+    let floor = s.tank.min;
     let mut ke = 0.0f64;
     let mut pe = 0.0f64;
-    for (x, v) in s.positions().iter().zip(s.velocities()) {
+    for (x, v) in s.positions.iter().zip(&s.velocities) {
         ke += 0.5 * m * v.truncate().length_squared() as f64;
         pe += m * g.dot(x.truncate() - floor) as f64;
     }
@@ -36,10 +370,14 @@ pub fn energy(s: &CpuSolver) -> (f64, f64) {
 
 /// Asserts the invariants every test shares: finite state, every particle in the tank, the
 /// particle count and the set of ids conserved.
-pub fn assert_sane(s: &CpuSolver, n0: usize, what: &str) {
+pub fn assert_sane(s: &impl State, n0: usize, what: &str) {
+    let s = &*s.view();
     assert_eq!(s.len(), n0, "{what}: particle count");
-    let t = s.tank();
-    for (k, (x, v)) in s.positions().iter().zip(s.velocities()).enumerate() {
+    assert_eq!(s.velocities.len(), n0, "{what}: velocity count");
+    assert_eq!(s.densities.len(), n0, "{what}: density count");
+    assert_eq!(s.ids.len(), n0, "{what}: id count");
+    let t = s.tank;
+    for (k, (x, v)) in s.positions.iter().zip(&s.velocities).enumerate() {
         assert!(
             x.is_finite() && v.is_finite(),
             "{what}: slot {k} x={x} v={v}"
@@ -50,10 +388,10 @@ pub fn assert_sane(s: &CpuSolver, n0: usize, what: &str) {
         );
     }
     assert!(
-        s.densities().iter().all(|d| d.is_finite() && *d > 0.0),
+        s.densities.iter().all(|d| d.is_finite() && *d > 0.0),
         "{what}: density"
     );
-    let mut ids: Vec<u32> = s.particle_ids().to_vec();
+    let mut ids = s.ids.clone();
     ids.sort_unstable();
     assert!(
         ids.iter().enumerate().all(|(i, &id)| i as u32 == id),
@@ -61,15 +399,17 @@ pub fn assert_sane(s: &CpuSolver, n0: usize, what: &str) {
     );
 }
 
-pub fn max_speed(s: &CpuSolver) -> f32 {
-    s.velocities()
+pub fn max_speed(s: &impl State) -> f32 {
+    let s = &*s.view();
+    s.velocities
         .iter()
         .map(|v| v.truncate().length())
         .fold(0.0, f32::max)
 }
 
-pub fn mean_speed(s: &CpuSolver) -> f32 {
-    s.velocities()
+pub fn mean_speed(s: &impl State) -> f32 {
+    let s = &*s.view();
+    s.velocities
         .iter()
         .map(|v| v.truncate().length())
         .sum::<f32>()
@@ -88,10 +428,11 @@ pub fn tank(x: f32, y: f32, z: f32) -> Tank {
 /// e(ρ) = ∫_{ρ0}^{ρ} p(ρ')/ρ'² dρ' (the SPH Lagrangian's internal energy; Monaghan 2005 §3).
 /// Tait: e = (B/ρ0)[(x^{γ−1} − 1)/(γ−1) + 1/x − 1]; mueller2003 (clamped): e = k[ln x + 1/x − 1];
 /// x = ρ/ρ0 > 1, 0 otherwise (pressures clamped at 0). DFSPH is incompressible: 0.
-pub fn internal_energy(s: &CpuSolver) -> f64 {
-    let p = s.params();
+pub fn internal_energy(s: &impl State) -> f64 {
+    let s = &*s.view();
+    let p = &s.params;
     let rho0 = p.rest_density as f64;
-    let m = s.particle_mass() as f64;
+    let m = s.mass as f64;
     let e = |x: f64| -> f64 {
         if x <= 1.0 {
             return 0.0;
@@ -99,7 +440,7 @@ pub fn internal_energy(s: &CpuSolver) -> f64 {
         match p.solver {
             SolverKind::Wcsph => {
                 let g = p.tait_gamma as f64;
-                let c = s.sound_speed() as f64;
+                let c = s.sound_speed as f64;
                 let b = rho0 * c * c / g;
                 b / rho0 * ((x.powf(g - 1.0) - 1.0) / (g - 1.0) + 1.0 / x - 1.0)
             }
@@ -107,11 +448,12 @@ pub fn internal_energy(s: &CpuSolver) -> f64 {
             SolverKind::Dfsph => 0.0,
         }
     };
-    s.densities().iter().map(|&d| m * e(d as f64 / rho0)).sum()
+    s.densities.iter().map(|&d| m * e(d as f64 / rho0)).sum()
 }
 
 /// Mechanical + internal energy (J).
-pub fn total_energy(s: &CpuSolver) -> f64 {
+pub fn total_energy(s: &impl State) -> f64 {
+    let s = &*s.view();
     let (k, p) = energy(s);
     k + p + internal_energy(s)
 }
