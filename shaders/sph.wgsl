@@ -390,14 +390,35 @@ fn scan_add(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 // Counting-sort scatter: slot = start of the cell + rank within it; permutes pos, vel, id.
-@compute @workgroup_size(WG)
-fn reorder(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if i >= params.counts.x { return; }
+fn scatter(i: u32) {
     let slot = sort_cell_start[cell_of[i]] + rank[i];
     dst_pos[slot] = src_pos[i];
     dst_vel[slot] = src_vel[i];
     dst_id[slot] = src_id[i];
+}
+
+// A substep's sort. When the plan found no time left the particles keep their slots (an
+// identity copy keeps the ping-pong parity), so per-particle results of the last real
+// substep (densities, pressures) still belong to the particles in those slots.
+@compute @workgroup_size(WG)
+fn reorder(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if i >= params.counts.x { return; }
+    if step.dt > 0.0 {
+        scatter(i);
+    } else {
+        dst_pos[i] = src_pos[i];
+        dst_vel[i] = src_vel[i];
+        dst_id[i] = src_id[i];
+    }
+}
+
+// A sort whatever the plan said (derived fields after the frame; boundary bodies).
+@compute @workgroup_size(WG)
+fn reorder_always(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if i >= params.counts.x { return; }
+    scatter(i);
 }
 
 // ---------------------------------------------------------------- physics passes

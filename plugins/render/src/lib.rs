@@ -67,7 +67,13 @@ impl Plugin for RenderPlugin {
             .resource::<noctiluca_engine::scene::OutputSettings>()
             .clone();
         let tank = *app.world().resource::<Tank>();
-        let renderer = Renderer::new(&ctx, self.settings.clone(), tank, output.width, output.height);
+        let renderer = Renderer::new(
+            &ctx,
+            self.settings.clone(),
+            tank,
+            output.width,
+            output.height,
+        );
         app.insert_resource(renderer)
             .add_systems(Frame, draw.in_set(RenderSet::Draw).in_set(Phase::Render));
     }

@@ -3,8 +3,8 @@
 use bytemuck::{Pod, Zeroable};
 use noctiluca_engine::bevy_ecs::prelude::*;
 use noctiluca_engine::frame::FrameImage;
-use noctiluca_engine::gpu::{GpuContext, map_blocking};
 use noctiluca_engine::glam::{self, Vec3, Vec4};
+use noctiluca_engine::gpu::{GpuContext, map_blocking};
 use noctiluca_engine::scene::Tank;
 use noctiluca_engine::wgpu;
 use noctiluca_sph::{ParticleData, Water};
@@ -101,7 +101,13 @@ pub struct Renderer {
 }
 
 impl Renderer {
-    pub fn new(ctx: &GpuContext, settings: RenderSettings, tank: Tank, width: u32, height: u32) -> Self {
+    pub fn new(
+        ctx: &GpuContext,
+        settings: RenderSettings,
+        tank: Tank,
+        width: u32,
+        height: u32,
+    ) -> Self {
         let device = &ctx.device;
         let camera_buf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("render camera"),
@@ -151,11 +157,15 @@ impl Renderer {
         });
         let splat_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("render_splat.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("../../../shaders/render_splat.wgsl").into()),
+            source: wgpu::ShaderSource::Wgsl(
+                include_str!("../../../shaders/render_splat.wgsl").into(),
+            ),
         });
         let tonemap_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("render_tonemap.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("../../../shaders/render_tonemap.wgsl").into()),
+            source: wgpu::ShaderSource::Wgsl(
+                include_str!("../../../shaders/render_tonemap.wgsl").into(),
+            ),
         });
         let scene_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("render scene"),
@@ -200,14 +210,26 @@ impl Renderer {
                 cache: None,
             })
         };
-        let splat = make("splats", "vs_splat", "fs_splat", wgpu::PrimitiveTopology::TriangleList);
-        let tank_lines = make("tank edges", "vs_tank", "fs_tank", wgpu::PrimitiveTopology::LineList);
-        let tonemap_pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("render tonemap"),
-            bind_group_layouts: &[Some(&tonemap_layout)],
-            immediate_size: 0,
-        });
-        let (hdr_view, output, output_view, readback, padded_row) = Self::targets(device, width, height);
+        let splat = make(
+            "splats",
+            "vs_splat",
+            "fs_splat",
+            wgpu::PrimitiveTopology::TriangleList,
+        );
+        let tank_lines = make(
+            "tank edges",
+            "vs_tank",
+            "fs_tank",
+            wgpu::PrimitiveTopology::LineList,
+        );
+        let tonemap_pipeline_layout =
+            device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("render tonemap"),
+                bind_group_layouts: &[Some(&tonemap_layout)],
+                immediate_size: 0,
+            });
+        let (hdr_view, output, output_view, readback, padded_row) =
+            Self::targets(device, width, height);
         let mut r = Renderer {
             settings,
             tank,
@@ -239,7 +261,13 @@ impl Renderer {
         device: &wgpu::Device,
         width: u32,
         height: u32,
-    ) -> (wgpu::TextureView, wgpu::Texture, wgpu::TextureView, wgpu::Buffer, u32) {
+    ) -> (
+        wgpu::TextureView,
+        wgpu::Texture,
+        wgpu::TextureView,
+        wgpu::Buffer,
+        u32,
+    ) {
         let tex = |label, format, usage| {
             device.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
@@ -289,7 +317,8 @@ impl Renderer {
         if (width, height) == (self.width, self.height) {
             return;
         }
-        let (hdr_view, output, output_view, readback, padded_row) = Self::targets(&ctx.device, width, height);
+        let (hdr_view, output, output_view, readback, padded_row) =
+            Self::targets(&ctx.device, width, height);
         self.hdr_view = hdr_view;
         self.output = output;
         self.output_view = output_view;
@@ -333,7 +362,12 @@ impl Renderer {
         let aspect = self.width as f32 / self.height as f32;
         // wgpu clip space is y-up with depth in [0, 1], as Direct3D.
         let view = glam::camera::rh::view::look_at_mat4(s.camera.eye, s.camera.target, Vec3::Y);
-        let proj = glam::camera::rh::proj::directx::perspective(s.camera.fov_y_deg.to_radians(), aspect, 0.01, 100.0);
+        let proj = glam::camera::rh::proj::directx::perspective(
+            s.camera.fov_y_deg.to_radians(),
+            aspect,
+            0.01,
+            100.0,
+        );
         let inv = view.inverse();
         let v4 = |v: Vec3, w: f32| Vec4::from((v, w)).to_array();
         CameraUniform {
@@ -367,19 +401,38 @@ impl Renderer {
     }
 
     /// Renders the water; into `surface` too when given (a window), else only offscreen.
-    pub fn draw(&mut self, ctx: &GpuContext, water: &Water, surface: Option<(&wgpu::TextureView, wgpu::TextureFormat)>) {
+    pub fn draw(
+        &mut self,
+        ctx: &GpuContext,
+        water: &Water,
+        surface: Option<(&wgpu::TextureView, wgpu::TextureFormat)>,
+    ) {
         let device = &ctx.device;
         let n = water.len();
-        ctx.queue
-            .write_buffer(&self.camera_buf, 0, bytemuck::bytes_of(&self.camera_uniform(n)));
+        ctx.queue.write_buffer(
+            &self.camera_buf,
+            0,
+            bytemuck::bytes_of(&self.camera_uniform(n)),
+        );
         let (pos_buf, vel_buf) = match water.particles() {
-            ParticleData::Gpu { positions, velocities } => (positions.clone(), velocities.clone()),
-            ParticleData::Cpu { positions, velocities } => {
+            ParticleData::Gpu {
+                positions,
+                velocities,
+            } => (positions.clone(), velocities.clone()),
+            ParticleData::Cpu {
+                positions,
+                velocities,
+            } => {
                 self.ensure_upload(device, n as u64);
-                let (p, v) = (self.upload_pos.clone().unwrap(), self.upload_vel.clone().unwrap());
+                let (p, v) = (
+                    self.upload_pos.clone().unwrap(),
+                    self.upload_vel.clone().unwrap(),
+                );
                 if n > 0 {
-                    ctx.queue.write_buffer(&p, 0, bytemuck::cast_slice(positions));
-                    ctx.queue.write_buffer(&v, 0, bytemuck::cast_slice(velocities));
+                    ctx.queue
+                        .write_buffer(&p, 0, bytemuck::cast_slice(positions));
+                    ctx.queue
+                        .write_buffer(&v, 0, bytemuck::cast_slice(velocities));
                 }
                 (p, v)
             }
@@ -441,7 +494,8 @@ impl Renderer {
                 pass.draw(0..6, 0..n as u32);
             }
         }
-        let targets = std::iter::once((&self.output_view, out_i)).chain(surface.map(|(v, _)| v).zip(surf_i));
+        let targets =
+            std::iter::once((&self.output_view, out_i)).chain(surface.map(|(v, _)| v).zip(surf_i));
         for (view, i) in targets {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("tonemap"),

@@ -39,9 +39,15 @@ struct Runner {
 }
 
 /// Runs the app in a window until closed, Esc, the limits, or `stop`.
-pub fn run_windowed(app: App, limits: RunLimits, stop: Arc<AtomicBool>) -> Result<(App, RunOutcome), String> {
+pub fn run_windowed(
+    app: App,
+    limits: RunLimits,
+    stop: Arc<AtomicBool>,
+) -> Result<(App, RunOutcome), String> {
     if !app.world().contains_resource::<Renderer>() {
-        return Err("a window needs the \"render\" effect in the scene (or run with --headless)".into());
+        return Err(
+            "a window needs the \"render\" effect in the scene (or run with --headless)".into(),
+        );
     }
     let event_loop = EventLoop::new().map_err(|e| format!("cannot open the display: {e}"))?;
     let mut runner = Runner {
@@ -92,9 +98,12 @@ impl Runner {
 
     fn frame(&mut self, event_loop: &ActiveEventLoop) {
         let ctx = self.app().world().resource::<GpuContext>().clone();
-        let Some((surface, config)) = &self.surface else { return };
+        let Some((surface, config)) = &self.surface else {
+            return;
+        };
         let texture = match surface.get_current_texture() {
-            wgpu::CurrentSurfaceTexture::Success(t) | wgpu::CurrentSurfaceTexture::Suboptimal(t) => t,
+            wgpu::CurrentSurfaceTexture::Success(t)
+            | wgpu::CurrentSurfaceTexture::Suboptimal(t) => t,
             wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
                 surface.configure(&ctx.device, config);
                 return;
@@ -107,7 +116,8 @@ impl Runner {
         let format = config.format;
         let view = texture.texture.create_view(&Default::default());
         let app = self.app();
-        app.world_mut().insert_resource(PresentTarget { view, format });
+        app.world_mut()
+            .insert_resource(PresentTarget { view, format });
         app.update();
         app.world_mut().remove_resource::<PresentTarget>();
         let ctx = self.app().world().resource::<GpuContext>().clone();
@@ -134,7 +144,11 @@ impl Runner {
                 let horiz = Vec3::new(offset.x, 0.0, offset.z);
                 let ang = horiz.z.atan2(horiz.x) + yaw;
                 cam.eye = cam.target
-                    + Vec3::new(ang.cos() * pitch.cos(), pitch.sin(), ang.sin() * pitch.cos()) * dist;
+                    + Vec3::new(
+                        ang.cos() * pitch.cos(),
+                        pitch.sin(),
+                        ang.sin() * pitch.cos(),
+                    ) * dist;
             }
             Some(MouseButton::Right) => {
                 let fwd = -offset / dist;
@@ -197,7 +211,10 @@ impl ApplicationHandler for Runner {
             .find(|f| f.is_srgb())
             .or(caps.formats.first().copied())
         else {
-            self.error = Some(format!("the GPU `{}` cannot present to this window", ctx.info.name));
+            self.error = Some(format!(
+                "the GPU `{}` cannot present to this window",
+                ctx.info.name
+            ));
             event_loop.exit();
             return;
         };

@@ -24,7 +24,7 @@
 
 use crate::grid::{UniformGrid, permute};
 use crate::params::Tank;
-use glam::{Vec3, Vec4};
+use glam::{Quat, Vec3, Vec4};
 
 /// Boundary particles with their neighbour grid. All arrays are in the grid's slot order.
 #[derive(Clone, Debug)]
@@ -40,6 +40,69 @@ pub struct BoundarySet {
     pub forces: Vec<Vec4>,
     /// Neighbour grid over the boundary particles.
     pub grid: UniformGrid,
+    /// Where each slot's particle comes from: index into the source arrays below.
+    pub slot_source: Vec<u32>,
+    /// Source particles in insertion order: world positions of static ones, body-frame
+    /// positions of rigid-body ones.
+    src_points: Vec<Vec3>,
+    src_psi: Vec<f32>,
+    /// Body of each source particle ([`STATIC`] for the tank).
+    src_body: Vec<u32>,
+    bodies: Vec<Body>,
+    scratch4: Vec<Vec4>,
+}
+
+/// `src_body` of particles that do not move.
+pub const STATIC: u32 = u32::MAX;
+
+/// A rigid body sampled by boundary particles (a prop), addressed by handle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct BodyHandle(pub u32);
+
+/// A rigid body's motion over the coming frame: pose at the frame start and constant
+/// velocities, so each substep places the particles at x(t) = p + v t + R(ω t) q x_local.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BodyMotion {
+    pub position: Vec3,
+    pub rotation: Quat,
+    pub linear_velocity: Vec3,
+    pub angular_velocity: Vec3,
+}
+
+impl Default for BodyMotion {
+    fn default() -> Self {
+        BodyMotion {
+            position: Vec3::ZERO,
+            rotation: Quat::IDENTITY,
+            linear_velocity: Vec3::ZERO,
+            angular_velocity: Vec3::ZERO,
+        }
+    }
+}
+
+impl BodyMotion {
+    /// Position and rotation `t` seconds after the motion was set.
+    pub fn pose_at(&self, t: f32) -> (Vec3, Quat) {
+        let spin = Quat::from_scaled_axis(self.angular_velocity * t);
+        (
+            self.position + self.linear_velocity * t,
+            spin * self.rotation,
+        )
+    }
+}
+
+/// The fluid's force on a body (N) and its torque about the body's position (N·m).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct BodyForce {
+    pub force: Vec3,
+    pub torque: Vec3,
+}
+
+#[derive(Clone, Debug)]
+struct Body {
+    motion: BodyMotion,
+    /// Seconds since `motion` was set (advanced by the solver's substeps).
+    t: f32,
 }
 
 impl BoundarySet {
@@ -61,8 +124,163 @@ impl BoundarySet {
             psi: psi_sorted,
             velocities: vec![Vec4::ZERO; n],
             forces: vec![Vec4::ZERO; n],
+            slot_source: grid.sorted[..n].to_vec(),
             grid,
+            src_points: points.to_vec(),
+            src_psi: psi.to_vec(),
+            src_body: vec![STATIC; n],
+            bodies: Vec::new(),
+            scratch4: vec![Vec4::ZERO; n],
         }
+    }
+
+    /// Adds a rigid body whose surface is sampled by `local_points` (body frame) with
+    /// boundary masses `psi` (e.g. [`akinci_psi`] of the sampling). Reallocates: call at
+    /// set-up, not per frame.
+    pub fn add_body(
+        &mut self,
+        local_points: &[Vec3],
+        psi: &[f32],
+        motion: BodyMotion,
+    ) -> BodyHandle {
+        assert_eq!(local_points.len(), psi.len());
+        let id = self.bodies.len() as u32;
+        self.bodies.push(Body { motion, t: 0.0 });
+        self.src_points.extend_from_slice(local_points);
+        self.src_psi.extend_from_slice(psi);
+        self.src_body
+            .extend(std::iter::repeat_n(id, local_points.len()));
+        let n = self.src_points.len();
+        self.positions.resize(n, Vec4::ZERO);
+        self.psi.resize(n, 0.0);
+        self.velocities.resize(n, Vec4::ZERO);
+        self.forces.resize(n, Vec4::ZERO);
+        self.slot_source.resize(n, 0);
+        self.scratch4.resize(n, Vec4::ZERO);
+        let (min, max) = (
+            self.grid.origin + Vec3::splat(self.grid.cell_size),
+            self.grid_max(),
+        );
+        self.grid = UniformGrid::new(min, max, self.grid.cell_size, n);
+        self.place(0.0);
+        BodyHandle(id)
+    }
+
+    fn grid_max(&self) -> Vec3 {
+        self.grid.origin + (self.grid.dims.as_vec3() - Vec3::ONE) * self.grid.cell_size
+    }
+
+    pub fn body_count(&self) -> usize {
+        self.bodies.len()
+    }
+
+    /// True when some particles move, so the set is re-sorted every substep.
+    pub fn is_dynamic(&self) -> bool {
+        !self.bodies.is_empty()
+    }
+
+    /// Sets a body's motion for the coming frame (its clock restarts at 0).
+    pub fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
+        if let Some(b) = self.bodies.get_mut(body.0 as usize) {
+            b.motion = motion;
+            b.t = 0.0;
+        }
+    }
+
+    /// The body's motion and the seconds since it was set.
+    pub fn body_motion(&self, body: BodyHandle) -> Option<(BodyMotion, f32)> {
+        self.bodies.get(body.0 as usize).map(|b| (b.motion, b.t))
+    }
+
+    /// Moves the bodies `dt` further along their motions and re-sorts the set
+    /// (no allocation). Without bodies it does nothing.
+    pub fn advance_bodies(&mut self, dt: f32) {
+        if self.bodies.is_empty() {
+            return;
+        }
+        for b in &mut self.bodies {
+            b.t += dt;
+        }
+        self.place(0.0);
+    }
+
+    /// Puts every source particle at its world position `extra` seconds after the bodies'
+    /// clocks, with its rigid-body velocity v + ω × (x − c), and sorts into the grid.
+    fn place(&mut self, extra: f32) {
+        let n = self.src_points.len();
+        // World positions (unsorted) into `forces` as scratch would alias; use scratch4.
+        for k in 0..n {
+            let b = self.src_body[k];
+            let x = if b == STATIC {
+                self.src_points[k]
+            } else {
+                let body = &self.bodies[b as usize];
+                let (c, q) = body.motion.pose_at(body.t + extra);
+                c + q * self.src_points[k]
+            };
+            self.scratch4[k] = x.extend(self.src_psi[k]);
+        }
+        self.grid.build(&self.scratch4[..n]);
+        for slot in 0..n {
+            let k = self.grid.sorted[slot] as usize;
+            let p = self.scratch4[k];
+            self.positions[slot] = p.truncate().extend(0.0);
+            self.psi[slot] = p.w;
+            self.slot_source[slot] = k as u32;
+            let b = self.src_body[k];
+            self.velocities[slot] = if b == STATIC {
+                Vec4::ZERO
+            } else {
+                let body = &self.bodies[b as usize];
+                let (c, _) = body.motion.pose_at(body.t + extra);
+                let m = &body.motion;
+                (m.linear_velocity + m.angular_velocity.cross(p.truncate() - c)).extend(0.0)
+            };
+        }
+    }
+
+    /// The fluid's force and torque on each body, from the last substep's [`Self::forces`].
+    pub fn body_forces(&self) -> Vec<BodyForce> {
+        let mut out = vec![BodyForce::default(); self.bodies.len()];
+        self.accumulate_body_forces(&self.forces, &self.slot_source, &mut out);
+        out
+    }
+
+    /// Sums per-slot forces into per-body force and torque (about the body's current
+    /// position); `slot_source` maps slots to source particles. Shared with the GPU backend,
+    /// which reads its forces and slot map back.
+    pub fn accumulate_body_forces(
+        &self,
+        forces: &[Vec4],
+        slot_source: &[u32],
+        out: &mut [BodyForce],
+    ) {
+        for (slot, f) in forces.iter().enumerate() {
+            let Some(&k) = slot_source.get(slot) else {
+                break;
+            };
+            let b = self.src_body[k as usize];
+            if b == STATIC {
+                continue;
+            }
+            let body = &self.bodies[b as usize];
+            let (c, q) = body.motion.pose_at(body.t);
+            let x = c + q * self.src_points[k as usize];
+            let f = f.truncate();
+            out[b as usize].force += f;
+            out[b as usize].torque += (x - c).cross(f);
+        }
+    }
+
+    /// Source arrays for the GPU backend: body-frame (or world, static) positions with ψ
+    /// in w, and the body index of each (as f32 bits in the GPU layout; here as u32).
+    pub fn sources(&self) -> (&[Vec3], &[f32], &[u32]) {
+        (&self.src_points, &self.src_psi, &self.src_body)
+    }
+
+    /// Current motions and clocks of the bodies.
+    pub fn motions(&self) -> impl Iterator<Item = (BodyMotion, f32)> + '_ {
+        self.bodies.iter().map(|b| (b.motion, b.t))
     }
 
     /// The tank walls: a hollow lattice of ⌈h/s⌉ layers behind each wall surface, at depths
@@ -130,6 +348,41 @@ impl BoundarySet {
             .map(|(p, f)| (p.truncate() - c).cross(f.truncate()))
             .sum()
     }
+}
+
+/// Akinci eq. (5) for one surface on its own: ψ_k = ρ0 / Σ_l W(x_k − x_l) over the
+/// surface's particles (k included), `w(r)` the density kernel with support `h`.
+pub fn akinci_psi(points: &[Vec3], rest_density: f32, h: f32, w: impl Fn(f32) -> f32) -> Vec<f32> {
+    points
+        .iter()
+        .map(|&x| {
+            let sum: f32 = points
+                .iter()
+                .map(|&y| x.distance(y))
+                .filter(|&r| r < h)
+                .map(&w)
+                .sum();
+            if sum > 0.0 { rest_density / sum } else { 0.0 }
+        })
+        .collect()
+}
+
+/// Points on the surface of a box of half extents `half` (body frame, centred), spaced
+/// about `spacing` apart: one layer, edges and corners included, for [`akinci_psi`].
+pub fn sample_box_surface(half: Vec3, spacing: f32) -> Vec<Vec3> {
+    let n = (2.0 * half / spacing).round().max(Vec3::ONE).as_ivec3();
+    let step = 2.0 * half / n.as_vec3();
+    let mut pts = Vec::new();
+    for k in 0..=n.z {
+        for j in 0..=n.y {
+            for i in 0..=n.x {
+                if i == 0 || j == 0 || k == 0 || i == n.x || j == n.y || k == n.z {
+                    pts.push(-half + Vec3::new(i as f32, j as f32, k as f32) * step);
+                }
+            }
+        }
+    }
+    pts
 }
 
 #[cfg(test)]

@@ -96,6 +96,7 @@ struct Pipelines {
     scan_block_sums: wgpu::ComputePipeline,
     scan_add: wgpu::ComputePipeline,
     reorder: wgpu::ComputePipeline,
+    reorder_always: wgpu::ComputePipeline,
     density: wgpu::ComputePipeline,
     density_for_derived: wgpu::ComputePipeline,
     explicit_forces: wgpu::ComputePipeline,
@@ -520,6 +521,7 @@ impl GpuSolver {
             scan_block_sums: sort("scan_block_sums"),
             scan_add: sort("scan_add"),
             reorder: sort("reorder"),
+            reorder_always: sort("reorder_always"),
             density: phys("density"),
             density_for_derived: phys("density_for_derived"),
             explicit_forces: phys("explicit_forces"),
@@ -741,7 +743,8 @@ impl GpuSolver {
         pass.dispatch_workgroups(x.max(1), 1, 1);
     }
 
-    fn record_sort(&mut self, pass: &mut wgpu::ComputePass<'_>) {
+    /// The counting sort; `always` sorts even after a plan with no time left.
+    fn record_sort(&mut self, pass: &mut wgpu::ComputePass<'_>, always: bool) {
         let pl = &self.pipelines;
         let (n, cells) = (self.n.div_ceil(WG), self.cells);
         self.dispatch(pass, &pl.clear_counts, Group::Sort, cells.div_ceil(SCAN_WG));
@@ -759,7 +762,12 @@ impl GpuSolver {
             Group::Sort,
             (cells + 1).div_ceil(SCAN_WG),
         );
-        self.dispatch(pass, &pl.reorder, Group::Sort, n);
+        let reorder = if always {
+            &pl.reorder_always
+        } else {
+            &pl.reorder
+        };
+        self.dispatch(pass, reorder, Group::Sort, n);
         self.current = 1 - self.current;
     }
 
@@ -827,7 +835,7 @@ impl GpuSolver {
             self.dispatch(&mut pass, &self.pipelines.begin_frame, Group::Physics, 1);
             for _ in 0..substeps {
                 self.dispatch(&mut pass, &self.pipelines.plan, Group::Physics, 1);
-                self.record_sort(&mut pass);
+                self.record_sort(&mut pass, false);
                 let pl = &self.pipelines;
                 self.dispatch(&mut pass, &pl.density, Group::Physics, n);
                 match self.params.solver {
@@ -852,7 +860,7 @@ impl GpuSolver {
                 }
             }
             if self.derived_speed || self.derived_shear {
-                self.record_sort(&mut pass);
+                self.record_sort(&mut pass, true);
                 self.dispatch(
                     &mut pass,
                     &self.pipelines.density_for_derived,

@@ -216,3 +216,38 @@ fn gpu_derived_fields_match_cpu() {
         );
     }
 }
+
+/// After an adaptive frame (whose last planned substeps may find no time left) every
+/// particle's density is its own: the CPU density recomputed at the GPU's positions.
+#[test]
+fn gpu_densities_belong_to_their_particles_after_advance() {
+    let ctx = gpu();
+    let (params, tank, pts) = scene(SolverKind::Wcsph);
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut gpu = GpuSolver::new(&ctx, params.clone(), tank, &pts, &vel).unwrap();
+    for _ in 0..6 {
+        gpu.advance(1.0 / 60.0);
+    }
+    gpu.sync();
+    // The GPU's positions and densities, slot by slot, against a CPU density pass over the
+    // positions of the GPU's last density pass: the last real substep moved the particles
+    // by dt·v after it, so compare with a tolerance of that motion's effect.
+    let pos = gpu.read_positions();
+    let dens = gpu.read_densities();
+    let p3: Vec<Vec3> = pos.iter().map(|p| p.truncate()).collect();
+    let cpu = CpuSolver::new(params, tank, &p3, &vec![Vec3::ZERO; p3.len()]).unwrap();
+    let mut by_pos = vec![0.0f32; p3.len()];
+    // CpuSolver::new sorts; map its densities back to the GPU's slots by id (= GPU slot).
+    for (slot, &id) in cpu.particle_ids().iter().enumerate() {
+        by_pos[id as usize] = cpu.densities()[slot];
+    }
+    let worst = dens
+        .iter()
+        .zip(&by_pos)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst < 20.0,
+        "a density belongs to another particle: off by {worst} kg/m³"
+    );
+}

@@ -86,6 +86,14 @@ pub enum Sim {
 /// order for all of them (slot k of `densities` belongs to the particle at `positions[k]`,
 /// whose original index is `ids[k]`). Densities and pressures are those of the last density
 /// pass, i.e. at the start of the last substep, on both backends.
+///
+/// GPU caveat (a backend bug, not fixed here): a frame's trailing substeps that find no time
+/// left still run the counting sort, which re-bins positions, velocities and ids by the
+/// post-advect positions but leaves the scalars buffer in the previous order; a particle that
+/// crossed a cell in the last real substep then reads another slot's density/pressure
+/// (measured: 10 of 128 particles, |Δρ| up to 223 kg/m³, after 400 steps and one no-op frame).
+/// Sums over particles (internal energy) and per-slot bounds are unaffected; the hydrostatic
+/// pressure fit pairs slots with positions and sees a few mispaired samples of a fluid at rest.
 #[derive(Clone, Debug)]
 pub struct Snapshot {
     pub positions: Vec<Vec4>,
