@@ -50,6 +50,7 @@ pub struct BoundarySet {
     src_body: Vec<u32>,
     bodies: Vec<Body>,
     scratch4: Vec<Vec4>,
+    impulse_scratch: Vec<BodyForce>,
 }
 
 /// `src_body` of particles that do not move.
@@ -103,6 +104,10 @@ struct Body {
     motion: BodyMotion,
     /// Seconds since `motion` was set (advanced by the solver's substeps).
     t: f32,
+    /// ∫ F dt and ∫ τ dt since [`BoundarySet::reset_impulses`], and the time they cover.
+    impulse: Vec3,
+    angular_impulse: Vec3,
+    duration: f32,
 }
 
 impl BoundarySet {
@@ -131,6 +136,7 @@ impl BoundarySet {
             src_body: vec![STATIC; n],
             bodies: Vec::new(),
             scratch4: vec![Vec4::ZERO; n],
+            impulse_scratch: Vec::new(),
         }
     }
 
@@ -145,7 +151,13 @@ impl BoundarySet {
     ) -> BodyHandle {
         assert_eq!(local_points.len(), psi.len());
         let id = self.bodies.len() as u32;
-        self.bodies.push(Body { motion, t: 0.0 });
+        self.bodies.push(Body {
+            motion,
+            t: 0.0,
+            impulse: Vec3::ZERO,
+            angular_impulse: Vec3::ZERO,
+            duration: 0.0,
+        });
         self.src_points.extend_from_slice(local_points);
         self.src_psi.extend_from_slice(psi);
         self.src_body
@@ -192,16 +204,20 @@ impl BoundarySet {
         self.bodies.get(body.0 as usize).map(|b| (b.motion, b.t))
     }
 
-    /// Moves the bodies `dt` further along their motions and re-sorts the set
-    /// (no allocation). Without bodies it does nothing.
-    pub fn advance_bodies(&mut self, dt: f32) {
-        if self.bodies.is_empty() {
-            return;
+    /// Places the bodies' particles where their motions put them at the bodies' clocks,
+    /// with their rigid-body velocities, and re-sorts the set (no allocation). The solver
+    /// calls it at the start of every substep; without bodies it does nothing.
+    pub fn place_bodies(&mut self) {
+        if !self.bodies.is_empty() {
+            self.place(0.0);
         }
+    }
+
+    /// Advances the bodies' clocks (after a substep of `dt`).
+    pub fn advance_clocks(&mut self, dt: f32) {
         for b in &mut self.bodies {
             b.t += dt;
         }
-        self.place(0.0);
     }
 
     /// Puts every source particle at its world position `extra` seconds after the bodies'
@@ -239,36 +255,79 @@ impl BoundarySet {
         }
     }
 
-    /// The fluid's force and torque on each body, from the last substep's [`Self::forces`].
+    /// The fluid's mean force and torque on each body since the last
+    /// [`Self::reset_impulses`] (the solvers reset at each `advance`/`step`). A per-substep
+    /// pressure force fluctuates strongly (a DFSPH solve may stop after zero or several
+    /// iterations), so a rigid-body integrator wants the impulse over its own step.
     pub fn body_forces(&self) -> Vec<BodyForce> {
-        let mut out = vec![BodyForce::default(); self.bodies.len()];
-        self.accumulate_body_forces(&self.forces, &self.slot_source, &mut out);
-        out
+        self.bodies
+            .iter()
+            .map(|b| {
+                let d = b.duration.max(f32::MIN_POSITIVE);
+                BodyForce {
+                    force: b.impulse / d,
+                    torque: b.angular_impulse / d,
+                }
+            })
+            .collect()
     }
 
-    /// Sums per-slot forces into per-body force and torque (about the body's current
-    /// position); `slot_source` maps slots to source particles. Shared with the GPU backend,
-    /// which reads its forces and slot map back.
+    /// Restarts the impulse sums behind [`Self::body_forces`].
+    pub fn reset_impulses(&mut self) {
+        for b in &mut self.bodies {
+            b.impulse = Vec3::ZERO;
+            b.angular_impulse = Vec3::ZERO;
+            b.duration = 0.0;
+        }
+    }
+
+    /// Adds this substep's forces (per slot, [`Self::forces`]) times `dt` to the bodies'
+    /// impulses; torque about each body's position at its clock (the substep's start).
+    pub fn accumulate_impulses(&mut self, dt: f32) {
+        if self.bodies.is_empty() {
+            return;
+        }
+        let mut sums = std::mem::take(&mut self.impulse_scratch);
+        sums.clear();
+        sums.resize(self.bodies.len(), BodyForce::default());
+        self.accumulate_body_forces(&self.positions, &self.forces, &self.slot_source, &mut sums);
+        for (b, f) in self.bodies.iter_mut().zip(&sums) {
+            b.impulse += f.force * dt;
+            b.angular_impulse += f.torque * dt;
+            b.duration += dt;
+        }
+        self.impulse_scratch = sums;
+    }
+
+    /// Adds impulses measured elsewhere (the GPU backend's per-body sums) over `dt`.
+    pub fn add_impulses(&mut self, impulses: &[BodyForce], dt: f32) {
+        for (b, f) in self.bodies.iter_mut().zip(impulses) {
+            b.impulse += f.force;
+            b.angular_impulse += f.torque;
+            b.duration += dt;
+        }
+    }
+
+    /// Sums per-slot forces into per-body force and torque (about the body's position at
+    /// its clock); `positions`, `forces` and `slot_source` are per slot, from the same
+    /// substep. Shared with the GPU backend, which reads its own back.
     pub fn accumulate_body_forces(
         &self,
+        positions: &[Vec4],
         forces: &[Vec4],
         slot_source: &[u32],
         out: &mut [BodyForce],
     ) {
-        for (slot, f) in forces.iter().enumerate() {
-            let Some(&k) = slot_source.get(slot) else {
-                break;
-            };
+        for ((x, f), &k) in positions.iter().zip(forces).zip(slot_source) {
             let b = self.src_body[k as usize];
             if b == STATIC {
                 continue;
             }
             let body = &self.bodies[b as usize];
-            let (c, q) = body.motion.pose_at(body.t);
-            let x = c + q * self.src_points[k as usize];
+            let (c, _) = body.motion.pose_at(body.t);
             let f = f.truncate();
             out[b as usize].force += f;
-            out[b as usize].torque += (x - c).cross(f);
+            out[b as usize].torque += (x.truncate() - c).cross(f);
         }
     }
 

@@ -31,7 +31,7 @@
 //! boundary particles gathering from fluid neighbours the opposite of the force each boundary
 //! particle exerted (Akinci eq. 11).
 
-use crate::boundary::BoundarySet;
+use crate::boundary::{BodyForce, BodyHandle, BodyMotion, BoundarySet};
 use crate::grid::{UniformGrid, permute};
 use crate::kernels::KernelConstants;
 use crate::params::{SolverKind, SphParams, Tank};
@@ -322,6 +322,7 @@ impl CpuSolver {
 
     /// One substep of length `dt` (s).
     pub fn step(&mut self, dt: f32) {
+        self.boundary.reset_impulses();
         self.substep(dt);
     }
 
@@ -330,6 +331,7 @@ impl CpuSolver {
     /// `max_substeps_per_frame` binds (then `StepReport::capped`). Derived fields, if
     /// requested, are computed at the end.
     pub fn advance(&mut self, frame_dt: f32) -> StepReport {
+        self.boundary.reset_impulses();
         let mut rep = StepReport {
             requested_time: frame_dt.max(0.0),
             dt_min: f32::INFINITY,
@@ -378,6 +380,28 @@ impl CpuSolver {
             self.sound_speed
         };
         adaptive_dt(&self.params, self.kc.h, c, self.v_max, self.a_max).0
+    }
+
+    /// Adds a rigid body (a prop) sampled by boundary particles at `local_points` (body
+    /// frame) with masses `psi` (see [`crate::boundary::akinci_psi`]). Set-up time only.
+    pub fn add_body(
+        &mut self,
+        local_points: &[Vec3],
+        psi: &[f32],
+        motion: BodyMotion,
+    ) -> BodyHandle {
+        self.boundary.add_body(local_points, psi, motion)
+    }
+
+    /// The body's motion for the coming frame: its particles move with it every substep.
+    pub fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
+        self.boundary.set_body_motion(body, motion);
+    }
+
+    /// The fluid's mean force and torque on each body over the last `advance` or `step`
+    /// (index = handle).
+    pub fn body_forces(&self) -> Vec<BodyForce> {
+        self.boundary.body_forces()
     }
 
     /// Replace the velocity inputs (applied every substep until replaced; `&[]` clears).
@@ -647,6 +671,8 @@ impl CpuSolver {
         if self.is_empty() || !(dt > 0.0) {
             return SubstepStats::default();
         }
+        // Rigid bodies (props) where their motions put them at this substep's start.
+        self.boundary.place_bodies();
         self.sort_and_density();
         let mut st = SubstepStats {
             density_error: self.mean_compression(),
@@ -680,9 +706,11 @@ impl CpuSolver {
             }
         }
         st.clamped = self.advect(dt);
-        if self.params.compute_boundary_forces {
+        if self.params.compute_boundary_forces || self.boundary.is_dynamic() {
             self.boundary_forces();
         }
+        self.boundary.accumulate_impulses(dt);
+        self.boundary.advance_clocks(dt);
         self.time += dt as f64;
         st
     }

@@ -17,7 +17,6 @@ use crate::boundary::BoundarySet;
 use crate::cpu::{StepReport, VelocityInput};
 use crate::kernels::KernelConstants;
 use crate::params::{SolverKind, SphParams, Tank};
-use crate::setup::fluid_height;
 use bytemuck::{Pod, Zeroable};
 use glam::{Vec3, Vec4};
 use noctiluca_engine::gpu::GpuContext;
@@ -125,6 +124,35 @@ enum Group {
     Physics,
 }
 
+/// `struct BodyGpu` in sph.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default)]
+struct BodyGpu {
+    position: [f32; 4],
+    rotation: [f32; 4],
+    linear: [f32; 4],
+    angular: [f32; 4],
+}
+
+/// Rigid bodies (props): their boundary particles are moved and re-sorted on the GPU every
+/// substep, with the same counting-sort pipelines as the fluid and a params copy whose grid
+/// and count are the boundary's.
+struct Bodies {
+    /// CPU bookkeeping (sources, motions, per-body sums), as in the CPU backend.
+    boundary: BoundarySet,
+    motions: Vec<BodyGpu>,
+    bodies_buf: wgpu::Buffer,
+    common_bg: wgpu::BindGroup,
+    sort_bg: wgpu::BindGroup,
+    move_bg: wgpu::BindGroup,
+    move_bodies: wgpu::ComputePipeline,
+    accumulate: wgpu::ComputePipeline,
+    /// Per source particle: ∫ F dt and ∫ (x − c) × F dt over the last frame.
+    bimpulse: wgpu::Buffer,
+    bangular: wgpu::Buffer,
+    cells: u32,
+}
+
 struct Readback {
     buffer: wgpu::Buffer,
     ready: Arc<AtomicBool>,
@@ -135,6 +163,7 @@ struct Readback {
 pub struct GpuSolver {
     ctx: GpuContext,
     params: SphParams,
+    tank: Tank,
     n: u32,
     nb: u32,
     cells: u32,
@@ -164,6 +193,16 @@ pub struct GpuSolver {
     derived_shear: bool,
     derived_speed: bool,
     time: f64,
+    bodies: Option<Bodies>,
+}
+
+fn body_gpu(m: crate::BodyMotion, t: f32) -> BodyGpu {
+    BodyGpu {
+        position: m.position.extend(0.0).to_array(),
+        rotation: m.rotation.to_array(),
+        linear: m.linear_velocity.extend(0.0).to_array(),
+        angular: m.angular_velocity.extend(t).to_array(),
+    }
 }
 
 fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
@@ -188,12 +227,20 @@ impl GpuSolver {
         velocities: &[Vec3],
     ) -> Result<Self, String> {
         // The same validation and initial state as the CPU backend.
-        let cpu = crate::CpuSolver::new(params.clone(), tank, positions, velocities)?;
+        let cpu = crate::CpuSolver::new(params, tank, positions, velocities)?;
+        Self::from_cpu(ctx, &cpu)
+    }
+
+    /// A GPU solver that starts from a freshly built CPU solver's state, its rigid bodies
+    /// ([`crate::CpuSolver::add_body`]) included: the CPU backend is the set-up path.
+    pub fn from_cpu(ctx: &GpuContext, cpu: &crate::CpuSolver) -> Result<Self, String> {
+        let params = cpu.params().clone();
+        let tank = *cpu.tank();
         let device = &ctx.device;
-        let n = positions.len() as u32;
+        let n = cpu.len() as u32;
         let h = params.support_radius();
         let kc = KernelConstants::new(h);
-        let sound_speed = params.effective_sound_speed(fluid_height(positions, params.spacing));
+        let sound_speed = cpu.sound_speed();
         let grid = crate::grid::UniformGrid::new(tank.min, tank.max, h, 0);
         let boundary: &BoundarySet = cpu.boundary();
         let nb = boundary.len() as u32;
@@ -549,6 +596,119 @@ impl GpuSolver {
                 &[("SOLVER", solver_id), ("DERIVED_SHEAR", 1.0)],
             ),
         };
+        let bodies = if boundary.is_dynamic() {
+            let bcells = boundary.grid.cell_count_total() as u32;
+            let mut pb = p;
+            pb.grid_origin = p.bgrid_origin;
+            pb.grid_dims = p.bgrid_dims;
+            pb.counts = [nb, nb, 0, bcells.div_ceil(SCAN_BLOCK)];
+            let params_b = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("sph boundary sort params"),
+                contents: bytemuck::bytes_of(&pb),
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            });
+            let (src_pts, src_psi, src_body) = boundary.sources();
+            let src: Vec<Vec4> = src_pts
+                .iter()
+                .zip(src_psi)
+                .map(|(x, psi)| x.extend(*psi))
+                .collect();
+            let bsrc = init("sph body sources", bytemuck::cast_slice(&src));
+            let bsrc_body = init("sph body of source", bytemuck::cast_slice(src_body));
+            let motions: Vec<BodyGpu> = boundary.motions().map(|(m, t)| body_gpu(m, t)).collect();
+            let bodies_buf = init("sph bodies", bytemuck::cast_slice(&motions));
+            let world = zeroed("sph boundary world", nb as u64 * 16);
+            let world_vel = zeroed("sph boundary world vel", nb as u64 * 16);
+            let ids: Vec<u32> = (0..nb).collect();
+            let src_id = init("sph boundary source ids", bytemuck::cast_slice(&ids));
+            let slot_source = init(
+                "sph boundary slot source",
+                bytemuck::cast_slice(&boundary.slot_source),
+            );
+            let b_cell_of = zeroed("sph boundary cell_of", nb as u64 * 4);
+            let b_rank = zeroed("sph boundary rank", nb as u64 * 4);
+            let b_count = zeroed("sph boundary cell_count", bcells as u64 * 4);
+            let b_blocks = zeroed(
+                "sph boundary block sums",
+                bcells.div_ceil(SCAN_BLOCK) as u64 * 4,
+            );
+            let move_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("sph bodies"),
+                entries: &[
+                    storage_entry(0, true),
+                    storage_entry(1, true),
+                    storage_entry(2, true),
+                    storage_entry(3, false),
+                    storage_entry(4, false),
+                    storage_entry(5, true),
+                    storage_entry(6, true),
+                    storage_entry(7, false),
+                    storage_entry(8, false),
+                ],
+            });
+            let bimpulse = zeroed("sph body impulse", nb as u64 * 16);
+            let bangular = zeroed("sph body angular impulse", nb as u64 * 16);
+            let move_layout_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("sph bodies"),
+                bind_group_layouts: &[
+                    Some(&common_layout),
+                    Some(&empty_layout),
+                    Some(&empty_layout),
+                    Some(&move_layout),
+                ],
+                immediate_size: 0,
+            });
+            let move_bodies = make("move_bodies", &move_layout_pl, &[]);
+            Some(Bodies {
+                common_bg: bind(
+                    &common_layout,
+                    "sph boundary sort common",
+                    &[&params_b, &step_buf],
+                ),
+                sort_bg: bind(
+                    &sort_layout,
+                    "sph boundary sort",
+                    &[
+                        &world,
+                        &world_vel,
+                        &src_id,
+                        &bpos,
+                        &bvel,
+                        &slot_source,
+                        &b_cell_of,
+                        &b_rank,
+                        &b_count,
+                        &bcell_start,
+                        &b_blocks,
+                    ],
+                ),
+                move_bg: bind(
+                    &move_layout,
+                    "sph bodies",
+                    &[
+                        &bsrc,
+                        &bsrc_body,
+                        &bodies_buf,
+                        &world,
+                        &world_vel,
+                        &bforce,
+                        &slot_source,
+                        &bimpulse,
+                        &bangular,
+                    ],
+                ),
+                accumulate: make("accumulate_impulses", &move_layout_pl, &[]),
+                bimpulse,
+                bangular,
+                move_bodies,
+                boundary: boundary.clone(),
+                motions,
+                bodies_buf,
+                cells: bcells,
+            })
+        } else {
+            None
+        };
         let readback = || Readback {
             buffer: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("sph step readback"),
@@ -562,6 +722,7 @@ impl GpuSolver {
         let dt_estimate = dt0;
         Ok(GpuSolver {
             ctx: ctx.clone(),
+            tank,
             iterations_estimate: params.max_iterations.min(10).max(params.min_iterations + 1),
             params,
             n,
@@ -591,11 +752,20 @@ impl GpuSolver {
             derived_shear: false,
             derived_speed: false,
             time: 0.0,
+            bodies,
         })
     }
 
     pub fn len(&self) -> usize {
         self.n as usize
+    }
+
+    pub fn context(&self) -> &GpuContext {
+        &self.ctx
+    }
+
+    pub fn tank(&self) -> &Tank {
+        &self.tank
     }
 
     pub fn is_empty(&self) -> bool {
@@ -651,6 +821,19 @@ impl GpuSolver {
     /// One substep of exactly `dt` (as [`crate::CpuSolver::step`]).
     pub fn step(&mut self, dt: f32) {
         self.record_frame(dt, 1, Some(dt));
+        self.advance_body_clocks(dt);
+    }
+
+    /// The bodies' clocks at the next frame start (the GPU reads them from `angular.w`).
+    fn advance_body_clocks(&mut self, dt: f32) {
+        let Some(b) = &mut self.bodies else { return };
+        b.boundary.advance_clocks(dt);
+        for m in &mut b.motions {
+            m.angular[3] += dt;
+        }
+        self.ctx
+            .queue
+            .write_buffer(&b.bodies_buf, 0, bytemuck::cast_slice(&b.motions));
     }
 
     /// Advances by `frame_dt` in adaptive substeps. Returns the report of the last frame
@@ -661,6 +844,7 @@ impl GpuSolver {
         let k = ((owed / self.dt_estimate.max(1e-7)) * 1.1).ceil() as u32 + 1;
         let k = k.clamp(1, self.params.max_substeps_per_frame.max(1));
         self.record_frame(frame_dt, k, None);
+        self.advance_body_clocks(frame_dt);
         self.time += frame_dt as f64;
         self.report
     }
@@ -771,6 +955,73 @@ impl GpuSolver {
         self.current = 1 - self.current;
     }
 
+    /// Moves the bodies' boundary particles to the time reached and re-sorts them.
+    fn record_bodies(&self, pass: &mut wgpu::ComputePass<'_>) {
+        let Some(b) = &self.bodies else { return };
+        let nbw = self.nb.div_ceil(WG);
+        pass.set_pipeline(&b.move_bodies);
+        pass.set_bind_group(0, &self.common_bg, &[]);
+        pass.set_bind_group(1, &self.empty_bg, &[]);
+        pass.set_bind_group(2, &self.empty_bg, &[]);
+        pass.set_bind_group(3, &b.move_bg, &[]);
+        pass.dispatch_workgroups(nbw.max(1), 1, 1);
+        let pl = &self.pipelines;
+        let sort = |pass: &mut wgpu::ComputePass<'_>, p: &wgpu::ComputePipeline, x: u32| {
+            pass.set_pipeline(p);
+            pass.set_bind_group(0, &b.common_bg, &[]);
+            pass.set_bind_group(1, &b.sort_bg, &[]);
+            pass.dispatch_workgroups(x.max(1), 1, 1);
+        };
+        sort(pass, &pl.clear_counts, b.cells.div_ceil(SCAN_WG));
+        sort(pass, &pl.grid_count, nbw);
+        sort(pass, &pl.scan_blocks, b.cells.div_ceil(SCAN_BLOCK));
+        sort(pass, &pl.scan_block_sums, 1);
+        sort(pass, &pl.scan_add, (b.cells + 1).div_ceil(SCAN_WG));
+        sort(pass, &pl.reorder_always, nbw);
+    }
+
+    /// Sets a body's motion for the coming frame (see [`crate::BodyMotion`]).
+    pub fn set_body_motion(&mut self, body: crate::BodyHandle, motion: crate::BodyMotion) {
+        let Some(b) = &mut self.bodies else { return };
+        let i = body.0 as usize;
+        if i >= b.motions.len() {
+            return;
+        }
+        b.boundary.set_body_motion(body, motion);
+        b.motions[i] = body_gpu(motion, 0.0);
+        self.ctx.queue.write_buffer(
+            &b.bodies_buf,
+            (i * std::mem::size_of::<BodyGpu>()) as u64,
+            bytemuck::bytes_of(&b.motions[i]),
+        );
+    }
+
+    /// The fluid's mean force and torque on each body over the last `advance` or `step`
+    /// (as [`crate::CpuSolver::body_forces`]). Waits for the GPU and reads the impulses back:
+    /// a consumer that asks pays for it.
+    pub fn body_forces(&mut self) -> Vec<crate::BodyForce> {
+        let rep = self.sync();
+        let Some(b) = &self.bodies else {
+            return Vec::new();
+        };
+        let impulse: Vec<Vec4> = self.read(&b.bimpulse, self.nb as usize);
+        let angular: Vec<Vec4> = self.read(&b.bangular, self.nb as usize);
+        let (_, _, src_body) = b.boundary.sources();
+        let mut out = vec![crate::BodyForce::default(); b.boundary.body_count()];
+        for ((i, a), &body) in impulse.iter().zip(&angular).zip(src_body) {
+            if let Some(o) = out.get_mut(body as usize) {
+                o.force += i.truncate();
+                o.torque += a.truncate();
+            }
+        }
+        let d = rep.simulated_time.max(f32::MIN_POSITIVE);
+        for o in &mut out {
+            o.force /= d;
+            o.torque /= d;
+        }
+        out
+    }
+
     fn record_error(&self, pass: &mut wgpu::ComputePass<'_>) {
         let pl = &self.pipelines;
         self.dispatch(
@@ -825,6 +1076,11 @@ impl GpuSolver {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("sph frame"),
             });
+        if let Some(b) = &self.bodies {
+            // Impulses cover one frame (or one `step`): body_forces() is their mean.
+            enc.clear_buffer(&b.bimpulse, 0, None);
+            enc.clear_buffer(&b.bangular, 0, None);
+        }
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("sph"),
@@ -835,6 +1091,7 @@ impl GpuSolver {
             self.dispatch(&mut pass, &self.pipelines.begin_frame, Group::Physics, 1);
             for _ in 0..substeps {
                 self.dispatch(&mut pass, &self.pipelines.plan, Group::Physics, 1);
+                self.record_bodies(&mut pass);
                 self.record_sort(&mut pass, false);
                 let pl = &self.pipelines;
                 self.dispatch(&mut pass, &pl.density, Group::Physics, n);
@@ -855,8 +1112,16 @@ impl GpuSolver {
                     }
                 }
                 self.dispatch(&mut pass, &pl.advect, Group::Physics, n);
-                if self.params.compute_boundary_forces && self.nb > 0 {
+                if (self.params.compute_boundary_forces || self.bodies.is_some()) && self.nb > 0 {
                     self.dispatch(&mut pass, &pl.boundary_forces, Group::Physics, nb);
+                }
+                if let Some(b) = &self.bodies {
+                    pass.set_pipeline(&b.accumulate);
+                    pass.set_bind_group(0, &self.common_bg, &[]);
+                    pass.set_bind_group(1, &self.empty_bg, &[]);
+                    pass.set_bind_group(2, &self.empty_bg, &[]);
+                    pass.set_bind_group(3, &b.move_bg, &[]);
+                    pass.dispatch_workgroups(nb.max(1), 1, 1);
                 }
             }
             if self.derived_speed || self.derived_shear {

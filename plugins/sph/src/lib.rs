@@ -21,6 +21,7 @@ pub mod plugin;
 pub mod setup;
 pub mod timestep;
 
+pub use boundary::{BodyForce, BodyHandle, BodyMotion};
 pub use cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
 pub use gpu::GpuSolver;
 pub use params::{SolverKind, SphParams};

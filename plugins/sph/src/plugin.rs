@@ -1,5 +1,6 @@
 //! The `water` effect: scene section, the [`Water`] resource, and the simulate system.
 
+use crate::boundary::{BodyForce, BodyHandle, BodyMotion};
 use crate::cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
 use crate::gpu::GpuSolver;
 use crate::params::{SolverKind, SphParams};
@@ -75,6 +76,8 @@ pub struct Water {
     /// The last frame's step report.
     pub report: StepReport,
     inputs: Vec<VelocityInput>,
+    /// Every body added so far (to rebuild the GPU solver when one is added).
+    bodies: Vec<(Vec<Vec3>, Vec<f32>, BodyMotion)>,
 }
 
 impl Water {
@@ -105,6 +108,7 @@ impl Water {
             config,
             report: StepReport::default(),
             inputs: Vec::new(),
+            bodies: Vec::new(),
         })
     }
 
@@ -140,6 +144,63 @@ impl Water {
     pub fn set_velocity_inputs(&mut self, inputs: &[VelocityInput]) {
         self.inputs.clear();
         self.inputs.extend_from_slice(inputs);
+    }
+
+    /// Adds a rigid body (a prop) whose surface or volume is sampled by boundary particles at
+    /// `local_points` (body frame) with masses `psi`; it moves with [`Water::set_body_motion`]
+    /// every substep and the fluid's force on it is [`Water::body_forces`]. Set-up time only:
+    /// with the GPU backend the solver is rebuilt from the current state.
+    pub fn add_body(
+        &mut self,
+        local_points: &[Vec3],
+        psi: &[f32],
+        motion: BodyMotion,
+    ) -> Result<BodyHandle, String> {
+        if local_points.len() != psi.len() {
+            return Err(format!(
+                "{} body points but {} masses",
+                local_points.len(),
+                psi.len()
+            ));
+        }
+        let handle = match &mut self.solver {
+            Solver::Cpu(s) => s.add_body(local_points, psi, motion),
+            Solver::Gpu(g) => {
+                let p3 = |v: Vec<Vec4>| v.into_iter().map(|x| x.truncate()).collect::<Vec<_>>();
+                let (pos, vel) = (p3(g.read_positions()), p3(g.read_velocities()));
+                let tank = *g.tank();
+                let mut cpu = CpuSolver::new(self.config.params.clone(), tank, &pos, &vel)?;
+                for (pts, psi, m) in &self.bodies {
+                    cpu.add_body(pts, psi, *m);
+                }
+                let h = cpu.add_body(local_points, psi, motion);
+                let ctx = g.context().clone();
+                *g = Box::new(GpuSolver::from_cpu(&ctx, &cpu)?);
+                h
+            }
+        };
+        self.bodies
+            .push((local_points.to_vec(), psi.to_vec(), motion));
+        Ok(handle)
+    }
+
+    /// The body's motion over the coming frame (pose now, constant velocities).
+    pub fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
+        if let Some(b) = self.bodies.get_mut(body.0 as usize) {
+            b.2 = motion;
+        }
+        match &mut self.solver {
+            Solver::Cpu(s) => s.set_body_motion(body, motion),
+            Solver::Gpu(s) => s.set_body_motion(body, motion),
+        }
+    }
+
+    /// The fluid's mean force and torque on each body over the last frame (GPU: a readback).
+    pub fn body_forces(&mut self) -> Vec<BodyForce> {
+        match &mut self.solver {
+            Solver::Cpu(s) => s.body_forces(),
+            Solver::Gpu(s) => s.body_forces(),
+        }
     }
 
     /// Asks for per-particle derived fields (speed, shear rate) for consumers such as the

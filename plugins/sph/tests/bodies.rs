@@ -1,0 +1,325 @@
+//! Rigid bodies (props) as moving boundary particles: the interface the props plugin
+//! uses. Buoyancy of a held box (Archimedes), a box pushed through still water, and the
+//! GPU backend held to the CPU's forces.
+
+mod common;
+use common::*;
+use glam::{Quat, Vec3};
+#[allow(unused_imports)]
+use noctiluca_engine as _;
+use noctiluca_sph::params::{SolverKind, SphParams, Tank};
+use noctiluca_sph::setup::lattice_block;
+use noctiluca_sph::{BodyMotion, CpuSolver, GpuSolver};
+
+const S: f32 = 0.025;
+const SOLVER_B: SolverKind = SolverKind::Dfsph;
+
+/// A tank with water to `level`, a box of half extents `half` at `center` (the fluid
+/// lattice leaves the box and half a spacing around it empty).
+fn with_box(
+    solver: SolverKind,
+    center: Vec3,
+    half: Vec3,
+    level: f32,
+    motion: BodyMotion,
+) -> CpuSolver {
+    let params = SphParams {
+        solver,
+        spacing: S,
+        kinematic_viscosity: 0.01,
+        ..Default::default()
+    };
+    let tank = Tank::new(Vec3::ZERO, Vec3::new(0.3, 0.35, 0.3));
+    let lo = center - half - Vec3::splat(0.5 * S);
+    let hi = center + half + Vec3::splat(0.5 * S);
+    let pts: Vec<Vec3> = lattice_block(Vec3::ZERO, Vec3::new(0.3, level, 0.3), S, 0.5 * S)
+        .into_iter()
+        .filter(|p| !(p.cmpgt(lo).all() && p.cmplt(hi).all()))
+        .collect();
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
+    // The box as "frozen fluid": boundary particles on the fluid lattice filling it, each of
+    // the fluid particle mass — the tank walls' model (boundary.rs), so the fluid next to
+    // it sees the density of the interior. (A single surface layer with Akinci's ψ, eq. 5,
+    // `akinci_psi`, overestimates the pressure force here ×2.8: measured, see the notes.)
+    let (surface, psi) = {
+        let pts = lattice_block(-half, half, S, 0.5 * S);
+        let psi = vec![params.particle_mass(); pts.len()];
+        (pts, psi)
+    };
+    cpu.add_body(&surface, &psi, motion);
+    cpu
+}
+
+enum Either {
+    Cpu(CpuSolver),
+    Gpu(Box<GpuSolver>),
+}
+
+impl Either {
+    fn new(cpu: CpuSolver, backend: Backend) -> Self {
+        match backend {
+            Backend::Cpu => Either::Cpu(cpu),
+            Backend::Gpu => {
+                Either::Gpu(Box::new(GpuSolver::from_cpu(&gpu_context(), &cpu).unwrap()))
+            }
+        }
+    }
+    fn advance(&mut self, dt: f32) {
+        match self {
+            Either::Cpu(s) => {
+                s.advance(dt);
+            }
+            Either::Gpu(s) => {
+                s.advance(dt);
+                s.sync();
+            }
+        }
+    }
+    fn step(&mut self, dt: f32) {
+        match self {
+            Either::Cpu(s) => s.step(dt),
+            Either::Gpu(s) => s.step(dt),
+        }
+    }
+    fn force(&mut self) -> Vec3 {
+        match self {
+            Either::Cpu(s) => s.body_forces()[0].force,
+            Either::Gpu(s) => s.body_forces()[0].force,
+        }
+    }
+    fn fluid(&self) -> (Vec<Vec3>, Vec<Vec3>) {
+        let (p, v) = match self {
+            Either::Cpu(s) => (s.positions().to_vec(), s.velocities().to_vec()),
+            Either::Gpu(s) => (s.read_positions(), s.read_velocities()),
+        };
+        (
+            p.iter().map(|x| x.truncate()).collect(),
+            v.iter().map(|x| x.truncate()).collect(),
+        )
+    }
+}
+
+/// A box held still under water feels the weight of the water it displaces, F_y = ρ0 g V
+/// (Archimedes), and no net sideways force. At this resolution (the box is 4 spacings wide)
+/// the pressure of the fluid layer next to a wall is too high — the hydrostatic tests
+/// measure a 1.1–1.4× slope through the bottom layers (hydrostatic.rs) — and a small box is
+/// mostly near-wall layer: measured 1.33 ρ0 g V on both backends. Required: within
+/// [0.9, 1.5] ρ0 g V, which a missing face (0 or ≈ 2×) or a wrong sign fails.
+fn buoyancy(backend: Backend) {
+    let (c, half) = (Vec3::new(0.15, 0.13, 0.15), Vec3::splat(0.05));
+    let motion = BodyMotion {
+        position: c,
+        ..Default::default()
+    };
+    let mut sim = Either::new(with_box(SOLVER_B, c, half, 0.275, motion), backend);
+    let mut sum = Vec3::ZERO;
+    let frames = 60; // 1 s: the initial settling has died down
+    for f in 0..frames {
+        sim.advance(1.0 / 60.0);
+        if f >= frames - 20 {
+            sum += sim.force();
+        }
+    }
+    let f = sum / 20.0;
+    let v = (2.0 * half).element_product();
+    let archimedes = 1000.0 * 9.81 * v;
+    eprintln!("{backend:?}: mean force on the held box {f} N, ρ0 g V = {archimedes} N");
+    let ratio = f.y / archimedes;
+    assert!(
+        (0.9..1.5).contains(&ratio),
+        "{backend:?}: buoyancy {} = {ratio} ρ0 g V",
+        f.y
+    );
+    assert!(
+        f.x.abs() < 0.1 * archimedes && f.z.abs() < 0.1 * archimedes,
+        "{backend:?}: sideways {f}"
+    );
+}
+
+#[test]
+fn held_box_feels_archimedes_buoyancy_cpu() {
+    buoyancy(Backend::Cpu);
+}
+
+#[test]
+fn held_box_feels_archimedes_buoyancy_gpu() {
+    buoyancy(Backend::Gpu);
+}
+
+/// A box driven through still water at 1 m/s pushes the water ahead of it in the stroke's
+/// direction, feels drag against its motion, and no fluid particle gets inside it. (In a
+/// closed, full tank the water as a whole moves *against* the stroke: it flows round the box
+/// into the space the box leaves, so its momentum is about −ρ0 V_box v; asserted as a bound.)
+fn stroke(backend: Backend) {
+    let (c, half) = (Vec3::new(0.08, 0.1, 0.15), Vec3::new(0.025, 0.05, 0.05));
+    let speed = 1.0;
+    let motion = BodyMotion {
+        position: c,
+        rotation: Quat::IDENTITY,
+        linear_velocity: Vec3::new(speed, 0.0, 0.0),
+        angular_velocity: Vec3::ZERO,
+    };
+    let mut sim = Either::new(with_box(SolverKind::Wcsph, c, half, 0.2, motion), backend);
+    let frames = 8; // 0.13 s: the box travels 0.13 m of the 0.3 m tank
+    let mut drag = 0.0;
+    for _ in 0..frames {
+        sim.advance(1.0 / 60.0);
+        drag += sim.force().x;
+    }
+    let (pos, vel) = sim.fluid();
+    // Where the box is now: c + v t.
+    let now = c + Vec3::new(speed * frames as f32 / 60.0, 0.0, 0.0);
+    let ahead: Vec<f32> = pos
+        .iter()
+        .zip(&vel)
+        .filter(|(p, _)| {
+            let d = **p - now;
+            d.x > half.x && d.x < half.x + 2.0 * S && d.y.abs() < half.y && d.z.abs() < half.z
+        })
+        .map(|(_, v)| v.x)
+        .collect();
+    let ahead_vx = ahead.iter().sum::<f32>() / ahead.len().max(1) as f32;
+    let m = 1000.0 * S * S * S;
+    let momentum: f32 = vel.iter().map(|v| m * v.x).sum();
+    let displaced = 1000.0 * (2.0 * half).element_product() * speed;
+    eprintln!(
+        "{backend:?}: water ahead of the box v_x {ahead_vx} m/s ({} particles), fluid momentum {momentum} \
+         (−ρ0 V v = {}), mean drag {} N",
+        ahead.len(),
+        -displaced,
+        drag / frames as f32
+    );
+    assert!(ahead.len() >= 4, "{backend:?}: no water ahead of the box");
+    assert!(
+        ahead_vx > 0.1 * speed,
+        "{backend:?}: the water ahead did not follow the stroke ({ahead_vx})"
+    );
+    assert!(
+        drag < 0.0,
+        "{backend:?}: the water did not resist the stroke ({drag})"
+    );
+    assert!(
+        momentum.abs() < 3.0 * displaced,
+        "{backend:?}: fluid momentum {momentum} out of bounds"
+    );
+    // No particle deeper than a quarter spacing inside the box.
+    let inner = half - Vec3::splat(0.25 * S);
+    let inside = pos
+        .iter()
+        .filter(|p| ((**p - now).abs() - inner).max_element() < 0.0)
+        .count();
+    assert_eq!(
+        inside, 0,
+        "{backend:?}: {inside} fluid particles inside the moving box"
+    );
+    assert!(pos.iter().chain(&vel).all(|x| x.is_finite()));
+}
+
+#[test]
+fn moving_box_stirs_the_water_cpu() {
+    stroke(Backend::Cpu);
+}
+
+#[test]
+fn moving_box_stirs_the_water_gpu() {
+    stroke(Backend::Gpu);
+}
+
+/// The GPU backend's moved and re-sorted body particles give the CPU's force, step by step.
+#[test]
+fn gpu_body_forces_match_cpu() {
+    // Half extents a multiple of the spacing: the lattice fills the box exactly.
+    let (c, half) = (Vec3::new(0.1, 0.1, 0.15), Vec3::splat(0.05));
+    let motion = BodyMotion {
+        position: c,
+        rotation: Quat::IDENTITY,
+        linear_velocity: Vec3::new(0.5, 0.0, 0.0),
+        angular_velocity: Vec3::new(0.0, 2.0, 0.0),
+    };
+    let cpu = with_box(SolverKind::Wcsph, c, half, 0.2, motion);
+    let mut g = Either::new(
+        with_box(SolverKind::Wcsph, c, half, 0.2, motion),
+        Backend::Gpu,
+    );
+    let mut cpu = Either::Cpu(cpu);
+    for _ in 0..100 {
+        cpu.step(5e-4);
+        g.step(5e-4);
+    }
+    let (fc, fg) = (cpu.force(), g.force());
+    eprintln!("body force after 100 steps: CPU {fc} N, GPU {fg} N");
+    assert!(
+        fc.length() > 0.1,
+        "the moving, spinning box feels the water ({fc})"
+    );
+    assert!(
+        (fc - fg).length() < 1e-3 * fc.length().max(1.0),
+        "CPU {fc} vs GPU {fg}"
+    );
+}
+
+/// The `water` resource's body interface on both backends (the GPU solver is rebuilt when a
+/// body is added): the same held box gets the same mean force from either.
+#[test]
+fn water_resource_bodies_on_both_backends() {
+    use noctiluca_engine::scene::Tank as EngineTank;
+    use noctiluca_sph::{Backend as WaterBackend, FluidBlock, Water, WaterConfig};
+    let half = Vec3::splat(0.05);
+    let c = Vec3::new(0.15, 0.1, 0.15);
+    let config = |backend| WaterConfig {
+        backend,
+        params: SphParams {
+            solver: SolverKind::Wcsph,
+            spacing: S,
+            ..Default::default()
+        },
+        blocks: vec![FluidBlock {
+            min: Vec3::ZERO,
+            max: Vec3::new(0.3, 0.05, 0.3),
+            velocity: Vec3::ZERO,
+        }],
+    };
+    let tank = EngineTank {
+        min: Vec3::ZERO,
+        max: Vec3::new(0.3, 0.35, 0.3),
+    };
+    let pts = lattice_block(-half, half, S, 0.5 * S);
+    let psi = vec![1000.0 * S * S * S; pts.len()];
+    let ctx = gpu_context();
+    let mut forces = Vec::new();
+    for backend in [WaterBackend::Cpu, WaterBackend::Gpu] {
+        let mut w = Water::new(config(backend), &tank, Some(&ctx)).unwrap();
+        let motion = BodyMotion {
+            position: c,
+            linear_velocity: Vec3::new(0.0, -0.5, 0.0),
+            ..Default::default()
+        };
+        let h = w.add_body(&pts, &psi, motion).unwrap();
+        assert_eq!(h.0, 0);
+        // The box is driven down at 0.5 m/s into a thin layer of water: the water pushes
+        // back hardest around frame 4–5 (measured ≈ 47 N), then escapes round it.
+        let mut per_frame = Vec::new();
+        for _ in 0..6 {
+            w.advance(1.0 / 60.0);
+            let f = w.body_forces()[0].force;
+            assert!(f.is_finite());
+            per_frame.push(f);
+        }
+        forces.push(per_frame);
+    }
+    eprintln!(
+        "box pressing into the water, per frame: CPU {:?} GPU {:?}",
+        forces[0], forces[1]
+    );
+    let peak = forces[0].iter().map(|f| f.y).fold(0.0f32, f32::max);
+    assert!(
+        peak > 10.0,
+        "the water pushes back on the driven box (peak {peak} N)"
+    );
+    for (a, b) in forces[0].iter().zip(&forces[1]) {
+        // The GPU plans its substeps on the device from the previous frame's state and may
+        // choose a slightly different dt sequence than the CPU: 5 % of the peak.
+        assert!((*a - *b).length() < 0.05 * peak, "CPU {a} vs GPU {b}");
+    }
+}
