@@ -63,6 +63,13 @@ pub struct SphBench {
     /// Substeps run before timing (first-touch, pipeline warm-up).
     #[arg(long, default_value_t = 2)]
     pub warmup: u32,
+    /// Fixed substep dt in seconds (default: the adaptive dt of the initial state), e.g.
+    /// 0.0005 to match bench/peers.
+    #[arg(long)]
+    pub dt: Option<f32>,
+    /// Timed substeps per case (default: from --work).
+    #[arg(long)]
+    pub steps: Option<u32>,
     /// Write the figures as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -127,7 +134,9 @@ fn sph(a: SphBench) -> ExitCode {
             for &backend in &a.backend {
                 let sc = Scenario::dam_break(n, solver.kind());
                 let particles = sc.positions.len();
-                let substeps = (a.work / particles.max(1) as u64).max(3) as u32;
+                let substeps = a
+                    .steps
+                    .unwrap_or((a.work / particles.max(1) as u64).max(3) as u32);
                 let row = match backend {
                     BackendArg::Cpu => {
                         let mut s = match CpuSolver::new(
@@ -142,7 +151,7 @@ fn sph(a: SphBench) -> ExitCode {
                                 return ExitCode::from(1);
                             }
                         };
-                        let dt = s.dt_limit();
+                        let dt = a.dt.unwrap_or(s.dt_limit());
                         for _ in 0..a.warmup {
                             s.step(dt);
                         }
