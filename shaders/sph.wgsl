@@ -293,17 +293,41 @@ fn fluid_cell_of(p: vec3<f32>) -> u32 {
     return linear(cell_coord(p, params.grid_origin, params.grid_dims), params.grid_dims);
 }
 
-// Neighbour ranges: 9 rows of 3 x-consecutive cells, as UniformGrid::for_each_candidate_range.
+// Neighbour candidates: up to 9 rows of 3 x-consecutive cells around a point, each row one
+// contiguous slot range, as UniformGrid::for_each_candidate_range. A pass loops
+// `for row < rows.count` over the slot ranges `fluid_row(rows, row)` (or `boundary_row`).
 struct Rows {
     lo: vec3<u32>,
     hi: vec3<u32>,
+    ny: u32,
+    count: u32,
 };
 
 fn rows_around(p: vec3<f32>, origin: vec4<f32>, dims: vec4<u32>) -> Rows {
     let c = cell_coord(p, origin, dims);
     let lo = select(c - vec3<u32>(1u), vec3<u32>(0u), c == vec3<u32>(0u));
     let hi = min(c + vec3<u32>(1u), dims.xyz - vec3<u32>(1u));
-    return Rows(lo, hi);
+    let ny = hi.y - lo.y + 1u;
+    return Rows(lo, hi, ny, ny * (hi.z - lo.z + 1u));
+}
+
+// First and last cell of candidate row `row`.
+fn row_cells(r: Rows, row: u32, dims: vec4<u32>) -> vec2<u32> {
+    let y = r.lo.y + row % r.ny;
+    let z = r.lo.z + row / r.ny;
+    return vec2<u32>(linear(vec3<u32>(r.lo.x, y, z), dims), linear(vec3<u32>(r.hi.x, y, z), dims));
+}
+
+// Slot range [x, y) of the fluid particles in candidate row `row`.
+fn fluid_row(r: Rows, row: u32) -> vec2<u32> {
+    let c = row_cells(r, row, params.grid_dims);
+    return vec2<u32>(cell_start[c.x], cell_start[c.y + 1u]);
+}
+
+// Slot range [x, y) of the boundary particles in candidate row `row`.
+fn boundary_row(r: Rows, row: u32) -> vec2<u32> {
+    let c = row_cells(r, row, params.bgrid_dims);
+    return vec2<u32>(bcell_start[c.x], bcell_start[c.y + 1u]);
 }
 
 // ---------------------------------------------------------------- frame and substep plan
@@ -516,40 +540,34 @@ fn density_at(i: u32) {
     var g_sum = vec3<f32>(0.0);
     var g2 = 0.0;
     let fr = rows_around(xi, params.grid_origin, params.grid_dims);
-    for (var z = fr.lo.z; z <= fr.hi.z; z++) {
-        for (var y = fr.lo.y; y <= fr.hi.y; y++) {
-            let a = linear(vec3<u32>(fr.lo.x, y, z), params.grid_dims);
-            let b = linear(vec3<u32>(fr.hi.x, y, z), params.grid_dims);
-            for (var j = cell_start[a]; j < cell_start[b + 1u]; j++) {
-                let x = xi - pos[j].xyz;
-                let r2 = dot(x, x);
-                if r2 < h2 {
-                    let r = sqrt(r2);
-                    d += m * w_density(r);
-                    count += 1u;
-                    if SOLVER == DFSPH {
-                        let g = cubic_grad(x, r) * m;
-                        g_sum += g;
-                        g2 += dot(g, g);
-                    }
+    for (var row = 0u; row < fr.count; row++) {
+        let slots = fluid_row(fr, row);
+        for (var j = slots.x; j < slots.y; j++) {
+            let x = xi - pos[j].xyz;
+            let r2 = dot(x, x);
+            if r2 < h2 {
+                let r = sqrt(r2);
+                d += m * w_density(r);
+                count += 1u;
+                if SOLVER == DFSPH {
+                    let g = cubic_grad(x, r) * m;
+                    g_sum += g;
+                    g2 += dot(g, g);
                 }
             }
         }
     }
     let br = rows_around(xi, params.bgrid_origin, params.bgrid_dims);
-    for (var z = br.lo.z; z <= br.hi.z; z++) {
-        for (var y = br.lo.y; y <= br.hi.y; y++) {
-            let a = linear(vec3<u32>(br.lo.x, y, z), params.bgrid_dims);
-            let b = linear(vec3<u32>(br.hi.x, y, z), params.bgrid_dims);
-            for (var k = bcell_start[a]; k < bcell_start[b + 1u]; k++) {
-                let x = xi - bpos[k].xyz;
-                let r2 = dot(x, x);
-                if r2 < h2 {
-                    let r = sqrt(r2);
-                    d += bpos[k].w * w_density(r);
-                    count += 1u;
-                    if SOLVER == DFSPH { g_sum += cubic_grad(x, r) * bpos[k].w; }
-                }
+    for (var row = 0u; row < br.count; row++) {
+        let slots = boundary_row(br, row);
+        for (var k = slots.x; k < slots.y; k++) {
+            let x = xi - bpos[k].xyz;
+            let r2 = dot(x, x);
+            if r2 < h2 {
+                let r = sqrt(r2);
+                d += bpos[k].w * w_density(r);
+                count += 1u;
+                if SOLVER == DFSPH { g_sum += cubic_grad(x, r) * bpos[k].w; }
             }
         }
     }
@@ -611,42 +629,36 @@ fn explicit_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     var a = vec3<f32>(0.0);
     var f = vec3<f32>(0.0);
     let fr = rows_around(xi, params.grid_origin, params.grid_dims);
-    for (var z = fr.lo.z; z <= fr.hi.z; z++) {
-        for (var y = fr.lo.y; y <= fr.hi.y; y++) {
-            let ca = linear(vec3<u32>(fr.lo.x, y, z), params.grid_dims);
-            let cb = linear(vec3<u32>(fr.hi.x, y, z), params.grid_dims);
-            for (var j = cell_start[ca]; j < cell_start[cb + 1u]; j++) {
-                let x = xi - pos[j].xyz;
-                let r2 = dot(x, x);
-                if r2 < h2 {
-                    let r = sqrt(r2);
-                    let sj = scal[j];
-                    if SOLVER == MUELLER {
-                        // Seed eqs. (7), (8) corrected (DESIGN §4), divided by ρ_i (eq. 12).
-                        let mj = m / sj.x;
-                        f -= spiky_grad(x, r) * (mj * (si.y + sj.y) * 0.5);
-                        f += (vel[j].xyz - vi) * (mu * mj * visc_laplacian(r));
-                    } else {
-                        let grad = cubic_grad(x, r);
-                        a -= grad * (m * (si.z + sj.z));
-                        a += visc_monaghan(nu, m / sj.x, vi - vel[j].xyz, x, r, grad);
-                    }
+    for (var row = 0u; row < fr.count; row++) {
+        let slots = fluid_row(fr, row);
+        for (var j = slots.x; j < slots.y; j++) {
+            let x = xi - pos[j].xyz;
+            let r2 = dot(x, x);
+            if r2 < h2 {
+                let r = sqrt(r2);
+                let sj = scal[j];
+                if SOLVER == MUELLER {
+                    // Seed eqs. (7), (8) corrected (DESIGN §4), divided by ρ_i (eq. 12).
+                    let mj = m / sj.x;
+                    f -= spiky_grad(x, r) * (mj * (si.y + sj.y) * 0.5);
+                    f += (vel[j].xyz - vi) * (mu * mj * visc_laplacian(r));
+                } else {
+                    let grad = cubic_grad(x, r);
+                    a -= grad * (m * (si.z + sj.z));
+                    a += visc_monaghan(nu, m / sj.x, vi - vel[j].xyz, x, r, grad);
                 }
             }
         }
     }
     if SOLVER == MUELLER { a += f / si.x; }
     let br = rows_around(xi, params.bgrid_origin, params.bgrid_dims);
-    for (var z = br.lo.z; z <= br.hi.z; z++) {
-        for (var y = br.lo.y; y <= br.hi.y; y++) {
-            let ca = linear(vec3<u32>(br.lo.x, y, z), params.bgrid_dims);
-            let cb = linear(vec3<u32>(br.hi.x, y, z), params.bgrid_dims);
-            for (var k = bcell_start[ca]; k < bcell_start[cb + 1u]; k++) {
-                let x = xi - bpos[k].xyz;
-                let r2 = dot(x, x);
-                if r2 < h2 {
-                    a += boundary_accel(x, sqrt(r2), bpos[k].w, vi - bvel[k].xyz, si.x, si.z);
-                }
+    for (var row = 0u; row < br.count; row++) {
+        let slots = boundary_row(br, row);
+        for (var k = slots.x; k < slots.y; k++) {
+            let x = xi - bpos[k].xyz;
+            let r2 = dot(x, x);
+            if r2 < h2 {
+                a += boundary_accel(x, sqrt(r2), bpos[k].w, vi - bvel[k].xyz, si.x, si.z);
             }
         }
     }
@@ -668,33 +680,27 @@ fn nonpressure_accel(@builtin(global_invocation_id) gid: vec3<u32>) {
     var a = params.gravity.xyz;
     if nu > 0.0 {
         let fr = rows_around(xi, params.grid_origin, params.grid_dims);
-        for (var z = fr.lo.z; z <= fr.hi.z; z++) {
-            for (var y = fr.lo.y; y <= fr.hi.y; y++) {
-                let ca = linear(vec3<u32>(fr.lo.x, y, z), params.grid_dims);
-                let cb = linear(vec3<u32>(fr.hi.x, y, z), params.grid_dims);
-                for (var j = cell_start[ca]; j < cell_start[cb + 1u]; j++) {
-                    let x = xi - pos[j].xyz;
-                    let r2 = dot(x, x);
-                    if r2 < h2 {
-                        let r = sqrt(r2);
-                        a += visc_monaghan(nu, m / scal[j].x, vi - vel[j].xyz, x, r, cubic_grad(x, r));
-                    }
+        for (var row = 0u; row < fr.count; row++) {
+            let slots = fluid_row(fr, row);
+            for (var j = slots.x; j < slots.y; j++) {
+                let x = xi - pos[j].xyz;
+                let r2 = dot(x, x);
+                if r2 < h2 {
+                    let r = sqrt(r2);
+                    a += visc_monaghan(nu, m / scal[j].x, vi - vel[j].xyz, x, r, cubic_grad(x, r));
                 }
             }
         }
     }
     if params.visc.y > 0.0 {
         let br = rows_around(xi, params.bgrid_origin, params.bgrid_dims);
-        for (var z = br.lo.z; z <= br.hi.z; z++) {
-            for (var y = br.lo.y; y <= br.hi.y; y++) {
-                let ca = linear(vec3<u32>(br.lo.x, y, z), params.bgrid_dims);
-                let cb = linear(vec3<u32>(br.hi.x, y, z), params.bgrid_dims);
-                for (var k = bcell_start[ca]; k < bcell_start[cb + 1u]; k++) {
-                    let x = xi - bpos[k].xyz;
-                    let r2 = dot(x, x);
-                    if r2 < h2 {
-                        a += boundary_accel(x, sqrt(r2), bpos[k].w, vi - bvel[k].xyz, scal[i].x, 0.0);
-                    }
+        for (var row = 0u; row < br.count; row++) {
+            let slots = boundary_row(br, row);
+            for (var k = slots.x; k < slots.y; k++) {
+                let x = xi - bpos[k].xyz;
+                let r2 = dot(x, x);
+                if r2 < h2 {
+                    a += boundary_accel(x, sqrt(r2), bpos[k].w, vi - bvel[k].xyz, scal[i].x, 0.0);
                 }
             }
         }
@@ -754,27 +760,21 @@ fn dfsph_kappa(i: u32, divergence: bool) {
     let dt = step.dt;
     var drho = 0.0;
     let fr = rows_around(xi, params.grid_origin, params.grid_dims);
-    for (var z = fr.lo.z; z <= fr.hi.z; z++) {
-        for (var y = fr.lo.y; y <= fr.hi.y; y++) {
-            let ca = linear(vec3<u32>(fr.lo.x, y, z), params.grid_dims);
-            let cb = linear(vec3<u32>(fr.hi.x, y, z), params.grid_dims);
-            for (var j = cell_start[ca]; j < cell_start[cb + 1u]; j++) {
-                let x = xi - pos[j].xyz;
-                let r2 = dot(x, x);
-                if r2 < h2 { drho += m * dot(vi - vel[j].xyz, cubic_grad(x, sqrt(r2))); }
-            }
+    for (var row = 0u; row < fr.count; row++) {
+        let slots = fluid_row(fr, row);
+        for (var j = slots.x; j < slots.y; j++) {
+            let x = xi - pos[j].xyz;
+            let r2 = dot(x, x);
+            if r2 < h2 { drho += m * dot(vi - vel[j].xyz, cubic_grad(x, sqrt(r2))); }
         }
     }
     let br = rows_around(xi, params.bgrid_origin, params.bgrid_dims);
-    for (var z = br.lo.z; z <= br.hi.z; z++) {
-        for (var y = br.lo.y; y <= br.hi.y; y++) {
-            let ca = linear(vec3<u32>(br.lo.x, y, z), params.bgrid_dims);
-            let cb = linear(vec3<u32>(br.hi.x, y, z), params.bgrid_dims);
-            for (var k = bcell_start[ca]; k < bcell_start[cb + 1u]; k++) {
-                let x = xi - bpos[k].xyz;
-                let r2 = dot(x, x);
-                if r2 < h2 { drho += bpos[k].w * dot(vi - bvel[k].xyz, cubic_grad(x, sqrt(r2))); }
-            }
+    for (var row = 0u; row < br.count; row++) {
+        let slots = boundary_row(br, row);
+        for (var k = slots.x; k < slots.y; k++) {
+            let x = xi - bpos[k].xyz;
+            let r2 = dot(x, x);
+            if r2 < h2 { drho += bpos[k].w * dot(vi - bvel[k].xyz, cubic_grad(x, sqrt(r2))); }
         }
     }
     let rho0 = params.fluid.x;
@@ -822,28 +822,22 @@ fn dfsph_update_velocity(@builtin(global_invocation_id) gid: vec3<u32>) {
     let ki = scal[i].z;
     var dv = vec3<f32>(0.0);
     let fr = rows_around(xi, params.grid_origin, params.grid_dims);
-    for (var z = fr.lo.z; z <= fr.hi.z; z++) {
-        for (var y = fr.lo.y; y <= fr.hi.y; y++) {
-            let ca = linear(vec3<u32>(fr.lo.x, y, z), params.grid_dims);
-            let cb = linear(vec3<u32>(fr.hi.x, y, z), params.grid_dims);
-            for (var j = cell_start[ca]; j < cell_start[cb + 1u]; j++) {
-                let x = xi - pos[j].xyz;
-                let r2 = dot(x, x);
-                if r2 < h2 { dv += cubic_grad(x, sqrt(r2)) * (m * (ki + scal[j].z)); }
-            }
+    for (var row = 0u; row < fr.count; row++) {
+        let slots = fluid_row(fr, row);
+        for (var j = slots.x; j < slots.y; j++) {
+            let x = xi - pos[j].xyz;
+            let r2 = dot(x, x);
+            if r2 < h2 { dv += cubic_grad(x, sqrt(r2)) * (m * (ki + scal[j].z)); }
         }
     }
     if ki != 0.0 {
         let br = rows_around(xi, params.bgrid_origin, params.bgrid_dims);
-        for (var z = br.lo.z; z <= br.hi.z; z++) {
-            for (var y = br.lo.y; y <= br.hi.y; y++) {
-                let ca = linear(vec3<u32>(br.lo.x, y, z), params.bgrid_dims);
-                let cb = linear(vec3<u32>(br.hi.x, y, z), params.bgrid_dims);
-                for (var k = bcell_start[ca]; k < bcell_start[cb + 1u]; k++) {
-                    let x = xi - bpos[k].xyz;
-                    let r2 = dot(x, x);
-                    if r2 < h2 { dv += cubic_grad(x, sqrt(r2)) * (bpos[k].w * mirror() * ki); }
-                }
+        for (var row = 0u; row < br.count; row++) {
+            let slots = boundary_row(br, row);
+            for (var k = slots.x; k < slots.y; k++) {
+                let x = xi - bpos[k].xyz;
+                let r2 = dot(x, x);
+                if r2 < h2 { dv += cubic_grad(x, sqrt(r2)) * (bpos[k].w * mirror() * ki); }
             }
         }
     }
@@ -954,16 +948,13 @@ fn boundary_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     let h2 = params.kern0.y;
     var sum = vec3<f32>(0.0);
     let fr = rows_around(xb, params.grid_origin, params.grid_dims);
-    for (var z = fr.lo.z; z <= fr.hi.z; z++) {
-        for (var y = fr.lo.y; y <= fr.hi.y; y++) {
-            let ca = linear(vec3<u32>(fr.lo.x, y, z), params.grid_dims);
-            let cb = linear(vec3<u32>(fr.hi.x, y, z), params.grid_dims);
-            for (var i = cell_start[ca]; i < cell_start[cb + 1u]; i++) {
-                let x = xb - pos[i].xyz;
-                let r2 = dot(x, x);
-                if r2 < h2 {
-                    sum -= boundary_accel(-x, sqrt(r2), psi, vel[i].xyz - vb, scal[i].x, scal[i].z) * m;
-                }
+    for (var row = 0u; row < fr.count; row++) {
+        let slots = fluid_row(fr, row);
+        for (var i = slots.x; i < slots.y; i++) {
+            let x = xb - pos[i].xyz;
+            let r2 = dot(x, x);
+            if r2 < h2 {
+                sum -= boundary_accel(-x, sqrt(r2), psi, vel[i].xyz - vb, scal[i].x, scal[i].z) * m;
             }
         }
     }
@@ -986,34 +977,28 @@ fn derived(@builtin(global_invocation_id) gid: vec3<u32>) {
     let h2 = params.kern0.y;
     var l = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
     let fr = rows_around(xi, params.grid_origin, params.grid_dims);
-    for (var z = fr.lo.z; z <= fr.hi.z; z++) {
-        for (var y = fr.lo.y; y <= fr.hi.y; y++) {
-            let ca = linear(vec3<u32>(fr.lo.x, y, z), params.grid_dims);
-            let cb = linear(vec3<u32>(fr.hi.x, y, z), params.grid_dims);
-            for (var j = cell_start[ca]; j < cell_start[cb + 1u]; j++) {
-                let x = xi - pos[j].xyz;
-                let r2 = dot(x, x);
-                if r2 < h2 {
-                    let g = w_grad(x, sqrt(r2));
-                    let dv = (vel[j].xyz - vi) * (m / scal[j].x);
-                    l += mat3x3<f32>(dv * g.x, dv * g.y, dv * g.z);
-                }
+    for (var row = 0u; row < fr.count; row++) {
+        let slots = fluid_row(fr, row);
+        for (var j = slots.x; j < slots.y; j++) {
+            let x = xi - pos[j].xyz;
+            let r2 = dot(x, x);
+            if r2 < h2 {
+                let g = w_grad(x, sqrt(r2));
+                let dv = (vel[j].xyz - vi) * (m / scal[j].x);
+                l += mat3x3<f32>(dv * g.x, dv * g.y, dv * g.z);
             }
         }
     }
     let br = rows_around(xi, params.bgrid_origin, params.bgrid_dims);
-    for (var z = br.lo.z; z <= br.hi.z; z++) {
-        for (var y = br.lo.y; y <= br.hi.y; y++) {
-            let ca = linear(vec3<u32>(br.lo.x, y, z), params.bgrid_dims);
-            let cb = linear(vec3<u32>(br.hi.x, y, z), params.bgrid_dims);
-            for (var k = bcell_start[ca]; k < bcell_start[cb + 1u]; k++) {
-                let x = xi - bpos[k].xyz;
-                let r2 = dot(x, x);
-                if r2 < h2 {
-                    let g = w_grad(x, sqrt(r2));
-                    let dv = (bvel[k].xyz - vi) * (bpos[k].w / params.fluid.x);
-                    l += mat3x3<f32>(dv * g.x, dv * g.y, dv * g.z);
-                }
+    for (var row = 0u; row < br.count; row++) {
+        let slots = boundary_row(br, row);
+        for (var k = slots.x; k < slots.y; k++) {
+            let x = xi - bpos[k].xyz;
+            let r2 = dot(x, x);
+            if r2 < h2 {
+                let g = w_grad(x, sqrt(r2));
+                let dv = (bvel[k].xyz - vi) * (bpos[k].w / params.fluid.x);
+                l += mat3x3<f32>(dv * g.x, dv * g.y, dv * g.z);
             }
         }
     }
