@@ -55,31 +55,13 @@ impl std::fmt::Display for SolverKind {
     }
 }
 
-/// The closed tank, an axis-aligned box in metres (y up).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Tank {
-    pub min: Vec3,
-    pub max: Vec3,
-}
+/// The closed tank, an axis-aligned box in metres (y up): the engine's, shared by every
+/// plugin.
+pub use noctiluca_engine::scene::Tank;
 
-impl Tank {
-    pub fn new(min: Vec3, max: Vec3) -> Self {
-        Self { min, max }
-    }
-
-    /// The DESIGN §9 reference tank [0,2]×[0,1.5]×[0,0.5] m.
-    pub fn reference() -> Self {
-        Self::new(Vec3::ZERO, Vec3::new(2.0, 1.5, 0.5))
-    }
-
-    pub fn size(&self) -> Vec3 {
-        self.max - self.min
-    }
-
-    /// True when `p` lies in the closed box.
-    pub fn contains(&self, p: Vec3) -> bool {
-        p.cmpge(self.min).all() && p.cmple(self.max).all()
-    }
+/// The DESIGN §9 reference tank [0,2]×[0,1.5]×[0,0.5] m.
+pub fn reference_tank() -> Tank {
+    Tank::new(Vec3::ZERO, Vec3::new(2.0, 1.5, 0.5))
 }
 
 /// All solver parameters. Public fields; `Default` is water in a metre-scale tank.

@@ -84,11 +84,10 @@ impl Water {
     /// `gpu` is needed for the GPU backend only.
     pub fn new(config: WaterConfig, tank: &Tank, gpu: Option<&GpuContext>) -> Result<Self, String> {
         let (pos, vel) = config.particles();
-        let sph_tank = crate::params::Tank::new(tank.min, tank.max);
         let solver = match config.backend {
             Backend::Cpu => Solver::Cpu(Box::new(CpuSolver::new(
                 config.params.clone(),
-                sph_tank,
+                *tank,
                 &pos,
                 &vel,
             )?)),
@@ -97,7 +96,7 @@ impl Water {
                 Solver::Gpu(Box::new(GpuSolver::new(
                     ctx,
                     config.params.clone(),
-                    sph_tank,
+                    *tank,
                     &pos,
                     &vel,
                 )?))

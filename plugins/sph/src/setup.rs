@@ -93,7 +93,7 @@ impl Scenario {
         let positions = lattice_block(Vec3::ZERO, Vec3::new(0.5, 1.0, 0.5), 2.0 * r, 3.0 * r);
         let velocities = vec![Vec3::ZERO; positions.len()];
         Self {
-            tank: Tank::reference(),
+            tank: crate::params::reference_tank(),
             params,
             positions,
             velocities,

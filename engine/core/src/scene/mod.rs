@@ -37,6 +37,9 @@ pub struct Tank {
 }
 
 impl Tank {
+    pub fn new(min: Vec3, max: Vec3) -> Self {
+        Tank { min, max }
+    }
     pub fn size(&self) -> Vec3 {
         self.max - self.min
     }
