@@ -8,6 +8,8 @@ struct Camera {
     up: vec4<f32>,         // xyz: camera up in world space
     // x: splat radius (m), y: exposure, z: speed for full glow (m/s), w: base light of still water
     params: vec4<f32>,
+    // x: speed below which nothing glows (m/s)
+    params2: vec4<f32>,
     glow_color: vec4<f32>, // rgb: emission colour (Noctiluca peaks near 472-475 nm)
     water_color: vec4<f32>,// rgb: faint colour of still water
     tank_min: vec4<f32>,
@@ -35,7 +37,10 @@ fn vs_splat(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32) ->
     let p = positions[ii].xyz;
     let world = p + (cam.right.xyz * c.x + cam.up.xyz * c.y) * cam.params.x;
     let speed = length(velocities[ii].xyz);
-    let glow = clamp(speed / cam.params.z, 0.0, 1.0);
+    // Until the glow plugin drives the colour: light grows with the flow speed above a
+    // threshold (the organism flashes only above a stimulus threshold, DESIGN.md §6).
+    let t = cam.params2.x;
+    let glow = clamp((speed - t) / max(cam.params.z - t, 1e-6), 0.0, 1.0);
     var out: SplatOut;
     out.clip = cam.view_proj * vec4<f32>(world, 1.0);
     out.uv = c;

@@ -41,18 +41,31 @@ impl Effect for RenderPlugin {
             cam.error("eye", "camera eye and target must differ");
         }
         cam.finish();
-        RenderPlugin {
-            settings: RenderSettings {
-                camera,
-                splat_radius: r.f32("splat_radius", d.splat_radius, Bounds::above_to(0.0, 1.0)),
-                exposure: r.f32("exposure", d.exposure, Bounds::above_to(0.0, 1000.0)),
-                glow_speed: r.f32("glow_speed", d.glow_speed, Bounds::above_to(0.0, 100.0)),
-                water_light: r.f32("water_light", d.water_light, Bounds::between(0.0, 1.0)),
-                fullscreen: r.bool("fullscreen", d.fullscreen),
-                vsync: r.bool("vsync", d.vsync),
-                ..d
-            },
+        let settings = RenderSettings {
+            camera,
+            splat_radius: r.f32("splat_radius", d.splat_radius, Bounds::above_to(0.0, 1.0)),
+            exposure: r.f32("exposure", d.exposure, Bounds::above_to(0.0, 1000.0)),
+            glow_speed: r.f32("glow_speed", d.glow_speed, Bounds::above_to(0.0, 100.0)),
+            glow_threshold: r.f32(
+                "glow_threshold",
+                d.glow_threshold,
+                Bounds::between(0.0, 100.0),
+            ),
+            water_light: r.f32("water_light", d.water_light, Bounds::between(0.0, 1.0)),
+            fullscreen: r.bool("fullscreen", d.fullscreen),
+            vsync: r.bool("vsync", d.vsync),
+            ..d
+        };
+        if settings.glow_threshold >= settings.glow_speed {
+            r.error(
+                "glow_threshold",
+                format!(
+                    "glow_threshold {} m/s must be below glow_speed {} m/s",
+                    settings.glow_threshold, settings.glow_speed
+                ),
+            );
         }
+        RenderPlugin { settings }
     }
 }
 

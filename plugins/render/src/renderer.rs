@@ -28,6 +28,8 @@ pub struct RenderSettings {
     pub exposure: f32,
     /// Flow speed (m/s) at which a particle glows fully (until the glow plugin exists).
     pub glow_speed: f32,
+    /// Flow speed (m/s) below which a particle does not glow.
+    pub glow_threshold: f32,
     /// Brightness of still water, so the operator sees the fluid; 0 for pure darkness.
     pub water_light: f32,
     /// Emission colour: Noctiluca's light peaks near 472–475 nm (DESIGN.md §6).
@@ -52,6 +54,7 @@ impl RenderSettings {
             splat_radius: 0.02,
             exposure: 1.0,
             glow_speed: 1.5,
+            glow_threshold: 0.3,
             water_light: 0.04,
             glow_color: Vec3::new(0.05, 0.55, 1.0),
             water_color: Vec3::new(0.2, 0.45, 0.6),
@@ -68,6 +71,7 @@ struct CameraUniform {
     right: [f32; 4],
     up: [f32; 4],
     params: [f32; 4],
+    params2: [f32; 4],
     glow_color: [f32; 4],
     water_color: [f32; 4],
     tank_min: [f32; 4],
@@ -375,6 +379,7 @@ impl Renderer {
             right: v4(inv.x_axis.truncate(), 0.0),
             up: v4(inv.y_axis.truncate(), 0.0),
             params: [s.splat_radius, s.exposure, s.glow_speed, s.water_light],
+            params2: [s.glow_threshold, 0.0, 0.0, 0.0],
             glow_color: v4(s.glow_color, count as f32),
             water_color: v4(s.water_color, 0.0),
             tank_min: v4(self.tank.min, 0.0),

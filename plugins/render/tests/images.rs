@@ -1,0 +1,135 @@
+//! Image tests on the software Vulkan driver: what the visitor sees, checked by pixels.
+//! Sample images are written to target/test-images/ (test output, not committed).
+
+use noctiluca_engine::prelude::*;
+use noctiluca_engine::scene::SourceFile;
+use noctiluca_render::{RenderPlugin, Renderer};
+use noctiluca_sph::{SphPlugin, VelocityInput, Water};
+
+fn registry() -> EffectRegistry {
+    let mut r = EffectRegistry::new();
+    r.register::<SphPlugin>().register::<RenderPlugin>();
+    r
+}
+
+/// Still water, seen from the front; `water_light = 0`: light only where the water moves.
+const SCENE: &str = r#"
+effects = ["water", "render"]
+[tank]
+max = [0.6, 0.3, 0.2]
+[output]
+width = 160
+height = 90
+[water]
+spacing = 0.02
+kinematic_viscosity = 0.01
+[[water.block]]
+min = [0, 0, 0]
+max = [0.6, 0.1, 0.2]
+[render]
+water_light = 0.0
+glow_speed = 0.5
+[render.camera]
+eye = [0.3, 0.15, 1.0]
+target = [0.3, 0.1, 0.1]
+fov_y_deg = 40
+"#;
+
+fn app(text: &str) -> App {
+    let plan = ScenePlan::parse(SourceFile::new("images.toml", text), &registry()).unwrap();
+    let mut app = plan.build_app(EngineOptions::default()).unwrap();
+    let dir = out_dir();
+    app.world_mut().resource_mut::<FrameCapture>().dir = Some(dir);
+    app
+}
+
+fn out_dir() -> std::path::PathBuf {
+    let d = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("test-images");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn luminance(img: &FrameImage, x0: u32, x1: u32) -> f64 {
+    let mut sum = 0.0;
+    let mut n = 0.0;
+    for y in 0..img.height {
+        for x in x0..x1 {
+            let i = ((y * img.width + x) * 4) as usize;
+            sum += img.rgba[i] as f64 * 0.2126
+                + img.rgba[i + 1] as f64 * 0.7152
+                + img.rgba[i + 2] as f64 * 0.0722;
+            n += 1.0;
+        }
+    }
+    sum / n
+}
+
+fn save(img: &FrameImage, name: &str) {
+    let path = out_dir().join(name);
+    noctiluca_engine::frame::write_png(&path, img.width, img.height, &img.rgba).unwrap();
+}
+
+/// Nothing moves fast enough to glow: the frame is black but for the faint tank edges.
+#[test]
+fn still_dark_water_gives_a_black_frame() {
+    let mut app = app(SCENE);
+    app.update();
+    // Still: the settling of the initial lattice stays below the glow threshold (0.3 m/s).
+    let v_max = app.world().resource::<Water>().report.v_max;
+    assert!(v_max < 0.3, "the water is not still ({v_max} m/s)");
+    let img = app.world().resource::<FrameImage>();
+    save(img, "still.png");
+    // Glowing = the emission's blue-green (blue well above red); the tank's faint grey
+    // edges are not light from the water.
+    let glowing = img
+        .rgba
+        .chunks(4)
+        .filter(|p| p[2] > 60 && p[2] as i32 - p[0] as i32 > 30)
+        .count();
+    let edges = img.rgba.chunks(4).filter(|p| p[0] > 20).count();
+    assert_eq!(glowing, 0, "{glowing} glowing pixels in still dark water");
+    assert!(edges > 0, "the tank edges are drawn");
+    assert_eq!((img.width, img.height), (160, 90));
+}
+
+/// A synthetic touch stirs the left third: the left of the frame is brighter than the right.
+#[test]
+fn a_touch_lights_the_water_where_it_stirs() {
+    let mut app = app(SCENE);
+    let touch = VelocityInput {
+        center: Vec3::new(0.1, 0.05, 0.1),
+        radius: 0.08,
+        velocity: Vec3::new(0.0, 0.0, 1.5),
+        strength: 0.3,
+    };
+    for _ in 0..4 {
+        app.world_mut()
+            .resource_mut::<Water>()
+            .set_velocity_inputs(&[touch]);
+        app.update();
+    }
+    let img = app.world().resource::<FrameImage>();
+    save(img, "touch.png");
+    let w = img.width;
+    let (left, right) = (luminance(img, 0, w / 3), luminance(img, 2 * w / 3, w));
+    eprintln!("mean luminance: left {left:.2}, right {right:.2}");
+    assert!(left > 5.0, "the stirred region glows ({left})");
+    assert!(
+        left > 4.0 * right.max(0.5),
+        "stirred left {left} vs still right {right}"
+    );
+}
+
+/// A resized target renders at the new size.
+#[test]
+fn resized_targets_have_the_right_size() {
+    let mut app = app(SCENE);
+    let ctx = app.world().resource::<GpuContext>().clone();
+    app.world_mut()
+        .resource_mut::<Renderer>()
+        .resize(&ctx, 97, 41);
+    app.update();
+    let img = app.world().resource::<FrameImage>();
+    assert_eq!((img.width, img.height), (97, 41));
+    assert_eq!(img.rgba.len(), 97 * 41 * 4);
+}
