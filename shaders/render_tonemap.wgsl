@@ -1,6 +1,12 @@
 // HDR accumulation → display colours (render plugin). A fullscreen triangle.
 
+struct Post {
+    bloom: vec4<f32>, // x strength, y threshold
+};
+
 @group(0) @binding(0) var hdr: texture_2d<f32>;
+@group(0) @binding(1) var bloom: texture_2d<f32>;
+@group(0) @binding(2) var<uniform> post: Post;
 
 @vertex
 fn vs_fullscreen(@builtin(vertex_index) vi: u32) -> @builtin(position) vec4<f32> {
@@ -10,7 +16,9 @@ fn vs_fullscreen(@builtin(vertex_index) vi: u32) -> @builtin(position) vec4<f32>
 
 @fragment
 fn fs_tonemap(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
-    let c = textureLoad(hdr, vec2<i32>(frag.xy), 0).rgb;
+    let half = vec2<i32>(textureDimensions(bloom)) - vec2<i32>(1);
+    let glare = textureLoad(bloom, min(vec2<i32>(frag.xy) / 2, half), 0).rgb;
+    let c = textureLoad(hdr, vec2<i32>(frag.xy), 0).rgb + post.bloom.x * glare;
     // Reinhard: bright glow saturates softly instead of clipping to white.
     let mapped = c / (1.0 + c);
     return vec4<f32>(mapped, 1.0);

@@ -126,6 +126,18 @@ impl GpuContext {
         Ok(ctx)
     }
 
+    /// Runs `f` (creating shaders, pipelines, buffers) and turns any GPU validation error it
+    /// caused into an `Err` naming `what`, so a broken shader fails at start-up with its
+    /// message instead of drawing nothing.
+    pub fn validated<T>(&self, what: &str, f: impl FnOnce() -> T) -> Result<T, String> {
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let out = f();
+        match pollster::block_on(scope.pop()) {
+            None => Ok(out),
+            Some(e) => Err(format!("{what}: {e}")),
+        }
+    }
+
     /// Copies a buffer's bytes back to the CPU (blocking). For tests, diagnostics and
     /// consumers that ask; never on a hot path by default.
     pub fn read_buffer(&self, buffer: &wgpu::Buffer, offset: u64, size: u64) -> Vec<u8> {

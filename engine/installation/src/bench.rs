@@ -368,8 +368,15 @@ fn render(a: RenderBench) -> ExitCode {
         let spacing = (2.0f32 * 0.5 * 0.5 / n.max(1) as f32).cbrt();
         let config = WaterConfig {
             backend: Backend::Cpu,
-            params: SphParams { spacing, ..Default::default() },
-            blocks: vec![FluidBlock { min: Vec3::ZERO, max: Vec3::new(2.0, 0.5, 0.5), velocity: Vec3::new(0.5, 0.0, 0.0) }],
+            params: SphParams {
+                spacing,
+                ..Default::default()
+            },
+            blocks: vec![FluidBlock {
+                min: Vec3::ZERO,
+                max: Vec3::new(2.0, 0.5, 0.5),
+                velocity: Vec3::new(0.5, 0.0, 0.0),
+            }],
         };
         let water = match Water::new(config, &tank, None) {
             Ok(w) => w,
@@ -380,14 +387,22 @@ fn render(a: RenderBench) -> ExitCode {
         };
         let mut settings = RenderSettings::for_tank(&tank);
         settings.splat_radius = spacing;
-        let mut renderer = Renderer::new(&ctx, settings, tank, a.width, a.height);
+        let mut renderer = match Renderer::new(&ctx, settings, tank, a.width, a.height) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(1);
+            }
+        };
         let mut image = FrameImage::default();
         let mut frame = || {
             renderer.draw(&ctx, &water, None);
             if a.readback {
                 renderer.read_back(&ctx, &mut image, 0);
             } else {
-                let _ = ctx.device.poll(noctiluca_engine::wgpu::PollType::wait_indefinitely());
+                let _ = ctx
+                    .device
+                    .poll(noctiluca_engine::wgpu::PollType::wait_indefinitely());
             }
         };
         frame();
@@ -409,7 +424,8 @@ fn render(a: RenderBench) -> ExitCode {
             "gpu_device_type": format!("{:?}", ctx.info.device_type),
             "rows": rows,
         });
-        if let Err(e) = std::fs::write(path, serde_json::to_string_pretty(&out).unwrap_or_default()) {
+        if let Err(e) = std::fs::write(path, serde_json::to_string_pretty(&out).unwrap_or_default())
+        {
             eprintln!("error: cannot write {}: {e}", path.display());
             return ExitCode::from(1);
         }

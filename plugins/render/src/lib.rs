@@ -80,13 +80,16 @@ impl Plugin for RenderPlugin {
             .resource::<noctiluca_engine::scene::OutputSettings>()
             .clone();
         let tank = *app.world().resource::<Tank>();
-        let renderer = Renderer::new(
+        let renderer = match Renderer::new(
             &ctx,
             self.settings.clone(),
             tank,
             output.width,
             output.height,
-        );
+        ) {
+            Ok(r) => r,
+            Err(e) => return startup_error(app, format!("render: {e}")),
+        };
         app.insert_resource(renderer)
             .add_systems(Frame, draw.in_set(RenderSet::Draw).in_set(Phase::Render));
     }

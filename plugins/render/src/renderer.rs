@@ -30,6 +30,9 @@ pub struct RenderSettings {
     pub glow_speed: f32,
     /// Flow speed (m/s) below which a particle does not glow.
     pub glow_threshold: f32,
+    /// Glare around bright glow (0 = none) and the HDR level above which light glares.
+    pub bloom: f32,
+    pub bloom_threshold: f32,
     /// Brightness of still water, so the operator sees the fluid; 0 for pure darkness.
     pub water_light: f32,
     /// Emission colour: Noctiluca's light peaks near 472–475 nm (DESIGN.md §6).
@@ -55,6 +58,8 @@ impl RenderSettings {
             exposure: 1.0,
             glow_speed: 1.5,
             glow_threshold: 0.3,
+            bloom: 0.8,
+            bloom_threshold: 0.15,
             water_light: 0.04,
             glow_color: Vec3::new(0.05, 0.55, 1.0),
             water_color: Vec3::new(0.2, 0.45, 0.6),
@@ -88,6 +93,12 @@ pub struct Renderer {
     camera_buf: wgpu::Buffer,
     scene_layout: wgpu::BindGroupLayout,
     tonemap_layout: wgpu::BindGroupLayout,
+    bloom_layout: wgpu::BindGroupLayout,
+    /// Bright pass, horizontal blur, vertical blur.
+    bloom_pipelines: [wgpu::RenderPipeline; 3],
+    /// Half-resolution ping-pong targets of the glare.
+    bloom_views: [wgpu::TextureView; 2],
+    post_buf: wgpu::Buffer,
     splat: wgpu::RenderPipeline,
     tank_lines: wgpu::RenderPipeline,
     tonemap_pipeline_layout: wgpu::PipelineLayout,
@@ -105,7 +116,20 @@ pub struct Renderer {
 }
 
 impl Renderer {
+    /// The renderer, or the GPU's validation error if a shader or pipeline is invalid.
     pub fn new(
+        ctx: &GpuContext,
+        settings: RenderSettings,
+        tank: Tank,
+        width: u32,
+        height: u32,
+    ) -> Result<Self, String> {
+        ctx.validated("renderer", || {
+            Self::build(ctx, settings, tank, width, height)
+        })
+    }
+
+    fn build(
         ctx: &GpuContext,
         settings: RenderSettings,
         tank: Tank,
@@ -146,19 +170,84 @@ impl Renderer {
                 storage(2),
             ],
         });
+        let texture_entry = |binding| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Texture {
+                sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                view_dimension: wgpu::TextureViewDimension::D2,
+                multisampled: false,
+            },
+            count: None,
+        };
+        let uniform_entry = |binding| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        // Tone map: the HDR image, the blurred glare, the post-processing parameters.
         let tonemap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("render tonemap"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::FRAGMENT,
-                ty: wgpu::BindingType::Texture {
-                    sample_type: wgpu::TextureSampleType::Float { filterable: false },
-                    view_dimension: wgpu::TextureViewDimension::D2,
-                    multisampled: false,
-                },
-                count: None,
-            }],
+            entries: &[texture_entry(0), texture_entry(1), uniform_entry(2)],
         });
+        // Bloom passes: one source image and the parameters.
+        let bloom_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("render bloom"),
+            entries: &[texture_entry(0), uniform_entry(1)],
+        });
+        let post_buf = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("render post"),
+            size: 16,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let bloom_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("render_bloom.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(
+                include_str!("../../../shaders/render_bloom.wgsl").into(),
+            ),
+        });
+        let bloom_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("render bloom"),
+            bind_group_layouts: &[Some(&bloom_layout)],
+            immediate_size: 0,
+        });
+        let bloom_pipeline = |entry: &str, horizontal: f64| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&bloom_pl),
+                vertex: wgpu::VertexState {
+                    module: &bloom_module,
+                    entry_point: Some("vs_fullscreen"),
+                    compilation_options: Default::default(),
+                    buffers: &[],
+                },
+                primitive: Default::default(),
+                depth_stencil: None,
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &bloom_module,
+                    entry_point: Some(entry),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants: &[("HORIZONTAL", horizontal)],
+                        ..Default::default()
+                    },
+                    targets: &[Some(HDR_FORMAT.into())],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let bloom_pipelines = [
+            bloom_pipeline("fs_bright", 1.0),
+            bloom_pipeline("fs_blur", 1.0),
+            bloom_pipeline("fs_blur", 0.0),
+        ];
         let splat_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("render_splat.wgsl"),
             source: wgpu::ShaderSource::Wgsl(
@@ -242,6 +331,10 @@ impl Renderer {
             camera_buf,
             scene_layout,
             tonemap_layout,
+            bloom_layout,
+            bloom_pipelines,
+            bloom_views: Self::bloom_targets(device, width, height),
+            post_buf,
             splat,
             tank_lines,
             tonemap_pipeline_layout,
@@ -311,6 +404,28 @@ impl Renderer {
         (hdr_view, output, output_view, readback, padded_row)
     }
 
+    fn bloom_targets(device: &wgpu::Device, width: u32, height: u32) -> [wgpu::TextureView; 2] {
+        [0, 1].map(|_| {
+            device
+                .create_texture(&wgpu::TextureDescriptor {
+                    label: Some("bloom"),
+                    size: wgpu::Extent3d {
+                        width: (width / 2).max(1),
+                        height: (height / 2).max(1),
+                        depth_or_array_layers: 1,
+                    },
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format: HDR_FORMAT,
+                    usage: wgpu::TextureUsages::RENDER_ATTACHMENT
+                        | wgpu::TextureUsages::TEXTURE_BINDING,
+                    view_formats: &[],
+                })
+                .create_view(&Default::default())
+        })
+    }
+
     pub fn size(&self) -> (u32, u32) {
         (self.width, self.height)
     }
@@ -324,6 +439,7 @@ impl Renderer {
         let (hdr_view, output, output_view, readback, padded_row) =
             Self::targets(&ctx.device, width, height);
         self.hdr_view = hdr_view;
+        self.bloom_views = Self::bloom_targets(&ctx.device, width, height);
         self.output = output;
         self.output_view = output_view;
         self.readback = readback;
@@ -460,16 +576,48 @@ impl Renderer {
                 },
             ],
         });
+        let out_i = self.tonemap_for(device, OUTPUT_FORMAT);
+        let surf_i = surface.map(|(_, f)| self.tonemap_for(device, f));
+        ctx.queue.write_buffer(
+            &self.post_buf,
+            0,
+            bytemuck::cast_slice(&[self.settings.bloom, self.settings.bloom_threshold, 0.0, 0.0]),
+        );
+        let tex = |binding, view| wgpu::BindGroupEntry {
+            binding,
+            resource: wgpu::BindingResource::TextureView(view),
+        };
         let tone_bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("render tonemap"),
             layout: &self.tonemap_layout,
-            entries: &[wgpu::BindGroupEntry {
-                binding: 0,
-                resource: wgpu::BindingResource::TextureView(&self.hdr_view),
-            }],
+            entries: &[
+                tex(0, &self.hdr_view),
+                tex(1, &self.bloom_views[0]),
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: self.post_buf.as_entire_binding(),
+                },
+            ],
         });
-        let out_i = self.tonemap_for(device, OUTPUT_FORMAT);
-        let surf_i = surface.map(|(_, f)| self.tonemap_for(device, f));
+        // Bloom chain: HDR → bright (view 0) → blur x (view 1) → blur y (view 0).
+        let bloom_src = |view| {
+            device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("render bloom"),
+                layout: &self.bloom_layout,
+                entries: &[
+                    tex(0, view),
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: self.post_buf.as_entire_binding(),
+                    },
+                ],
+            })
+        };
+        let bloom_steps = [
+            (bloom_src(&self.hdr_view), &self.bloom_views[0]),
+            (bloom_src(&self.bloom_views[0]), &self.bloom_views[1]),
+            (bloom_src(&self.bloom_views[1]), &self.bloom_views[0]),
+        ];
         let mut profiler = ctx.profiler.lock().expect("profiler");
         let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("render"),
@@ -498,6 +646,27 @@ impl Renderer {
                 pass.set_pipeline(&self.splat);
                 pass.draw(0..6, 0..n as u32);
             }
+        }
+        for ((bg, target), pipeline) in bloom_steps.iter().zip(&self.bloom_pipelines) {
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("bloom"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: target,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: None,
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, bg, &[]);
+            pass.draw(0..3, 0..1);
         }
         let targets =
             std::iter::once((&self.output_view, out_i)).chain(surface.map(|(v, _)| v).zip(surf_i));

@@ -234,6 +234,10 @@ impl GpuSolver {
     /// A GPU solver that starts from a freshly built CPU solver's state, its rigid bodies
     /// ([`crate::CpuSolver::add_body`]) included: the CPU backend is the set-up path.
     pub fn from_cpu(ctx: &GpuContext, cpu: &crate::CpuSolver) -> Result<Self, String> {
+        ctx.validated("GPU water solver", || Self::build(ctx, cpu))?
+    }
+
+    fn build(ctx: &GpuContext, cpu: &crate::CpuSolver) -> Result<Self, String> {
         let params = cpu.params().clone();
         let tank = *cpu.tank();
         let device = &ctx.device;
