@@ -17,6 +17,8 @@ pub struct EngineOptions {
     pub clock_mode: ClockMode,
     /// Write PNG frames here (`--out`).
     pub frames_dir: Option<PathBuf>,
+    /// Encode the frames into this video file with ffmpeg (`--video`).
+    pub video: Option<PathBuf>,
     /// Resolve GPU timestamps each frame (costs a readback; for `--stats` and benches).
     pub gpu_timing: bool,
     /// No window: render offscreen.
@@ -28,6 +30,7 @@ impl Default for EngineOptions {
         EngineOptions {
             clock_mode: ClockMode::Lockstep,
             frames_dir: None,
+            video: None,
             gpu_timing: false,
             headless: true,
         }
@@ -118,6 +121,13 @@ impl ScenePlan {
                 dir.display()
             )]);
         }
+        let video = match &options.video {
+            Some(path) => Some(
+                crate::frame::VideoOut::new(path.clone(), 1.0 / self.common.clock.fixed_dt)
+                    .map_err(|e| vec![e])?,
+            ),
+            None => None,
+        };
         if options.gpu_timing {
             // GPU timing is switched on for the context when a plugin creates it.
             app.insert_resource(GpuTimingWanted);
@@ -129,6 +139,7 @@ impl ScenePlan {
         for (_, add) in self.plugins {
             add(&mut app);
         }
+        app.world_mut().resource_mut::<FrameCapture>().video = video;
         app.finish();
         app.cleanup();
         let errors = std::mem::take(&mut app.world_mut().resource_mut::<StartupErrors>().0);

@@ -66,6 +66,9 @@ struct RunArgs {
     /// Write PNG frames to DIR (headless default: out/<scene name>).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// Encode the frames into a video FILE (.mp4, .mkv ...) with ffmpeg.
+    #[arg(long, value_name = "FILE")]
+    video: Option<PathBuf>,
     /// Write diagnostics as JSON to FILE at exit.
     #[arg(long, value_name = "FILE")]
     stats: Option<PathBuf>,
@@ -137,10 +140,10 @@ fn run(args: RunArgs) -> ExitCode {
     if !args.headless && headless {
         tracing::info!("no display found (DISPLAY and WAYLAND_DISPLAY unset): running headless");
     }
-    let frames_dir = args
-        .out
-        .clone()
-        .or_else(|| headless.then(|| Path::new("out").join(scene_stem(&args.scene))));
+    // Headless without --out or --video: PNG frames under out/<scene>, so they go somewhere.
+    let frames_dir = args.out.clone().or_else(|| {
+        (headless && args.video.is_none()).then(|| Path::new("out").join(scene_stem(&args.scene)))
+    });
     let options = EngineOptions {
         clock_mode: if headless && !args.realtime {
             ClockMode::Lockstep
@@ -148,6 +151,7 @@ fn run(args: RunArgs) -> ExitCode {
             ClockMode::Realtime
         },
         frames_dir: frames_dir.clone(),
+        video: args.video.clone(),
         gpu_timing: args.stats.is_some(),
         headless,
     };
@@ -193,6 +197,19 @@ fn run(args: RunArgs) -> ExitCode {
         tracing::info!("interrupted: stopping after frame {}", outcome.frames);
     }
 
+    let mut code = ExitCode::SUCCESS;
+    match app
+        .world_mut()
+        .resource_mut::<FrameCapture>()
+        .finish_video()
+    {
+        Some(Ok(path)) => println!("video: {}", path.display()),
+        Some(Err(e)) => {
+            eprintln!("error: {e}");
+            code = ExitCode::from(1);
+        }
+        None => {}
+    }
     let world = app.world();
     let diag = world.resource::<Diagnostics>();
     println!("{}", diag.summary_table());
@@ -210,7 +227,6 @@ fn run(args: RunArgs) -> ExitCode {
         ),
         _ => {}
     }
-    let mut code = ExitCode::SUCCESS;
     if let Some(path) = &args.stats {
         let mut json = diag.to_json();
         json["scene"] = serde_json::json!(args.scene.display().to_string());

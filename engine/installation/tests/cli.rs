@@ -282,3 +282,52 @@ fn run_opens_a_window_when_a_display_exists() {
         show(&out)
     );
 }
+
+/// `--video` encodes the frames with ffmpeg; without ffmpeg it is a clear error at start.
+#[test]
+fn video_output_with_ffmpeg() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = small_scene(dir.path());
+    let video = dir.path().join("run.mp4");
+    let out = noctiluca()
+        .args(["run", scene.to_str().unwrap(), "--frames", "6", "--video"])
+        .arg(&video)
+        .output()
+        .unwrap();
+    let has_ffmpeg = Command::new("ffmpeg")
+        .arg("-version")
+        .stdout(Stdio::null())
+        .status()
+        .is_ok();
+    if !has_ffmpeg {
+        assert_eq!(out.status.code(), Some(1), "{}", show(&out));
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains("needs ffmpeg on PATH"),
+            "{}",
+            show(&out)
+        );
+        return;
+    }
+    assert!(out.status.success(), "{}", show(&out));
+    assert!(String::from_utf8_lossy(&out.stdout).contains(&format!("video: {}", video.display())));
+    // ffprobe (shipped with ffmpeg) counts the frames of the file.
+    let probe = Command::new("ffprobe")
+        .args([
+            "-v",
+            "error",
+            "-count_frames",
+            "-select_streams",
+            "v:0",
+            "-show_entries",
+            "stream=nb_read_frames,width,height",
+            "-of",
+            "csv=p=0",
+        ])
+        .arg(&video)
+        .output()
+        .unwrap();
+    let info = String::from_utf8_lossy(&probe.stdout);
+    assert_eq!(info.trim(), "64,48,6", "ffprobe: {info}");
+    // --video alone writes no PNG frames.
+    assert!(!dir.path().join("out").exists());
+}
