@@ -8,7 +8,8 @@ struct Camera {
     up: vec4<f32>,         // xyz: camera up in world space
     // x: splat radius (m), y: exposure, z: speed for full glow (m/s), w: base light of still water
     params: vec4<f32>,
-    // x: speed below which nothing glows (m/s)
+    // x: speed below which nothing glows (m/s), y: view (0 glow, 1 speed, 2 density,
+    // 3 particle index), z: rest density (kg/m³), w: particle count
     params2: vec4<f32>,
     glow_color: vec4<f32>, // rgb: emission colour (Noctiluca peaks near 472-475 nm)
     water_color: vec4<f32>,// rgb: faint colour of still water
@@ -19,6 +20,13 @@ struct Camera {
 @group(0) @binding(0) var<uniform> cam: Camera;
 @group(0) @binding(1) var<storage, read> positions: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> velocities: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> scalars: array<vec4<f32>>;   // x: density
+
+// A perceptual-ish ramp (dark blue → cyan → yellow → red) for the operator's debug views.
+fn ramp(t: f32) -> vec3<f32> {
+    let x = clamp(t, 0.0, 1.0);
+    return clamp(vec3<f32>(1.5 * x - 0.25, 1.0 - 2.0 * abs(x - 0.55), 1.2 - 1.6 * x) , vec3<f32>(0.0), vec3<f32>(1.0));
+}
 
 struct SplatOut {
     @builtin(position) clip: vec4<f32>,
@@ -44,7 +52,17 @@ fn vs_splat(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32) ->
     var out: SplatOut;
     out.clip = cam.view_proj * vec4<f32>(world, 1.0);
     out.uv = c;
-    out.color = cam.water_color.rgb * cam.params.w + cam.glow_color.rgb * glow * glow;
+    let view = u32(cam.params2.y);
+    if view == 1u {
+        out.color = ramp(speed / cam.params.z) * 0.3;
+    } else if view == 2u {
+        // ±3 % around the rest density: compression red, rarefaction blue.
+        out.color = ramp(0.5 + (scalars[ii].x / cam.params2.z - 1.0) / 0.06) * 0.3;
+    } else if view == 3u {
+        out.color = ramp(f32(ii) / max(cam.params2.w, 1.0)) * 0.3;
+    } else {
+        out.color = cam.water_color.rgb * cam.params.w + cam.glow_color.rgb * glow * glow;
+    }
     return out;
 }
 

@@ -8,7 +8,7 @@
 mod renderer;
 pub mod window;
 
-pub use renderer::{Camera, RenderSettings, Renderer};
+pub use renderer::{Camera, RenderSettings, Renderer, View};
 
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
@@ -52,6 +52,22 @@ impl Effect for RenderPlugin {
                 Bounds::between(0.0, 100.0),
             ),
             water_light: r.f32("water_light", d.water_light, Bounds::between(0.0, 1.0)),
+            bloom: r.f32("bloom", d.bloom, Bounds::between(0.0, 10.0)),
+            bloom_threshold: r.f32(
+                "bloom_threshold",
+                d.bloom_threshold,
+                Bounds::between(0.0, 100.0),
+            ),
+            view: r.choice(
+                "view",
+                d.view,
+                &[
+                    ("glow", View::Glow),
+                    ("speed", View::Speed),
+                    ("density", View::Density),
+                    ("index", View::Index),
+                ],
+            ),
             fullscreen: r.bool("fullscreen", d.fullscreen),
             vsync: r.bool("vsync", d.vsync),
             ..d
@@ -80,13 +96,12 @@ impl Plugin for RenderPlugin {
             .resource::<noctiluca_engine::scene::OutputSettings>()
             .clone();
         let tank = *app.world().resource::<Tank>();
-        let renderer = match Renderer::new(
-            &ctx,
-            self.settings.clone(),
-            tank,
-            output.width,
-            output.height,
-        ) {
+        let mut settings = self.settings.clone();
+        // The density view is relative to the water's rest density.
+        if let Some(w) = app.world().get_resource::<Water>() {
+            settings.rest_density = w.config.params.rest_density;
+        }
+        let renderer = match Renderer::new(&ctx, settings, tank, output.width, output.height) {
             Ok(r) => r,
             Err(e) => return startup_error(app, format!("render: {e}")),
         };

@@ -13,6 +13,15 @@ const HDR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
 /// sRGB storage: the tone-mapped linear colour is encoded once, by the hardware.
 pub const OUTPUT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
 
+/// What the splats show: the visitor's view, or an operator's debug view.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum View {
+    Glow,
+    Speed,
+    Density,
+    Index,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Camera {
     pub eye: Vec3,
@@ -33,6 +42,9 @@ pub struct RenderSettings {
     /// Glare around bright glow (0 = none) and the HDR level above which light glares.
     pub bloom: f32,
     pub bloom_threshold: f32,
+    pub view: View,
+    /// For the density view (kg/m³).
+    pub rest_density: f32,
     /// Brightness of still water, so the operator sees the fluid; 0 for pure darkness.
     pub water_light: f32,
     /// Emission colour: Noctiluca's light peaks near 472–475 nm (DESIGN.md §6).
@@ -60,6 +72,8 @@ impl RenderSettings {
             glow_threshold: 0.3,
             bloom: 0.8,
             bloom_threshold: 0.15,
+            view: View::Glow,
+            rest_density: 1000.0,
             water_light: 0.04,
             glow_color: Vec3::new(0.05, 0.55, 1.0),
             water_color: Vec3::new(0.2, 0.45, 0.6),
@@ -110,6 +124,9 @@ pub struct Renderer {
     // CPU-backend uploads, grown on demand (never per frame).
     upload_pos: Option<wgpu::Buffer>,
     upload_vel: Option<wgpu::Buffer>,
+    upload_scal: Option<wgpu::Buffer>,
+    /// CPU densities as vec4 for the density view (reused, not per frame).
+    scal_scratch: Vec<Vec4>,
     upload_capacity: u64,
     readback: wgpu::Buffer,
     padded_row: u32,
@@ -168,6 +185,7 @@ impl Renderer {
                 },
                 storage(1),
                 storage(2),
+                storage(3),
             ],
         });
         let texture_entry = |binding| wgpu::BindGroupLayoutEntry {
@@ -345,6 +363,8 @@ impl Renderer {
             output_view,
             upload_pos: None,
             upload_vel: None,
+            upload_scal: None,
+            scal_scratch: Vec::new(),
             upload_capacity: 0,
             readback,
             padded_row,
@@ -495,7 +515,12 @@ impl Renderer {
             right: v4(inv.x_axis.truncate(), 0.0),
             up: v4(inv.y_axis.truncate(), 0.0),
             params: [s.splat_radius, s.exposure, s.glow_speed, s.water_light],
-            params2: [s.glow_threshold, 0.0, 0.0, 0.0],
+            params2: [
+                s.glow_threshold,
+                s.view as u32 as f32,
+                s.rest_density,
+                count as f32,
+            ],
             glow_color: v4(s.glow_color, count as f32),
             water_color: v4(s.water_color, 0.0),
             tank_min: v4(self.tank.min, 0.0),
@@ -518,6 +543,7 @@ impl Renderer {
         };
         self.upload_pos = Some(make("render positions"));
         self.upload_vel = Some(make("render velocities"));
+        self.upload_scal = Some(make("render densities"));
         self.upload_capacity = cap;
     }
 
@@ -535,27 +561,35 @@ impl Renderer {
             0,
             bytemuck::bytes_of(&self.camera_uniform(n)),
         );
-        let (pos_buf, vel_buf) = match water.particles() {
+        let (pos_buf, vel_buf, scal_buf) = match water.particles() {
             ParticleData::Gpu {
                 positions,
                 velocities,
-            } => (positions.clone(), velocities.clone()),
+                scalars,
+            } => (positions.clone(), velocities.clone(), scalars.clone()),
             ParticleData::Cpu {
                 positions,
                 velocities,
+                densities,
             } => {
                 self.ensure_upload(device, n as u64);
-                let (p, v) = (
-                    self.upload_pos.clone().unwrap(),
-                    self.upload_vel.clone().unwrap(),
-                );
+                let p = self.upload_pos.clone().expect("upload buffers");
+                let v = self.upload_vel.clone().expect("upload buffers");
+                let d = self.upload_scal.clone().expect("upload buffers");
                 if n > 0 {
                     ctx.queue
                         .write_buffer(&p, 0, bytemuck::cast_slice(positions));
                     ctx.queue
                         .write_buffer(&v, 0, bytemuck::cast_slice(velocities));
+                    if self.settings.view == View::Density {
+                        self.scal_scratch.clear();
+                        self.scal_scratch
+                            .extend(densities.iter().map(|&r| Vec4::new(r, 0.0, 0.0, 0.0)));
+                        ctx.queue
+                            .write_buffer(&d, 0, bytemuck::cast_slice(&self.scal_scratch));
+                    }
                 }
-                (p, v)
+                (p, v, d)
             }
         };
         let scene_bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -573,6 +607,10 @@ impl Renderer {
                 wgpu::BindGroupEntry {
                     binding: 2,
                     resource: vel_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: scal_buf.as_entire_binding(),
                 },
             ],
         });

@@ -133,3 +133,31 @@ fn resized_targets_have_the_right_size() {
     assert_eq!((img.width, img.height), (97, 41));
     assert_eq!(img.rgba.len(), 97 * 41 * 4);
 }
+
+/// The operator's debug views show the still water the visitor's view keeps dark, each
+/// with its own colouring.
+#[test]
+fn debug_views_show_the_water() {
+    let mut images = Vec::new();
+    for view in ["speed", "density", "index"] {
+        let text = SCENE.replace(
+            "water_light = 0.0",
+            &format!("water_light = 0.0\nview = \"{view}\""),
+        );
+        let mut app = app(&text);
+        app.update();
+        let img = app.world().resource::<FrameImage>();
+        save(img, &format!("view_{view}.png"));
+        let lit = img
+            .rgba
+            .chunks(4)
+            .filter(|p| p[0].max(p[1]).max(p[2]) > 60)
+            .count();
+        assert!(lit > 500, "{view}: only {lit} lit pixels");
+        images.push(img.rgba.clone());
+    }
+    assert!(
+        images[0] != images[1] && images[1] != images[2],
+        "the views differ"
+    );
+}

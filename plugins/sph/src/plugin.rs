@@ -52,12 +52,16 @@ pub enum ParticleData<'a> {
     Cpu {
         positions: &'a [Vec4],
         velocities: &'a [Vec4],
+        /// kg/m³, of the last density pass.
+        densities: &'a [f32],
     },
     Gpu {
         /// `array<vec4<f32>>`, xyz in metres.
         positions: &'a wgpu::Buffer,
         /// `array<vec4<f32>>`, xyz in m/s.
         velocities: &'a wgpu::Buffer,
+        /// `array<vec4<f32>>`: x ρ (kg/m³), y p (Pa), z p/ρ², w α.
+        scalars: &'a wgpu::Buffer,
     },
 }
 
@@ -131,10 +135,12 @@ impl Water {
             Solver::Cpu(s) => ParticleData::Cpu {
                 positions: s.positions(),
                 velocities: s.velocities(),
+                densities: s.densities(),
             },
             Solver::Gpu(s) => ParticleData::Gpu {
                 positions: s.positions_buffer(),
                 velocities: s.velocities_buffer(),
+                scalars: s.scalars_buffer(),
             },
         }
     }
