@@ -1,12 +1,13 @@
 // HDR accumulation → display colours (render plugin). A fullscreen triangle.
 
 struct Post {
-    bloom: vec4<f32>, // x strength, y threshold
+    bloom: vec4<f32>, // x strength, y threshold, z HUD shown (0/1)
 };
 
 @group(0) @binding(0) var hdr: texture_2d<f32>;
 @group(0) @binding(1) var bloom: texture_2d<f32>;
 @group(0) @binding(2) var<uniform> post: Post;
+@group(0) @binding(3) var overlay: texture_2d<f32>;   // HUD text, straight alpha
 
 @vertex
 fn vs_fullscreen(@builtin(vertex_index) vi: u32) -> @builtin(position) vec4<f32> {
@@ -20,6 +21,11 @@ fn fs_tonemap(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     let glare = textureLoad(bloom, min(vec2<i32>(frag.xy) / 2, half), 0).rgb;
     let c = textureLoad(hdr, vec2<i32>(frag.xy), 0).rgb + post.bloom.x * glare;
     // Reinhard: bright glow saturates softly instead of clipping to white.
-    let mapped = c / (1.0 + c);
+    var mapped = c / (1.0 + c);
+    if post.bloom.z > 0.0 {
+        let o = textureLoad(overlay, vec2<i32>(frag.xy), 0);
+        // The overlay is sRGB-encoded text; bring it to linear before mixing.
+        mapped = mix(mapped, pow(o.rgb, vec3<f32>(2.2)), o.a);
+    }
     return vec4<f32>(mapped, 1.0);
 }

@@ -71,6 +71,8 @@ pub struct Diagnostics {
     pub gpu_passes: BTreeMap<&'static str, Stat>,
     pub values: BTreeMap<String, Stat>,
     pub counts: BTreeMap<String, u64>,
+    /// The latest error a plugin reported (shown in the HUD; the log has them all).
+    pub last_error: Option<String>,
     marks: [Option<Instant>; 6],
     started: Instant,
 }
@@ -86,6 +88,7 @@ impl Default for Diagnostics {
             gpu_passes: BTreeMap::new(),
             values: BTreeMap::new(),
             counts: BTreeMap::new(),
+            last_error: None,
             marks: [None; 6],
             started: Instant::now(),
         }
@@ -108,6 +111,18 @@ impl Diagnostics {
             s.add(value);
             self.values.insert(name.to_string(), s);
         }
+    }
+
+    /// Logs an error and keeps it as the latest for the HUD.
+    pub fn report_error(&mut self, message: impl Into<String>) {
+        let m = message.into();
+        tracing::error!("{m}");
+        self.last_error = Some(m);
+    }
+
+    /// The mean CPU time of a phase (s).
+    pub fn phase_mean(&self, phase: Phase) -> f64 {
+        self.phases[phase as usize].mean()
     }
 
     pub fn set_count(&mut self, name: &str, n: u64) {

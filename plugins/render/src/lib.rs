@@ -5,6 +5,7 @@
 //! With the GPU water backend the splats read the simulation's buffers directly;
 //! with the CPU backend the positions are uploaded once per frame.
 
+pub mod hud;
 mod renderer;
 pub mod window;
 
@@ -110,15 +111,61 @@ impl Plugin for RenderPlugin {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
+fn hud_lines(scene: &str, fps: f64, water: &Water, diag: &Diagnostics, view: View) -> Vec<String> {
+    let ms = |p: Phase| diag.phase_mean(p) * 1e3;
+    let r = &water.report;
+    vec![
+        format!("{scene}   {fps:.1} fps   view {view:?}   [H] HUD  [V] view"),
+        format!(
+            "particles {}   substeps {}   dt {:.2} ms   density error {:.2} %",
+            water.len(),
+            r.substeps,
+            r.dt_min * 1e3,
+            r.max_density_error * 100.0
+        ),
+        format!(
+            "input {:.1}  simulate {:.1}  effects {:.1}  output {:.1}  render {:.1} ms",
+            ms(Phase::Input),
+            ms(Phase::Simulate),
+            ms(Phase::Effects),
+            ms(Phase::Output),
+            ms(Phase::Render)
+        ),
+        "pattern: none (no glow effect in this scene)".to_string(),
+        format!(
+            "last error: {}",
+            diag.last_error.as_deref().unwrap_or("none")
+        ),
+    ]
+}
+
 fn draw(
     mut renderer: ResMut<Renderer>,
     ctx: Res<GpuContext>,
     water: Res<Water>,
     capture: Res<FrameCapture>,
     clock: Res<SimClock>,
+    diag: Res<Diagnostics>,
+    info: Res<noctiluca_engine::scene::SceneInfo>,
     mut image: ResMut<FrameImage>,
     present: Option<Res<window::PresentTarget>>,
+    mut last: Local<Option<(std::time::Instant, f64)>>,
 ) {
+    // Frames per second of the display (wall clock), smoothed.
+    let now = std::time::Instant::now();
+    let fps = match *last {
+        Some((t, f)) => {
+            let inst = 1.0 / (now - t).as_secs_f64().max(1e-6);
+            0.9 * f + 0.1 * inst
+        }
+        None => 0.0,
+    };
+    *last = Some((now, fps));
+    if renderer.hud_visible {
+        let lines = hud_lines(&info.name, fps, &water, &diag, renderer.settings.view);
+        renderer.set_hud(lines);
+    }
     renderer.draw(&ctx, &water, present.as_ref().map(|p| (&p.view, p.format)));
     if capture.wants_frame() {
         renderer.read_back(&ctx, &mut image, clock.frame);

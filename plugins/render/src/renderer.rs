@@ -113,6 +113,12 @@ pub struct Renderer {
     /// Half-resolution ping-pong targets of the glare.
     bloom_views: [wgpu::TextureView; 2],
     post_buf: wgpu::Buffer,
+    /// HUD text overlay (full resolution, RGBA8), shown when `hud_visible`.
+    overlay: wgpu::Texture,
+    overlay_view: wgpu::TextureView,
+    pub hud_visible: bool,
+    hud_lines: Vec<String>,
+    hud_pixels: Vec<u8>,
     splat: wgpu::RenderPipeline,
     tank_lines: wgpu::RenderPipeline,
     tonemap_pipeline_layout: wgpu::PipelineLayout,
@@ -211,7 +217,12 @@ impl Renderer {
         // Tone map: the HDR image, the blurred glare, the post-processing parameters.
         let tonemap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("render tonemap"),
-            entries: &[texture_entry(0), texture_entry(1), uniform_entry(2)],
+            entries: &[
+                texture_entry(0),
+                texture_entry(1),
+                uniform_entry(2),
+                texture_entry(3),
+            ],
         });
         // Bloom passes: one source image and the parameters.
         let bloom_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -341,6 +352,7 @@ impl Renderer {
             });
         let (hdr_view, output, output_view, readback, padded_row) =
             Self::targets(device, width, height);
+        let overlay = Self::overlay_target(device, width, height);
         let mut r = Renderer {
             settings,
             tank,
@@ -353,6 +365,11 @@ impl Renderer {
             bloom_pipelines,
             bloom_views: Self::bloom_targets(device, width, height),
             post_buf,
+            overlay_view: overlay.create_view(&Default::default()),
+            overlay,
+            hud_visible: false,
+            hud_lines: Vec::new(),
+            hud_pixels: Vec::new(),
             splat,
             tank_lines,
             tonemap_pipeline_layout,
@@ -446,6 +463,28 @@ impl Renderer {
         })
     }
 
+    fn overlay_target(device: &wgpu::Device, width: u32, height: u32) -> wgpu::Texture {
+        device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("hud overlay"),
+            size: wgpu::Extent3d {
+                width,
+                height,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba8Unorm,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        })
+    }
+
+    /// The HUD's lines for the next frames (drawn while `hud_visible`).
+    pub fn set_hud(&mut self, lines: Vec<String>) {
+        self.hud_lines = lines;
+    }
+
     pub fn size(&self) -> (u32, u32) {
         (self.width, self.height)
     }
@@ -460,6 +499,8 @@ impl Renderer {
             Self::targets(&ctx.device, width, height);
         self.hdr_view = hdr_view;
         self.bloom_views = Self::bloom_targets(&ctx.device, width, height);
+        self.overlay = Self::overlay_target(&ctx.device, width, height);
+        self.overlay_view = self.overlay.create_view(&Default::default());
         self.output = output;
         self.output_view = output_view;
         self.readback = readback;
@@ -619,8 +660,43 @@ impl Renderer {
         ctx.queue.write_buffer(
             &self.post_buf,
             0,
-            bytemuck::cast_slice(&[self.settings.bloom, self.settings.bloom_threshold, 0.0, 0.0]),
+            bytemuck::cast_slice(&[
+                self.settings.bloom,
+                self.settings.bloom_threshold,
+                self.hud_visible as u32 as f32,
+                0.0,
+            ]),
         );
+        if self.hud_visible {
+            // Big enough to read on an installation screen: 2× the font from 720 lines up.
+            let scale = if self.height >= 720 { 2 } else { 1 };
+            crate::hud::rasterize(
+                &self.hud_lines,
+                self.width,
+                self.height,
+                scale,
+                &mut self.hud_pixels,
+            );
+            ctx.queue.write_texture(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &self.overlay,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d::ZERO,
+                    aspect: wgpu::TextureAspect::All,
+                },
+                &self.hud_pixels,
+                wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(self.width * 4),
+                    rows_per_image: Some(self.height),
+                },
+                wgpu::Extent3d {
+                    width: self.width,
+                    height: self.height,
+                    depth_or_array_layers: 1,
+                },
+            );
+        }
         let tex = |binding, view| wgpu::BindGroupEntry {
             binding,
             resource: wgpu::BindingResource::TextureView(view),
@@ -635,6 +711,7 @@ impl Renderer {
                     binding: 2,
                     resource: self.post_buf.as_entire_binding(),
                 },
+                tex(3, &self.overlay_view),
             ],
         });
         // Bloom chain: HDR → bright (view 0) → blur x (view 1) → blur y (view 0).

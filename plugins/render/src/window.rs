@@ -1,6 +1,6 @@
 //! The installation window (winit): the same frames as headless, presented on screen,
-//! with an orbit / pan / zoom camera (left drag, right drag, wheel), F11 for
-//! fullscreen, Esc to quit.
+//! with an orbit / pan / zoom camera (left drag, right drag, wheel), H for the HUD, V for
+//! the debug views, F11 for fullscreen, Esc to quit.
 
 use crate::Renderer;
 use noctiluca_engine::app::{RunLimits, RunOutcome};
@@ -50,6 +50,9 @@ pub fn run_windowed(
         );
     }
     let event_loop = EventLoop::new().map_err(|e| format!("cannot open the display: {e}"))?;
+    let mut app = app;
+    // The operator's HUD is on in the window (H toggles it); headless frames stay clean.
+    app.world_mut().resource_mut::<Renderer>().hud_visible = true;
     let mut runner = Runner {
         app: Some(app),
         limits,
@@ -248,6 +251,20 @@ impl ApplicationHandler for Runner {
             WindowEvent::KeyboardInput { event, .. } if event.state == ElementState::Pressed => {
                 match event.logical_key {
                     Key::Named(NamedKey::Escape) => event_loop.exit(),
+                    Key::Character(ref c) if c.eq_ignore_ascii_case("h") => {
+                        let mut r = self.app().world_mut().resource_mut::<Renderer>();
+                        r.hud_visible = !r.hud_visible;
+                    }
+                    Key::Character(ref c) if c.eq_ignore_ascii_case("v") => {
+                        use crate::View;
+                        let mut r = self.app().world_mut().resource_mut::<Renderer>();
+                        r.settings.view = match r.settings.view {
+                            View::Glow => View::Speed,
+                            View::Speed => View::Density,
+                            View::Density => View::Index,
+                            View::Index => View::Glow,
+                        };
+                    }
                     Key::Named(NamedKey::F11) => {
                         if let Some(w) = &self.window {
                             let full = w.fullscreen().is_some();

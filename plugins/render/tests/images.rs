@@ -161,3 +161,34 @@ fn debug_views_show_the_water() {
         "the views differ"
     );
 }
+
+/// The HUD draws its text over the frame, top left, and only when shown.
+#[test]
+fn hud_text_is_drawn_when_shown() {
+    let text = SCENE.replace("width = 160\nheight = 90", "width = 480\nheight = 270");
+    let mut app = app(&text);
+    let white = |img: &FrameImage| {
+        img.rgba
+            .chunks(4)
+            .enumerate()
+            .filter(|(i, p)| {
+                (*i as u32 % img.width) < 240 && p[0] > 200 && p[1] > 200 && p[2] > 200
+            })
+            .count()
+    };
+    app.update();
+    assert_eq!(
+        white(app.world().resource::<FrameImage>()),
+        0,
+        "no HUD unless shown"
+    );
+    app.world_mut().resource_mut::<Renderer>().hud_visible = true;
+    app.update();
+    let img = app.world().resource::<FrameImage>();
+    save(img, "hud.png");
+    assert!(
+        white(img) > 500,
+        "HUD text drawn ({} white pixels)",
+        white(img)
+    );
+}
