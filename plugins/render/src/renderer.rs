@@ -97,6 +97,12 @@ struct CameraUniform {
     tank_max: [f32; 4],
 }
 
+struct PostBindGroups {
+    tone: wgpu::BindGroup,
+    /// Bright pass (from HDR), horizontal blur, vertical blur.
+    bloom: [wgpu::BindGroup; 3],
+}
+
 /// Draws the water; owns its targets and pipelines.
 #[derive(Resource)]
 pub struct Renderer {
@@ -113,6 +119,11 @@ pub struct Renderer {
     /// Half-resolution ping-pong targets of the glare.
     bloom_views: [wgpu::TextureView; 2],
     post_buf: wgpu::Buffer,
+    /// Bind groups of the post passes (rebuilt with the targets, not per frame).
+    post: PostBindGroups,
+    /// Splat bind groups for the particle buffers seen so far (the GPU backend alternates
+    /// between two sets), so none is created per frame.
+    scene_bgs: Vec<([wgpu::Buffer; 3], wgpu::BindGroup)>,
     /// HUD text overlay (full resolution, RGBA8), shown when `hud_visible`.
     overlay: wgpu::Texture,
     overlay_view: wgpu::TextureView,
@@ -353,6 +364,17 @@ impl Renderer {
         let (hdr_view, output, output_view, readback, padded_row) =
             Self::targets(device, width, height);
         let overlay = Self::overlay_target(device, width, height);
+        let overlay_view = overlay.create_view(&Default::default());
+        let bloom_views = Self::bloom_targets(device, width, height);
+        let post = Self::post_bind_groups(
+            device,
+            &tonemap_layout,
+            &bloom_layout,
+            &post_buf,
+            &hdr_view,
+            &bloom_views,
+            &overlay_view,
+        );
         let mut r = Renderer {
             settings,
             tank,
@@ -363,9 +385,11 @@ impl Renderer {
             tonemap_layout,
             bloom_layout,
             bloom_pipelines,
-            bloom_views: Self::bloom_targets(device, width, height),
             post_buf,
-            overlay_view: overlay.create_view(&Default::default()),
+            post,
+            scene_bgs: Vec::new(),
+            bloom_views,
+            overlay_view,
             overlay,
             hud_visible: false,
             hud_lines: Vec::new(),
@@ -480,6 +504,78 @@ impl Renderer {
         })
     }
 
+    #[allow(clippy::too_many_arguments)]
+    fn post_bind_groups(
+        device: &wgpu::Device,
+        tonemap_layout: &wgpu::BindGroupLayout,
+        bloom_layout: &wgpu::BindGroupLayout,
+        post_buf: &wgpu::Buffer,
+        hdr: &wgpu::TextureView,
+        bloom: &[wgpu::TextureView; 2],
+        overlay: &wgpu::TextureView,
+    ) -> PostBindGroups {
+        let tex = |binding, view| wgpu::BindGroupEntry {
+            binding,
+            resource: wgpu::BindingResource::TextureView(view),
+        };
+        let post = |binding| wgpu::BindGroupEntry {
+            binding,
+            resource: post_buf.as_entire_binding(),
+        };
+        let tone = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("render tonemap"),
+            layout: tonemap_layout,
+            entries: &[tex(0, hdr), tex(1, &bloom[0]), post(2), tex(3, overlay)],
+        });
+        // Bloom chain: HDR → bright (view 0) → blur x (view 1) → blur y (view 0).
+        let src = |view| {
+            device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("render bloom"),
+                layout: bloom_layout,
+                entries: &[tex(0, view), post(1)],
+            })
+        };
+        PostBindGroups {
+            tone,
+            bloom: [src(hdr), src(&bloom[0]), src(&bloom[1])],
+        }
+    }
+
+    fn scene_bind_group(
+        &mut self,
+        device: &wgpu::Device,
+        pos: &wgpu::Buffer,
+        vel: &wgpu::Buffer,
+        scal: &wgpu::Buffer,
+    ) -> wgpu::BindGroup {
+        let key = [pos.clone(), vel.clone(), scal.clone()];
+        if let Some((_, bg)) = self.scene_bgs.iter().find(|(k, _)| *k == key) {
+            return bg.clone();
+        }
+        fn entry(binding: u32, b: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
+            wgpu::BindGroupEntry {
+                binding,
+                resource: b.as_entire_binding(),
+            }
+        }
+        let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("render scene"),
+            layout: &self.scene_layout,
+            entries: &[
+                entry(0, &self.camera_buf),
+                entry(1, pos),
+                entry(2, vel),
+                entry(3, scal),
+            ],
+        });
+        // Two sets alternate on the GPU backend; anything older is stale.
+        if self.scene_bgs.len() >= 2 {
+            self.scene_bgs.remove(0);
+        }
+        self.scene_bgs.push((key, bg.clone()));
+        bg
+    }
+
     /// The HUD's lines for the next frames (drawn while `hud_visible`).
     pub fn set_hud(&mut self, lines: Vec<String>) {
         self.hud_lines = lines;
@@ -501,6 +597,15 @@ impl Renderer {
         self.bloom_views = Self::bloom_targets(&ctx.device, width, height);
         self.overlay = Self::overlay_target(&ctx.device, width, height);
         self.overlay_view = self.overlay.create_view(&Default::default());
+        self.post = Self::post_bind_groups(
+            &ctx.device,
+            &self.tonemap_layout,
+            &self.bloom_layout,
+            &self.post_buf,
+            &self.hdr_view,
+            &self.bloom_views,
+            &self.overlay_view,
+        );
         self.output = output;
         self.output_view = output_view;
         self.readback = readback;
@@ -633,28 +738,7 @@ impl Renderer {
                 (p, v, d)
             }
         };
-        let scene_bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("render scene"),
-            layout: &self.scene_layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: self.camera_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: pos_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: vel_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 3,
-                    resource: scal_buf.as_entire_binding(),
-                },
-            ],
-        });
+        let scene_bg = self.scene_bind_group(device, &pos_buf, &vel_buf, &scal_buf);
         let out_i = self.tonemap_for(device, OUTPUT_FORMAT);
         let surf_i = surface.map(|(_, f)| self.tonemap_for(device, f));
         ctx.queue.write_buffer(
@@ -697,41 +781,11 @@ impl Renderer {
                 },
             );
         }
-        let tex = |binding, view| wgpu::BindGroupEntry {
-            binding,
-            resource: wgpu::BindingResource::TextureView(view),
-        };
-        let tone_bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("render tonemap"),
-            layout: &self.tonemap_layout,
-            entries: &[
-                tex(0, &self.hdr_view),
-                tex(1, &self.bloom_views[0]),
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: self.post_buf.as_entire_binding(),
-                },
-                tex(3, &self.overlay_view),
-            ],
-        });
-        // Bloom chain: HDR → bright (view 0) → blur x (view 1) → blur y (view 0).
-        let bloom_src = |view| {
-            device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("render bloom"),
-                layout: &self.bloom_layout,
-                entries: &[
-                    tex(0, view),
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: self.post_buf.as_entire_binding(),
-                    },
-                ],
-            })
-        };
+        let (tone_bg, bloom_bgs) = (self.post.tone.clone(), self.post.bloom.clone());
         let bloom_steps = [
-            (bloom_src(&self.hdr_view), &self.bloom_views[0]),
-            (bloom_src(&self.bloom_views[0]), &self.bloom_views[1]),
-            (bloom_src(&self.bloom_views[1]), &self.bloom_views[0]),
+            (&bloom_bgs[0], &self.bloom_views[0]),
+            (&bloom_bgs[1], &self.bloom_views[1]),
+            (&bloom_bgs[2], &self.bloom_views[0]),
         ];
         let mut profiler = ctx.profiler.lock().expect("profiler");
         let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -780,7 +834,7 @@ impl Renderer {
                 multiview_mask: None,
             });
             pass.set_pipeline(pipeline);
-            pass.set_bind_group(0, bg, &[]);
+            pass.set_bind_group(0, *bg, &[]);
             pass.draw(0..3, 0..1);
         }
         let targets =

@@ -95,7 +95,20 @@ fn still_dark_water_gives_a_black_frame() {
 /// A synthetic touch stirs the left third: the left of the frame is brighter than the right.
 #[test]
 fn a_touch_lights_the_water_where_it_stirs() {
-    let mut app = app(SCENE);
+    touch_lights(SCENE, "touch.png");
+}
+
+/// The same with the GPU water backend: the splats read the simulation's own buffers.
+#[test]
+fn a_touch_lights_the_water_where_it_stirs_gpu_backend() {
+    touch_lights(
+        &SCENE.replace("spacing = 0.02", "backend = \"gpu\"\nspacing = 0.02"),
+        "touch_gpu.png",
+    );
+}
+
+fn touch_lights(scene: &str, name: &str) {
+    let mut app = app(scene);
     let touch = VelocityInput {
         center: Vec3::new(0.1, 0.05, 0.1),
         radius: 0.08,
@@ -109,7 +122,7 @@ fn a_touch_lights_the_water_where_it_stirs() {
         app.update();
     }
     let img = app.world().resource::<FrameImage>();
-    save(img, "touch.png");
+    save(img, name);
     let w = img.width;
     let (left, right) = (luminance(img, 0, w / 3), luminance(img, 2 * w / 3, w));
     eprintln!("mean luminance: left {left:.2}, right {right:.2}");
