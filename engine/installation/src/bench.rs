@@ -320,14 +320,26 @@ fn sph(a: SphBench) -> ExitCode {
             })).collect::<Vec<_>>(),
             "scaling": scaling,
         });
-        if let Err(e) = std::fs::write(path, serde_json::to_string_pretty(&out).unwrap_or_default())
-        {
-            eprintln!("error: cannot write {}: {e}", path.display());
-            return ExitCode::from(1);
-        }
-        println!("json: {}", path.display());
+        return write_json(path, &out);
     }
     ExitCode::SUCCESS
+}
+
+/// Writes a benchmark's figures as JSON (`--json FILE`).
+fn write_json(path: &std::path::Path, value: &serde_json::Value) -> ExitCode {
+    match std::fs::write(
+        path,
+        serde_json::to_string_pretty(value).unwrap_or_default(),
+    ) {
+        Ok(()) => {
+            println!("json: {}", path.display());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: cannot write {}: {e}", path.display());
+            ExitCode::from(1)
+        }
+    }
 }
 
 fn fit_slope(pts: &[(f64, f64)]) -> f64 {
@@ -424,12 +436,7 @@ fn render(a: RenderBench) -> ExitCode {
             "gpu_device_type": format!("{:?}", ctx.info.device_type),
             "rows": rows,
         });
-        if let Err(e) = std::fs::write(path, serde_json::to_string_pretty(&out).unwrap_or_default())
-        {
-            eprintln!("error: cannot write {}: {e}", path.display());
-            return ExitCode::from(1);
-        }
-        println!("json: {}", path.display());
+        return write_json(path, &out);
     }
     ExitCode::SUCCESS
 }

@@ -103,6 +103,31 @@ struct PostBindGroups {
     bloom: [wgpu::BindGroup; 3],
 }
 
+/// A render pass into `view` that starts from black.
+fn clear_pass<'a>(
+    enc: &'a mut wgpu::CommandEncoder,
+    label: &str,
+    view: &wgpu::TextureView,
+    timestamp_writes: Option<wgpu::RenderPassTimestampWrites<'_>>,
+) -> wgpu::RenderPass<'a> {
+    enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+        label: Some(label),
+        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+            view,
+            depth_slice: None,
+            resolve_target: None,
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                store: wgpu::StoreOp::Store,
+            },
+        })],
+        depth_stencil_attachment: None,
+        timestamp_writes,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    })
+}
+
 /// Draws the water; owns its targets and pipelines.
 #[derive(Resource)]
 pub struct Renderer {
@@ -792,22 +817,12 @@ impl Renderer {
             label: Some("render"),
         });
         {
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("splats"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &self.hdr_view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: None,
-                timestamp_writes: profiler.render_pass("render.splats"),
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
+            let mut pass = clear_pass(
+                &mut enc,
+                "splats",
+                &self.hdr_view,
+                profiler.render_pass("render.splats"),
+            );
             pass.set_bind_group(0, &scene_bg, &[]);
             pass.set_pipeline(&self.tank_lines);
             pass.draw(0..24, 0..1);
@@ -817,22 +832,7 @@ impl Renderer {
             }
         }
         for ((bg, target), pipeline) in bloom_steps.iter().zip(&self.bloom_pipelines) {
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("bloom"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: target,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: None,
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
+            let mut pass = clear_pass(&mut enc, "bloom", target, None);
             pass.set_pipeline(pipeline);
             pass.set_bind_group(0, *bg, &[]);
             pass.draw(0..3, 0..1);
@@ -840,22 +840,7 @@ impl Renderer {
         let targets =
             std::iter::once((&self.output_view, out_i)).chain(surface.map(|(v, _)| v).zip(surf_i));
         for (view, i) in targets {
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("tonemap"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: None,
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
+            let mut pass = clear_pass(&mut enc, "tonemap", view, None);
             pass.set_pipeline(&self.tonemaps[i].1);
             pass.set_bind_group(0, &tone_bg, &[]);
             pass.draw(0..3, 0..1);
