@@ -128,10 +128,6 @@ impl ScenePlan {
             ),
             None => None,
         };
-        if options.gpu_timing {
-            // GPU timing is switched on for the context when a plugin creates it.
-            app.insert_resource(GpuTimingWanted);
-        }
         app.add_plugins(EnginePlugin {
             common: self.common,
             options,
@@ -143,8 +139,9 @@ impl ScenePlan {
         app.finish();
         app.cleanup();
         let errors = std::mem::take(&mut app.world_mut().resource_mut::<StartupErrors>().0);
+        // GPU pass timing is switched on once a plugin has created the context.
         if let Some(ctx) = app.world().get_resource::<crate::gpu::GpuContext>()
-            && app.world().contains_resource::<GpuTimingWanted>()
+            && app.world().resource::<EngineOptions>().gpu_timing
         {
             ctx.profiler.lock().expect("profiler").set_enabled(true);
         }
@@ -155,9 +152,6 @@ impl ScenePlan {
         }
     }
 }
-
-#[derive(Resource)]
-struct GpuTimingWanted;
 
 /// When a run stops.
 #[derive(Clone, Copy, Debug, Default)]

@@ -7,6 +7,7 @@ use crate::params::{SolverKind, SphParams};
 use crate::setup::lattice_block;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
+use noctiluca_engine::wgpu;
 
 /// Which backend steps the water.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -64,8 +65,6 @@ pub enum ParticleData<'a> {
         scalars: &'a wgpu::Buffer,
     },
 }
-
-use noctiluca_engine::wgpu;
 
 enum Solver {
     Cpu(Box<CpuSolver>),
