@@ -156,6 +156,16 @@ impl GpuContext {
 
 /// Maps a MAP_READ buffer, waits, and returns its bytes.
 pub fn map_blocking(device: &wgpu::Device, buffer: &wgpu::Buffer) -> Vec<u8> {
+    with_mapped(device, buffer, <[u8]>::to_vec)
+}
+
+/// Maps a MAP_READ buffer, waits, and hands its bytes to `f` without copying them first
+/// (empty if the map failed).
+pub fn with_mapped<T>(
+    device: &wgpu::Device,
+    buffer: &wgpu::Buffer,
+    f: impl FnOnce(&[u8]) -> T,
+) -> T {
     let slice = buffer.slice(..);
     slice.map_async(wgpu::MapMode::Read, |r| {
         if let Err(e) = r {
@@ -163,12 +173,12 @@ pub fn map_blocking(device: &wgpu::Device, buffer: &wgpu::Buffer) -> Vec<u8> {
         }
     });
     let _ = device.poll(wgpu::PollType::wait_indefinitely());
-    let bytes = slice
-        .get_mapped_range()
-        .map(|v| v.to_vec())
-        .unwrap_or_default();
+    let out = match slice.get_mapped_range() {
+        Ok(view) => f(&view),
+        Err(_) => f(&[]),
+    };
     buffer.unmap();
-    bytes
+    out
 }
 
 const MAX_TIMED_PASSES: u32 = 64;

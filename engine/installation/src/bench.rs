@@ -159,82 +159,45 @@ fn sph(a: SphBench) -> ExitCode {
                 let substeps = a
                     .steps
                     .unwrap_or((a.work / particles.max(1) as u64).max(3) as u32);
-                let row = match backend {
+                // The CPU solver is the set-up path of both backends (as in the plugin).
+                let cpu =
+                    match CpuSolver::new(sc.params.clone(), sc.tank, &sc.positions, &sc.velocities)
+                    {
+                        Ok(s) => s,
+                        Err(e) => {
+                            eprintln!("error: {e}");
+                            return ExitCode::from(1);
+                        }
+                    };
+                let dt = a.dt.unwrap_or(cpu.dt_limit());
+                let (name, wall_s, bytes_per_particle) = match backend {
                     BackendArg::Cpu => {
-                        let mut s = match CpuSolver::new(
-                            sc.params.clone(),
-                            sc.tank,
-                            &sc.positions,
-                            &sc.velocities,
-                        ) {
-                            Ok(s) => s,
-                            Err(e) => {
-                                eprintln!("error: {e}");
-                                return ExitCode::from(1);
-                            }
-                        };
-                        let dt = a.dt.unwrap_or(s.dt_limit());
-                        for _ in 0..a.warmup {
-                            s.step(dt);
-                        }
-                        let t0 = Instant::now();
-                        for _ in 0..substeps {
-                            s.step(dt);
-                        }
-                        Row {
-                            backend: "cpu",
-                            solver: solver.kind(),
-                            n_lattice: n,
-                            particles,
-                            substeps,
-                            dt,
-                            wall_s: t0.elapsed().as_secs_f64(),
-                            bytes_per_particle: s.bytes_per_particle(),
-                        }
+                        let mut s = cpu;
+                        let wall = time_substeps(&mut s, dt, a.warmup, substeps);
+                        ("cpu", wall, s.bytes_per_particle())
                     }
                     BackendArg::Gpu => {
-                        let ctx = gpu.as_ref().expect("gpu");
-                        let dt = CpuSolver::new(
-                            sc.params.clone(),
-                            sc.tank,
-                            &sc.positions,
-                            &sc.velocities,
-                        )
-                        .map(|s| s.dt_limit())
-                        .unwrap_or(1e-4);
-                        let mut s = match GpuSolver::new(
-                            ctx,
-                            sc.params.clone(),
-                            sc.tank,
-                            &sc.positions,
-                            &sc.velocities,
-                        ) {
+                        let ctx = gpu.as_ref().expect("gpu context opened above");
+                        let mut s = match GpuSolver::from_cpu(ctx, &cpu) {
                             Ok(s) => s,
                             Err(e) => {
                                 eprintln!("error: {e}");
                                 return ExitCode::from(1);
                             }
                         };
-                        for _ in 0..a.warmup {
-                            s.step(dt);
-                        }
-                        s.sync();
-                        let t0 = Instant::now();
-                        for _ in 0..substeps {
-                            s.step(dt);
-                        }
-                        s.sync();
-                        Row {
-                            backend: "gpu",
-                            solver: solver.kind(),
-                            n_lattice: n,
-                            particles,
-                            substeps,
-                            dt,
-                            wall_s: t0.elapsed().as_secs_f64(),
-                            bytes_per_particle: GpuSolver::bytes_per_particle(),
-                        }
+                        let wall = time_substeps(&mut s, dt, a.warmup, substeps);
+                        ("gpu", wall, GpuSolver::bytes_per_particle())
                     }
+                };
+                let row = Row {
+                    backend: name,
+                    solver: solver.kind(),
+                    n_lattice: n,
+                    particles,
+                    substeps,
+                    dt,
+                    wall_s,
+                    bytes_per_particle,
                 };
                 eprintln!(
                     "  {} {} n={} ({} particles): {:.3} ms/substep",
@@ -323,6 +286,42 @@ fn sph(a: SphBench) -> ExitCode {
         return write_json(path, &out);
     }
     ExitCode::SUCCESS
+}
+
+/// A backend as the benchmark drives it: fixed substeps, and a wait for the device.
+trait Substeps {
+    fn substep(&mut self, dt: f32);
+    fn wait(&mut self) {}
+}
+
+impl Substeps for CpuSolver {
+    fn substep(&mut self, dt: f32) {
+        self.step(dt);
+    }
+}
+
+impl Substeps for GpuSolver {
+    fn substep(&mut self, dt: f32) {
+        self.step(dt);
+    }
+    fn wait(&mut self) {
+        self.sync();
+    }
+}
+
+/// Wall seconds of `substeps` substeps of `dt` after `warmup` untimed ones, the device
+/// waited for before the clock starts and before it stops.
+fn time_substeps(s: &mut impl Substeps, dt: f32, warmup: u32, substeps: u32) -> f64 {
+    for _ in 0..warmup {
+        s.substep(dt);
+    }
+    s.wait();
+    let t0 = Instant::now();
+    for _ in 0..substeps {
+        s.substep(dt);
+    }
+    s.wait();
+    t0.elapsed().as_secs_f64()
 }
 
 /// Writes a benchmark's figures as JSON (`--json FILE`).

@@ -4,7 +4,7 @@ use bytemuck::{Pod, Zeroable};
 use noctiluca_engine::bevy_ecs::prelude::*;
 use noctiluca_engine::frame::FrameImage;
 use noctiluca_engine::glam::{self, Vec3, Vec4};
-use noctiluca_engine::gpu::{GpuContext, map_blocking};
+use noctiluca_engine::gpu::{GpuContext, with_mapped};
 use noctiluca_engine::scene::Tank;
 use noctiluca_engine::wgpu;
 use noctiluca_sph::{ParticleData, Water};
@@ -101,6 +101,13 @@ struct PostBindGroups {
     tone: wgpu::BindGroup,
     /// Bright pass (from HDR), horizontal blur, vertical blur.
     bloom: [wgpu::BindGroup; 3],
+}
+
+fn wgsl(device: &wgpu::Device, label: &str, source: &str) -> wgpu::ShaderModule {
+    device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(label),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    })
 }
 
 /// A render pass into `view` that starts from black.
@@ -271,12 +278,11 @@ impl Renderer {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let bloom_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("render_bloom.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(
-                include_str!("../../../shaders/render_bloom.wgsl").into(),
-            ),
-        });
+        let bloom_module = wgsl(
+            device,
+            "render_bloom.wgsl",
+            include_str!("../../../shaders/render_bloom.wgsl"),
+        );
         let bloom_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("render bloom"),
             bind_group_layouts: &[Some(&bloom_layout)],
@@ -313,18 +319,16 @@ impl Renderer {
             bloom_pipeline("fs_blur", 1.0),
             bloom_pipeline("fs_blur", 0.0),
         ];
-        let splat_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("render_splat.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(
-                include_str!("../../../shaders/render_splat.wgsl").into(),
-            ),
-        });
-        let tonemap_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("render_tonemap.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(
-                include_str!("../../../shaders/render_tonemap.wgsl").into(),
-            ),
-        });
+        let splat_module = wgsl(
+            device,
+            "render_splat.wgsl",
+            include_str!("../../../shaders/render_splat.wgsl"),
+        );
+        let tonemap_module = wgsl(
+            device,
+            "render_tonemap.wgsl",
+            include_str!("../../../shaders/render_tonemap.wgsl"),
+        );
         let scene_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("render scene"),
             bind_group_layouts: &[Some(&scene_layout)],
@@ -874,13 +878,15 @@ impl Renderer {
             },
         );
         ctx.queue.submit([enc.finish()]);
-        let bytes = map_blocking(&ctx.device, &self.readback);
         let row = (self.width * 4) as usize;
+        let padded = self.padded_row as usize;
         image.rgba.clear();
-        for y in 0..self.height as usize {
-            let start = y * self.padded_row as usize;
-            image.rgba.extend_from_slice(&bytes[start..start + row]);
-        }
+        // Straight from the mapped buffer into the frame image, dropping the row padding.
+        with_mapped(&ctx.device, &self.readback, |bytes| {
+            for line in bytes.chunks(padded).take(self.height as usize) {
+                image.rgba.extend_from_slice(&line[..row.min(line.len())]);
+            }
+        });
         image.width = self.width;
         image.height = self.height;
         image.frame = Some(frame);

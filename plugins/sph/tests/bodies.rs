@@ -5,8 +5,6 @@
 mod common;
 use common::*;
 use glam::{Quat, Vec3};
-#[allow(unused_imports)]
-use noctiluca_engine as _;
 use noctiluca_sph::params::{SolverKind, SphParams, Tank};
 use noctiluca_sph::setup::lattice_block;
 use noctiluca_sph::{BodyMotion, CpuSolver, GpuSolver};
