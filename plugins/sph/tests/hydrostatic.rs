@@ -18,36 +18,54 @@ fn settle(solver: SolverKind, backend: Backend) {
     let mut snap = s.snapshot();
     let e0 = total_energy(&snap);
     let weight = n0 as f64 * s.particle_mass() as f64 * 9.81;
-    let (mut force, mut frames, mut max_err) = (0.0f64, 0u32, 0.0f32);
+    let (mut force, mut max_err) = (0.0f64, 0.0f32);
     let mut samples = Vec::new();
     let mut e_max = e0;
     let name = format!("{solver}/{}", backend.as_str());
     let frame_dt = 1.0 / 60.0;
     let mut clock = FrameClock::new(frame_dt);
-    for f in 0..60 {
+    // First half: frames of adaptive substeps, as the installation runs.
+    let mut dt = frame_dt;
+    for _ in 0..30 {
         let r = s.advance(frame_dt);
         if backend == Backend::Cpu {
             assert!(!r.capped && (r.simulated_time - frame_dt).abs() < 1e-6);
         }
         // GPU: carried time instead of the cap (see `FrameClock`).
         clock.check(backend, &r, &name);
+        dt = dt.min(r.dt_min);
+        max_err = max_err.max(r.max_density_error);
         snap = s.snapshot();
         assert_sane(&snap, n0, &name);
         e_max = e_max.max(total_energy(&snap));
-        if f >= 30 {
-            // Second half: time averages over 0.5 s.
-            frames += 1;
-            max_err = max_err.max(r.max_density_error);
+    }
+    // Second half: 0.5 s of fixed substeps (the smallest adaptive one), the wall force
+    // summed over every substep. A sample per frame is not enough: the force of one
+    // substep scatters by ±5 % (DFSPH's solver residual, sound waves), and the GPU's
+    // summation order makes each run a different sample.
+    let substeps = (frame_dt / dt).ceil() as u32;
+    let dt = frame_dt / substeps as f32;
+    let mut steps = 0u32;
+    for _ in 0..30 {
+        for _ in 0..substeps {
+            s.step(dt);
             force += s.boundary_force().y as f64;
-            // Pressure against height in the interior column (away from walls and surface).
-            for (x, p) in snap.positions.iter().zip(&snap.pressures) {
-                // The two layers nearest the floor (y < 2s) are left out: with Akinci's wall force
-                // (factor 1, `cpu::mirror`) the first crowds the wall and carries extra pressure,
-                // the second correspondingly less.
-                if x.x > 0.05 && x.x < 0.15 && x.z > 0.05 && x.z < 0.15 && x.y > 0.04 && x.y < 0.15
-                {
-                    samples.push((x.y, *p));
-                }
+            steps += 1;
+        }
+        snap = s.snapshot();
+        assert_sane(&snap, n0, &name);
+        e_max = e_max.max(total_energy(&snap));
+        // The solvers' own measure: mean compression (ρ − ρ0)⁺ / ρ0.
+        let rho0 = s.params().rest_density;
+        let compression: f32 = snap.densities.iter().map(|d| (d - rho0).max(0.0)).sum();
+        max_err = max_err.max(compression / rho0 / snap.len() as f32);
+        // Pressure against height in the interior column (away from walls and surface).
+        for (x, p) in snap.positions.iter().zip(&snap.pressures) {
+            // The two layers nearest the floor (y < 2s) are left out: with Akinci's wall force
+            // (factor 1, `cpu::mirror`) the first crowds the wall and carries extra pressure,
+            // the second correspondingly less.
+            if x.x > 0.05 && x.x < 0.15 && x.z > 0.05 && x.z < 0.15 && x.y > 0.04 && x.y < 0.15 {
+                samples.push((x.y, *p));
             }
         }
     }
@@ -57,10 +75,10 @@ fn settle(solver: SolverKind, backend: Backend) {
     // both must meet with room; mueller2003 (√k = 31.6 m/s) compresses similarly.
     assert!(max_err < 0.01, "{name}: mean density error {max_err}");
     // Momentum balance: the walls carry the weight. The time average over 0.5 s of a fluid
-    // at rest must match within 5 % (residual sloshing and sound waves average out).
-    let ratio = -force / frames as f64 / weight;
+    // at rest must match within 2 % (measured 0.2–0.7 %: residual sloshing).
+    let ratio = -force / steps as f64 / weight;
     assert!(
-        (ratio - 1.0).abs() < 0.05,
+        (ratio - 1.0).abs() < 0.02,
         "{name}: wall force / weight = {ratio}"
     );
     // dp/dy = −ρ0 g. The pressure of one particle is noisy (acoustic waves, Jacobi residuals),

@@ -222,6 +222,20 @@ impl Sim {
         }
     }
 
+    /// One substep of exactly `dt` (waits for the GPU).
+    pub fn step(&mut self, dt: f32) {
+        match self {
+            Sim::Cpu(s) => s.step(dt),
+            Sim::Gpu {
+                solver, initial, ..
+            } => {
+                *initial = None;
+                solver.step(dt);
+                solver.sync();
+            }
+        }
+    }
+
     pub fn set_velocity_inputs(&mut self, inputs: &[VelocityInput]) {
         match self {
             Sim::Cpu(s) => s.set_velocity_inputs(inputs),
