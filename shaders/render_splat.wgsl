@@ -11,7 +11,9 @@ struct Camera {
     // x: speed below which nothing glows (m/s), y: view (0 glow, 1 speed, 2 density,
     // 3 particle index), z: rest density (kg/m³), w: particle count
     params2: vec4<f32>,
-    glow_color: vec4<f32>, // rgb: emission colour (Noctiluca peaks near 472-475 nm)
+    // rgb: emission colour of the speed proxy (Noctiluca peaks near 472-475 nm);
+    // w: 1 when the glow plugin's emission is bound
+    glow_color: vec4<f32>,
     water_color: vec4<f32>,// rgb: faint colour of still water
     tank_min: vec4<f32>,
     tank_max: vec4<f32>,
@@ -21,6 +23,7 @@ struct Camera {
 @group(0) @binding(1) var<storage, read> positions: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> velocities: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> scalars: array<vec4<f32>>;   // x: density
+@group(0) @binding(4) var<storage, read> emission: array<vec4<f32>>;  // glow plugin, rgb
 
 // A perceptual-ish ramp (dark blue → cyan → yellow → red) for the operator's debug views.
 fn ramp(t: f32) -> vec3<f32> {
@@ -45,8 +48,8 @@ fn vs_splat(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32) ->
     let p = positions[ii].xyz;
     let world = p + (cam.right.xyz * c.x + cam.up.xyz * c.y) * cam.params.x;
     let speed = length(velocities[ii].xyz);
-    // Until the glow plugin drives the colour: light grows with the flow speed above a
-    // threshold (the organism flashes only above a stimulus threshold, DESIGN.md §6).
+    // Without the glow plugin: light grows with the flow speed above a threshold (a proxy;
+    // the organism flashes only above a stimulus threshold, DESIGN.md §6).
     let t = cam.params2.x;
     let glow = clamp((speed - t) / max(cam.params.z - t, 1e-6), 0.0, 1.0);
     var out: SplatOut;
@@ -60,6 +63,8 @@ fn vs_splat(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32) ->
         out.color = ramp(0.5 + (scalars[ii].x / cam.params2.z - 1.0) / 0.06) * 0.3;
     } else if view == 3u {
         out.color = ramp(f32(ii) / max(cam.params2.w, 1.0)) * 0.3;
+    } else if cam.glow_color.w > 0.5 {
+        out.color = cam.water_color.rgb * cam.params.w + emission[ii].rgb;
     } else {
         out.color = cam.water_color.rgb * cam.params.w + cam.glow_color.rgb * glow * glow;
     }

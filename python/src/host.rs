@@ -163,7 +163,8 @@ struct Active {
 pub struct PatternHost {
     config: HostConfig,
     tx: Sender<Request>,
-    rx: Receiver<Reply>,
+    /// In a mutex only so the host is `Sync` (an ECS resource); one thread uses it.
+    rx: Mutex<Receiver<Reply>>,
     watch: Arc<Watch>,
     next_key: u64,
     active: Option<Active>,
@@ -235,7 +236,7 @@ impl PatternHost {
         let mut host = PatternHost {
             config,
             tx,
-            rx,
+            rx: Mutex::new(rx),
             watch,
             next_key: 0,
             active: None,
@@ -368,7 +369,7 @@ impl PatternHost {
         let deadline = Instant::now() + self.config.hook_budget;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            match self.rx.recv_timeout(left) {
+            match self.recv(Some(left)) {
                 Ok(Reply::Frame { arrays: back, result }) => {
                     let mut back = back;
                     std::mem::swap(&mut *back, arrays);
@@ -408,6 +409,18 @@ impl PatternHost {
         }
     }
 
+    /// The next reply, waiting up to `wait` (none: only one that is there).
+    fn recv(&self, wait: Option<Duration>) -> Result<Reply, RecvTimeoutError> {
+        let rx = self.rx.lock().expect("reply channel");
+        match wait {
+            Some(w) => rx.recv_timeout(w),
+            None => rx.try_recv().map_err(|e| match e {
+                std::sync::mpsc::TryRecvError::Empty => RecvTimeoutError::Timeout,
+                std::sync::mpsc::TryRecvError::Disconnected => RecvTimeoutError::Disconnected,
+            }),
+        }
+    }
+
     fn key(&mut self) -> u64 {
         self.next_key += 1;
         self.next_key
@@ -440,14 +453,10 @@ impl PatternHost {
 
     /// Handles replies that have arrived (waiting up to `wait` for the first).
     fn drain(&mut self, events: &mut Vec<HostEvent>, wait: Option<Duration>) {
-        let first = match wait {
-            Some(w) => self.rx.recv_timeout(w).ok(),
-            None => self.rx.try_recv().ok(),
-        };
-        let mut next = first;
+        let mut next = self.recv(wait).ok();
         while let Some(r) = next {
             self.handle(r, events);
-            next = self.rx.try_recv().ok();
+            next = self.recv(None).ok();
         }
     }
 

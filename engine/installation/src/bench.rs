@@ -407,7 +407,7 @@ fn render(a: RenderBench) -> ExitCode {
         };
         let mut image = FrameImage::default();
         let mut frame = || {
-            renderer.draw(&ctx, &water, None);
+            renderer.draw(&ctx, &water, None, None);
             if a.readback {
                 renderer.read_back(&ctx, &mut image, 0);
             } else {

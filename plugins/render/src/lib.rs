@@ -13,6 +13,7 @@ pub use renderer::{Camera, RenderSettings, Renderer, View};
 
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
+use noctiluca_glow::Glow;
 use noctiluca_sph::Water;
 
 /// System sets of this plugin, for ordering against it.
@@ -112,7 +113,14 @@ impl Plugin for RenderPlugin {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn hud_lines(scene: &str, fps: f64, water: &Water, diag: &Diagnostics, view: View) -> Vec<String> {
+fn hud_lines(
+    scene: &str,
+    fps: f64,
+    water: &Water,
+    glow: Option<&Glow>,
+    diag: &Diagnostics,
+    view: View,
+) -> Vec<String> {
     let ms = |p: Phase| diag.phase_mean(p) * 1e3;
     let r = &water.report;
     vec![
@@ -132,7 +140,18 @@ fn hud_lines(scene: &str, fps: f64, water: &Water, diag: &Diagnostics, view: Vie
             ms(Phase::Output),
             ms(Phase::Render)
         ),
-        "pattern: none (no glow effect in this scene)".to_string(),
+        match glow {
+            None => "pattern: none (no glow effect in this scene)".to_string(),
+            Some(g) => match (g.pattern(), g.last_fault()) {
+                (Some(p), fault) => format!(
+                    "pattern: {} ({}){}",
+                    p.name,
+                    p.path.display(),
+                    if fault.is_some() { "   faults: see last error" } else { "" }
+                ),
+                (None, _) => "pattern: scene parameters".to_string(),
+            },
+        },
         format!(
             "last error: {}",
             diag.last_error.as_deref().unwrap_or("none")
@@ -150,6 +169,7 @@ fn draw(
     info: Res<noctiluca_engine::scene::SceneInfo>,
     mut image: ResMut<FrameImage>,
     present: Option<Res<window::PresentTarget>>,
+    glow: Option<Res<Glow>>,
     mut last: Local<Option<(std::time::Instant, f64)>>,
 ) {
     // Frames per second of the display (wall clock), smoothed.
@@ -163,10 +183,23 @@ fn draw(
     };
     *last = Some((now, fps));
     if renderer.hud_visible {
-        let lines = hud_lines(&info.name, fps, &water, &diag, renderer.settings.view);
+        let lines = hud_lines(
+            &info.name,
+            fps,
+            &water,
+            glow.as_deref(),
+            &diag,
+            renderer.settings.view,
+        );
         renderer.set_hud(lines);
     }
-    renderer.draw(&ctx, &water, present.as_ref().map(|p| (&p.view, p.format)));
+    let emission = glow.as_ref().map(|g| g.emission());
+    renderer.draw(
+        &ctx,
+        &water,
+        emission,
+        present.as_ref().map(|p| (&p.view, p.format)),
+    );
     if capture.wants_frame() {
         renderer.read_back(&ctx, &mut image, clock.frame);
     }

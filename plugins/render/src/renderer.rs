@@ -7,6 +7,7 @@ use noctiluca_engine::glam::{self, Vec3, Vec4};
 use noctiluca_engine::gpu::{GpuContext, with_mapped};
 use noctiluca_engine::scene::Tank;
 use noctiluca_engine::wgpu;
+use noctiluca_glow::Emission;
 use noctiluca_sph::{ParticleData, Water};
 
 const HDR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
@@ -155,7 +156,7 @@ pub struct Renderer {
     post: PostBindGroups,
     /// Splat bind groups for the particle buffers seen so far (the GPU backend alternates
     /// between two sets), so none is created per frame.
-    scene_bgs: Vec<([wgpu::Buffer; 3], wgpu::BindGroup)>,
+    scene_bgs: Vec<([wgpu::Buffer; 4], wgpu::BindGroup)>,
     /// HUD text overlay (full resolution, RGBA8), shown when `hud_visible`.
     overlay: wgpu::Texture,
     overlay_view: wgpu::TextureView,
@@ -174,6 +175,9 @@ pub struct Renderer {
     upload_pos: Option<wgpu::Buffer>,
     upload_vel: Option<wgpu::Buffer>,
     upload_scal: Option<wgpu::Buffer>,
+    /// The glow's emission (CPU backend), or black when the scene has no glow.
+    upload_emission: Option<wgpu::Buffer>,
+    no_emission: wgpu::Buffer,
     /// CPU densities as vec4 for the density view (reused, not per frame).
     scal_scratch: Vec<Vec4>,
     upload_capacity: u64,
@@ -235,6 +239,7 @@ impl Renderer {
                 storage(1),
                 storage(2),
                 storage(3),
+                storage(4),
             ],
         });
         let texture_entry = |binding| wgpu::BindGroupLayoutEntry {
@@ -417,6 +422,13 @@ impl Renderer {
             post_buf,
             post,
             scene_bgs: Vec::new(),
+            no_emission: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("render no emission"),
+                size: 16,
+                usage: wgpu::BufferUsages::STORAGE,
+                mapped_at_creation: false,
+            }),
+            upload_emission: None,
             bloom_views,
             overlay_view,
             overlay,
@@ -576,8 +588,9 @@ impl Renderer {
         pos: &wgpu::Buffer,
         vel: &wgpu::Buffer,
         scal: &wgpu::Buffer,
+        emission: &wgpu::Buffer,
     ) -> wgpu::BindGroup {
-        let key = [pos.clone(), vel.clone(), scal.clone()];
+        let key = [pos.clone(), vel.clone(), scal.clone(), emission.clone()];
         if let Some((_, bg)) = self.scene_bgs.iter().find(|(k, _)| *k == key) {
             return bg.clone();
         }
@@ -595,10 +608,11 @@ impl Renderer {
                 entry(1, pos),
                 entry(2, vel),
                 entry(3, scal),
+                entry(4, emission),
             ],
         });
         // Two sets alternate on the GPU backend; anything older is stale.
-        if self.scene_bgs.len() >= 2 {
+        if self.scene_bgs.len() >= 4 {
             self.scene_bgs.remove(0);
         }
         self.scene_bgs.push((key, bg.clone()));
@@ -719,33 +733,38 @@ impl Renderer {
         self.upload_pos = Some(make("render positions"));
         self.upload_vel = Some(make("render velocities"));
         self.upload_scal = Some(make("render densities"));
+        self.upload_emission = Some(make("render emission"));
         self.upload_capacity = cap;
     }
 
     /// Renders the water; into `surface` too when given (a window), else only offscreen.
+    /// Renders the water; into `surface` too when given (a window), else only offscreen.
+    /// `emission` is the glow's light per particle (none: the flow-speed proxy).
     pub fn draw(
         &mut self,
         ctx: &GpuContext,
         water: &Water,
+        emission: Option<Emission<'_>>,
         surface: Option<(&wgpu::TextureView, wgpu::TextureFormat)>,
     ) {
         let device = &ctx.device;
         let n = water.len();
-        ctx.queue.write_buffer(
-            &self.camera_buf,
-            0,
-            bytemuck::bytes_of(&self.camera_uniform(n)),
-        );
+        let mut cam = self.camera_uniform(n);
+        cam.glow_color[3] = emission.is_some() as u32 as f32;
+        ctx.queue
+            .write_buffer(&self.camera_buf, 0, bytemuck::bytes_of(&cam));
         let (pos_buf, vel_buf, scal_buf) = match water.particles() {
             ParticleData::Gpu {
                 positions,
                 velocities,
                 scalars,
+                ..
             } => (positions.clone(), velocities.clone(), scalars.clone()),
             ParticleData::Cpu {
                 positions,
                 velocities,
                 densities,
+                ..
             } => {
                 self.ensure_upload(device, n as u64);
                 let p = self.upload_pos.clone().expect("upload buffers");
@@ -767,7 +786,19 @@ impl Renderer {
                 (p, v, d)
             }
         };
-        let scene_bg = self.scene_bind_group(device, &pos_buf, &vel_buf, &scal_buf);
+        let emission_buf = match emission {
+            Some(Emission::Gpu(b)) => b.clone(),
+            Some(Emission::Cpu(e)) => {
+                self.ensure_upload(device, n as u64);
+                let b = self.upload_emission.clone().expect("upload buffers");
+                if n > 0 && e.len() == n {
+                    ctx.queue.write_buffer(&b, 0, bytemuck::cast_slice(e));
+                }
+                b
+            }
+            None => self.no_emission.clone(),
+        };
+        let scene_bg = self.scene_bind_group(device, &pos_buf, &vel_buf, &scal_buf, &emission_buf);
         let out_i = self.tonemap_for(device, OUTPUT_FORMAT);
         let surf_i = surface.map(|(_, f)| self.tonemap_for(device, f));
         ctx.queue.write_buffer(

@@ -785,6 +785,11 @@ impl GpuSolver {
         &self.pos[self.current]
     }
 
+    /// `array<u32>`: the original particle index of each slot, current arrangement.
+    pub fn ids_buffer(&self) -> &wgpu::Buffer {
+        &self.id[self.current]
+    }
+
     pub fn velocities_buffer(&self) -> &wgpu::Buffer {
         &self.vel[self.current]
     }

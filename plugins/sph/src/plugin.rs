@@ -55,6 +55,10 @@ pub enum ParticleData<'a> {
         velocities: &'a [Vec4],
         /// kg/m³, of the last density pass.
         densities: &'a [f32],
+        /// Original particle index of each slot (slots change with every re-sort).
+        ids: &'a [u32],
+        /// Shear rate γ̇ (1/s) per slot, if requested with [`Water::request_derived`].
+        shear_rate: &'a [f32],
     },
     Gpu {
         /// `array<vec4<f32>>`, xyz in metres.
@@ -63,6 +67,10 @@ pub enum ParticleData<'a> {
         velocities: &'a wgpu::Buffer,
         /// `array<vec4<f32>>`: x ρ (kg/m³), y p (Pa), z p/ρ², w α.
         scalars: &'a wgpu::Buffer,
+        /// `array<u32>`: original particle index of each slot.
+        ids: &'a wgpu::Buffer,
+        /// `array<vec4<f32>>`: z speed, w shear rate (1/s), if requested.
+        aux: &'a wgpu::Buffer,
     },
 }
 
@@ -135,11 +143,15 @@ impl Water {
                 positions: s.positions(),
                 velocities: s.velocities(),
                 densities: s.densities(),
+                ids: s.particle_ids(),
+                shear_rate: s.shear_rate(),
             },
             Solver::Gpu(s) => ParticleData::Gpu {
                 positions: s.positions_buffer(),
                 velocities: s.velocities_buffer(),
                 scalars: s.scalars_buffer(),
+                ids: s.ids_buffer(),
+                aux: s.aux_buffer(),
             },
         }
     }

@@ -1,0 +1,239 @@
+//! The glow model on the GPU (`shaders/glow.wgsl`), reading the SPH solver's own buffers.
+use glam::Vec4;
+use noctiluca_engine::gpu::GpuContext;
+
+use crate::model::{FlashState, GlowUniform, MAX_TOUCHES, Touch};
+
+const WG: u32 = 64;
+
+fn entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    entry(binding, wgpu::BufferBindingType::Storage { read_only })
+}
+
+/// The SPH buffers one frame reads (they alternate with the solver's ping-pong).
+#[derive(Clone, PartialEq)]
+pub struct WaterBuffers {
+    pub ids: wgpu::Buffer,
+    pub positions: wgpu::Buffer,
+    pub aux: wgpu::Buffer,
+}
+
+/// Per-particle glow state and emission on the GPU.
+pub struct GlowGpu {
+    ctx: GpuContext,
+    n: u32,
+    uniform: wgpu::Buffer,
+    touches: wgpu::Buffer,
+    state: wgpu::Buffer,
+    emission: wgpu::Buffer,
+    hook_colours: wgpu::Buffer,
+    own_bg: wgpu::BindGroup,
+    water_layout: wgpu::BindGroupLayout,
+    water_bgs: Vec<(WaterBuffers, wgpu::BindGroup)>,
+    update: wgpu::ComputePipeline,
+    apply_hook: wgpu::ComputePipeline,
+    touch_scratch: Vec<Vec4>,
+}
+
+impl GlowGpu {
+    pub fn new(ctx: &GpuContext, n: usize) -> Result<Self, String> {
+        ctx.validated("glow pipelines", || Self::build(ctx, n))
+    }
+
+    fn build(ctx: &GpuContext, n: usize) -> Self {
+        let device = &ctx.device;
+        let buf = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: size.max(16),
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        use wgpu::BufferUsages as U;
+        let n64 = n as u64;
+        let uniform = buf(
+            "glow uniform",
+            std::mem::size_of::<GlowUniform>() as u64,
+            U::UNIFORM | U::COPY_DST,
+        );
+        let touches = buf("glow touches", MAX_TOUCHES as u64 * 32, U::STORAGE | U::COPY_DST);
+        let state = buf("glow state", n64 * 32, U::STORAGE | U::COPY_DST | U::COPY_SRC);
+        let emission = buf("glow emission", n64 * 16, U::STORAGE | U::COPY_SRC);
+        let hook_colours = buf("glow hook colours", n64 * 16, U::STORAGE | U::COPY_DST);
+        ctx.queue.write_buffer(
+            &state,
+            0,
+            bytemuck::cast_slice(&vec![FlashState::RESTED; n]),
+        );
+        let own_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("glow own"),
+            entries: &[
+                entry(0, wgpu::BufferBindingType::Uniform),
+                storage(1, true),
+                storage(2, false),
+                storage(3, false),
+                storage(4, true),
+            ],
+        });
+        let water_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("glow water"),
+            entries: &[storage(0, true), storage(1, true), storage(2, true)],
+        });
+        let own_bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("glow own"),
+            layout: &own_layout,
+            entries: &[&uniform, &touches, &state, &emission, &hook_colours]
+                .iter()
+                .enumerate()
+                .map(|(i, b)| wgpu::BindGroupEntry {
+                    binding: i as u32,
+                    resource: b.as_entire_binding(),
+                })
+                .collect::<Vec<_>>(),
+        });
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("glow.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("../../../shaders/glow.wgsl").into()),
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("glow"),
+            bind_group_layouts: &[Some(&own_layout), Some(&water_layout)],
+            immediate_size: 0,
+        });
+        let make = |entry: &str| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&layout),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        GlowGpu {
+            ctx: ctx.clone(),
+            n: n as u32,
+            uniform,
+            touches,
+            state,
+            emission,
+            hook_colours,
+            own_bg,
+            water_layout,
+            water_bgs: Vec::new(),
+            update: make("update"),
+            apply_hook: make("apply_hook_colours"),
+            touch_scratch: Vec::with_capacity(2 * MAX_TOUCHES),
+        }
+    }
+
+    /// Per-slot emission (`array<vec4<f32>>`, rgb linear) of the last frame.
+    pub fn emission(&self) -> &wgpu::Buffer {
+        &self.emission
+    }
+
+    fn water_bg(&mut self, w: &WaterBuffers) -> wgpu::BindGroup {
+        if let Some((_, bg)) = self.water_bgs.iter().find(|(k, _)| k == w) {
+            return bg.clone();
+        }
+        let bg = self
+            .ctx
+            .device
+            .create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("glow water"),
+                layout: &self.water_layout,
+                entries: &[&w.ids, &w.positions, &w.aux]
+                    .iter()
+                    .enumerate()
+                    .map(|(i, b)| wgpu::BindGroupEntry {
+                        binding: i as u32,
+                        resource: b.as_entire_binding(),
+                    })
+                    .collect::<Vec<_>>(),
+            });
+        // The solver alternates two arrangements; anything older is stale.
+        if self.water_bgs.len() >= 2 {
+            self.water_bgs.remove(0);
+        }
+        self.water_bgs.push((w.clone(), bg.clone()));
+        bg
+    }
+
+    /// Advances every particle by one frame (`u.time.z` seconds).
+    pub fn update(&mut self, u: &GlowUniform, touches: &[Touch], water: &WaterBuffers) {
+        let q = &self.ctx.queue;
+        q.write_buffer(&self.uniform, 0, bytemuck::bytes_of(u));
+        if u.counts[1] > 0 {
+            self.touch_scratch.clear();
+            for t in touches.iter().take(MAX_TOUCHES) {
+                self.touch_scratch.push(t.center.extend(t.radius));
+                self.touch_scratch.push(Vec4::new(t.strength, 0.0, 0.0, 0.0));
+            }
+            q.write_buffer(&self.touches, 0, bytemuck::cast_slice(&self.touch_scratch));
+        }
+        let bg = self.water_bg(water);
+        self.dispatch(&self.update.clone(), &bg, "glow update");
+    }
+
+    /// Replaces the emission with a hook's colours (rgb per particle id).
+    pub fn apply_hook_colours(&mut self, colours: &[Vec4], water: &WaterBuffers) {
+        self.ctx
+            .queue
+            .write_buffer(&self.hook_colours, 0, bytemuck::cast_slice(colours));
+        let bg = self.water_bg(water);
+        self.dispatch(&self.apply_hook.clone(), &bg, "glow hook colours");
+    }
+
+    fn dispatch(&self, p: &wgpu::ComputePipeline, water_bg: &wgpu::BindGroup, label: &str) {
+        if self.n == 0 {
+            return;
+        }
+        let ctx = &self.ctx;
+        let mut profiler = ctx.profiler.lock().expect("profiler");
+        let mut enc = ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(label),
+                timestamp_writes: profiler.compute_pass("glow"),
+            });
+            pass.set_pipeline(p);
+            pass.set_bind_group(0, &self.own_bg, &[]);
+            pass.set_bind_group(1, water_bg, &[]);
+            pass.dispatch_workgroups(self.n.div_ceil(WG), 1, 1);
+        }
+        drop(profiler);
+        ctx.queue.submit([enc.finish()]);
+    }
+
+    /// The state of every particle, by id (blocking readback).
+    pub fn read_state(&self) -> Vec<FlashState> {
+        let bytes = self
+            .ctx
+            .read_buffer(&self.state, 0, self.n as u64 * 32);
+        bytemuck::cast_slice(&bytes).to_vec()
+    }
+
+    /// The emission of every slot (blocking readback).
+    pub fn read_emission(&self) -> Vec<Vec4> {
+        let bytes = self
+            .ctx
+            .read_buffer(&self.emission, 0, self.n as u64 * 16);
+        bytemuck::cast_slice(&bytes).to_vec()
+    }
+}

@@ -1,0 +1,475 @@
+//! The glow effect: the model advanced every frame on the water's backend, the pattern
+//! host fed when a pattern has hooks, the emission handed to the renderer.
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use glam::{Vec3, Vec4};
+use noctiluca_engine::prelude::*;
+use noctiluca_engine::scene::Bounds;
+use noctiluca_python::api::FrameArrays;
+use noctiluca_python::params::{PARAMS, Ramp, parse_hex_colour};
+use noctiluca_python::{
+    GlowParams, HookOutcome, HostConfig, HostEvent, PatternError, PatternHost, PatternSpec,
+    TouchEvent,
+};
+use noctiluca_sph::{DerivedFields, ParticleData, Water, WaterSet};
+use rayon::prelude::*;
+
+use crate::gpu::{GlowGpu, WaterBuffers};
+use crate::model::{self, FlashState, GlowUniform, MAX_TOUCHES, Touch};
+
+/// What the scene's `[glow]` section asks for.
+#[derive(Clone, Debug)]
+pub struct GlowConfig {
+    /// The declarative parameters (used as they are without a pattern; a pattern replaces
+    /// them).
+    pub params: GlowParams,
+    /// A Python pattern file (absolute, or resolved against the scene file's folder).
+    pub pattern: Option<PathBuf>,
+    pub host: HostConfig,
+}
+
+/// Stimuli for this frame from other plugins (stereo touches, props). Cleared by the glow
+/// after each frame.
+#[derive(Resource, Default, Debug)]
+pub struct Touches(pub Vec<Touch>);
+
+/// System sets of the glow plugin.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum GlowSet {
+    Update,
+}
+
+/// Per-slot emission for the renderer, where the backend keeps it.
+pub enum Emission<'a> {
+    Cpu(&'a [Vec4]),
+    /// `array<vec4<f32>>`, slot order of the water's current arrangement.
+    Gpu(&'a wgpu::Buffer),
+}
+
+enum Backend {
+    Cpu {
+        state: Vec<FlashState>,
+        /// Slot order (for the renderer).
+        emission: Vec<Vec4>,
+        /// Id order (the model's).
+        by_id: Vec<Vec4>,
+        /// Particle id → slot of this frame.
+        slot_of: Vec<u32>,
+    },
+    Gpu(Box<GlowGpu>),
+}
+
+/// The glow: per-particle state, the active parameters and the pattern host.
+#[derive(Resource)]
+pub struct Glow {
+    backend: Backend,
+    n: usize,
+    params: GlowParams,
+    host: Option<PatternHost>,
+    arrays: FrameArrays,
+    colours: Vec<Vec4>,
+    touch_events: Vec<TouchEvent>,
+    last_fault: Option<PatternError>,
+    faults: u64,
+    /// Faults already reported to the diagnostics.
+    reported: u64,
+    /// Derived fields last requested from the water.
+    shear_requested: Option<bool>,
+}
+
+impl Glow {
+    /// Glow for every particle of `water`, on its backend.
+    pub fn new(config: &GlowConfig, water: &Water) -> Result<Glow, String> {
+        let n = water.len();
+        let backend = match water.gpu() {
+            Some(g) => Backend::Gpu(Box::new(GlowGpu::new(g.context(), n)?)),
+            None => Backend::Cpu {
+                state: vec![FlashState::RESTED; n],
+                emission: vec![Vec4::ZERO; n],
+                by_id: vec![Vec4::ZERO; n],
+                slot_of: vec![0; n],
+            },
+        };
+        let mut glow = Glow {
+            backend,
+            n,
+            params: config.params.clone(),
+            host: None,
+            arrays: FrameArrays::default(),
+            colours: Vec::new(),
+            touch_events: Vec::new(),
+            last_fault: None,
+            faults: 0,
+            reported: 0,
+            shear_requested: None,
+        };
+        if let Some(path) = &config.pattern {
+            let (host, events) = PatternHost::start(path, config.host);
+            glow.host = Some(host);
+            glow.absorb(events);
+        }
+        Ok(glow)
+    }
+
+    /// The parameters that ran in the last frame.
+    pub fn params(&self) -> &GlowParams {
+        &self.params
+    }
+
+    /// The active pattern, if a pattern file is in use and loaded.
+    pub fn pattern(&self) -> Option<&PatternSpec> {
+        self.host.as_ref().and_then(|h| h.active())
+    }
+
+    /// The last fault of the pattern (load, reload or hook), if any.
+    pub fn last_fault(&self) -> Option<&PatternError> {
+        self.last_fault.as_ref()
+    }
+
+    /// How many faults so far.
+    pub fn faults(&self) -> u64 {
+        self.faults
+    }
+
+    pub fn emission(&self) -> Emission<'_> {
+        match &self.backend {
+            Backend::Cpu { emission, .. } => Emission::Cpu(emission),
+            Backend::Gpu(g) => Emission::Gpu(g.emission()),
+        }
+    }
+
+    /// Every particle's state by id (a blocking readback on the GPU; tests and tools).
+    pub fn states(&self) -> Vec<FlashState> {
+        match &self.backend {
+            Backend::Cpu { state, .. } => state.clone(),
+            Backend::Gpu(g) => g.read_state(),
+        }
+    }
+
+    /// The light level ℓ of every particle by id.
+    pub fn levels(&self) -> Vec<f32> {
+        let u = GlowUniform::new(&self.params, self.n, 0, 0.0, 0.0);
+        self.states().iter().map(|s| model::level(s, &u)).collect()
+    }
+
+    /// Per-slot emission (a blocking readback on the GPU).
+    pub fn read_emission(&self) -> Vec<Vec4> {
+        match &self.backend {
+            Backend::Cpu { emission, .. } => emission.clone(),
+            Backend::Gpu(g) => g.read_emission(),
+        }
+    }
+
+    fn absorb(&mut self, events: Vec<HostEvent>) {
+        for e in events {
+            if let HostEvent::Fault { error, .. } = e {
+                self.faults += 1;
+                self.last_fault = Some(error);
+            }
+        }
+    }
+
+    /// The derived fields the current parameters need from the water.
+    pub fn derived(&self) -> DerivedFields {
+        DerivedFields {
+            speed: false,
+            shear_rate: self.params.shear,
+        }
+    }
+
+    /// Pattern upkeep before the water steps: reloads, transitions, the derived fields the
+    /// parameters need.
+    pub fn prepare(&mut self, water: &mut Water, time: f64) {
+        if let Some(h) = &mut self.host {
+            let events = h.update(time);
+            self.params = h.params();
+            self.absorb(events);
+        }
+        if self.shear_requested != Some(self.params.shear) {
+            water.request_derived(self.derived());
+            self.shear_requested = Some(self.params.shear);
+        }
+    }
+
+    /// One frame of `dt` seconds at simulation time `time` (after the water stepped).
+    pub fn update(&mut self, water: &Water, touches: &[Touch], time: f64, dt: f32) {
+        if self.n == 0 || water.len() != self.n {
+            return;
+        }
+        let touches = &touches[..touches.len().min(MAX_TOUCHES)];
+        let u = GlowUniform::new(&self.params, self.n, touches.len(), time, dt);
+        let wants_hook = self.host.as_ref().is_some_and(|h| h.wants_frame());
+        match (&mut self.backend, water.particles()) {
+            (
+                Backend::Cpu {
+                    state,
+                    emission,
+                    by_id,
+                    slot_of,
+                },
+                ParticleData::Cpu {
+                    positions,
+                    ids,
+                    shear_rate,
+                    ..
+                },
+            ) => {
+                // Shear is empty until the solver has computed it once.
+                let shear = |k: usize| shear_rate.get(k).copied().unwrap_or(0.0);
+                // By id (the state's order), reading each particle's slot; then gathered
+                // into slot order for the renderer.
+                for (k, &id) in ids.iter().enumerate() {
+                    slot_of[id as usize] = k as u32;
+                }
+                let slot_of = &*slot_of;
+                by_id
+                    .par_iter_mut()
+                    .zip(state.par_iter_mut())
+                    .enumerate()
+                    .for_each(|(id, (e, st))| {
+                        let k = slot_of[id] as usize;
+                        let s = model::stimulus(&u, positions[k].truncate(), shear(k), touches);
+                        model::step(st, &u, s);
+                        *e = model::emission(&u, id as u32, model::level(st, &u)).extend(1.0);
+                    });
+                emission
+                    .par_iter_mut()
+                    .zip(ids.par_iter())
+                    .for_each(|(e, &id)| *e = by_id[id as usize]);
+            }
+            (Backend::Gpu(g), ParticleData::Gpu { positions, ids, aux, .. }) => {
+                let wb = WaterBuffers {
+                    ids: ids.clone(),
+                    positions: positions.clone(),
+                    aux: aux.clone(),
+                };
+                g.update(&u, touches, &wb);
+            }
+            _ => return,
+        }
+        if wants_hook {
+            self.run_hook(water, touches, &u, time, dt);
+        }
+    }
+
+    fn run_hook(&mut self, water: &Water, touches: &[Touch], u: &GlowUniform, time: f64, dt: f32) {
+        let n = self.n;
+        self.arrays.resize(n);
+        let states = self.states();
+        // Per-id state for Python (ids are stable; slots are not).
+        let (positions, velocities, ids) = match water.particles() {
+            ParticleData::Cpu {
+                positions,
+                velocities,
+                ids,
+                ..
+            } => (positions.to_vec(), velocities.to_vec(), ids.to_vec()),
+            ParticleData::Gpu { .. } => {
+                let g = water.gpu().expect("gpu backend");
+                (g.read_positions(), g.read_velocities(), g.read_ids())
+            }
+        };
+        let a = &mut self.arrays;
+        for (k, &id) in ids.iter().enumerate() {
+            let i = id as usize;
+            a.position[3 * i..3 * i + 3].copy_from_slice(&positions[k].truncate().to_array());
+            a.velocity[3 * i..3 * i + 3].copy_from_slice(&velocities[k].truncate().to_array());
+        }
+        for (i, s) in states.iter().enumerate() {
+            let l = model::level(s, u);
+            a.light[i] = l;
+            a.budget[i] = s.budget();
+            let c = model::emission(u, i as u32, l);
+            a.color[3 * i..3 * i + 3].copy_from_slice(&c.to_array());
+        }
+        self.touch_events.clear();
+        self.touch_events.extend(touches.iter().map(|t| TouchEvent {
+            position: t.center.to_array(),
+            radius: t.radius,
+            strength: t.strength,
+            source: t.source.as_str(),
+            time,
+        }));
+        let host = self.host.as_mut().expect("hook implies a host");
+        let outcome = host.run_frame(time, dt, &mut self.arrays, &self.touch_events);
+        match outcome {
+            HookOutcome::Ran => {
+                self.colours.clear();
+                self.colours.extend(
+                    self.arrays
+                        .color
+                        .chunks_exact(3)
+                        .map(|c| Vec3::from_slice(c).extend(1.0)),
+                );
+                match &mut self.backend {
+                    Backend::Cpu {
+                        emission, slot_of, ..
+                    } => {
+                        for (id, c) in self.colours.iter().enumerate() {
+                            emission[slot_of[id] as usize] = *c;
+                        }
+                    }
+                    Backend::Gpu(g) => {
+                        if let ParticleData::Gpu { positions, ids, aux, .. } = water.particles() {
+                            let wb = WaterBuffers {
+                                ids: ids.clone(),
+                                positions: positions.clone(),
+                                aux: aux.clone(),
+                            };
+                            g.apply_hook_colours(&self.colours, &wb);
+                        }
+                    }
+                }
+            }
+            HookOutcome::Fault(e) => {
+                self.faults += 1;
+                self.last_fault = Some(e);
+                self.params = host.params();
+            }
+            HookOutcome::None | HookOutcome::Skipped => {}
+        }
+    }
+}
+
+/// The glow effect.
+pub struct GlowPlugin {
+    pub config: GlowConfig,
+}
+
+impl Effect for GlowPlugin {
+    const NAME: &'static str = "glow";
+    const SUMMARY: &'static str =
+        "bioluminescence: particles flash where the flow shears or a hand touches; Python patterns";
+    const REQUIRES: &'static [&'static str] = &["water"];
+
+    fn from_scene(scene: &SceneCommon, r: &SectionReader) -> Self {
+        let mut params = GlowParams::default();
+        for s in PARAMS {
+            let v = r.f32(s.name, s.default, Bounds::ANY);
+            if let Err(e) = s.set(&mut params, v as f64) {
+                r.error(s.name, e);
+            }
+        }
+        params.shear = r.bool("shear", params.shear);
+        params.touch = r.bool("touch", params.touch);
+        if r.contains("colour") {
+            let c = r.string("colour", "");
+            match parse_hex_colour(&c) {
+                Ok(rgb) => params.ramp = Ramp::solid(rgb),
+                Err(e) => r.error("colour", e),
+            }
+        }
+        let stops = r.tables("ramp");
+        if !stops.is_empty() {
+            let mut v = Vec::new();
+            for s in &stops {
+                let level = s.f32("level", 0.0, Bounds::between(0.0, 1.0));
+                let c = s.string("colour", "#000000");
+                match parse_hex_colour(&c) {
+                    Ok(rgb) => v.push((level, rgb)),
+                    Err(e) => s.error("colour", e),
+                }
+                s.finish();
+            }
+            match Ramp::new(v) {
+                Ok(ramp) => params.ramp = ramp,
+                Err(e) => r.error("ramp", e),
+            }
+        }
+        let pattern = if r.contains("pattern") {
+            let p = PathBuf::from(r.string("pattern", ""));
+            let p = if p.is_absolute() {
+                p
+            } else {
+                scene
+                    .info
+                    .path
+                    .parent()
+                    .map(|d| d.join(&p))
+                    .unwrap_or(p)
+            };
+            if !p.is_file() {
+                r.error(
+                    "pattern",
+                    format!(
+                        "pattern file {} not found (a path relative to the scene file's folder)",
+                        p.display()
+                    ),
+                );
+            }
+            Some(p)
+        } else {
+            None
+        };
+        let d = HostConfig::default();
+        let budget = r.f32(
+            "hook_budget_ms",
+            d.hook_budget.as_secs_f32() * 1e3,
+            Bounds::above_to(0.0, 10_000.0),
+        );
+        let host = HostConfig {
+            hook_budget: Duration::from_secs_f32(budget / 1e3),
+            ..d
+        };
+        GlowPlugin {
+            config: GlowConfig {
+                params,
+                pattern,
+                host,
+            },
+        }
+    }
+}
+
+impl Plugin for GlowPlugin {
+    fn build(&self, app: &mut App) {
+        let Some(water) = app.world().get_resource::<Water>() else {
+            // The water failed to start and said so.
+            return;
+        };
+        match Glow::new(&self.config, water) {
+            Ok(glow) => {
+                app.insert_resource(glow)
+                    .init_resource::<Touches>()
+                    .add_systems(
+                        Frame,
+                        (
+                            prepare_glow.before(WaterSet::Step).in_set(Phase::Simulate),
+                            update_glow.in_set(GlowSet::Update).in_set(Phase::Effects),
+                        ),
+                    );
+            }
+            Err(e) => startup_error(app, format!("glow: {e}")),
+        }
+    }
+}
+
+fn prepare_glow(mut glow: ResMut<Glow>, mut water: ResMut<Water>, clock: Res<SimClock>) {
+    glow.prepare(&mut water, clock.sim_time);
+}
+
+fn update_glow(
+    mut glow: ResMut<Glow>,
+    water: Res<Water>,
+    mut touches: ResMut<Touches>,
+    clock: Res<SimClock>,
+    mut diag: ResMut<Diagnostics>,
+) {
+    let dt = clock.frame_dt() as f32;
+    let t0 = Instant::now();
+    glow.update(&water, &touches.0, clock.sim_time, dt);
+    touches.0.clear();
+    diag.record("glow.update_ms", t0.elapsed().as_secs_f64() * 1e3);
+    if glow.faults > glow.reported {
+        glow.reported = glow.faults;
+        if let Some(e) = &glow.last_fault {
+            diag.report_error(format!("glow pattern: {}", first_line(e)));
+        }
+        diag.record("glow.faults", glow.faults as f64);
+    }
+}
+
+fn first_line(e: &PatternError) -> String {
+    e.to_string().lines().next().unwrap_or_default().to_string()
+}
