@@ -190,7 +190,7 @@ pub fn init_python() {
         // SAFETY: Py_IsInitialized may be called at any time.
         if unsafe { pyo3::ffi::Py_IsInitialized() } == 0 {
             pyo3::append_to_inittab!(noctiluca);
-            Python::initialize();
+            start_interpreter();
         }
         Python::attach(|py| {
             // Already running (the host was started from inside Python): register the
@@ -215,6 +215,39 @@ pub fn init_python() {
 }
 
 use crate::noctiluca;
+
+/// Whether this process has started the embedded interpreter (a scene without a pattern
+/// never does).
+pub fn python_started() -> bool {
+    INIT.is_completed()
+}
+
+/// `Py_InitializeFromConfig` with the build interpreter's home (unless `PYTHONHOME` says
+/// otherwise) and without Python's signal handlers (the engine handles SIGINT/SIGTERM).
+fn start_interpreter() {
+    use pyo3::ffi;
+    let home = option_env!("NOCTILUCA_PYTHON_HOME").unwrap_or("");
+    // SAFETY: the documented PyConfig sequence, before any other use of the interpreter;
+    // the thread state is released at the end as `Python::initialize` does.
+    unsafe {
+        let mut config = std::mem::MaybeUninit::<ffi::PyConfig>::uninit();
+        ffi::PyConfig_InitPythonConfig(config.as_mut_ptr());
+        let mut config = config.assume_init();
+        config.install_signal_handlers = 0;
+        if std::env::var_os("PYTHONHOME").is_none() && !home.is_empty() {
+            if let Ok(h) = std::ffi::CString::new(home) {
+                let _ = ffi::PyConfig_SetBytesString(&mut config, &mut config.home, h.as_ptr());
+            }
+        }
+        let status = ffi::Py_InitializeFromConfig(&config);
+        ffi::PyConfig_Clear(&mut config);
+        if ffi::PyStatus_Exception(status) != 0 {
+            // Fall back to the default search (an error message follows at import time).
+            ffi::Py_InitializeEx(0);
+        }
+        ffi::PyEval_SaveThread();
+    }
+}
 
 impl PatternHost {
     /// Starts the worker and loads `path`, waiting for it at most the load budget. A pattern
@@ -768,7 +801,10 @@ fn error(py: Python<'_>, e: &PyErr, path: &Path) -> PatternError {
     let mut traceback = String::new();
     if let Ok(tb) = py.import("traceback") {
         if let Ok(lines) = tb
-            .call_method1("format_exception", (e.value(py),))
+            .call_method1(
+                "format_exception",
+                (e.get_type(py), e.value(py), e.traceback(py)),
+            )
             .and_then(|l| l.extract::<Vec<String>>())
         {
             traceback = lines.concat();
