@@ -9,7 +9,7 @@ use std::process::Command;
 fn main() {
     pyo3_build_config::add_libpython_rpath_link_args();
     let config = pyo3_build_config::get();
-    let home = config.executable.as_ref().and_then(|exe| {
+    let home = config.executable().and_then(|exe| {
         let out = Command::new(exe)
             .args(["-c", "import sys; print(sys.base_prefix)"])
             .output()

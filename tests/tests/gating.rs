@@ -35,6 +35,11 @@ fn water_alone_builds_no_renderer_and_no_gpu() {
     let n = names(&mut app);
     assert!(n.iter().any(|s| s.contains("step_water")), "{n:?}");
     assert!(!n.iter().any(|s| s.contains("render")), "{n:?}");
+    assert!(!n.iter().any(|s| s.contains("glow")), "{n:?}");
+    assert!(!app.world().contains_resource::<noctiluca_glow::Glow>());
+    // The solver computes no derived field nobody asked for (the glow's shear rate).
+    let w = app.world().resource::<noctiluca_sph::Water>();
+    assert!(w.cpu().unwrap().shear_rate().is_empty());
     std::fs::remove_dir_all(dir).ok();
 }
 
@@ -65,5 +70,26 @@ fn render_without_water_is_refused_with_the_reason() {
         err.contains("effect \"render\" needs effect \"water\""),
         "{err}"
     );
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn glow_without_a_pattern_starts_no_python() {
+    let dir = std::env::temp_dir().join(format!("noctiluca-gating-glow-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scene = scene_file(
+        &dir,
+        "g.toml",
+        "effects = [\"water\", \"glow\"]\n[tank]\nmax = [0.2, 0.2, 0.2]\n[water]\nspacing = 0.04\n[glow]\ndecay = 0.3\n",
+    );
+    let mut app = build(&scene, EngineOptions::default());
+    let n = names(&mut app);
+    assert!(n.iter().any(|s| s.contains("update_glow")), "{n:?}");
+    let g = app.world().resource::<noctiluca_glow::Glow>();
+    assert_eq!(g.params().decay, 0.3);
+    assert!(g.pattern().is_none());
+    // Declarative parameters only: the interpreter is never started (no other test in
+    // this binary loads a pattern).
+    assert!(!noctiluca_python::host::python_started());
     std::fs::remove_dir_all(dir).ok();
 }

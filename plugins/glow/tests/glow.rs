@@ -1,0 +1,302 @@
+//! The glow on real water, both backends: GPU and CPU agree, the light travels with its
+//! particle, only what the parameters use is computed, hooks reach the emission, and the
+//! three presets run in a scene and look different.
+use std::path::{Path, PathBuf};
+
+use glam::{Vec3, Vec4};
+use noctiluca_engine::effect::EffectRegistry;
+use noctiluca_engine::gpu::GpuContext;
+use noctiluca_engine::prelude::*;
+use noctiluca_glow::{Glow, GlowConfig, Touch, TouchSource};
+use noctiluca_python::{GlowParams, HostConfig};
+use noctiluca_sph::{Backend, FluidBlock, SolverKind, SphParams, Water, WaterConfig};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn water(backend: Backend, block_max: Vec3) -> (Water, Tank) {
+    let tank = Tank::new(Vec3::ZERO, Vec3::new(0.6, 0.4, 0.2));
+    let params = SphParams {
+        solver: SolverKind::Wcsph,
+        spacing: 0.02,
+        ..SphParams::default()
+    };
+    let config = WaterConfig {
+        backend,
+        params,
+        blocks: vec![FluidBlock {
+            min: Vec3::ZERO,
+            max: block_max,
+            velocity: Vec3::ZERO,
+        }],
+    };
+    let ctx = (backend == Backend::Gpu).then(|| GpuContext::new().expect("GPU (lavapipe)"));
+    (Water::new(config, &tank, ctx.as_ref()).expect("water"), tank)
+}
+
+fn glow(params: GlowParams, water: &Water) -> Glow {
+    Glow::new(
+        &GlowConfig {
+            params,
+            pattern: None,
+            host: HostConfig::default(),
+        },
+        water,
+    )
+    .expect("glow")
+}
+
+/// Runs `frames` frames; `touches(f)` gives frame f's touches.
+fn run(water: &mut Water, glow: &mut Glow, frames: u32, touches: impl Fn(u32) -> Vec<Touch>) {
+    let dt = 1.0 / 60.0;
+    for f in 0..frames {
+        let t = f as f64 * dt as f64;
+        glow.prepare(water, t);
+        water.advance(dt);
+        glow.update(water, &touches(f), t, dt);
+    }
+}
+
+fn touch(center: Vec3, radius: f32) -> Touch {
+    Touch {
+        center,
+        radius,
+        strength: 20.0,
+        source: TouchSource::Script,
+    }
+}
+
+#[test]
+fn gpu_and_cpu_glow_agree() {
+    // Water at rest (a full-width layer), lit by a touch: the same ids light up, equally.
+    let p = GlowParams {
+        shear: false,
+        ..GlowParams::default()
+    };
+    let max = Vec3::new(0.6, 0.1, 0.2);
+    let (mut wc, _) = water(Backend::Cpu, max);
+    let (mut wg, _) = water(Backend::Gpu, max);
+    let (mut gc, mut gg) = (glow(p.clone(), &wc), glow(p, &wg));
+    // Radius between lattice distances √5 s and √6 s around a lattice point.
+    let c = Vec3::new(0.31, 0.05, 0.11);
+    let t = |f: u32| if f < 3 { vec![touch(c, 2.34 * 0.02)] } else { vec![] };
+    run(&mut wc, &mut gc, 12, t);
+    run(&mut wg, &mut gg, 12, t);
+    let (lc, lg) = (gc.levels(), gg.levels());
+    let lit = lc.iter().filter(|&&l| l > 0.01).count();
+    assert!(lit >= 20, "{lit} particles lit");
+    let worst = lc.iter().zip(&lg).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+    assert!(worst < 1e-4, "largest GPU−CPU difference of a level: {worst}");
+    // The emission, per slot, agrees once put in id order.
+    let ids_c = wc.cpu().unwrap().particle_ids().to_vec();
+    let ids_g = wg.gpu().unwrap().read_ids();
+    let by_id = |e: Vec<Vec4>, ids: &[u32]| {
+        let mut v = vec![Vec4::ZERO; e.len()];
+        for (k, &id) in ids.iter().enumerate() {
+            v[id as usize] = e[k];
+        }
+        v
+    };
+    let (ec, eg) = (by_id(gc.read_emission(), &ids_c), by_id(gg.read_emission(), &ids_g));
+    let worst = ec.iter().zip(&eg).map(|(a, b)| (*a - *b).abs().max_element()).fold(0.0, f32::max);
+    assert!(worst < 1e-4, "largest GPU−CPU emission difference: {worst}");
+}
+
+#[test]
+fn the_light_travels_with_its_particle() {
+    for backend in [Backend::Cpu, Backend::Gpu] {
+        // A dam break: particles move and are re-sorted every substep.
+        let (mut w, _) = water(backend, Vec3::new(0.2, 0.3, 0.2));
+        let mut g = glow(
+            GlowParams {
+                shear: false,
+                decay: 5.0,
+                refractory: 100.0,
+                ..GlowParams::default()
+            },
+            &w,
+        );
+        let c = Vec3::new(0.1, 0.25, 0.1);
+        run(&mut w, &mut g, 1, |_| vec![touch(c, 0.05)]);
+        let levels = g.levels();
+        let touched: Vec<usize> = (0..levels.len()).filter(|&i| levels[i] > 0.0 || g.states()[i].pending() > 0.0).collect();
+        assert!(touched.len() > 20, "{backend:?}: {} touched", touched.len());
+        run(&mut w, &mut g, 40, |_| vec![]);
+        let levels = g.levels();
+        let lit: Vec<usize> = (0..levels.len()).filter(|&i| levels[i] > 1e-3).collect();
+        assert_eq!(lit, touched, "{backend:?}: the lit particles are the touched ones");
+        // The emission follows them to wherever they are now (slot order).
+        let (pos, ids) = match backend {
+            Backend::Cpu => {
+                let s = w.cpu().unwrap();
+                (s.positions().to_vec(), s.particle_ids().to_vec())
+            }
+            Backend::Gpu => {
+                let s = w.gpu().unwrap();
+                (s.read_positions(), s.read_ids())
+            }
+        };
+        let e = g.read_emission();
+        let mut moved = 0.0f32;
+        for (k, &id) in ids.iter().enumerate() {
+            let bright = e[k].truncate().length() > 1e-3;
+            assert_eq!(bright, touched.contains(&(id as usize)), "{backend:?}: slot {k}");
+            if bright {
+                moved = moved.max((pos[k].truncate() - c).length());
+            }
+        }
+        assert!(moved > 0.1, "{backend:?}: the lit water moved away ({moved} m)");
+    }
+}
+
+#[test]
+fn shear_is_computed_only_when_the_parameters_use_it() {
+    let max = Vec3::new(0.2, 0.3, 0.2);
+    let (mut w, _) = water(Backend::Cpu, max);
+    let mut g = glow(GlowParams { shear: false, ..GlowParams::default() }, &w);
+    run(&mut w, &mut g, 5, |_| vec![]);
+    assert!(w.cpu().unwrap().shear_rate().is_empty());
+    assert!(g.levels().iter().all(|&l| l == 0.0), "no stimulus, no light");
+    let (mut w, _) = water(Backend::Cpu, max);
+    let mut g = glow(GlowParams::default(), &w);
+    run(&mut w, &mut g, 30, |_| vec![]);
+    assert_eq!(w.cpu().unwrap().shear_rate().len(), w.len());
+    // The collapsing column shears: some water flashes on its own.
+    let lit = g.levels().iter().filter(|&&l| l > 0.01).count();
+    assert!(lit > 10, "{lit} lit by shear");
+}
+
+fn registry() -> EffectRegistry {
+    let mut r = EffectRegistry::new();
+    r.register::<noctiluca_sph::SphPlugin>()
+        .register::<noctiluca_glow::GlowPlugin>();
+    r
+}
+
+/// A scene of a collapsing column (stirred water) with the given pattern file.
+fn scene(dir: &Path, backend: &str, pattern: &Path) -> App {
+    let text = format!(
+        "name = \"t\"\neffects = [\"water\", \"glow\"]\n[tank]\nmax = [0.6, 0.4, 0.2]\n\
+         [water]\nbackend = \"{backend}\"\nspacing = 0.025\n\
+         [[water.block]]\nmax = [0.2, 0.3, 0.2]\n\
+         [glow]\npattern = {:?}\nhook_budget_ms = 2000\n",
+        pattern.display().to_string()
+    );
+    let path = dir.join("scene.toml");
+    std::fs::write(&path, text).unwrap();
+    let plan = ScenePlan::load(&path, &registry()).unwrap_or_else(|e| panic!("{e}"));
+    plan.build_app(EngineOptions::default())
+        .unwrap_or_else(|e| panic!("{e:?}"))
+}
+
+#[test]
+fn hook_colours_reach_the_emission_on_both_backends() {
+    let dir = tempfile::tempdir().unwrap();
+    let pat = dir.path().join("green.py");
+    std::fs::write(
+        &pat,
+        "import noctiluca as nl\npattern = nl.Pattern('green')\n\
+         @pattern.on_frame\ndef f(frame):\n    frame.color[:] = (0.0, 1.0, 0.0)\n    frame.color[0] = (frame.position[0, 0], 0.0, 7.0)\n",
+    )
+    .unwrap();
+    for backend in ["cpu", "gpu"] {
+        let mut app = scene(dir.path(), backend, &pat);
+        for _ in 0..3 {
+            app.update();
+        }
+        let g = app.world().resource::<Glow>();
+        assert_eq!(g.faults(), 0, "{:?}", g.last_fault());
+        let e = g.read_emission();
+        let w = app.world().resource::<Water>();
+        let (pos, ids) = match w.backend() {
+            Backend::Cpu => (w.cpu().unwrap().positions().to_vec(), w.cpu().unwrap().particle_ids().to_vec()),
+            Backend::Gpu => (w.gpu().unwrap().read_positions(), w.gpu().unwrap().read_ids()),
+        };
+        for (k, &id) in ids.iter().enumerate() {
+            if id == 0 {
+                // Particle 0 was painted from its own position: the hook saw id order.
+                assert!((e[k].x - pos[k].x).abs() < 0.05 && e[k].z == 7.0, "{backend}: {:?}", e[k]);
+            } else {
+                assert_eq!(e[k].truncate(), Vec3::Y, "{backend}: slot {k}");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_faulty_hook_in_a_running_scene_is_reported_and_the_frames_go_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let pat = dir.path().join("bad.py");
+    std::fs::write(
+        &pat,
+        "import noctiluca as nl\npattern = nl.Pattern('bad')\n@pattern.on_frame\ndef f(frame):\n    raise ValueError('no colours today')\n",
+    )
+    .unwrap();
+    let mut app = scene(dir.path(), "cpu", &pat);
+    for _ in 0..5 {
+        app.update();
+    }
+    let g = app.world().resource::<Glow>();
+    assert_eq!(g.faults(), 1, "one fault, then the hook is off");
+    assert!(!g.pattern().unwrap().frame_hook);
+    let diag = app.world().resource::<Diagnostics>();
+    let err = diag.last_error.as_deref().unwrap_or("");
+    assert!(err.contains("bad.py:5: ValueError: no colours today"), "{err}");
+    // Frames 0…4 ran.
+    assert_eq!(app.world().resource::<SimClock>().frame, 4);
+}
+
+#[test]
+fn the_three_presets_run_and_look_different() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut looks = Vec::new();
+    for name in ["beautiful", "mystical", "fantastic"] {
+        let pat = repo().join(format!("python/patterns/{name}.py"));
+        let mut app = scene(dir.path(), "cpu", &pat);
+        for _ in 0..45 {
+            app.update();
+        }
+        let g = app.world().resource::<Glow>();
+        assert_eq!(g.faults(), 0, "{name}: {:?}", g.last_fault());
+        assert_eq!(g.pattern().map(|p| p.name.as_str()), Some(name));
+        let e = g.read_emission();
+        assert!(e.iter().all(|c| c.is_finite() && c.min_element() >= 0.0), "{name}");
+        let lit: Vec<Vec3> = e.iter().map(|c| c.truncate()).filter(|c| c.length() > 0.02).collect();
+        assert!(lit.len() > 20, "{name}: {} particles lit", lit.len());
+        // The look: mean chromaticity of the lit water, and how bright it is.
+        let sum: Vec3 = lit.iter().copied().sum();
+        let chroma = sum / sum.element_sum();
+        let brightness = sum.element_sum() / lit.len() as f32;
+        looks.push((name, chroma, brightness));
+    }
+    for i in 0..3 {
+        for j in i + 1..3 {
+            let (a, b) = (looks[i], looks[j]);
+            let dc = (a.1 - b.1).length();
+            let db = (a.2 / b.2).ln().abs();
+            assert!(dc > 0.05 || db > 0.3, "{} and {} look alike: {looks:?}", a.0, b.0);
+        }
+    }
+}
+
+#[test]
+fn a_broken_glow_section_names_every_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(
+        &path,
+        "effects = [\"water\", \"glow\"]\n[water]\nspacing = 0.05\n[glow]\ndecay = -1.0\n\
+         colour = \"blue\"\npattern = \"nope.py\"\n[[glow.ramp]]\nlevel = 2.0\ncolour = \"#ffffff\"\n",
+    )
+    .unwrap();
+    let err = ScenePlan::load(&path, &registry()).unwrap_err().to_string();
+    for want in [
+        "bad.toml:5:9: `glow.decay`: decay = -1",
+        "bad.toml:6:10: `glow.colour`",
+        "bad.toml:7:11: `glow.pattern`: pattern file",
+        "`glow.ramp[0].level`",
+    ] {
+        assert!(err.contains(want), "missing {want:?} in\n{err}");
+    }
+}
