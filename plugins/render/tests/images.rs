@@ -8,7 +8,9 @@ use noctiluca_sph::{SphPlugin, VelocityInput, Water};
 
 fn registry() -> EffectRegistry {
     let mut r = EffectRegistry::new();
-    r.register::<SphPlugin>().register::<RenderPlugin>();
+    r.register::<SphPlugin>()
+        .register::<noctiluca_glow::GlowPlugin>()
+        .register::<RenderPlugin>();
     r
 }
 
@@ -204,4 +206,38 @@ fn hud_text_is_drawn_when_shown() {
         "HUD text drawn ({} white pixels)",
         white(img)
     );
+}
+
+/// Mean (r, g, b) over the frame.
+fn mean_rgb(img: &FrameImage) -> [f64; 3] {
+    let mut m = [0.0; 3];
+    for p in img.rgba.chunks(4) {
+        for c in 0..3 {
+            m[c] += p[c] as f64;
+        }
+    }
+    m.map(|x| x / (img.width * img.height) as f64)
+}
+
+/// With the glow effect the image shows the glow's emission (here still water lit by a
+/// uniform `ambient` light of the scene's colour), on both water backends.
+#[test]
+fn the_glow_colours_the_image() {
+    for backend in ["cpu", "gpu"] {
+        let mut means = Vec::new();
+        for colour in ["#ff0000", "#00ff00"] {
+            let text = SCENE
+                .replace(r#"effects = ["water", "render"]"#, r#"effects = ["water", "glow", "render"]"#)
+                .replace("[water]\n", &format!("[water]\nbackend = \"{backend}\"\n"))
+                + &format!("[glow]\nshear = false\nambient = 0.5\ncolour = \"{colour}\"\n");
+            let mut app = app(&text);
+            app.update();
+            let img = app.world().resource::<FrameImage>();
+            save(img, &format!("glow_{backend}_{}.png", &colour[1..]));
+            means.push(mean_rgb(img));
+        }
+        let (red, green) = (means[0], means[1]);
+        assert!(red[0] > 5.0 && red[0] > 4.0 * red[1].max(red[2]), "{backend}: {red:?}");
+        assert!(green[1] > 5.0 && green[1] > 4.0 * green[0].max(green[2]), "{backend}: {green:?}");
+    }
 }
