@@ -6,6 +6,7 @@ use noctiluca_engine::effect::EffectRegistry;
 pub fn registry() -> EffectRegistry {
     let mut r = EffectRegistry::new();
     r.register::<noctiluca_sph::SphPlugin>()
+        .register::<noctiluca_stereo::StereoPlugin>()
         .register::<noctiluca_glow::GlowPlugin>()
         .register::<noctiluca_render::RenderPlugin>();
     r

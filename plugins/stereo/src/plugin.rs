@@ -1,0 +1,445 @@
+//! The `stereo` effect: subscribe, validate, calibrate, find touched cells and their
+//! motion, and hand them to the water (velocity inputs) and the glow (touches).
+use std::time::{Duration, Instant};
+
+use glam::Vec3;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use noctiluca_engine::prelude::*;
+use noctiluca_engine::scene::Bounds;
+use noctiluca_glow::{Touch, TouchSource, Touches};
+use noctiluca_sph::{VelocityInput, Water, WaterSet};
+
+use crate::contract::{self, FrameHeader, Point};
+use crate::ingest::{self, Calibration, Counts, Limits};
+use crate::touch::{TouchGrid, TouchSettings};
+
+/// What the scene's `[stereo]` section asks for.
+#[derive(Clone, Debug)]
+pub struct StereoConfig {
+    pub service: String,
+    pub limits: Limits,
+    pub touch: TouchSettings,
+    /// Calibration of sensors not listed in `sensors`.
+    pub calibration: Calibration,
+    pub sensors: Vec<(u32, Calibration)>,
+    /// Seconds over which a hand's influence fades after its camera's last frame.
+    pub fade: f32,
+    /// Per-substep strength of the velocity input on touched water (0…1).
+    pub coupling: f32,
+    /// Stimulus of a still touch, in multiples of the glow threshold.
+    pub touch_strength: f32,
+    /// Speed (m/s) at which the stimulus of a touch has doubled.
+    pub speed_for_double: f32,
+}
+
+impl Default for StereoConfig {
+    fn default() -> Self {
+        StereoConfig {
+            service: contract::DEFAULT_SERVICE.to_string(),
+            limits: Limits::default(),
+            touch: TouchSettings::default(),
+            calibration: Calibration::default(),
+            sensors: Vec::new(),
+            fade: 0.5,
+            coupling: 0.15,
+            touch_strength: 2.0,
+            speed_for_double: 0.5,
+        }
+    }
+}
+
+/// One camera's latest frame.
+struct Sensor {
+    id: u32,
+    points: Vec<Vec3>,
+    capture_ns: u64,
+    seen: Instant,
+}
+
+/// Logs a kind of problem at most once a second, with how many were not logged.
+#[derive(Default)]
+struct RateLimited {
+    last: Option<Instant>,
+    suppressed: u64,
+}
+
+impl RateLimited {
+    fn warn(&mut self, message: impl FnOnce() -> String) {
+        let now = Instant::now();
+        if self.last.is_none_or(|t| now - t >= Duration::from_secs(1)) {
+            let more = if self.suppressed > 0 {
+                format!(" ({} more since the last report)", self.suppressed)
+            } else {
+                String::new()
+            };
+            tracing::warn!("stereo: {}{more}", message());
+            self.last = Some(now);
+            self.suppressed = 0;
+        } else {
+            self.suppressed += 1;
+        }
+    }
+}
+
+/// The engine's end of the contract.
+pub struct StereoLink {
+    node: Node<contract::Ipc>,
+    // Kept alive with the subscriber.
+    _service: contract::Service,
+    subscriber: Subscriber<contract::Ipc, [Point], FrameHeader>,
+}
+
+impl StereoLink {
+    pub fn open(service: &str) -> Result<Self, String> {
+        let node = contract::node(&format!("noctiluca-engine-{}", std::process::id()))?;
+        let svc = contract::open_service(&node, service)?;
+        let subscriber = svc
+            .subscriber_builder()
+            .buffer_size(contract::SUBSCRIBER_BUFFER)
+            .create()
+            .map_err(|e| format!("cannot subscribe to {service:?}: {e:?}"))?;
+        Ok(StereoLink {
+            node,
+            _service: svc,
+            subscriber,
+        })
+    }
+}
+
+/// The stereo state: the link, the cameras' latest points, the touch grid, statistics.
+#[derive(Resource)]
+pub struct Stereo {
+    config: StereoConfig,
+    tank: Tank,
+    link: StereoLink,
+    sensors: Vec<Sensor>,
+    merged: Vec<Vec3>,
+    grid: TouchGrid,
+    newest_ns: u64,
+    last_data: Option<Instant>,
+    last_cleanup: Instant,
+    pub counts: Counts,
+    /// Capture → touched cells ready, of the last frame with data (ms).
+    pub latency_ms: f64,
+    /// Engine time spent on the last frame with data (ms).
+    pub ingest_ms: f64,
+    header_log: RateLimited,
+    point_log: RateLimited,
+    receive_log: RateLimited,
+    inputs: Vec<VelocityInput>,
+}
+
+impl Stereo {
+    pub fn new(config: StereoConfig, tank: Tank) -> Result<Self, String> {
+        let link = StereoLink::open(&config.service)?;
+        Ok(Stereo {
+            grid: TouchGrid::new(&tank, config.touch),
+            tank,
+            link,
+            sensors: Vec::new(),
+            merged: Vec::with_capacity(config.limits.max_points),
+            newest_ns: 0,
+            last_data: None,
+            last_cleanup: Instant::now(),
+            counts: Counts::default(),
+            latency_ms: 0.0,
+            ingest_ms: 0.0,
+            header_log: RateLimited::default(),
+            point_log: RateLimited::default(),
+            receive_log: RateLimited::default(),
+            inputs: Vec::new(),
+            config,
+        })
+    }
+
+    pub fn config(&self) -> &StereoConfig {
+        &self.config
+    }
+
+    pub fn grid(&self) -> &TouchGrid {
+        &self.grid
+    }
+
+    /// Sensors heard from, with the age of their last frame.
+    pub fn sensors(&self) -> Vec<(u32, Duration)> {
+        self.sensors.iter().map(|s| (s.id, s.seen.elapsed())).collect()
+    }
+
+    /// 1 while frames arrive, falling to 0 over `fade` seconds after the last one.
+    pub fn presence(&self) -> f32 {
+        match self.last_data {
+            None => 0.0,
+            Some(t) => (1.0 - t.elapsed().as_secs_f32() / self.config.fade.max(1e-6)).clamp(0.0, 1.0),
+        }
+    }
+
+    fn calibration(&self, sensor: u32) -> Calibration {
+        self.config
+            .sensors
+            .iter()
+            .find(|(id, _)| *id == sensor)
+            .map(|(_, c)| *c)
+            .unwrap_or(self.config.calibration)
+    }
+
+    /// Takes what has arrived; returns whether the touch grid changed.
+    pub fn receive(&mut self) -> bool {
+        let t0 = Instant::now();
+        let mut fresh = false;
+        loop {
+            let sample = match self.link.subscriber.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(e) => {
+                    self.receive_log.warn(|| format!("receive failed: {e:?}"));
+                    break;
+                }
+            };
+            self.counts.frames += 1;
+            let header = *sample.user_header();
+            let points = sample.payload();
+            if let Err(e) = ingest::check_header(&header, points.len(), &self.config.limits) {
+                self.counts.frames_dropped += 1;
+                self.header_log
+                    .warn(|| format!("frame {} of sensor {} dropped: {e}", header.frame, header.sensor_id));
+                continue;
+            }
+            let cal = self.calibration(header.sensor_id);
+            let k = match self.sensors.iter().position(|s| s.id == header.sensor_id) {
+                Some(k) => k,
+                None => {
+                    tracing::info!("stereo: sensor {} connected", header.sensor_id);
+                    self.sensors.push(Sensor {
+                        id: header.sensor_id,
+                        points: Vec::with_capacity(self.config.limits.max_points),
+                        capture_ns: 0,
+                        seen: Instant::now(),
+                    });
+                    self.sensors.len() - 1
+                }
+            };
+            let before = self.counts;
+            let s = &mut self.sensors[k];
+            s.points.clear();
+            ingest::ingest(
+                points,
+                &header,
+                &cal,
+                &self.tank,
+                &self.config.limits,
+                &mut s.points,
+                &mut self.counts,
+            );
+            s.capture_ns = header.capture_ns;
+            s.seen = Instant::now();
+            let bad = (self.counts.non_finite - before.non_finite)
+                + (self.counts.out_of_range - before.out_of_range);
+            if bad > 0 {
+                self.point_log.warn(|| {
+                    format!(
+                        "sensor {}: {bad} of {} points dropped (not finite or beyond {} m)",
+                        header.sensor_id,
+                        points.len(),
+                        self.config.limits.max_range
+                    )
+                });
+            }
+            fresh = true;
+        }
+        let now = Instant::now();
+        if fresh {
+            // Every camera heard from within the fade time contributes its latest frame.
+            let fade = Duration::from_secs_f32(self.config.fade);
+            self.merged.clear();
+            let mut newest = 0u64;
+            for s in self.sensors.iter().filter(|s| now - s.seen <= fade) {
+                self.merged.extend_from_slice(&s.points);
+                newest = newest.max(s.capture_ns);
+            }
+            let dt = if self.newest_ns > 0 && newest > self.newest_ns {
+                (newest - self.newest_ns) as f32 * 1e-9
+            } else {
+                0.0
+            };
+            self.newest_ns = newest;
+            self.grid.update(&self.merged, dt);
+            self.last_data = Some(now);
+            self.latency_ms = (contract::now_ns().saturating_sub(newest)) as f64 * 1e-6;
+            self.ingest_ms = t0.elapsed().as_secs_f64() * 1e3;
+        } else if self.presence() == 0.0 && !self.grid.regions().is_empty() {
+            self.grid.clear();
+        }
+        if !fresh && now - self.last_cleanup > Duration::from_secs(1) {
+            // A capture process killed with -9 leaves its node behind; remove it so a
+            // restarted one can take its place.
+            self.link.node.try_cleanup_dead_nodes();
+            self.last_cleanup = now;
+        }
+        fresh
+    }
+
+    /// The water's forcing from the touched cells, faded by [`Stereo::presence`].
+    pub fn velocity_inputs(&mut self) -> &[VelocityInput] {
+        self.inputs.clear();
+        let fade = self.presence();
+        if fade > 0.0 {
+            let r = self.config.touch.cell * 0.75;
+            for region in self.grid.regions() {
+                for c in &self.grid.cells()[region.cells.0..region.cells.1] {
+                    self.inputs.push(VelocityInput {
+                        center: c.centroid,
+                        radius: r,
+                        velocity: region.velocity,
+                        strength: self.config.coupling * fade,
+                    });
+                }
+            }
+        }
+        &self.inputs
+    }
+
+    /// Stimuli for the glow: the most populated cells of each region, strength growing
+    /// with the region's speed.
+    pub fn touches(&self, out: &mut Vec<Touch>) {
+        let fade = self.presence();
+        if fade == 0.0 {
+            return;
+        }
+        let budget = noctiluca_glow::model::MAX_TOUCHES.saturating_sub(out.len());
+        let regions = self.grid.regions();
+        let per_region = (budget / regions.len().max(1)).max(1);
+        for region in regions {
+            let speed = region.velocity.length();
+            let strength =
+                self.config.touch_strength * (1.0 + speed / self.config.speed_for_double) * fade;
+            let cells = &self.grid.cells()[region.cells.0..region.cells.1];
+            let mut idx: Vec<usize> = (0..cells.len()).collect();
+            idx.sort_by_key(|&i| std::cmp::Reverse(cells[i].points));
+            for &i in idx.iter().take(per_region) {
+                if out.len() >= noctiluca_glow::model::MAX_TOUCHES {
+                    return;
+                }
+                out.push(Touch {
+                    center: cells[i].centroid,
+                    radius: self.config.touch.cell,
+                    strength,
+                    source: TouchSource::Camera,
+                });
+            }
+        }
+    }
+}
+
+/// System sets of the stereo plugin.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum StereoSet {
+    Ingest,
+}
+
+/// The stereo effect.
+pub struct StereoPlugin {
+    pub config: StereoConfig,
+}
+
+fn calibration(r: &SectionReader, d: Calibration) -> Calibration {
+    let rot = r.vec3("rotation_deg", Vec3::ZERO, Bounds::between(-360.0, 360.0));
+    let t = r.vec3("translation", d.translation, Bounds::between(-100.0, 100.0));
+    let s = r.f32("scale", d.scale, Bounds::above_to(0.0, 1000.0));
+    Calibration::from_degrees(rot, t, s)
+}
+
+impl Effect for StereoPlugin {
+    const NAME: &'static str = "stereo";
+    const SUMMARY: &'static str =
+        "a visitor's hand from a depth camera (separate capture process, iceoryx2) stirs and lights the water";
+    const REQUIRES: &'static [&'static str] = &["water"];
+
+    fn from_scene(_scene: &SceneCommon, r: &SectionReader) -> Self {
+        let d = StereoConfig::default();
+        let service = r.string("service", &d.service);
+        if service.is_empty() || service.len() > 255 {
+            r.error("service", "the service name must have 1 to 255 characters");
+        }
+        let limits = Limits {
+            max_points: r.u32("max_points", d.limits.max_points as u32, 1, contract::MAX_POINTS as u32)
+                as usize,
+            max_range: r.f32("max_range", d.limits.max_range, Bounds::above_to(0.0, 1000.0)),
+            min_confidence: r.f32("min_confidence", d.limits.min_confidence, Bounds::between(0.0, 1.0)),
+        };
+        let touch = TouchSettings {
+            cell: r.f32("cell", d.touch.cell, Bounds::above_to(0.001, 1.0)),
+            min_points: r.u32("min_points", d.touch.min_points, 1, 100_000),
+            max_jump: r.f32("max_jump", d.touch.max_jump, Bounds::above_to(0.0, 10.0)),
+            smoothing: r.f32("smoothing", d.touch.smoothing, Bounds::above_to(0.0, 1.0)),
+            max_speed: r.f32("max_speed", d.touch.max_speed, Bounds::above_to(0.0, 100.0)),
+        };
+        let cal = r.table("calibration");
+        let default_calibration = calibration(&cal, Calibration::default());
+        cal.finish();
+        let mut sensors = Vec::new();
+        for s in r.tables("sensor") {
+            let id = s.u32("id", 0, 0, u32::MAX);
+            sensors.push((id, calibration(&s, Calibration::default())));
+            s.finish();
+        }
+        StereoPlugin {
+            config: StereoConfig {
+                service,
+                limits,
+                touch,
+                calibration: default_calibration,
+                sensors,
+                fade: r.f32("fade", d.fade, Bounds::above_to(0.0, 60.0)),
+                coupling: r.f32("coupling", d.coupling, Bounds::between(0.0, 1.0)),
+                touch_strength: r.f32("touch_strength", d.touch_strength, Bounds::between(0.0, 1e4)),
+                speed_for_double: r.f32(
+                    "speed_for_double",
+                    d.speed_for_double,
+                    Bounds::above_to(0.0, 100.0),
+                ),
+            },
+        }
+    }
+}
+
+impl Plugin for StereoPlugin {
+    fn build(&self, app: &mut App) {
+        let tank = *app.world().resource::<Tank>();
+        match Stereo::new(self.config.clone(), tank) {
+            Ok(s) => {
+                tracing::info!("stereo: listening on iceoryx2 service {:?}", self.config.service);
+                app.insert_resource(s).add_systems(
+                    Frame,
+                    ingest_stereo
+                        .in_set(StereoSet::Ingest)
+                        .in_set(Phase::Input)
+                        .before(WaterSet::Step),
+                );
+            }
+            Err(e) => startup_error(app, format!("stereo: {e}")),
+        }
+    }
+}
+
+fn ingest_stereo(
+    mut stereo: ResMut<Stereo>,
+    mut water: ResMut<Water>,
+    touches: Option<ResMut<Touches>>,
+    mut diag: ResMut<Diagnostics>,
+) {
+    if stereo.receive() {
+        diag.record("stereo.latency_ms", stereo.latency_ms);
+        diag.record("stereo.ingest_ms", stereo.ingest_ms);
+        diag.record("stereo.regions", stereo.grid.regions().len() as f64);
+    }
+    water.set_velocity_inputs(stereo.velocity_inputs());
+    if let Some(mut t) = touches {
+        stereo.touches(&mut t.0);
+    }
+    let c = stereo.counts;
+    diag.set_count("stereo.frames", c.frames);
+    diag.set_count("stereo.frames_dropped", c.frames_dropped);
+    diag.set_count("stereo.points", c.points);
+    diag.set_count("stereo.points_dropped", c.non_finite + c.out_of_range + c.low_confidence);
+}

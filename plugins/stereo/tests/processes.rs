@@ -1,0 +1,201 @@
+//! The capture process and the engine as separate processes over iceoryx2: the synthetic
+//! stir moves and lights the water; `kill -9`, a restart, a late start, two cameras, bad
+//! frames and a Python publisher.
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use glam::Vec3;
+use noctiluca_engine::effect::EffectRegistry;
+use noctiluca_engine::prelude::*;
+use noctiluca_glow::Glow;
+use noctiluca_sph::Water;
+use noctiluca_stereo::Stereo;
+
+fn registry() -> EffectRegistry {
+    let mut r = EffectRegistry::new();
+    r.register::<noctiluca_sph::SphPlugin>()
+        .register::<noctiluca_stereo::StereoPlugin>()
+        .register::<noctiluca_glow::GlowPlugin>();
+    r
+}
+
+/// A service name of its own per test (tests run in parallel).
+fn service(test: &str) -> String {
+    format!("noctiluca/test/{}/{test}", std::process::id())
+}
+
+/// Water filling the bottom of a 1.2 × 0.4 × 0.4 tank, the stereo effect on `service`,
+/// and the glow (shear off: light only where the hand touches).
+fn engine(dir: &Path, service: &str, glow: bool) -> App {
+    let text = format!(
+        "name = \"stereo\"\neffects = [\"water\", \"stereo\"{}]\n[tank]\nmax = [1.2, 0.4, 0.4]\n\
+         [water]\nspacing = 0.03\n[[water.block]]\nmax = [1.2, 0.24, 0.4]\n\
+         [stereo]\nservice = {service:?}\nfade = 0.4\n\
+         [glow]\nshear = false\n",
+        if glow { ", \"glow\"" } else { "" }
+    );
+    let path = dir.join("stereo.toml");
+    std::fs::write(&path, text).unwrap();
+    let plan = ScenePlan::load(&path, &registry()).unwrap_or_else(|e| panic!("{e}"));
+    plan.build_app(EngineOptions::default()).unwrap_or_else(|e| panic!("{e:?}"))
+}
+
+struct Capture(Child);
+
+impl Capture {
+    fn start(service: &str, args: &[&str]) -> Capture {
+        let child = Command::new(env!("CARGO_BIN_EXE_noctiluca-capture"))
+            .args(["synthetic", "--service", service, "--seconds", "120"])
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("spawn noctiluca-capture");
+        Capture(child)
+    }
+
+    /// `kill -9`, and reap it (a zombie keeps its node alive, DESIGN.md §10).
+    fn kill9(mut self) {
+        let _ = Command::new("kill").args(["-9", &self.0.id().to_string()]).status();
+        let _ = self.0.wait();
+    }
+}
+
+impl Drop for Capture {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Runs frames until `cond` holds or `limit` passes; the longest frame (wall time).
+fn run_until(app: &mut App, limit: Duration, mut cond: impl FnMut(&mut App) -> bool) -> (bool, Duration) {
+    let t0 = Instant::now();
+    let mut worst = Duration::ZERO;
+    while t0.elapsed() < limit {
+        let f = Instant::now();
+        app.update();
+        worst = worst.max(f.elapsed());
+        if cond(app) {
+            return (true, worst);
+        }
+    }
+    (false, worst)
+}
+
+fn regions(app: &App) -> usize {
+    app.world().resource::<Stereo>().grid().regions().len()
+}
+
+fn mean_speed(app: &App) -> f32 {
+    let w = app.world().resource::<Water>();
+    let v = w.cpu().unwrap().velocities();
+    v.iter().map(|v| v.truncate().length()).sum::<f32>() / v.len() as f32
+}
+
+#[test]
+fn the_synthetic_stir_moves_and_lights_the_water() {
+    let dir = tempfile::tempdir().unwrap();
+    let svc = service("stir");
+    // The engine first: it creates the service and waits.
+    let mut app = engine(dir.path(), &svc, true);
+    for _ in 0..5 {
+        app.update();
+    }
+    assert_eq!(regions(&app), 0);
+    let _cap = Capture::start(&svc, &["--script", "stir", "--points", "3000", "--center", "0.6,0.15,0.2"]);
+    let (seen, _) = run_until(&mut app, Duration::from_secs(30), |a| regions(a) > 0);
+    assert!(seen, "no touch region from the capture process");
+    // Let the hand stir for 90 frames (1.5 s of simulated time).
+    for _ in 0..90 {
+        app.update();
+    }
+    let s = app.world().resource::<Stereo>();
+    assert_eq!(s.grid().regions().len(), 1, "one hand");
+    let r = s.grid().regions()[0];
+    assert!((r.centroid - Vec3::new(0.6, 0.15, 0.2)).length() < 0.2, "{r:?}");
+    // The circling hand moves at ω r ≈ 0.3–0.5 m/s.
+    let v = r.velocity.length();
+    assert!(v > 0.1 && v < 1.5, "hand speed {v}");
+    assert!(s.counts.frames > 10 && s.counts.frames_dropped == 0, "{:?}", s.counts);
+    // Against the same water run for as many frames without a hand (the clock is
+    // lockstep: one fixed step per frame).
+    let frames = app.world().resource::<SimClock>().frame;
+    let mut control = engine(dir.path(), &service("stir-control"), false);
+    for _ in 0..=frames {
+        control.update();
+    }
+    let (stirred, still) = (mean_speed(&app), mean_speed(&control));
+    assert!(stirred > still + 0.01, "the hand did not move the water: {still} vs {stirred}");
+    let lit = app.world().resource::<Glow>().levels().iter().filter(|&&l| l > 0.01).count();
+    assert!(lit > 10, "{lit} particles lit by the hand");
+}
+
+#[test]
+fn kill_9_fades_the_hand_and_a_restarted_capture_is_picked_up() {
+    let dir = tempfile::tempdir().unwrap();
+    let svc = service("kill");
+    let mut app = engine(dir.path(), &svc, false);
+    let cap = Capture::start(&svc, &["--script", "swipe", "--points", "2000"]);
+    let (seen, normal) = run_until(&mut app, Duration::from_secs(30), |a| regions(a) > 0);
+    assert!(seen);
+    assert!(!app.world().resource::<Water>().cpu().is_none());
+    cap.kill9();
+    // The hand's influence fades within the 0.4 s fade time; frames keep coming.
+    let (gone, worst) = run_until(&mut app, Duration::from_secs(10), |a| {
+        a.world().resource::<Stereo>().presence() == 0.0
+    });
+    assert!(gone, "the hand did not fade");
+    app.update();
+    assert!(worst < normal * 4 + Duration::from_millis(200), "a frame took {worst:?} (normal {normal:?})");
+    assert_eq!(regions(&app), 0);
+    let frames = app.world().resource::<Stereo>().counts.frames;
+    // Restarted: picked up without restarting the engine.
+    let _cap = Capture::start(&svc, &["--script", "swipe", "--points", "2000"]);
+    let (back, _) = run_until(&mut app, Duration::from_secs(30), |a| {
+        regions(a) > 0 && a.world().resource::<Stereo>().counts.frames > frames
+    });
+    assert!(back, "the restarted capture was not picked up");
+}
+
+#[test]
+fn two_cameras_are_merged_into_two_hands() {
+    let dir = tempfile::tempdir().unwrap();
+    let svc = service("two");
+    let mut app = engine(dir.path(), &svc, false);
+    let _a = Capture::start(&svc, &["--sensor-id", "1", "--script", "stir", "--center", "0.3,0.15,0.2", "--radius", "0.05"]);
+    let _b = Capture::start(&svc, &["--sensor-id", "2", "--script", "stir", "--center", "0.9,0.15,0.2", "--radius", "0.05"]);
+    let (both, _) = run_until(&mut app, Duration::from_secs(30), |a| {
+        a.world().resource::<Stereo>().sensors().len() == 2 && regions(a) == 2
+    });
+    assert!(both, "sensors {:?}, regions {}", app.world().resource::<Stereo>().sensors(), regions(&app));
+}
+
+#[test]
+fn the_python_publisher_example_reaches_the_engine() {
+    let dir = tempfile::tempdir().unwrap();
+    let svc = service("python");
+    let mut app = engine(dir.path(), &svc, false);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/examples/publish_points.py");
+    let mut child = Command::new(std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into()))
+        .arg(&script)
+        .args(["--service", &svc, "--frames", "600", "--points", "3000", "--bad-every", "10"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python3");
+    let (seen, _) = run_until(&mut app, Duration::from_secs(40), |a| {
+        let c = a.world().resource::<Stereo>().counts;
+        regions(a) > 0 && c.frames > 20 && c.non_finite > 0
+    });
+    let _ = child.kill();
+    let out = child.wait_with_output().unwrap();
+    let c = app.world().resource::<Stereo>().counts;
+    assert!(
+        seen,
+        "{c:?}; python said: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Its deliberately bad points (NaN every 10th frame) were dropped and counted.
+    assert!(c.non_finite > 0 && c.frames_dropped == 0, "{c:?}");
+}
