@@ -46,6 +46,16 @@ enum Command {
     },
     /// List the effects a scene can ask for.
     Effects,
+    /// Check a camera calibration: listen to the scene's stereo service for a while and
+    /// write an image of the points over the tank (front and top views).
+    Calibrate {
+        scene: PathBuf,
+        /// How long to listen (wall-clock seconds).
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+        #[arg(long, default_value = "calibration.png")]
+        out: PathBuf,
+    },
     /// Benchmarks (see `noctiluca bench --help`).
     Bench(bench::BenchArgs),
 }
@@ -95,7 +105,69 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Bench(args) => bench::run(args),
+        Command::Calibrate { scene, seconds, out } => calibrate(&scene, seconds, &out),
     }
+}
+
+fn calibrate(scene: &std::path::Path, seconds: f64, out: &std::path::Path) -> ExitCode {
+    use noctiluca_stereo::Stereo;
+    let plan = match ScenePlan::load(scene, &registry()) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::from(2);
+        }
+    };
+    if !plan.effects().any(|e| e == "stereo") {
+        eprintln!("error: {}: the scene has no stereo effect to calibrate", scene.display());
+        return ExitCode::from(2);
+    }
+    let tank = plan.common.tank;
+    // The scene's own stereo set-up (service, calibration, limits), without running frames.
+    let options = noctiluca_engine::app::EngineOptions {
+        headless: true,
+        ..Default::default()
+    };
+    let mut app = match plan.build_app(options) {
+        Ok(a) => a,
+        Err(errors) => {
+            for e in errors {
+                eprintln!("error: {e}");
+            }
+            return ExitCode::from(1);
+        }
+    };
+    let Some(mut stereo) = app.world_mut().remove_resource::<Stereo>() else {
+        eprintln!("error: the stereo effect did not start");
+        return ExitCode::from(1);
+    };
+    let t0 = std::time::Instant::now();
+    while t0.elapsed().as_secs_f64() < seconds {
+        stereo.receive();
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let pts = stereo.points().to_vec();
+    let centroids: Vec<_> = stereo.grid().regions().iter().map(|r| r.centroid).collect();
+    let (w, h) = (1280, 480);
+    let img = noctiluca_stereo::check::calibration_image(&tank, &pts, &centroids, w, h);
+    if let Err(e) = noctiluca_engine::frame::write_png(out, w, h, &img) {
+        eprintln!("error: cannot write {}: {e}", out.display());
+        return ExitCode::from(1);
+    }
+    let c = stereo.counts;
+    println!(
+        "calibration: {} points in the tank from {} sensor(s) ({} frames; dropped: {} outside the tank, {} not finite or out of range); image: {}",
+        pts.len(),
+        stereo.sensors().len(),
+        c.frames,
+        c.outside_tank,
+        c.non_finite + c.out_of_range,
+        out.display()
+    );
+    if c.frames == 0 {
+        eprintln!("warning: no frame arrived on {:?} (is the capture process running?)", stereo.config().service);
+    }
+    ExitCode::SUCCESS
 }
 
 fn check(scenes: &[PathBuf]) -> ExitCode {

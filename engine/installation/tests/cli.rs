@@ -331,3 +331,56 @@ fn video_output_with_ffmpeg() {
     // --video alone writes no PNG frames.
     assert!(!dir.path().join("out").exists());
 }
+
+/// `calibrate` listens to the scene's stereo service and draws the points over the tank.
+#[test]
+fn calibrate_draws_the_cameras_points_over_the_tank() {
+    use noctiluca_stereo::capture::{CapturePublisher, Script, Synthetic};
+    let dir = tempfile::tempdir().unwrap();
+    let service = format!("noctiluca/test/{}/calibrate", std::process::id());
+    let scene = dir.path().join("cal.toml");
+    std::fs::write(
+        &scene,
+        format!(
+            "effects = [\"water\", \"stereo\"]\n[tank]\nmax = [1.2, 0.8, 0.4]\n[water]\nspacing = 0.05\n\
+             [stereo]\nservice = {service:?}\n[stereo.calibration]\ntranslation = [0.1, 0.0, 0.0]\n"
+        ),
+    )
+    .unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (s, svc) = (stop.clone(), service.clone());
+    let publisher = std::thread::spawn(move || {
+        let mut p = CapturePublisher::new(&svc, 3, 30.0).unwrap();
+        let mut src = Synthetic::new(Script::Stir, 2000, 1);
+        let mut buf = Vec::new();
+        let t0 = std::time::Instant::now();
+        while !s.load(std::sync::atomic::Ordering::SeqCst) {
+            src.frame(t0.elapsed().as_secs_f32(), &mut buf);
+            p.publish(&buf, 0, false).unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(30));
+        }
+    });
+    let png = dir.path().join("cal.png");
+    let out = noctiluca()
+        .args(["calibrate", scene.to_str().unwrap(), "--seconds", "1.5", "--out", png.to_str().unwrap()])
+        .output()
+        .unwrap();
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    publisher.join().unwrap();
+    assert!(out.status.success(), "{}", show(&out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let n: usize = text
+        .split("calibration: ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(n > 1000, "{}", show(&out));
+    assert!(text.contains("1 sensor(s)"), "{text}");
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let cyan = buf[..info.buffer_size()].chunks(4).filter(|p| p[..3] == [40, 220, 255]).count();
+    assert!(cyan > 100, "{cyan} point pixels");
+}

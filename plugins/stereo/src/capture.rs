@@ -220,6 +220,113 @@ impl Synthetic {
     }
 }
 
+/// Pinhole intrinsics of a depth camera (pixels) and its depth unit (m per count).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Intrinsics {
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+    pub depth_scale: f32,
+}
+
+/// A 16-bit depth image (`Z16`, little-endian, row pitch `pitch` bytes) to points:
+/// z = d·scale, x = (u − cx) z / fx, y = (v − cy) z / fy (the pinhole model), every
+/// `step`-th pixel in both directions; zero depth (no measurement) is skipped.
+#[allow(clippy::too_many_arguments)]
+pub fn deproject_z16(
+    data: &[u8],
+    width: usize,
+    height: usize,
+    pitch: usize,
+    step: usize,
+    k: &Intrinsics,
+    max_depth: f32,
+    out: &mut Vec<Point>,
+) {
+    out.clear();
+    let step = step.max(1);
+    for v in (0..height).step_by(step) {
+        let row = v * pitch;
+        for u in (0..width).step_by(step) {
+            let i = row + 2 * u;
+            let Some(b) = data.get(i..i + 2) else { return };
+            let d = u16::from_le_bytes([b[0], b[1]]);
+            if d == 0 {
+                continue;
+            }
+            let z = d as f32 * k.depth_scale;
+            if z > max_depth {
+                continue;
+            }
+            out.push(Point {
+                x: (u as f32 - k.cx) * z / k.fx,
+                y: (v as f32 - k.cy) * z / k.fy,
+                z,
+                confidence: 1.0,
+            });
+        }
+    }
+}
+
+/// A V4L2 depth camera streaming `Z16` (RealSense D4xx and other UVC depth cameras on
+/// Linux), behind the `v4l2` cargo feature. Calls `on_frame` with each frame's points
+/// until it returns false.
+#[cfg(feature = "v4l2")]
+pub fn run_v4l2(
+    device: &Path,
+    size: Option<(u32, u32)>,
+    step: usize,
+    k: &Intrinsics,
+    max_depth: f32,
+    mut on_frame: impl FnMut(&[Point]) -> Result<bool, String>,
+) -> Result<(), String> {
+    use v4l::buffer::Type;
+    use v4l::io::traits::CaptureStream;
+    use v4l::video::Capture;
+    let mut dev = v4l::Device::with_path(device)
+        .map_err(|e| format!("cannot open depth camera {}: {e}", device.display()))?;
+    let mut fmt = dev
+        .format()
+        .map_err(|e| format!("{}: cannot read the format: {e}", device.display()))?;
+    fmt.fourcc = v4l::FourCC::new(b"Z16 ");
+    if let Some((w, h)) = size {
+        fmt.width = w;
+        fmt.height = h;
+    }
+    let fmt = dev
+        .set_format(&fmt)
+        .map_err(|e| format!("{}: cannot set Z16: {e}", device.display()))?;
+    if fmt.fourcc != v4l::FourCC::new(b"Z16 ") {
+        return Err(format!(
+            "{} does not stream 16-bit depth (Z16); it offers {} (is it the depth node of the camera?)",
+            device.display(),
+            fmt.fourcc
+        ));
+    }
+    let mut stream = v4l::io::mmap::Stream::with_buffers(&mut dev, Type::VideoCapture, 4)
+        .map_err(|e| format!("{}: cannot start streaming: {e}", device.display()))?;
+    let mut pts = Vec::new();
+    loop {
+        let (buf, _meta) = stream
+            .next()
+            .map_err(|e| format!("{}: capture failed: {e}", device.display()))?;
+        deproject_z16(
+            buf,
+            fmt.width as usize,
+            fmt.height as usize,
+            fmt.stride as usize,
+            step,
+            k,
+            max_depth,
+            &mut pts,
+        );
+        if !on_frame(&pts)? {
+            return Ok(());
+        }
+    }
+}
+
 /// PLY point files: binary little-endian, `x y z` floats and an optional `confidence`;
 /// the capture time is kept in a `comment capture_ns N` line.
 pub mod ply {
@@ -358,6 +465,24 @@ mod tests {
             let d = hands.iter().map(|h| h.distance(q)).fold(f32::MAX, f32::min);
             assert!(d < 0.15, "{q} is far from both hands");
         }
+    }
+
+    #[test]
+    fn depth_pixels_deproject_through_the_pinhole() {
+        let k = Intrinsics { fx: 100.0, fy: 100.0, cx: 1.0, cy: 1.0, depth_scale: 0.001 };
+        // 3 × 2 image, pitch 8 bytes (one pixel of padding per row).
+        let mut img = vec![0u8; 16];
+        img[0..2].copy_from_slice(&1000u16.to_le_bytes()); // (0, 0): 1 m
+        img[8 + 4..8 + 6].copy_from_slice(&2000u16.to_le_bytes()); // (2, 1): 2 m
+        img[2..4].copy_from_slice(&9000u16.to_le_bytes()); // (1, 0): beyond max depth
+        let mut out = Vec::new();
+        deproject_z16(&img, 3, 2, 8, 1, &k, 5.0, &mut out);
+        assert_eq!(out.len(), 2);
+        assert_eq!((out[0].x, out[0].y, out[0].z), (-0.01, -0.01, 1.0));
+        assert_eq!((out[1].x, out[1].y, out[1].z), (0.02, 0.0, 2.0));
+        // Truncated data ends the frame instead of panicking.
+        deproject_z16(&img[..5], 3, 2, 8, 1, &k, 5.0, &mut out);
+        assert_eq!(out.len(), 1);
     }
 
     #[test]

@@ -88,6 +88,8 @@ pub fn open_service(node: &Node<Ipc>, name: &str) -> Result<Service, String> {
 /// A node for `name` (no signal handlers: the host program owns SIGINT/SIGTERM), after
 /// removing what dead processes left behind (a `kill -9`ed capture keeps its entry).
 pub fn node(name: &str) -> Result<Node<Ipc>, String> {
+    // iceoryx2 reports its own defaults (no config file) as warnings; keep errors only.
+    set_log_level(LogLevel::Error);
     let node_name: NodeName = name
         .try_into()
         .map_err(|e| format!("node name {name:?}: {e:?}"))?;

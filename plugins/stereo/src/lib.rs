@@ -7,6 +7,7 @@
 //! - [`plugin`]: the effect: velocity inputs for the water, touches for the glow.
 //! - [`capture`]: the sources of `noctiluca-capture` (synthetic hands, PLY replay, recording).
 pub mod capture;
+pub mod check;
 pub mod contract;
 pub mod ingest;
 pub mod plugin;

@@ -128,6 +128,8 @@ pub struct Stereo {
     point_log: RateLimited,
     receive_log: RateLimited,
     inputs: Vec<VelocityInput>,
+    /// Scratch: cells of a region by point count.
+    order: Vec<usize>,
 }
 
 impl Stereo {
@@ -149,12 +151,18 @@ impl Stereo {
             point_log: RateLimited::default(),
             receive_log: RateLimited::default(),
             inputs: Vec::new(),
+            order: Vec::new(),
             config,
         })
     }
 
     pub fn config(&self) -> &StereoConfig {
         &self.config
+    }
+
+    /// The latest points of every camera heard from, in tank coordinates.
+    pub fn points(&self) -> &[Vec3] {
+        &self.merged
     }
 
     pub fn grid(&self) -> &TouchGrid {
@@ -301,7 +309,7 @@ impl Stereo {
 
     /// Stimuli for the glow: the most populated cells of each region, strength growing
     /// with the region's speed.
-    pub fn touches(&self, out: &mut Vec<Touch>) {
+    pub fn touches(&mut self, out: &mut Vec<Touch>) {
         let fade = self.presence();
         if fade == 0.0 {
             return;
@@ -314,8 +322,10 @@ impl Stereo {
             let strength =
                 self.config.touch_strength * (1.0 + speed / self.config.speed_for_double) * fade;
             let cells = &self.grid.cells()[region.cells.0..region.cells.1];
-            let mut idx: Vec<usize> = (0..cells.len()).collect();
-            idx.sort_by_key(|&i| std::cmp::Reverse(cells[i].points));
+            let idx = &mut self.order;
+            idx.clear();
+            idx.extend(0..cells.len());
+            idx.sort_unstable_by_key(|&i| std::cmp::Reverse(cells[i].points));
             for &i in idx.iter().take(per_region) {
                 if out.len() >= noctiluca_glow::model::MAX_TOUCHES {
                     return;

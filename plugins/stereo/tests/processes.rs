@@ -199,3 +199,64 @@ fn the_python_publisher_example_reaches_the_engine() {
     // Its deliberately bad points (NaN every 10th frame) were dropped and counted.
     assert!(c.non_finite > 0 && c.frames_dropped == 0, "{c:?}");
 }
+
+fn capture_cmd(args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_noctiluca-capture"))
+        .args(args)
+        .output()
+        .expect("run noctiluca-capture");
+    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+#[test]
+fn bad_options_files_and_devices_get_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_str().unwrap();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["synthetic", "--script", "wave"], "unknown script \"wave\""),
+        (vec!["synthetic", "--dropout", "1.5"], "--dropout 1.5"),
+        (vec!["synthetic", "--center", "1,2"], "--center"),
+        (vec!["replay", d], "no .ply frames"),
+        (vec!["depth", "--device", "/dev/nonexistent-camera", "--seconds", "1"], "/dev/nonexistent-camera"),
+    ];
+    for (args, want) in cases {
+        let (code, err) = capture_cmd(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
+    std::fs::write(dir.path().join("frame_000000.ply"), "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n").unwrap();
+    let (code, err) = capture_cmd(&["replay", d]);
+    assert_eq!(code, 2);
+    assert!(err.contains("frame_000000.ply") && err.contains("x, y and z"), "{err}");
+}
+
+#[test]
+fn a_recording_replays_into_the_engine() {
+    let dir = tempfile::tempdir().unwrap();
+    let svc = service("record");
+    let rec_dir = dir.path().join("rec");
+    let rec_dir_s = rec_dir.to_str().unwrap().to_string();
+    let svc2 = svc.clone();
+    let recorder = std::thread::spawn(move || capture_cmd(&["record", "--service", &svc2, "--seconds", "3", &rec_dir_s]));
+    std::thread::sleep(Duration::from_millis(500));
+    let (code, err) = capture_cmd(&["synthetic", "--service", &svc, "--seconds", "1.5", "--points", "1000"]);
+    assert_eq!(code, 0, "{err}");
+    let (code, err) = recorder.join().unwrap();
+    assert_eq!(code, 0, "{err}");
+    let frames = std::fs::read_dir(&rec_dir).unwrap().count();
+    assert!(frames > 20, "{frames} frames recorded");
+    // Replayed on a fresh service into an engine.
+    let svc3 = service("replay");
+    let mut app = engine(dir.path(), &svc3, false);
+    let mut replay = Command::new(env!("CARGO_BIN_EXE_noctiluca-capture"))
+        .args(["replay", "--service", &svc3, "--once", rec_dir.to_str().unwrap()])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let (seen, _) = run_until(&mut app, Duration::from_secs(20), |a| {
+        a.world().resource::<Stereo>().counts.frames >= 10 && regions(a) > 0
+    });
+    let _ = replay.kill();
+    let _ = replay.wait();
+    assert!(seen, "{:?}", app.world().resource::<Stereo>().counts);
+}

@@ -76,6 +76,32 @@ enum Source {
         #[arg(long)]
         once: bool,
     },
+    /// A depth camera through Video4Linux2 streaming 16-bit depth (Z16), e.g. an Intel
+    /// RealSense D4xx's depth node. Needs a build with `--features v4l2`.
+    Depth {
+        #[command(flatten)]
+        common: Common,
+        /// The camera's depth node.
+        #[arg(long, default_value = "/dev/video0")]
+        device: PathBuf,
+        /// Requested size WIDTHxHEIGHT (default: the device's).
+        #[arg(long)]
+        size: Option<String>,
+        /// Pinhole intrinsics fx,fy,cx,cy in pixels (from the camera's calibration).
+        #[arg(long, value_delimiter = ',', default_values_t = [385.0, 385.0, 320.0, 240.0])]
+        intrinsics: Vec<f32>,
+        /// Metres per depth count (RealSense: 0.001).
+        #[arg(long, default_value_t = 0.001)]
+        depth_scale: f32,
+        /// Use every STEP-th pixel in both directions.
+        #[arg(long, default_value_t = 2)]
+        step: usize,
+        /// Depths beyond this are dropped (m).
+        #[arg(long, default_value_t = 3.0)]
+        max_depth: f32,
+        #[arg(long, default_value_t = 30.0)]
+        fps: f32,
+    },
     /// Saves what is published on the service as PLY frames in a directory.
     Record {
         #[command(flatten)]
@@ -114,6 +140,16 @@ fn main() -> ExitCode {
         } => synthetic(&common, &script, points, noise, dropout, fps, &center, radius, period, seed, &stop),
         Source::Replay { common, dir, fps, once } => replay(&common, &dir, fps, once, &stop),
         Source::Record { common, dir } => record(&common, &dir, &stop),
+        Source::Depth {
+            common,
+            device,
+            size,
+            intrinsics,
+            depth_scale,
+            step,
+            max_depth,
+            fps,
+        } => depth(&common, &device, size.as_deref(), &intrinsics, depth_scale, step, max_depth, fps, &stop),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -256,4 +292,83 @@ fn record(c: &Common, dir: &std::path::Path, stop: &AtomicBool) -> Result<(), St
     }
     tracing::info!("capture: {n} frames recorded");
     Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn depth(
+    c: &Common,
+    device: &std::path::Path,
+    size: Option<&str>,
+    intrinsics: &[f32],
+    depth_scale: f32,
+    step: usize,
+    max_depth: f32,
+    fps: f32,
+    stop: &AtomicBool,
+) -> Result<(), String> {
+    let size = match size {
+        None => None,
+        Some(s) => {
+            let (w, h) = s
+                .split_once('x')
+                .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
+                .ok_or_else(|| format!("--size {s:?}: expected WIDTHxHEIGHT, e.g. 640x480"))?;
+            Some((w, h))
+        }
+    };
+    check(intrinsics.len() == 4 && intrinsics.iter().all(|x| x.is_finite()) && intrinsics[0] > 0.0 && intrinsics[1] > 0.0, || {
+        format!("--intrinsics {intrinsics:?}: expected fx,fy,cx,cy with fx, fy > 0")
+    })?;
+    check(depth_scale > 0.0 && depth_scale.is_finite(), || format!("--depth-scale {depth_scale}: must be > 0"))?;
+    check(step >= 1, || "--step must be ≥ 1".to_string())?;
+    check(max_depth > 0.0, || format!("--max-depth {max_depth}: must be > 0"))?;
+    let k = noctiluca_stereo::capture::Intrinsics {
+        fx: intrinsics[0],
+        fy: intrinsics[1],
+        cx: intrinsics[2],
+        cy: intrinsics[3],
+        depth_scale,
+    };
+    run_depth(c, device, size, step, &k, max_depth, fps, stop)
+}
+
+#[cfg(feature = "v4l2")]
+#[allow(clippy::too_many_arguments)]
+fn run_depth(
+    c: &Common,
+    device: &std::path::Path,
+    size: Option<(u32, u32)>,
+    step: usize,
+    k: &noctiluca_stereo::capture::Intrinsics,
+    max_depth: f32,
+    fps: f32,
+    stop: &AtomicBool,
+) -> Result<(), String> {
+    if !device.exists() {
+        return Err(format!("no depth camera at {} (is it plugged in? `v4l2-ctl --list-devices` lists the nodes)", device.display()));
+    }
+    let mut publisher = CapturePublisher::new(&c.service, c.sensor_id, fps)?;
+    let start = Instant::now();
+    noctiluca_stereo::capture::run_v4l2(device, size, step, k, max_depth, |pts| {
+        publisher.publish(pts, 0, false)?;
+        Ok(!stop.load(Ordering::SeqCst) && !c.seconds.is_some_and(|s| start.elapsed().as_secs_f64() >= s))
+    })
+}
+
+#[cfg(not(feature = "v4l2"))]
+#[allow(clippy::too_many_arguments)]
+fn run_depth(
+    _c: &Common,
+    device: &std::path::Path,
+    _size: Option<(u32, u32)>,
+    _step: usize,
+    _k: &noctiluca_stereo::capture::Intrinsics,
+    _max_depth: f32,
+    _fps: f32,
+    _stop: &AtomicBool,
+) -> Result<(), String> {
+    Err(format!(
+        "the depth camera source ({}) needs a build with the v4l2 feature: cargo build --release -p noctiluca-stereo --features v4l2 (needs libclang-dev)",
+        device.display()
+    ))
 }
