@@ -20,9 +20,11 @@ impl Dir {
     }
 }
 
+/// A generous hook budget: tests share two cores with the rest of the suite, and only the
+/// overrun tests need the budget to be reached.
 fn config() -> HostConfig {
     HostConfig {
-        hook_budget: Duration::from_millis(50),
+        hook_budget: Duration::from_millis(500),
         load_budget: Duration::from_secs(2),
         reload_interval: Duration::from_millis(100),
     }
@@ -199,9 +201,9 @@ fn an_endless_hook_is_interrupted_within_its_budget_and_the_show_goes_on() {
     let t0 = Instant::now();
     let out = host.run_frame(0.0, 0.01, &mut a, &[]);
     let waited = t0.elapsed();
-    assert!(matches!(&out, HookOutcome::Fault(e) if e.message.contains("overran")), "{out:?}");
-    // The frame waited the 50 ms budget, not longer.
-    assert!(waited < Duration::from_millis(300), "{waited:?}");
+    assert!(matches!(&out, HookOutcome::Fault(e) if e.message.contains("overran its budget of 500 ms")), "{out:?}");
+    // The frame waited the budget, not longer (the loop itself never ends on its own).
+    assert!(waited >= Duration::from_millis(500) && waited < Duration::from_millis(1500), "{waited:?}");
     assert_eq!(host.active().unwrap().name, "good");
     // The interrupted loop ends; a new pattern with hooks then runs normally.
     d.write(

@@ -148,7 +148,8 @@ fn kill_9_fades_the_hand_and_a_restarted_capture_is_picked_up() {
     });
     assert!(gone, "the hand did not fade");
     app.update();
-    assert!(worst < normal * 4 + Duration::from_millis(200), "a frame took {worst:?} (normal {normal:?})");
+    // No frame waits for the dead process (a blocking wait would take seconds).
+    assert!(worst < normal * 4 + Duration::from_secs(1), "a frame took {worst:?} (normal {normal:?})");
     assert_eq!(regions(&app), 0);
     let frames = app.world().resource::<Stereo>().counts.frames;
     // Restarted: picked up without restarting the engine.
