@@ -8,6 +8,7 @@ pub fn registry() -> EffectRegistry {
     r.register::<noctiluca_sph::SphPlugin>()
         .register::<noctiluca_stereo::StereoPlugin>()
         .register::<noctiluca_glow::GlowPlugin>()
+        .register::<noctiluca_sound::SoundPlugin>()
         .register::<noctiluca_render::RenderPlugin>();
     r
 }

@@ -1,0 +1,522 @@
+//! Noctiluca sound (effect `sound`): what the water and the light do, as parameters for
+//! music tools (seed §5: sound that follows the number of glowing particles and their
+//! speed). Sent as OSC bundles over UDP (SuperCollider, Max/MSP, Pure Data,
+//! TouchDesigner, Ableton through a bridge) and optionally recorded as JSON Lines.
+//!
+//! Address space (prefix `/noctiluca` by default; README, "Sound"):
+//!
+//! | address | types | meaning |
+//! | --- | --- | --- |
+//! | `/time` | f | simulation time (s) |
+//! | `/glow/count` | i | particles with light level ≥ `glow_level` |
+//! | `/glow/fraction` | f | that count over all particles, 0…1 (smoothed) |
+//! | `/glow/mean` | f | mean light level, 0…1 typical (smoothed) |
+//! | `/glow/peak` | f | highest light level (smoothed) |
+//! | `/glow/total` | f | sum of the light levels (smoothed) |
+//! | `/flow/mean` | f | mean flow speed, m/s (smoothed) |
+//! | `/flow/max` | f | highest flow speed, m/s (smoothed) |
+//! | `/flow/energy` | f | mean kinetic energy per mass ½\|v\|², J/kg (smoothed) |
+//! | `/touch/count` | i | touching regions (hands) this update |
+//! | `/touch` | i f f f f i | per region: index, x, y, z normalised 0…1 over the tank, speed m/s, points |
+//!
+//! Smoothing is a first-order low-pass with time constant τ integrated exactly over the
+//! update interval Δt: s ← s + (1 − e^{−Δt/τ}) (x − s).
+use std::io::Write;
+use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
+use std::path::PathBuf;
+use std::time::{Duration, Instant, SystemTime};
+
+use glam::Vec3;
+use noctiluca_engine::prelude::*;
+use noctiluca_engine::scene::Bounds;
+use noctiluca_glow::Glow;
+use noctiluca_sph::{ParticleData, Water};
+use noctiluca_stereo::Stereo;
+use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
+
+/// What the scene's `[sound]` section asks for.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SoundConfig {
+    pub targets: Vec<SocketAddr>,
+    /// Updates per second of simulated time.
+    pub rate: f32,
+    /// Time constant of the smoothing (s; 0: none).
+    pub smoothing: f32,
+    /// Light level from which a particle counts as glowing.
+    pub glow_level: f32,
+    pub prefix: String,
+    /// JSON Lines file of every update.
+    pub record: Option<PathBuf>,
+}
+
+impl Default for SoundConfig {
+    fn default() -> Self {
+        SoundConfig {
+            targets: vec!["127.0.0.1:57120".parse().expect("address")],
+            rate: 30.0,
+            smoothing: 0.1,
+            glow_level: 0.05,
+            prefix: "/noctiluca".into(),
+            record: None,
+        }
+    }
+}
+
+/// One touching region as sent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TouchParam {
+    /// 0…1 over the tank on each axis.
+    pub position: Vec3,
+    pub speed: f32,
+    pub points: u32,
+}
+
+/// The parameters of one update.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SoundParams {
+    pub time: f64,
+    pub glow_count: u32,
+    pub glow_fraction: f32,
+    pub glow_mean: f32,
+    pub glow_peak: f32,
+    pub glow_total: f32,
+    pub flow_mean: f32,
+    pub flow_max: f32,
+    pub flow_energy: f32,
+    pub touches: Vec<TouchParam>,
+}
+
+impl SoundParams {
+    /// `self` moved towards `raw` by the low-pass over `dt` with time constant `tau`.
+    fn smooth(&mut self, raw: &SoundParams, dt: f32, tau: f32) {
+        let a = if tau > 0.0 { 1.0 - (-dt / tau).exp() } else { 1.0 };
+        let s = |x: &mut f32, y: f32| *x += a * (y - *x);
+        s(&mut self.glow_fraction, raw.glow_fraction);
+        s(&mut self.glow_mean, raw.glow_mean);
+        s(&mut self.glow_peak, raw.glow_peak);
+        s(&mut self.glow_total, raw.glow_total);
+        s(&mut self.flow_mean, raw.flow_mean);
+        s(&mut self.flow_max, raw.flow_max);
+        s(&mut self.flow_energy, raw.flow_energy);
+        // Counts and events are sent as they are.
+        self.time = raw.time;
+        self.glow_count = raw.glow_count;
+        self.touches.clone_from(&raw.touches);
+    }
+
+    /// The OSC bundle of this update, stamped `when`.
+    pub fn bundle(&self, prefix: &str, when: SystemTime) -> OscPacket {
+        let m = |addr: &str, args: Vec<OscType>| {
+            OscPacket::Message(OscMessage {
+                addr: format!("{prefix}{addr}"),
+                args,
+            })
+        };
+        let f = OscType::Float;
+        let mut content = vec![
+            m("/time", vec![f(self.time as f32)]),
+            m("/glow/count", vec![OscType::Int(self.glow_count as i32)]),
+            m("/glow/fraction", vec![f(self.glow_fraction)]),
+            m("/glow/mean", vec![f(self.glow_mean)]),
+            m("/glow/peak", vec![f(self.glow_peak)]),
+            m("/glow/total", vec![f(self.glow_total)]),
+            m("/flow/mean", vec![f(self.flow_mean)]),
+            m("/flow/max", vec![f(self.flow_max)]),
+            m("/flow/energy", vec![f(self.flow_energy)]),
+            m("/touch/count", vec![OscType::Int(self.touches.len() as i32)]),
+        ];
+        for (i, t) in self.touches.iter().enumerate() {
+            content.push(m(
+                "/touch",
+                vec![
+                    OscType::Int(i as i32),
+                    f(t.position.x),
+                    f(t.position.y),
+                    f(t.position.z),
+                    f(t.speed),
+                    OscType::Int(t.points as i32),
+                ],
+            ));
+        }
+        OscPacket::Bundle(OscBundle {
+            timetag: OscTime::try_from(when).unwrap_or(OscTime {
+                seconds: 0,
+                fractional: 1,
+            }),
+            content,
+        })
+    }
+
+    /// One JSON object (a line of the recording).
+    pub fn json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "time": self.time,
+            "glow_count": self.glow_count,
+            "glow_fraction": self.glow_fraction,
+            "glow_mean": self.glow_mean,
+            "glow_peak": self.glow_peak,
+            "glow_total": self.glow_total,
+            "flow_mean": self.flow_mean,
+            "flow_max": self.flow_max,
+            "flow_energy": self.flow_energy,
+            "touches": self.touches.iter().map(|t| serde_json::json!({
+                "x": t.position.x, "y": t.position.y, "z": t.position.z,
+                "speed": t.speed, "points": t.points,
+            })).collect::<Vec<_>>(),
+        })
+    }
+}
+
+/// The raw parameters of this frame.
+pub fn aggregate(
+    time: f64,
+    water: &Water,
+    glow: Option<&Glow>,
+    stereo: Option<&Stereo>,
+    tank: &Tank,
+    glow_level: f32,
+    speeds: &mut Vec<f32>,
+) -> SoundParams {
+    let mut p = SoundParams {
+        time,
+        ..Default::default()
+    };
+    let n = water.len().max(1) as f32;
+    if let Some(g) = glow {
+        let levels = g.levels();
+        let (mut count, mut sum, mut peak) = (0u32, 0.0f64, 0.0f32);
+        for &l in &levels {
+            if l >= glow_level {
+                count += 1;
+            }
+            sum += l as f64;
+            peak = peak.max(l);
+        }
+        p.glow_count = count;
+        p.glow_fraction = count as f32 / n;
+        p.glow_total = sum as f32;
+        p.glow_mean = (sum / n as f64) as f32;
+        p.glow_peak = peak;
+    }
+    speeds.clear();
+    match water.particles() {
+        ParticleData::Cpu { velocities, .. } => {
+            speeds.extend(velocities.iter().map(|v| v.truncate().length()))
+        }
+        ParticleData::Gpu { .. } => {
+            if let Some(g) = water.gpu() {
+                speeds.extend(g.read_velocities().iter().map(|v| v.truncate().length()));
+            }
+        }
+    }
+    let (mut sum, mut max, mut e) = (0.0f64, 0.0f32, 0.0f64);
+    for &s in speeds.iter() {
+        sum += s as f64;
+        max = max.max(s);
+        e += 0.5 * (s as f64) * (s as f64);
+    }
+    p.flow_mean = (sum / n as f64) as f32;
+    p.flow_max = max;
+    p.flow_energy = (e / n as f64) as f32;
+    if let Some(s) = stereo {
+        let size = tank.size().max(Vec3::splat(1e-6));
+        p.touches = s
+            .grid()
+            .regions()
+            .iter()
+            .map(|r| TouchParam {
+                position: ((r.centroid - tank.min) / size).clamp(Vec3::ZERO, Vec3::ONE),
+                speed: r.velocity.length(),
+                points: r.points,
+            })
+            .collect();
+    }
+    p
+}
+
+/// The sound output: sockets, the recorder, the smoothed state.
+#[derive(Resource)]
+pub struct Sound {
+    config: SoundConfig,
+    socket: Option<UdpSocket>,
+    recorder: Option<std::io::BufWriter<std::fs::File>>,
+    smoothed: SoundParams,
+    last_update: Option<f64>,
+    speeds: Vec<f32>,
+    pub sent: u64,
+    pub send_errors: u64,
+    last_error_log: Option<Instant>,
+}
+
+impl Sound {
+    pub fn new(config: SoundConfig) -> Result<Sound, String> {
+        let socket = if config.targets.is_empty() {
+            None
+        } else {
+            let s = UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("cannot open a UDP socket: {e}"))?;
+            // A target that is down or slow must never stall a frame.
+            s.set_nonblocking(true)
+                .map_err(|e| format!("cannot make the UDP socket non-blocking: {e}"))?;
+            Some(s)
+        };
+        let recorder = match &config.record {
+            None => None,
+            Some(p) => {
+                if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+                    std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
+                }
+                Some(std::io::BufWriter::new(
+                    std::fs::File::create(p).map_err(|e| format!("cannot write {}: {e}", p.display()))?,
+                ))
+            }
+        };
+        Ok(Sound {
+            config,
+            socket,
+            recorder,
+            smoothed: SoundParams::default(),
+            last_update: None,
+            speeds: Vec::new(),
+            sent: 0,
+            send_errors: 0,
+            last_error_log: None,
+        })
+    }
+
+    pub fn config(&self) -> &SoundConfig {
+        &self.config
+    }
+
+    /// The parameters of the last update.
+    pub fn params(&self) -> &SoundParams {
+        &self.smoothed
+    }
+
+    /// Whether an update is due at simulation time `time`.
+    pub fn due(&self, time: f64) -> bool {
+        self.last_update
+            .is_none_or(|t| time - t >= 1.0 / self.config.rate as f64 - 1e-9)
+    }
+
+    /// Smooths `raw` in, sends the bundle to every target, records it.
+    pub fn update(&mut self, raw: &SoundParams) {
+        let dt = self.last_update.map(|t| (raw.time - t) as f32).unwrap_or(0.0);
+        if self.last_update.is_none() {
+            self.smoothed = raw.clone();
+        } else {
+            self.smoothed.smooth(raw, dt, self.config.smoothing);
+        }
+        self.last_update = Some(raw.time);
+        if let Some(sock) = &self.socket {
+            let packet = self.smoothed.bundle(&self.config.prefix, SystemTime::now());
+            match rosc::encoder::encode(&packet) {
+                Ok(bytes) => {
+                    for t in &self.config.targets {
+                        match sock.send_to(&bytes, t) {
+                            Ok(_) => self.sent += 1,
+                            Err(e) => {
+                                self.send_errors += 1;
+                                let now = Instant::now();
+                                if self.last_error_log.is_none_or(|l| now - l >= Duration::from_secs(5)) {
+                                    tracing::warn!(
+                                        "sound: cannot send to {t}: {e} ({} send errors so far)",
+                                        self.send_errors
+                                    );
+                                    self.last_error_log = Some(now);
+                                }
+                            }
+                        }
+                    }
+                }
+                Err(e) => tracing::error!("sound: cannot encode the OSC bundle: {e}"),
+            }
+        }
+        if let Some(w) = &mut self.recorder {
+            if let Err(e) = writeln!(w, "{}", self.smoothed.json()).and_then(|_| w.flush()) {
+                tracing::error!("sound: recording stopped: {e}");
+                self.recorder = None;
+            }
+        }
+    }
+}
+
+/// System sets of the sound plugin.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SoundSet {
+    Send,
+}
+
+/// The sound effect.
+pub struct SoundPlugin {
+    pub config: SoundConfig,
+}
+
+/// Checks an OSC address prefix: starts with `/`, no spaces or pattern characters.
+pub fn check_prefix(p: &str) -> Result<(), String> {
+    if !p.starts_with('/') || p.len() < 2 {
+        return Err(format!("prefix {p:?}: an OSC address starts with '/' (e.g. \"/noctiluca\")"));
+    }
+    if let Some(c) = p.chars().find(|c| c.is_whitespace() || "#*,?[]{}".contains(*c) || c.is_control()) {
+        return Err(format!("prefix {p:?}: the character {c:?} is not allowed in an OSC address"));
+    }
+    if p.ends_with('/') {
+        return Err(format!("prefix {p:?}: must not end with '/'"));
+    }
+    Ok(())
+}
+
+/// Resolves `host:port`.
+pub fn parse_target(t: &str) -> Result<SocketAddr, String> {
+    let addrs = t.to_socket_addrs().map_err(|e| {
+        format!("target {t:?}: {e} (expected host:port, e.g. \"127.0.0.1:57120\")")
+    })?;
+    let mut v: Vec<SocketAddr> = addrs.collect();
+    v.sort_by_key(|a| !a.is_ipv4());
+    v.into_iter()
+        .next()
+        .ok_or_else(|| format!("target {t:?}: the host has no address"))
+}
+
+impl Effect for SoundPlugin {
+    const NAME: &'static str = "sound";
+    const SUMMARY: &'static str =
+        "sound parameters (glow, flow, touches) as OSC bundles for music tools, and a recorder";
+    const REQUIRES: &'static [&'static str] = &["water"];
+
+    fn from_scene(scene: &SceneCommon, r: &SectionReader) -> Self {
+        let d = SoundConfig::default();
+        let mut targets = Vec::new();
+        if r.contains("targets") {
+            for t in r.string_list("targets") {
+                match parse_target(&t.value) {
+                    Ok(a) => targets.push(a),
+                    Err(e) => r.error("targets", e),
+                }
+            }
+        } else {
+            targets = d.targets.clone();
+        }
+        let prefix = r.string("prefix", &d.prefix);
+        if let Err(e) = check_prefix(&prefix) {
+            r.error("prefix", e);
+        }
+        let record = if r.contains("record") {
+            let p = PathBuf::from(r.string("record", ""));
+            Some(if p.is_absolute() {
+                p
+            } else {
+                scene.info.path.parent().map(|d| d.join(&p)).unwrap_or(p)
+            })
+        } else {
+            None
+        };
+        SoundPlugin {
+            config: SoundConfig {
+                targets,
+                rate: r.f32("rate", d.rate, Bounds::above_to(0.0, 1000.0)),
+                smoothing: r.f32("smoothing", d.smoothing, Bounds::between(0.0, 60.0)),
+                glow_level: r.f32("glow_level", d.glow_level, Bounds::between(0.0, 100.0)),
+                prefix,
+                record,
+            },
+        }
+    }
+}
+
+impl Plugin for SoundPlugin {
+    fn build(&self, app: &mut App) {
+        match Sound::new(self.config.clone()) {
+            Ok(s) => {
+                let to: Vec<String> = self.config.targets.iter().map(|t| t.to_string()).collect();
+                tracing::info!("sound: OSC to {} at {} Hz", to.join(", "), self.config.rate);
+                app.insert_resource(s)
+                    .add_systems(Frame, send_sound.in_set(SoundSet::Send).in_set(Phase::Output));
+            }
+            Err(e) => startup_error(app, format!("sound: {e}")),
+        }
+    }
+}
+
+fn send_sound(
+    mut sound: ResMut<Sound>,
+    water: Res<Water>,
+    glow: Option<Res<Glow>>,
+    stereo: Option<Res<Stereo>>,
+    tank: Res<Tank>,
+    clock: Res<SimClock>,
+    mut diag: ResMut<Diagnostics>,
+) {
+    let time = clock.sim_time;
+    if !sound.due(time) {
+        return;
+    }
+    let level = sound.config.glow_level;
+    let mut speeds = std::mem::take(&mut sound.speeds);
+    let raw = aggregate(time, &water, glow.as_deref(), stereo.as_deref(), &tank, level, &mut speeds);
+    sound.speeds = speeds;
+    sound.update(&raw);
+    diag.set_count("sound.bundles_sent", sound.sent);
+    diag.set_count("sound.send_errors", sound.send_errors);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn smoothing_is_the_exact_first_order_low_pass() {
+        let mut s = SoundParams::default();
+        let raw = SoundParams {
+            flow_mean: 1.0,
+            ..Default::default()
+        };
+        s.smooth(&raw, 0.1, 0.1);
+        assert!((s.flow_mean - (1.0 - (-1.0f32).exp())).abs() < 1e-6);
+        // Two half steps equal one whole step.
+        let mut h = SoundParams::default();
+        h.smooth(&raw, 0.05, 0.1);
+        h.smooth(&raw, 0.05, 0.1);
+        assert!((h.flow_mean - s.flow_mean).abs() < 1e-6);
+    }
+
+    #[test]
+    fn targets_and_prefixes_are_checked() {
+        assert_eq!(parse_target("127.0.0.1:57120").unwrap().port(), 57120);
+        assert!(parse_target("localhost:9000").is_ok());
+        assert!(parse_target("127.0.0.1").unwrap_err().contains("host:port"));
+        assert!(parse_target("127.0.0.1:99999").is_err());
+        assert!(check_prefix("/noctiluca").is_ok());
+        assert!(check_prefix("noctiluca").is_err());
+        assert!(check_prefix("/a b").unwrap_err().contains("' '"));
+        assert!(check_prefix("/x/").is_err());
+    }
+
+    #[test]
+    fn the_bundle_has_the_documented_addresses_and_types() {
+        let p = SoundParams {
+            glow_count: 3,
+            touches: vec![TouchParam {
+                position: Vec3::splat(0.5),
+                speed: 0.2,
+                points: 40,
+            }],
+            ..Default::default()
+        };
+        let OscPacket::Bundle(b) = p.bundle("/n", SystemTime::now()) else {
+            panic!("a bundle")
+        };
+        let addrs: Vec<_> = b
+            .content
+            .iter()
+            .map(|c| match c {
+                OscPacket::Message(m) => m.addr.clone(),
+                _ => String::new(),
+            })
+            .collect();
+        for a in ["/n/time", "/n/glow/count", "/n/flow/max", "/n/touch/count", "/n/touch"] {
+            assert!(addrs.iter().any(|x| x == a), "{a} missing from {addrs:?}");
+        }
+        let bytes = rosc::encoder::encode(&OscPacket::Bundle(b)).unwrap();
+        assert!(rosc::decoder::decode_udp(&bytes).is_ok());
+    }
+}
