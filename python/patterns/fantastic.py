@@ -34,9 +34,9 @@ def burst(touch: nl.Touch) -> None:
 def paint(frame: nl.Frame) -> None:
     v = frame.velocity
     speed = np.linalg.norm(v, axis=1, keepdims=True) + 1e-6
-    hue = 0.5 + 0.5 * (v / speed)  # direction → RGB, each channel 0…1
+    hue = np.clip(0.5 + 0.8 * (v / speed), 0.0, 1.0)  # direction → RGB, each channel 0…1
     light = frame.light[:, None]
-    frame.color = (hue * light * 2.0).astype(np.float32)
+    frame.color = (hue * light * 0.7).astype(np.float32)
     # Touches of the last half second glow white around where they happened.
     _bursts[:] = [b for b in _bursts if frame.time - b[2] < 0.5]
     for centre, radius, t0 in _bursts:

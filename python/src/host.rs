@@ -624,7 +624,15 @@ impl Drop for PatternHost {
 
 fn worker(rx: Receiver<Request>, tx: Sender<Reply>, watch: Arc<Watch>) {
     // SAFETY: attached; returns this thread's id for PyThreadState_SetAsyncExc.
-    let me = Python::attach(|_| unsafe { pyo3::ffi::PyThread_get_thread_ident() });
+    let me = Python::attach(|py| {
+        // Warm up NumPy (its import and C API take ~100 ms once): the first frame hook
+        // must not pay for it inside its budget. Without NumPy, hooks fail later with a
+        // clear ImportError; declarative patterns do not need it.
+        if py.import("numpy").is_ok() {
+            let _ = numpy::PyArray1::<f32>::zeros(py, 1, false);
+        }
+        unsafe { pyo3::ffi::PyThread_get_thread_ident() }
+    });
     *watch.thread.lock().expect("watch") = Some(me);
     let mut patterns: HashMap<u64, Py<PyPattern>> = HashMap::new();
     let mut call_id = 0u64;

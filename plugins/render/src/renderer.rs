@@ -624,6 +624,11 @@ impl Renderer {
         self.hud_lines = lines;
     }
 
+    /// The HUD's current lines (what the operator reads when it is shown).
+    pub fn hud_lines(&self) -> &[String] {
+        &self.hud_lines
+    }
+
     pub fn size(&self) -> (u32, u32) {
         (self.width, self.height)
     }

@@ -241,3 +241,25 @@ fn the_glow_colours_the_image() {
         assert!(green[1] > 5.0 && green[1] > 4.0 * green[0].max(green[2]), "{backend}: {green:?}");
     }
 }
+
+/// A pattern whose hook fails: the HUD names the pattern and shows the error with its
+/// file and line, while the frames go on.
+#[test]
+fn the_hud_shows_a_pattern_fault() {
+    let dir = tempfile::tempdir().unwrap();
+    let pat = dir.path().join("broken.py");
+    std::fs::write(
+        &pat,
+        "import noctiluca as nl\npattern = nl.Pattern('broken')\n@pattern.on_frame\ndef f(frame):\n    raise RuntimeError('oops')\n",
+    )
+    .unwrap();
+    let text = SCENE.replace(r#"effects = ["water", "render"]"#, r#"effects = ["water", "glow", "render"]"#)
+        + &format!("[glow]\npattern = {:?}\n", pat.display().to_string());
+    let mut app = app(&text);
+    app.world_mut().resource_mut::<Renderer>().hud_visible = true;
+    app.update();
+    app.update();
+    let lines = app.world().resource::<Renderer>().hud_lines().join("\n");
+    assert!(lines.contains("pattern: broken"), "{lines}");
+    assert!(lines.contains("broken.py:5: RuntimeError: oops"), "{lines}");
+}
