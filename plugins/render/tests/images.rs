@@ -254,7 +254,7 @@ fn the_hud_shows_a_pattern_fault() {
     )
     .unwrap();
     let text = SCENE.replace(r#"effects = ["water", "render"]"#, r#"effects = ["water", "glow", "render"]"#)
-        + &format!("[glow]\npattern = {:?}\n", pat.display().to_string());
+        + &format!("[glow]\npattern = {:?}\nhook_budget_ms = 500\n", pat.display().to_string());
     let mut app = app(&text);
     app.world_mut().resource_mut::<Renderer>().hud_visible = true;
     app.update();
