@@ -132,8 +132,8 @@ impl ScenePlan {
             common: self.common,
             options,
         });
-        for (_, add) in self.plugins {
-            add(&mut app);
+        for (_, effect) in self.plugins {
+            effect.add_to(&mut app);
         }
         app.world_mut().resource_mut::<FrameCapture>().video = video;
         app.finish();

@@ -19,9 +19,31 @@ pub trait Effect: Plugin + Sized {
     /// Reads this effect's section. Record problems on `section` and return
     /// defaults: the scene is rejected as a whole if any error was recorded.
     fn from_scene(scene: &SceneCommon, section: &SectionReader) -> Self;
+
+    /// Checks that need more than the scene file (a pattern file that has to run, say),
+    /// each a message naming what and where. `noctiluca check` runs them; building a scene
+    /// does not (a fault there is reported and survived at run time).
+    fn preflight(&self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
-type Configure = fn(&SceneCommon, &SectionReader) -> Box<dyn FnOnce(&mut App)>;
+/// An effect read from a scene, not yet added to an app.
+pub(crate) trait PlannedEffect {
+    fn preflight(&self) -> Vec<String>;
+    fn add_to(self: Box<Self>, app: &mut App);
+}
+
+impl<E: Effect> PlannedEffect for E {
+    fn preflight(&self) -> Vec<String> {
+        Effect::preflight(self)
+    }
+    fn add_to(self: Box<Self>, app: &mut App) {
+        app.add_plugins(*self);
+    }
+}
+
+type Configure = fn(&SceneCommon, &SectionReader) -> Box<dyn PlannedEffect>;
 
 pub struct EffectSpec {
     pub name: &'static str,
@@ -36,12 +58,7 @@ impl EffectSpec {
             name: E::NAME,
             summary: E::SUMMARY,
             requires: E::REQUIRES,
-            configure: |scene, section| {
-                let plugin = E::from_scene(scene, section);
-                Box::new(move |app: &mut App| {
-                    app.add_plugins(plugin);
-                })
-            },
+            configure: |scene, section| Box::new(E::from_scene(scene, section)),
         }
     }
 }

@@ -175,11 +175,22 @@ fn check(scenes: &[PathBuf]) -> ExitCode {
     let mut bad = 0;
     for path in scenes {
         match ScenePlan::load(path, &reg) {
-            Ok(plan) => println!(
-                "{}: ok (effects: {})",
-                path.display(),
-                plan.effects().collect::<Vec<_>>().join(", ")
-            ),
+            Ok(plan) => {
+                // What the file alone cannot tell: a pattern file that fails to run.
+                let problems = plan.preflight();
+                if problems.is_empty() {
+                    println!(
+                        "{}: ok (effects: {})",
+                        path.display(),
+                        plan.effects().collect::<Vec<_>>().join(", ")
+                    );
+                } else {
+                    bad += 1;
+                    for (_, m) in &problems {
+                        eprintln!("error: {}: {m}", path.display());
+                    }
+                }
+            }
             Err(errors) => {
                 bad += 1;
                 eprintln!("{errors}");

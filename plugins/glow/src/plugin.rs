@@ -420,6 +420,24 @@ impl Effect for GlowPlugin {
             },
         }
     }
+
+    /// Runs the pattern file as the installation would (starting Python only here).
+    fn preflight(&self) -> Vec<String> {
+        let Some(path) = &self.config.pattern else {
+            return Vec::new();
+        };
+        if !path.is_file() {
+            return Vec::new(); // already a scene error
+        }
+        let (_host, events) = PatternHost::start(path, self.config.host);
+        events
+            .into_iter()
+            .filter_map(|e| match e {
+                HostEvent::Fault { error, .. } => Some(format!("`glow.pattern`: {error}")),
+                HostEvent::Activated(_) => None,
+            })
+            .collect()
+    }
 }
 
 impl Plugin for GlowPlugin {

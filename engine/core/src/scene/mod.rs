@@ -23,7 +23,6 @@ pub use value::{Spanned, Table, Value};
 
 use crate::clock::ClockSettings;
 use crate::effect::EffectRegistry;
-use bevy_app::App;
 use bevy_ecs::resource::Resource;
 use glam::Vec3;
 use std::path::{Path, PathBuf};
@@ -79,8 +78,8 @@ pub struct SceneCommon {
 /// ready to be built into an [`App`]. Nothing is allocated for an effect until then.
 pub struct ScenePlan {
     pub common: SceneCommon,
-    /// Effect name and the closure that adds its plugin, prerequisites first.
-    pub(crate) plugins: Vec<(&'static str, Box<dyn FnOnce(&mut App)>)>,
+    /// Effect name and its plugin, prerequisites first.
+    pub(crate) plugins: Vec<(&'static str, Box<dyn crate::effect::PlannedEffect>)>,
 }
 
 impl std::fmt::Debug for ScenePlan {
@@ -232,5 +231,14 @@ impl ScenePlan {
 
     pub fn effects(&self) -> impl Iterator<Item = &'static str> + '_ {
         self.plugins.iter().map(|(n, _)| *n)
+    }
+
+    /// Every effect's [`Effect::preflight`](crate::effect::Effect::preflight) problems, as
+    /// `(effect, message)`.
+    pub fn preflight(&self) -> Vec<(&'static str, String)> {
+        self.plugins
+            .iter()
+            .flat_map(|(n, p)| p.preflight().into_iter().map(move |m| (*n, m)))
+            .collect()
     }
 }
