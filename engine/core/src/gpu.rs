@@ -152,6 +152,47 @@ impl GpuContext {
         self.queue.submit([enc.finish()]);
         map_blocking(&self.device, &staging)
     }
+
+    /// Several whole-prefix reads `(buffer, bytes)` in one submission and one wait (one
+    /// stall instead of one per buffer).
+    pub fn read_buffers(&self, reads: &[(&wgpu::Buffer, u64)]) -> Vec<Vec<u8>> {
+        // Copy offsets aligned as wgpu requires.
+        let align = wgpu::COPY_BUFFER_ALIGNMENT;
+        let mut offsets = Vec::with_capacity(reads.len());
+        let mut total = 0u64;
+        for (_, size) in reads {
+            offsets.push(total);
+            total += size.div_ceil(align) * align;
+        }
+        if total == 0 {
+            return reads.iter().map(|_| Vec::new()).collect();
+        }
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: total,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        for ((b, size), off) in reads.iter().zip(&offsets) {
+            if *size > 0 {
+                enc.copy_buffer_to_buffer(b, 0, &staging, *off, *size);
+            }
+        }
+        self.queue.submit([enc.finish()]);
+        with_mapped(&self.device, &staging, |bytes| {
+            reads
+                .iter()
+                .zip(&offsets)
+                .map(|((_, size), off)| {
+                    bytes
+                        .get(*off as usize..(*off + *size) as usize)
+                        .map(<[u8]>::to_vec)
+                        .unwrap_or_default()
+                })
+                .collect()
+        })
+    }
 }
 
 /// Maps a MAP_READ buffer, waits, and returns its bytes.

@@ -221,6 +221,11 @@ impl GlowGpu {
         ctx.queue.submit([enc.finish()]);
     }
 
+    /// The state buffer (`array<FlashState>`, by particle id).
+    pub fn state_buffer(&self) -> &wgpu::Buffer {
+        &self.state
+    }
+
     /// The state of every particle, by id (blocking readback).
     pub fn read_state(&self) -> Vec<FlashState> {
         let bytes = self

@@ -256,19 +256,43 @@ impl Glow {
     fn run_hook(&mut self, water: &Water, touches: &[Touch], u: &GlowUniform, time: f64, dt: f32) {
         let n = self.n;
         self.arrays.resize(n);
-        let states = self.states();
         // Per-id state for Python (ids are stable; slots are not).
-        let (positions, velocities, ids) = match water.particles() {
-            ParticleData::Cpu {
-                positions,
-                velocities,
-                ids,
-                ..
-            } => (positions.to_vec(), velocities.to_vec(), ids.to_vec()),
-            ParticleData::Gpu { .. } => {
-                let g = water.gpu().expect("gpu backend");
-                (g.read_positions(), g.read_velocities(), g.read_ids())
+        let (states, positions, velocities, ids) = match (&self.backend, water.particles()) {
+            (
+                Backend::Cpu { state, .. },
+                ParticleData::Cpu {
+                    positions,
+                    velocities,
+                    ids,
+                    ..
+                },
+            ) => (state.clone(), positions.to_vec(), velocities.to_vec(), ids.to_vec()),
+            (
+                Backend::Gpu(g),
+                ParticleData::Gpu {
+                    positions,
+                    velocities,
+                    ids,
+                    ..
+                },
+            ) => {
+                // One submission and one wait for all four.
+                let nb = n as u64;
+                let r = water.gpu().expect("gpu backend").context().read_buffers(&[
+                    (g.state_buffer(), nb * 32),
+                    (positions, nb * 16),
+                    (velocities, nb * 16),
+                    (ids, nb * 4),
+                ]);
+                // (Byte vectors carry no alignment guarantee: copy, don't cast in place.)
+                (
+                    bytemuck::pod_collect_to_vec::<u8, FlashState>(&r[0]),
+                    bytemuck::pod_collect_to_vec::<u8, Vec4>(&r[1]),
+                    bytemuck::pod_collect_to_vec::<u8, Vec4>(&r[2]),
+                    bytemuck::pod_collect_to_vec::<u8, u32>(&r[3]),
+                )
             }
+            _ => return,
         };
         let a = &mut self.arrays;
         for (k, &id) in ids.iter().enumerate() {
