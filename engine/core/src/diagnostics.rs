@@ -73,6 +73,8 @@ pub struct Diagnostics {
     pub counts: BTreeMap<String, u64>,
     /// The latest error a plugin reported (shown in the HUD; the log has them all).
     pub last_error: Option<String>,
+    /// One status line per plugin (shown in the HUD), e.g. the camera's or the sound's.
+    pub status: BTreeMap<&'static str, String>,
     marks: [Option<Instant>; 6],
     started: Instant,
 }
@@ -89,6 +91,7 @@ impl Default for Diagnostics {
             values: BTreeMap::new(),
             counts: BTreeMap::new(),
             last_error: None,
+            status: BTreeMap::new(),
             marks: [None; 6],
             started: Instant::now(),
         }
@@ -123,6 +126,11 @@ impl Diagnostics {
     /// The mean CPU time of a phase (s).
     pub fn phase_mean(&self, phase: Phase) -> f64 {
         self.phases[phase as usize].mean()
+    }
+
+    /// Sets the HUD status line of `plugin`.
+    pub fn set_status(&mut self, plugin: &'static str, line: String) {
+        self.status.insert(plugin, line);
     }
 
     pub fn set_count(&mut self, name: &str, n: u64) {

@@ -152,11 +152,14 @@ fn hud_lines(
                 (None, _) => "pattern: scene parameters".to_string(),
             },
         },
-        format!(
-            "last error: {}",
-            diag.last_error.as_deref().unwrap_or("none")
-        ),
     ]
+    .into_iter()
+    .chain(diag.status.iter().map(|(k, v)| format!("{k}: {v}")))
+    .chain(std::iter::once(format!(
+        "last error: {}",
+        diag.last_error.as_deref().unwrap_or("none")
+    )))
+    .collect()
 }
 
 fn draw(

@@ -455,6 +455,13 @@ fn send_sound(
     let raw = aggregate(time, &water, glow.as_deref(), stereo.as_deref(), &tank, level, &mut speeds);
     sound.speeds = speeds;
     sound.update(&raw);
+    diag.set_status(
+        "sound",
+        format!(
+            "{} bundles sent, {} send errors, glow {:.3}, flow {:.2} m/s",
+            sound.sent, sound.send_errors, sound.smoothed.glow_mean, sound.smoothed.flow_mean
+        ),
+    );
     diag.set_count("sound.bundles_sent", sound.sent);
     diag.set_count("sound.send_errors", sound.send_errors);
 }

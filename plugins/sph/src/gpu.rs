@@ -864,8 +864,17 @@ impl GpuSolver {
 
     /// Waits for the GPU and returns the report of the last submitted frame.
     pub fn sync(&mut self) -> StepReport {
-        let _ = self.ctx.device.poll(wgpu::PollType::wait_indefinitely());
-        self.poll_reports();
+        // The map callback of the last readback may run in a later poll than the one that
+        // saw the submission finish (seen on a loaded CI machine: a frame-0 report of
+        // zeros); poll until no readback is pending, boundedly.
+        for _ in 0..1000 {
+            let _ = self.ctx.device.poll(wgpu::PollType::wait_indefinitely());
+            self.poll_reports();
+            if !self.readbacks.iter().any(|r| r.pending) {
+                break;
+            }
+            std::thread::yield_now();
+        }
         self.report
     }
 

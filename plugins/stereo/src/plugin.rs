@@ -448,6 +448,21 @@ fn ingest_stereo(
         stereo.touches(&mut t.0);
     }
     let c = stereo.counts;
+    diag.set_status(
+        "camera",
+        if stereo.presence() > 0.0 {
+            format!(
+                "{} sensor(s), {} hand(s), latency {:.1} ms, {} frames, {} points dropped",
+                stereo.sensors().len(),
+                stereo.grid().regions().len(),
+                stereo.latency_ms,
+                c.frames,
+                c.non_finite + c.out_of_range + c.low_confidence
+            )
+        } else {
+            format!("waiting for {:?} ({} frames so far)", stereo.config().service, c.frames)
+        },
+    );
     diag.set_count("stereo.frames", c.frames);
     diag.set_count("stereo.frames_dropped", c.frames_dropped);
     diag.set_count("stereo.points", c.points);

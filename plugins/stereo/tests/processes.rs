@@ -119,6 +119,9 @@ fn the_synthetic_stir_moves_and_lights_the_water() {
     let v = r.velocity.length();
     assert!(v > 0.1 && v < 1.5, "hand speed {v}");
     assert!(s.counts.frames > 10 && s.counts.frames_dropped == 0, "{:?}", s.counts);
+    // The operator's HUD line.
+    let status = &app.world().resource::<Diagnostics>().status["camera"];
+    assert!(status.starts_with("1 sensor(s), 1 hand(s)"), "{status}");
     // Against the same water run for as many frames without a hand (the clock is
     // lockstep: one fixed step per frame).
     let frames = app.world().resource::<SimClock>().frame;
