@@ -242,8 +242,16 @@ impl PyPattern {
             self.name,
             self.params.threshold,
             self.params.decay,
-            if self.on_frame.is_some() { "on_frame " } else { "" },
-            if self.on_touch.is_some() { "on_touch" } else { "" }
+            if self.on_frame.is_some() {
+                "on_frame "
+            } else {
+                ""
+            },
+            if self.on_touch.is_some() {
+                "on_touch"
+            } else {
+                ""
+            }
         )
     }
 }
@@ -281,7 +289,8 @@ impl PyPattern {
                     PyRamp::new(value)?.ramp
                 } else {
                     params::Ramp::solid(
-                        colour(value).map_err(|e| PyValueError::new_err(format!("Pattern.colour: {e}")))?,
+                        colour(value)
+                            .map_err(|e| PyValueError::new_err(format!("Pattern.colour: {e}")))?,
                     )
                 };
                 Ok(())
@@ -509,7 +518,10 @@ fn shape_str(s: &[usize]) -> String {
         [a] => format!("({a},)"),
         _ => format!(
             "({})",
-            s.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(", ")
+            s.iter()
+                .map(|x| x.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     }
 }

@@ -403,7 +403,10 @@ impl PatternHost {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.recv(Some(left)) {
-                Ok(Reply::Frame { arrays: back, result }) => {
+                Ok(Reply::Frame {
+                    arrays: back,
+                    result,
+                }) => {
                     let mut back = back;
                     std::mem::swap(&mut *back, arrays);
                     self.arrays = Some(back);
@@ -419,7 +422,11 @@ impl PatternHost {
                 Ok(other) => self.handle(other, &mut events),
                 Err(RecvTimeoutError::Timeout) => {
                     self.interrupt();
-                    let path = self.active.as_ref().map(|a| a.spec.path.clone()).unwrap_or_default();
+                    let path = self
+                        .active
+                        .as_ref()
+                        .map(|a| a.spec.path.clone())
+                        .unwrap_or_default();
                     let e = PatternError {
                         path,
                         line: None,
@@ -522,11 +529,7 @@ impl PatternHost {
                             spec: spec.clone(),
                             since: self.time,
                         });
-                        tracing::info!(
-                            "pattern {:?} active ({})",
-                            spec.name,
-                            spec.path.display()
-                        );
+                        tracing::info!("pattern {:?} active ({})", spec.name, spec.path.display());
                         events.push(HostEvent::Activated(spec));
                     }
                     Err(e) => {
@@ -658,7 +661,11 @@ fn worker(rx: Receiver<Request>, tx: Sender<Reply>, watch: Arc<Watch>) {
     }
 }
 
-fn serve(py: Python<'_>, req: Request, patterns: &mut HashMap<u64, Py<PyPattern>>) -> Option<Reply> {
+fn serve(
+    py: Python<'_>,
+    req: Request,
+    patterns: &mut HashMap<u64, Py<PyPattern>>,
+) -> Option<Reply> {
     match req {
         Request::Load { key, path, source } => {
             let result = load_source(py, &source, &path)
@@ -824,7 +831,8 @@ fn error(py: Python<'_>, e: &PyErr, path: &Path) -> PatternError {
         {
             let want = path.display().to_string();
             for f in frames.iter().rev() {
-                let file: Option<String> = f.getattr("filename").ok().and_then(|x| x.extract().ok());
+                let file: Option<String> =
+                    f.getattr("filename").ok().and_then(|x| x.extract().ok());
                 if file.as_deref() == Some(want.as_str()) {
                     line = f.getattr("lineno").ok().and_then(|x| x.extract().ok());
                     break;

@@ -21,7 +21,9 @@ pub mod api;
 pub mod host;
 pub mod params;
 
-pub use host::{HookOutcome, HostConfig, HostEvent, PatternError, PatternHost, PatternSpec, TouchEvent};
+pub use host::{
+    HookOutcome, HostConfig, HostEvent, PatternError, PatternHost, PatternSpec, TouchEvent,
+};
 pub use params::{GlowParams, PARAMS, ParamSpec, Ramp};
 
 use pyo3::prelude::*;

@@ -26,7 +26,9 @@ impl Ramp {
             if !(0.0..=1.0).contains(t) {
                 return Err(format!("stop {i}: level {t} is outside [0, 1]"));
             }
-            if c.iter().any(|x| !x.is_finite() || !(0.0..=64.0).contains(x)) {
+            if c.iter()
+                .any(|x| !x.is_finite() || !(0.0..=64.0).contains(x))
+            {
                 return Err(format!(
                     "stop {i}: colour {c:?} needs channels in [0, 64] (linear RGB)"
                 ));
@@ -143,32 +145,123 @@ macro_rules! param {
 /// Every numeric parameter. Defaults are order-of-magnitude values for the organism;
 /// artists tune them (the point of the Python API).
 pub const PARAMS: &[ParamSpec] = &[
-    param!(threshold, "Pa", 0.0, false, 1e4, 0.1,
-        "shear stress that triggers a flash (dinoflagellates: roughly 0.02–0.3 Pa, Latz et al. 2004, J. Plankton Res. 26:1529; DESIGN.md §6)"),
-    param!(saturation, "× threshold", 1.0, false, 1e4, 10.0,
-        "stimulus (as a multiple of the threshold) at which the flash is full; the response grows with the logarithm of the stimulus in between (Latz et al. 2004: log-linear dose response)"),
-    param!(viscosity, "Pa·s", 0.0, false, 10.0, 1.0e-3,
-        "dynamic viscosity that turns the water's shear rate into stress, τ = μ γ̇ (sea water at 20 °C: 1.08e-3)"),
-    param!(latency, "s", 0.0, true, 10.0, 0.015,
-        "delay from stimulus to light (Noctiluca: the flash follows the action potential by milliseconds, Eckert 1965, Science 147:1140; 10–20 ms from mechanical stimulus)"),
-    param!(rise, "s", 1e-4, true, 10.0, 0.01,
-        "rise time constant of a flash (tens of ms to the peak, Eckert 1965)"),
-    param!(decay, "s", 1e-4, true, 60.0, 0.1,
-        "decay time constant of a flash (a Noctiluca flash lasts about 0.1 s, Eckert 1965)"),
-    param!(refractory, "s", 0.0, true, 60.0, 0.05,
-        "time after a trigger during which the cell cannot trigger again"),
-    param!(flash_cost, "fraction", 0.0, true, 1.0, 0.3,
-        "fraction of the remaining light budget one full flash uses (fatigue under repeated stimulation)"),
-    param!(recovery, "s", 1e-3, true, 1e6, 60.0,
-        "time constant over which the light budget recovers (minutes for dinoflagellates)"),
-    param!(flicker, "fraction", 0.0, true, 1.0, 0.0,
-        "random per-particle modulation of the light"),
-    param!(flicker_rate, "Hz", 0.0, true, 1000.0, 8.0,
-        "how often the flicker changes"),
-    param!(brightness, "", 0.0, true, 1e4, 1.0,
-        "emission of a full flash, before the renderer's exposure"),
-    param!(ambient, "", 0.0, true, 1e4, 0.0,
-        "light every particle gives even at rest (the faint glow of still water)"),
+    param!(
+        threshold,
+        "Pa",
+        0.0,
+        false,
+        1e4,
+        0.1,
+        "shear stress that triggers a flash (dinoflagellates: roughly 0.02–0.3 Pa, Latz et al. 2004, J. Plankton Res. 26:1529; DESIGN.md §6)"
+    ),
+    param!(
+        saturation,
+        "× threshold",
+        1.0,
+        false,
+        1e4,
+        10.0,
+        "stimulus (as a multiple of the threshold) at which the flash is full; the response grows with the logarithm of the stimulus in between (Latz et al. 2004: log-linear dose response)"
+    ),
+    param!(
+        viscosity,
+        "Pa·s",
+        0.0,
+        false,
+        10.0,
+        1.0e-3,
+        "dynamic viscosity that turns the water's shear rate into stress, τ = μ γ̇ (sea water at 20 °C: 1.08e-3)"
+    ),
+    param!(
+        latency,
+        "s",
+        0.0,
+        true,
+        10.0,
+        0.015,
+        "delay from stimulus to light (Noctiluca: the flash follows the action potential by milliseconds, Eckert 1965, Science 147:1140; 10–20 ms from mechanical stimulus)"
+    ),
+    param!(
+        rise,
+        "s",
+        1e-4,
+        true,
+        10.0,
+        0.01,
+        "rise time constant of a flash (tens of ms to the peak, Eckert 1965)"
+    ),
+    param!(
+        decay,
+        "s",
+        1e-4,
+        true,
+        60.0,
+        0.1,
+        "decay time constant of a flash (a Noctiluca flash lasts about 0.1 s, Eckert 1965)"
+    ),
+    param!(
+        refractory,
+        "s",
+        0.0,
+        true,
+        60.0,
+        0.05,
+        "time after a trigger during which the cell cannot trigger again"
+    ),
+    param!(
+        flash_cost,
+        "fraction",
+        0.0,
+        true,
+        1.0,
+        0.3,
+        "fraction of the remaining light budget one full flash uses (fatigue under repeated stimulation)"
+    ),
+    param!(
+        recovery,
+        "s",
+        1e-3,
+        true,
+        1e6,
+        60.0,
+        "time constant over which the light budget recovers (minutes for dinoflagellates)"
+    ),
+    param!(
+        flicker,
+        "fraction",
+        0.0,
+        true,
+        1.0,
+        0.0,
+        "random per-particle modulation of the light"
+    ),
+    param!(
+        flicker_rate,
+        "Hz",
+        0.0,
+        true,
+        1000.0,
+        8.0,
+        "how often the flicker changes"
+    ),
+    param!(
+        brightness,
+        "",
+        0.0,
+        true,
+        1e4,
+        1.0,
+        "emission of a full flash, before the renderer's exposure"
+    ),
+    param!(
+        ambient,
+        "",
+        0.0,
+        true,
+        1e4,
+        0.0,
+        "light every particle gives even at rest (the faint glow of still water)"
+    ),
 ];
 
 impl Default for GlowParams {
@@ -307,9 +400,15 @@ mod tests {
     #[test]
     fn out_of_range_values_name_the_parameter_and_range() {
         let mut p = GlowParams::default();
-        let e = ParamSpec::find("decay").unwrap().set(&mut p, -1.0).unwrap_err();
+        let e = ParamSpec::find("decay")
+            .unwrap()
+            .set(&mut p, -1.0)
+            .unwrap_err();
         assert!(e.contains("decay = -1") && e.contains("(s)"), "{e}");
-        let e = ParamSpec::find("threshold").unwrap().set(&mut p, f64::NAN).unwrap_err();
+        let e = ParamSpec::find("threshold")
+            .unwrap()
+            .set(&mut p, f64::NAN)
+            .unwrap_err();
         assert!(e.contains("threshold"), "{e}");
         assert_eq!(p, GlowParams::default(), "a refused value changes nothing");
     }

@@ -39,7 +39,11 @@ fn water_alone_builds_no_renderer_and_no_gpu() {
     assert!(!app.world().contains_resource::<noctiluca_glow::Glow>());
     assert!(!app.world().contains_resource::<noctiluca_sound::Sound>());
     assert!(!app.world().contains_resource::<noctiluca_stereo::Stereo>());
-    assert!(!n.iter().any(|s| s.contains("sound") || s.contains("stereo")), "{n:?}");
+    assert!(
+        !n.iter()
+            .any(|s| s.contains("sound") || s.contains("stereo")),
+        "{n:?}"
+    );
     // The solver computes no derived field nobody asked for (the glow's shear rate).
     let w = app.world().resource::<noctiluca_sph::Water>();
     assert!(w.cpu().unwrap().shear_rate().is_empty());

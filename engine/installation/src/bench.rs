@@ -575,7 +575,9 @@ fn glow(a: GlowBench) -> ExitCode {
                 let mut frame = |k: u32| {
                     g.update(&water, &touches, k as f64 * dt as f64, dt);
                     if let Some(c) = &gpu {
-                        let _ = c.device.poll(noctiluca_engine::wgpu::PollType::wait_indefinitely());
+                        let _ = c
+                            .device
+                            .poll(noctiluca_engine::wgpu::PollType::wait_indefinitely());
                     }
                 };
                 frame(0);
@@ -657,7 +659,10 @@ fn stereo(a: StereoBench) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    println!("stereo benchmark: {} frames each, one process publishing and ingesting in turn", a.frames);
+    println!(
+        "stereo benchmark: {} frames each, one process publishing and ingesting in turn",
+        a.frames
+    );
     println!(
         "{:>9} {:>12} {:>14} {:>14} {:>12}",
         "points", "publish ms", "latency p50", "latency p95", "ingest ms"

@@ -105,7 +105,11 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Bench(args) => bench::run(args),
-        Command::Calibrate { scene, seconds, out } => calibrate(&scene, seconds, &out),
+        Command::Calibrate {
+            scene,
+            seconds,
+            out,
+        } => calibrate(&scene, seconds, &out),
     }
 }
 
@@ -119,7 +123,10 @@ fn calibrate(scene: &std::path::Path, seconds: f64, out: &std::path::Path) -> Ex
         }
     };
     if !plan.effects().any(|e| e == "stereo") {
-        eprintln!("error: {}: the scene has no stereo effect to calibrate", scene.display());
+        eprintln!(
+            "error: {}: the scene has no stereo effect to calibrate",
+            scene.display()
+        );
         return ExitCode::from(2);
     }
     let tank = plan.common.tank;
@@ -165,7 +172,10 @@ fn calibrate(scene: &std::path::Path, seconds: f64, out: &std::path::Path) -> Ex
         out.display()
     );
     if c.frames == 0 {
-        eprintln!("warning: no frame arrived on {:?} (is the capture process running?)", stereo.config().service);
+        eprintln!(
+            "warning: no frame arrived on {:?} (is the capture process running?)",
+            stereo.config().service
+        );
     }
     ExitCode::SUCCESS
 }

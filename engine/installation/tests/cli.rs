@@ -362,7 +362,14 @@ fn calibrate_draws_the_cameras_points_over_the_tank() {
     });
     let png = dir.path().join("cal.png");
     let out = noctiluca()
-        .args(["calibrate", scene.to_str().unwrap(), "--seconds", "1.5", "--out", png.to_str().unwrap()])
+        .args([
+            "calibrate",
+            scene.to_str().unwrap(),
+            "--seconds",
+            "1.5",
+            "--out",
+            png.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     stop.store(true, std::sync::atomic::Ordering::SeqCst);
@@ -381,7 +388,10 @@ fn calibrate_draws_the_cameras_points_over_the_tank() {
     let mut reader = decoder.read_info().unwrap();
     let mut buf = vec![0; reader.output_buffer_size().unwrap()];
     let info = reader.next_frame(&mut buf).unwrap();
-    let cyan = buf[..info.buffer_size()].chunks(4).filter(|p| p[..3] == [40, 220, 255]).count();
+    let cyan = buf[..info.buffer_size()]
+        .chunks(4)
+        .filter(|p| p[..3] == [40, 220, 255])
+        .count();
     assert!(cyan > 100, "{cyan} point pixels");
 }
 
@@ -389,14 +399,36 @@ fn calibrate_draws_the_cameras_points_over_the_tank() {
 #[test]
 fn check_reports_a_broken_pattern_file() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("p.py"), "import noctiluca as nl\npattern = nl.Pattern(decay=\n").unwrap();
+    std::fs::write(
+        dir.path().join("p.py"),
+        "import noctiluca as nl\npattern = nl.Pattern(decay=\n",
+    )
+    .unwrap();
     let scene = dir.path().join("s.toml");
-    std::fs::write(&scene, "effects = [\"water\", \"glow\"]\n[water]\nspacing = 0.05\n[glow]\npattern = \"p.py\"\n").unwrap();
-    let out = noctiluca().args(["check", scene.to_str().unwrap()]).output().unwrap();
+    std::fs::write(
+        &scene,
+        "effects = [\"water\", \"glow\"]\n[water]\nspacing = 0.05\n[glow]\npattern = \"p.py\"\n",
+    )
+    .unwrap();
+    let out = noctiluca()
+        .args(["check", scene.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", show(&out));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("`glow.pattern`") && err.contains("p.py:2: SyntaxError"), "{}", show(&out));
-    std::fs::write(dir.path().join("p.py"), "import noctiluca as nl\npattern = nl.Pattern(decay=0.2)\n").unwrap();
-    let out = noctiluca().args(["check", scene.to_str().unwrap()]).output().unwrap();
+    assert!(
+        err.contains("`glow.pattern`") && err.contains("p.py:2: SyntaxError"),
+        "{}",
+        show(&out)
+    );
+    std::fs::write(
+        dir.path().join("p.py"),
+        "import noctiluca as nl\npattern = nl.Pattern(decay=0.2)\n",
+    )
+    .unwrap();
+    let out = noctiluca()
+        .args(["check", scene.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", show(&out));
 }

@@ -70,8 +70,16 @@ impl GlowGpu {
             std::mem::size_of::<GlowUniform>() as u64,
             U::UNIFORM | U::COPY_DST,
         );
-        let touches = buf("glow touches", MAX_TOUCHES as u64 * 32, U::STORAGE | U::COPY_DST);
-        let state = buf("glow state", n64 * 32, U::STORAGE | U::COPY_DST | U::COPY_SRC);
+        let touches = buf(
+            "glow touches",
+            MAX_TOUCHES as u64 * 32,
+            U::STORAGE | U::COPY_DST,
+        );
+        let state = buf(
+            "glow state",
+            n64 * 32,
+            U::STORAGE | U::COPY_DST | U::COPY_SRC,
+        );
         let emission = buf("glow emission", n64 * 16, U::STORAGE | U::COPY_SRC);
         let hook_colours = buf("glow hook colours", n64 * 16, U::STORAGE | U::COPY_DST);
         ctx.queue.write_buffer(
@@ -181,7 +189,8 @@ impl GlowGpu {
             self.touch_scratch.clear();
             for t in touches.iter().take(MAX_TOUCHES) {
                 self.touch_scratch.push(t.center.extend(t.radius));
-                self.touch_scratch.push(Vec4::new(t.strength, 0.0, 0.0, 0.0));
+                self.touch_scratch
+                    .push(Vec4::new(t.strength, 0.0, 0.0, 0.0));
             }
             q.write_buffer(&self.touches, 0, bytemuck::cast_slice(&self.touch_scratch));
         }
@@ -228,17 +237,13 @@ impl GlowGpu {
 
     /// The state of every particle, by id (blocking readback).
     pub fn read_state(&self) -> Vec<FlashState> {
-        let bytes = self
-            .ctx
-            .read_buffer(&self.state, 0, self.n as u64 * 32);
+        let bytes = self.ctx.read_buffer(&self.state, 0, self.n as u64 * 32);
         bytemuck::cast_slice(&bytes).to_vec()
     }
 
     /// The emission of every slot (blocking readback).
     pub fn read_emission(&self) -> Vec<Vec4> {
-        let bytes = self
-            .ctx
-            .read_buffer(&self.emission, 0, self.n as u64 * 16);
+        let bytes = self.ctx.read_buffer(&self.emission, 0, self.n as u64 * 16);
         bytemuck::cast_slice(&bytes).to_vec()
     }
 }

@@ -215,7 +215,9 @@ pub fn level(st: &FlashState, u: &GlowUniform) -> f32 {
 /// A hash in [0, 1) of a particle id and a time bucket (PCG-style integer mixing;
 /// identical in glow.wgsl).
 pub fn hash01(id: u32, bucket: u32) -> f32 {
-    let mut x = id.wrapping_mul(747_796_405).wrapping_add(bucket.wrapping_mul(2_891_336_453));
+    let mut x = id
+        .wrapping_mul(747_796_405)
+        .wrapping_add(bucket.wrapping_mul(2_891_336_453));
     x ^= x >> 16;
     x = x.wrapping_mul(0x7feb_352d);
     x ^= x >> 15;
@@ -363,7 +365,10 @@ mod tests {
                 let l = run(&p, dt, 50, |_| 1e30);
                 // Flashes that overlap add up (a frame longer than the refractory time
                 // triggers every frame), bounded by the budget they spend.
-                assert!(l.iter().all(|x| x.is_finite() && *x >= 0.0 && *x <= 10.0), "{rise} {decay} {dt} {l:?}");
+                assert!(
+                    l.iter().all(|x| x.is_finite() && *x >= 0.0 && *x <= 10.0),
+                    "{rise} {decay} {dt} {l:?}"
+                );
             }
         }
         let mut st = FlashState::RESTED;
@@ -404,7 +409,12 @@ mod tests {
         let u = GlowUniform::new(&p, 1, 0, 12.34, 0.01);
         assert!((ramp(&u, 0.5) - Vec3::splat(0.5)).length() < 1e-6);
         let e: Vec<f32> = (0..1000).map(|id| emission(&u, id, 1.0).x).collect();
-        let (lo, hi) = e.iter().fold((9.0f32, 0.0f32), |a, &x| (a.0.min(x), a.1.max(x)));
-        assert!(lo >= 0.7 - 1e-6 && hi <= 1.3 + 1e-6 && hi - lo > 0.5, "{lo} {hi}");
+        let (lo, hi) = e
+            .iter()
+            .fold((9.0f32, 0.0f32), |a, &x| (a.0.min(x), a.1.max(x)));
+        assert!(
+            lo >= 0.7 - 1e-6 && hi <= 1.3 + 1e-6 && hi - lo > 0.5,
+            "{lo} {hi}"
+        );
     }
 }

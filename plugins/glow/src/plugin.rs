@@ -238,7 +238,15 @@ impl Glow {
                     .zip(ids.par_iter())
                     .for_each(|(e, &id)| *e = by_id[id as usize]);
             }
-            (Backend::Gpu(g), ParticleData::Gpu { positions, ids, aux, .. }) => {
+            (
+                Backend::Gpu(g),
+                ParticleData::Gpu {
+                    positions,
+                    ids,
+                    aux,
+                    ..
+                },
+            ) => {
                 let wb = WaterBuffers {
                     ids: ids.clone(),
                     positions: positions.clone(),
@@ -266,7 +274,12 @@ impl Glow {
                     ids,
                     ..
                 },
-            ) => (state.clone(), positions.to_vec(), velocities.to_vec(), ids.to_vec()),
+            ) => (
+                state.clone(),
+                positions.to_vec(),
+                velocities.to_vec(),
+                ids.to_vec(),
+            ),
             (
                 Backend::Gpu(g),
                 ParticleData::Gpu {
@@ -335,7 +348,13 @@ impl Glow {
                         }
                     }
                     Backend::Gpu(g) => {
-                        if let ParticleData::Gpu { positions, ids, aux, .. } = water.particles() {
+                        if let ParticleData::Gpu {
+                            positions,
+                            ids,
+                            aux,
+                            ..
+                        } = water.particles()
+                        {
                             let wb = WaterBuffers {
                                 ids: ids.clone(),
                                 positions: positions.clone(),
@@ -406,12 +425,7 @@ impl Effect for GlowPlugin {
             let p = if p.is_absolute() {
                 p
             } else {
-                scene
-                    .info
-                    .path
-                    .parent()
-                    .map(|d| d.join(&p))
-                    .unwrap_or(p)
+                scene.info.path.parent().map(|d| d.join(&p)).unwrap_or(p)
             };
             if !p.is_file() {
                 r.error(

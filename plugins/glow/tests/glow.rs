@@ -32,7 +32,10 @@ fn water(backend: Backend, block_max: Vec3) -> (Water, Tank) {
         }],
     };
     let ctx = (backend == Backend::Gpu).then(|| GpuContext::new().expect("GPU (lavapipe)"));
-    (Water::new(config, &tank, ctx.as_ref()).expect("water"), tank)
+    (
+        Water::new(config, &tank, ctx.as_ref()).expect("water"),
+        tank,
+    )
 }
 
 fn glow(params: GlowParams, water: &Water) -> Glow {
@@ -80,14 +83,27 @@ fn gpu_and_cpu_glow_agree() {
     let (mut gc, mut gg) = (glow(p.clone(), &wc), glow(p, &wg));
     // Radius between lattice distances √5 s and √6 s around a lattice point.
     let c = Vec3::new(0.31, 0.05, 0.11);
-    let t = |f: u32| if f < 3 { vec![touch(c, 2.34 * 0.02)] } else { vec![] };
+    let t = |f: u32| {
+        if f < 3 {
+            vec![touch(c, 2.34 * 0.02)]
+        } else {
+            vec![]
+        }
+    };
     run(&mut wc, &mut gc, 12, t);
     run(&mut wg, &mut gg, 12, t);
     let (lc, lg) = (gc.levels(), gg.levels());
     let lit = lc.iter().filter(|&&l| l > 0.01).count();
     assert!(lit >= 20, "{lit} particles lit");
-    let worst = lc.iter().zip(&lg).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
-    assert!(worst < 1e-4, "largest GPU−CPU difference of a level: {worst}");
+    let worst = lc
+        .iter()
+        .zip(&lg)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f32::max);
+    assert!(
+        worst < 1e-4,
+        "largest GPU−CPU difference of a level: {worst}"
+    );
     // The emission, per slot, agrees once put in id order.
     let ids_c = wc.cpu().unwrap().particle_ids().to_vec();
     let ids_g = wg.gpu().unwrap().read_ids();
@@ -98,8 +114,15 @@ fn gpu_and_cpu_glow_agree() {
         }
         v
     };
-    let (ec, eg) = (by_id(gc.read_emission(), &ids_c), by_id(gg.read_emission(), &ids_g));
-    let worst = ec.iter().zip(&eg).map(|(a, b)| (*a - *b).abs().max_element()).fold(0.0, f32::max);
+    let (ec, eg) = (
+        by_id(gc.read_emission(), &ids_c),
+        by_id(gg.read_emission(), &ids_g),
+    );
+    let worst = ec
+        .iter()
+        .zip(&eg)
+        .map(|(a, b)| (*a - *b).abs().max_element())
+        .fold(0.0, f32::max);
     assert!(worst < 1e-4, "largest GPU−CPU emission difference: {worst}");
 }
 
@@ -120,12 +143,17 @@ fn the_light_travels_with_its_particle() {
         let c = Vec3::new(0.1, 0.25, 0.1);
         run(&mut w, &mut g, 1, |_| vec![touch(c, 0.05)]);
         let levels = g.levels();
-        let touched: Vec<usize> = (0..levels.len()).filter(|&i| levels[i] > 0.0 || g.states()[i].pending() > 0.0).collect();
+        let touched: Vec<usize> = (0..levels.len())
+            .filter(|&i| levels[i] > 0.0 || g.states()[i].pending() > 0.0)
+            .collect();
         assert!(touched.len() > 20, "{backend:?}: {} touched", touched.len());
         run(&mut w, &mut g, 40, |_| vec![]);
         let levels = g.levels();
         let lit: Vec<usize> = (0..levels.len()).filter(|&i| levels[i] > 1e-3).collect();
-        assert_eq!(lit, touched, "{backend:?}: the lit particles are the touched ones");
+        assert_eq!(
+            lit, touched,
+            "{backend:?}: the lit particles are the touched ones"
+        );
         // The emission follows them to wherever they are now (slot order).
         let (pos, ids) = match backend {
             Backend::Cpu => {
@@ -141,12 +169,19 @@ fn the_light_travels_with_its_particle() {
         let mut moved = 0.0f32;
         for (k, &id) in ids.iter().enumerate() {
             let bright = e[k].truncate().length() > 1e-3;
-            assert_eq!(bright, touched.contains(&(id as usize)), "{backend:?}: slot {k}");
+            assert_eq!(
+                bright,
+                touched.contains(&(id as usize)),
+                "{backend:?}: slot {k}"
+            );
             if bright {
                 moved = moved.max((pos[k].truncate() - c).length());
             }
         }
-        assert!(moved > 0.1, "{backend:?}: the lit water moved away ({moved} m)");
+        assert!(
+            moved > 0.1,
+            "{backend:?}: the lit water moved away ({moved} m)"
+        );
     }
 }
 
@@ -154,10 +189,19 @@ fn the_light_travels_with_its_particle() {
 fn shear_is_computed_only_when_the_parameters_use_it() {
     let max = Vec3::new(0.2, 0.3, 0.2);
     let (mut w, _) = water(Backend::Cpu, max);
-    let mut g = glow(GlowParams { shear: false, ..GlowParams::default() }, &w);
+    let mut g = glow(
+        GlowParams {
+            shear: false,
+            ..GlowParams::default()
+        },
+        &w,
+    );
     run(&mut w, &mut g, 5, |_| vec![]);
     assert!(w.cpu().unwrap().shear_rate().is_empty());
-    assert!(g.levels().iter().all(|&l| l == 0.0), "no stimulus, no light");
+    assert!(
+        g.levels().iter().all(|&l| l == 0.0),
+        "no stimulus, no light"
+    );
     let (mut w, _) = water(Backend::Cpu, max);
     let mut g = glow(GlowParams::default(), &w);
     run(&mut w, &mut g, 30, |_| vec![]);
@@ -210,13 +254,23 @@ fn hook_colours_reach_the_emission_on_both_backends() {
         let e = g.read_emission();
         let w = app.world().resource::<Water>();
         let (pos, ids) = match w.backend() {
-            Backend::Cpu => (w.cpu().unwrap().positions().to_vec(), w.cpu().unwrap().particle_ids().to_vec()),
-            Backend::Gpu => (w.gpu().unwrap().read_positions(), w.gpu().unwrap().read_ids()),
+            Backend::Cpu => (
+                w.cpu().unwrap().positions().to_vec(),
+                w.cpu().unwrap().particle_ids().to_vec(),
+            ),
+            Backend::Gpu => (
+                w.gpu().unwrap().read_positions(),
+                w.gpu().unwrap().read_ids(),
+            ),
         };
         for (k, &id) in ids.iter().enumerate() {
             if id == 0 {
                 // Particle 0 was painted from its own position: the hook saw id order.
-                assert!((e[k].x - pos[k].x).abs() < 0.05 && e[k].z == 7.0, "{backend}: {:?}", e[k]);
+                assert!(
+                    (e[k].x - pos[k].x).abs() < 0.05 && e[k].z == 7.0,
+                    "{backend}: {:?}",
+                    e[k]
+                );
             } else {
                 assert_eq!(e[k].truncate(), Vec3::Y, "{backend}: slot {k}");
             }
@@ -242,7 +296,10 @@ fn a_faulty_hook_in_a_running_scene_is_reported_and_the_frames_go_on() {
     assert!(!g.pattern().unwrap().frame_hook);
     let diag = app.world().resource::<Diagnostics>();
     let err = diag.last_error.as_deref().unwrap_or("");
-    assert!(err.contains("bad.py:5: ValueError: no colours today"), "{err}");
+    assert!(
+        err.contains("bad.py:5: ValueError: no colours today"),
+        "{err}"
+    );
     // Frames 0…4 ran.
     assert_eq!(app.world().resource::<SimClock>().frame, 4);
 }
@@ -261,8 +318,15 @@ fn the_three_presets_run_and_look_different() {
         assert_eq!(g.faults(), 0, "{name}: {:?}", g.last_fault());
         assert_eq!(g.pattern().map(|p| p.name.as_str()), Some(name));
         let e = g.read_emission();
-        assert!(e.iter().all(|c| c.is_finite() && c.min_element() >= 0.0), "{name}");
-        let lit: Vec<Vec3> = e.iter().map(|c| c.truncate()).filter(|c| c.length() > 0.02).collect();
+        assert!(
+            e.iter().all(|c| c.is_finite() && c.min_element() >= 0.0),
+            "{name}"
+        );
+        let lit: Vec<Vec3> = e
+            .iter()
+            .map(|c| c.truncate())
+            .filter(|c| c.length() > 0.02)
+            .collect();
         assert!(lit.len() > 20, "{name}: {} particles lit", lit.len());
         // The look: mean chromaticity of the lit water, and how bright it is.
         let sum: Vec3 = lit.iter().copied().sum();
@@ -275,7 +339,12 @@ fn the_three_presets_run_and_look_different() {
             let (a, b) = (looks[i], looks[j]);
             let dc = (a.1 - b.1).length();
             let db = (a.2 / b.2).ln().abs();
-            assert!(dc > 0.05 || db > 0.3, "{} and {} look alike: {looks:?}", a.0, b.0);
+            assert!(
+                dc > 0.05 || db > 0.3,
+                "{} and {} look alike: {looks:?}",
+                a.0,
+                b.0
+            );
         }
     }
 }

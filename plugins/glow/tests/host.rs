@@ -14,8 +14,11 @@ impl Dir {
     }
     fn write(&self, name: &str, body: &str) -> PathBuf {
         let p = self.0.path().join(name);
-        std::fs::write(&p, format!("import noctiluca as nl\nimport numpy as np\n{body}\n"))
-            .expect("write pattern");
+        std::fs::write(
+            &p,
+            format!("import noctiluca as nl\nimport numpy as np\n{body}\n"),
+        )
+        .expect("write pattern");
         p
     }
 }
@@ -71,17 +74,27 @@ fn fault_message(ev: &[HostEvent]) -> String {
 #[test]
 fn parameters_load_and_an_edit_applies_within_a_second() {
     let d = Dir::new();
-    let p = d.write("p.py", "pattern = nl.Pattern('one', decay=0.5, threshold=0.2)");
+    let p = d.write(
+        "p.py",
+        "pattern = nl.Pattern('one', decay=0.5, threshold=0.2)",
+    );
     let mut host = start(&p);
     assert_eq!(host.params().decay, 0.5);
     assert_eq!(host.active().unwrap().name, "one");
     assert!(!host.wants_frame(), "no hooks, no frames for Python");
     d.write("p.py", "pattern = nl.Pattern('two', decay=0.7)");
     let (ev, waited) = wait_event(&mut host, Duration::from_secs(3));
-    assert!(matches!(ev.as_slice(), [HostEvent::Activated(s)] if s.name == "two"), "{ev:?}");
+    assert!(
+        matches!(ev.as_slice(), [HostEvent::Activated(s)] if s.name == "two"),
+        "{ev:?}"
+    );
     assert!(waited < Duration::from_secs(1), "reload took {waited:?}");
     assert_eq!(host.params().decay, 0.7);
-    assert_eq!(host.params().threshold, 0.1, "a reload starts from the defaults");
+    assert_eq!(
+        host.params().threshold,
+        0.1,
+        "a reload starts from the defaults"
+    );
 }
 
 #[test]
@@ -93,7 +106,10 @@ fn a_syntax_error_keeps_the_last_good_pattern_and_names_the_line() {
     let (ev, _) = wait_event(&mut host, Duration::from_secs(3));
     let msg = fault_message(&ev);
     // Line 3 of the file (the test's two import lines come first): the open parenthesis.
-    assert!(msg.contains("SyntaxError") && msg.contains("p.py:3:"), "{msg}");
+    assert!(
+        msg.contains("SyntaxError") && msg.contains("p.py:3:"),
+        "{msg}"
+    );
     assert_eq!(host.active().unwrap().name, "good");
     assert_eq!(host.params().decay, 0.5);
     // Fixed: picked up again.
@@ -108,13 +124,25 @@ fn an_exception_or_a_wrong_type_at_load_keeps_the_last_good_pattern() {
     let p = d.write("p.py", "pattern = nl.Pattern('good')");
     let mut host = start(&p);
     let cases = [
-        ("raise RuntimeError('boom')\npattern = nl.Pattern()", "RuntimeError: boom"),
-        ("pattern = nl.Pattern(threshold='high')", "Pattern.threshold: expected a number"),
+        (
+            "raise RuntimeError('boom')\npattern = nl.Pattern()",
+            "RuntimeError: boom",
+        ),
+        (
+            "pattern = nl.Pattern(threshold='high')",
+            "Pattern.threshold: expected a number",
+        ),
         ("pattern = nl.Pattern(decay=-1)", "decay = -1"),
-        ("pattern = nl.Pattern(glitter=1)", "no parameter \"glitter\""),
+        (
+            "pattern = nl.Pattern(glitter=1)",
+            "no parameter \"glitter\"",
+        ),
         ("pattern = 42", "expected a noctiluca.Pattern"),
         ("x = 1", "defines no `pattern`"),
-        ("pattern = nl.Pattern(colour=nl.Ramp([(2.0, '#ffffff')]))", "outside [0, 1]"),
+        (
+            "pattern = nl.Pattern(colour=nl.Ramp([(2.0, '#ffffff')]))",
+            "outside [0, 1]",
+        ),
     ];
     for (body, want) in cases {
         d.write("p.py", body);
@@ -155,7 +183,10 @@ fn a_hook_that_raises_or_writes_the_wrong_shape_falls_back_to_the_last_good_patt
     let mut host = start(&p);
     let cases = [
         ("frame.color[:, 0] = 1 / 0", "ZeroDivisionError"),
-        ("frame.color = np.zeros((frame.count - 1, 3))", "expected shape (99, 3), got (98, 3)"),
+        (
+            "frame.color = np.zeros((frame.count - 1, 3))",
+            "expected shape (99, 3), got (98, 3)",
+        ),
         ("frame.color[:] = np.nan", "not finite"),
         ("frame.color = 'red'", "Frame.color"),
         ("frame.color[:] = -1.0", "negative"),
@@ -182,7 +213,10 @@ fn a_hook_that_raises_or_writes_the_wrong_shape_falls_back_to_the_last_good_patt
         }
         assert_eq!(host.active().unwrap().name, "good");
         assert_eq!(host.params().decay, 0.4);
-        assert!(a.color.iter().all(|&c| c == 0.25), "the engine's colours are kept");
+        assert!(
+            a.color.iter().all(|&c| c == 0.25),
+            "the engine's colours are kept"
+        );
     }
 }
 
@@ -201,9 +235,15 @@ fn an_endless_hook_is_interrupted_within_its_budget_and_the_show_goes_on() {
     let t0 = Instant::now();
     let out = host.run_frame(0.0, 0.01, &mut a, &[]);
     let waited = t0.elapsed();
-    assert!(matches!(&out, HookOutcome::Fault(e) if e.message.contains("overran its budget of 500 ms")), "{out:?}");
+    assert!(
+        matches!(&out, HookOutcome::Fault(e) if e.message.contains("overran its budget of 500 ms")),
+        "{out:?}"
+    );
     // The frame waited the budget, not longer (the loop itself never ends on its own).
-    assert!(waited >= Duration::from_millis(500) && waited < Duration::from_millis(1500), "{waited:?}");
+    assert!(
+        waited >= Duration::from_millis(500) && waited < Duration::from_millis(1500),
+        "{waited:?}"
+    );
     assert_eq!(host.active().unwrap().name, "good");
     // The interrupted loop ends; a new pattern with hooks then runs normally.
     d.write(
@@ -211,7 +251,10 @@ fn an_endless_hook_is_interrupted_within_its_budget_and_the_show_goes_on() {
         "pattern = nl.Pattern('after')\n@pattern.on_frame\ndef f(frame):\n    frame.color[:] = 1.0",
     );
     let (ev, _) = wait_event(&mut host, Duration::from_secs(3));
-    assert!(matches!(ev.as_slice(), [HostEvent::Activated(s)] if s.name == "after"), "{ev:?}");
+    assert!(
+        matches!(ev.as_slice(), [HostEvent::Activated(s)] if s.name == "after"),
+        "{ev:?}"
+    );
     let mut a = arrays(10);
     assert_eq!(host.run_frame(0.0, 0.01, &mut a, &[]), HookOutcome::Ran);
     assert!(a.color.iter().all(|&c| c == 1.0));
@@ -248,7 +291,10 @@ fn touches_reach_on_touch_before_the_frame_hook() {
         time: 1.0,
     };
     let mut a = arrays(5);
-    assert_eq!(host.run_frame(1.0, 0.01, &mut a, &[touch, touch]), HookOutcome::Ran);
+    assert_eq!(
+        host.run_frame(1.0, 0.01, &mut a, &[touch, touch]),
+        HookOutcome::Ran
+    );
     assert_eq!((a.color[0], a.color[1]), (2.0, 4.0));
 }
 
@@ -270,9 +316,16 @@ fn a_transition_blends_to_the_next_pattern() {
         std::thread::sleep(Duration::from_millis(5));
         ev = host.update(1.0);
     }
-    assert!(matches!(ev.as_slice(), [HostEvent::Activated(s)] if s.name == "b"), "{ev:?}");
+    assert!(
+        matches!(ev.as_slice(), [HostEvent::Activated(s)] if s.name == "b"),
+        "{ev:?}"
+    );
     host.update(2.0);
-    assert!((host.params().decay - 0.6).abs() < 1e-5, "{}", host.params().decay);
+    assert!(
+        (host.params().decay - 0.6).abs() < 1e-5,
+        "{}",
+        host.params().decay
+    );
     host.update(3.5);
     assert!((host.params().decay - 1.1).abs() < 1e-6);
 }
@@ -282,10 +335,16 @@ fn a_missing_pattern_file_runs_the_defaults_until_it_appears() {
     let d = Dir::new();
     let p = d.0.path().join("later.py");
     let (mut host, events) = PatternHost::start(&p, config());
-    assert!(matches!(events.as_slice(), [HostEvent::Fault { .. }]), "{events:?}");
+    assert!(
+        matches!(events.as_slice(), [HostEvent::Fault { .. }]),
+        "{events:?}"
+    );
     assert!(host.active().is_none());
     assert_eq!(host.params(), noctiluca_python::GlowParams::default());
     d.write("later.py", "pattern = nl.Pattern('later', decay=0.3)");
     let (ev, _) = wait_event(&mut host, Duration::from_secs(3));
-    assert!(matches!(ev.as_slice(), [HostEvent::Activated(s)] if s.name == "later"), "{ev:?}");
+    assert!(
+        matches!(ev.as_slice(), [HostEvent::Activated(s)] if s.name == "later"),
+        "{ev:?}"
+    );
 }

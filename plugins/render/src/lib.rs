@@ -147,7 +147,11 @@ fn hud_lines(
                     "pattern: {} ({}){}",
                     p.name,
                     p.path.display(),
-                    if fault.is_some() { "   faults: see last error" } else { "" }
+                    if fault.is_some() {
+                        "   faults: see last error"
+                    } else {
+                        ""
+                    }
                 ),
                 (None, _) => "pattern: scene parameters".to_string(),
             },

@@ -227,7 +227,10 @@ fn the_glow_colours_the_image() {
         let mut means = Vec::new();
         for colour in ["#ff0000", "#00ff00"] {
             let text = SCENE
-                .replace(r#"effects = ["water", "render"]"#, r#"effects = ["water", "glow", "render"]"#)
+                .replace(
+                    r#"effects = ["water", "render"]"#,
+                    r#"effects = ["water", "glow", "render"]"#,
+                )
                 .replace("[water]\n", &format!("[water]\nbackend = \"{backend}\"\n"))
                 + &format!("[glow]\nshear = false\nambient = 0.5\ncolour = \"{colour}\"\n");
             let mut app = app(&text);
@@ -237,8 +240,14 @@ fn the_glow_colours_the_image() {
             means.push(mean_rgb(img));
         }
         let (red, green) = (means[0], means[1]);
-        assert!(red[0] > 5.0 && red[0] > 4.0 * red[1].max(red[2]), "{backend}: {red:?}");
-        assert!(green[1] > 5.0 && green[1] > 4.0 * green[0].max(green[2]), "{backend}: {green:?}");
+        assert!(
+            red[0] > 5.0 && red[0] > 4.0 * red[1].max(red[2]),
+            "{backend}: {red:?}"
+        );
+        assert!(
+            green[1] > 5.0 && green[1] > 4.0 * green[0].max(green[2]),
+            "{backend}: {green:?}"
+        );
     }
 }
 
@@ -253,8 +262,13 @@ fn the_hud_shows_a_pattern_fault() {
         "import noctiluca as nl\npattern = nl.Pattern('broken')\n@pattern.on_frame\ndef f(frame):\n    raise RuntimeError('oops')\n",
     )
     .unwrap();
-    let text = SCENE.replace(r#"effects = ["water", "render"]"#, r#"effects = ["water", "glow", "render"]"#)
-        + &format!("[glow]\npattern = {:?}\nhook_budget_ms = 500\n", pat.display().to_string());
+    let text = SCENE.replace(
+        r#"effects = ["water", "render"]"#,
+        r#"effects = ["water", "glow", "render"]"#,
+    ) + &format!(
+        "[glow]\npattern = {:?}\nhook_budget_ms = 500\n",
+        pat.display().to_string()
+    );
     let mut app = app(&text);
     app.world_mut().resource_mut::<Renderer>().hud_visible = true;
     app.update();

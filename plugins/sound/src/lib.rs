@@ -89,7 +89,11 @@ pub struct SoundParams {
 impl SoundParams {
     /// `self` moved towards `raw` by the low-pass over `dt` with time constant `tau`.
     fn smooth(&mut self, raw: &SoundParams, dt: f32, tau: f32) {
-        let a = if tau > 0.0 { 1.0 - (-dt / tau).exp() } else { 1.0 };
+        let a = if tau > 0.0 {
+            1.0 - (-dt / tau).exp()
+        } else {
+            1.0
+        };
         let s = |x: &mut f32, y: f32| *x += a * (y - *x);
         s(&mut self.glow_fraction, raw.glow_fraction);
         s(&mut self.glow_mean, raw.glow_mean);
@@ -123,7 +127,10 @@ impl SoundParams {
             m("/flow/mean", vec![f(self.flow_mean)]),
             m("/flow/max", vec![f(self.flow_max)]),
             m("/flow/energy", vec![f(self.flow_energy)]),
-            m("/touch/count", vec![OscType::Int(self.touches.len() as i32)]),
+            m(
+                "/touch/count",
+                vec![OscType::Int(self.touches.len() as i32)],
+            ),
         ];
         for (i, t) in self.touches.iter().enumerate() {
             content.push(m(
@@ -253,7 +260,8 @@ impl Sound {
         let socket = if config.targets.is_empty() {
             None
         } else {
-            let s = UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("cannot open a UDP socket: {e}"))?;
+            let s = UdpSocket::bind("0.0.0.0:0")
+                .map_err(|e| format!("cannot open a UDP socket: {e}"))?;
             // A target that is down or slow must never stall a frame.
             s.set_nonblocking(true)
                 .map_err(|e| format!("cannot make the UDP socket non-blocking: {e}"))?;
@@ -266,7 +274,8 @@ impl Sound {
                     std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
                 }
                 Some(std::io::BufWriter::new(
-                    std::fs::File::create(p).map_err(|e| format!("cannot write {}: {e}", p.display()))?,
+                    std::fs::File::create(p)
+                        .map_err(|e| format!("cannot write {}: {e}", p.display()))?,
                 ))
             }
         };
@@ -300,7 +309,10 @@ impl Sound {
 
     /// Smooths `raw` in, sends the bundle to every target, records it.
     pub fn update(&mut self, raw: &SoundParams) {
-        let dt = self.last_update.map(|t| (raw.time - t) as f32).unwrap_or(0.0);
+        let dt = self
+            .last_update
+            .map(|t| (raw.time - t) as f32)
+            .unwrap_or(0.0);
         if self.last_update.is_none() {
             self.smoothed = raw.clone();
         } else {
@@ -317,7 +329,10 @@ impl Sound {
                             Err(e) => {
                                 self.send_errors += 1;
                                 let now = Instant::now();
-                                if self.last_error_log.is_none_or(|l| now - l >= Duration::from_secs(5)) {
+                                if self
+                                    .last_error_log
+                                    .is_none_or(|l| now - l >= Duration::from_secs(5))
+                                {
                                     tracing::warn!(
                                         "sound: cannot send to {t}: {e} ({} send errors so far)",
                                         self.send_errors
@@ -354,10 +369,17 @@ pub struct SoundPlugin {
 /// Checks an OSC address prefix: starts with `/`, no spaces or pattern characters.
 pub fn check_prefix(p: &str) -> Result<(), String> {
     if !p.starts_with('/') || p.len() < 2 {
-        return Err(format!("prefix {p:?}: an OSC address starts with '/' (e.g. \"/noctiluca\")"));
+        return Err(format!(
+            "prefix {p:?}: an OSC address starts with '/' (e.g. \"/noctiluca\")"
+        ));
     }
-    if let Some(c) = p.chars().find(|c| c.is_whitespace() || "#*,?[]{}".contains(*c) || c.is_control()) {
-        return Err(format!("prefix {p:?}: the character {c:?} is not allowed in an OSC address"));
+    if let Some(c) = p
+        .chars()
+        .find(|c| c.is_whitespace() || "#*,?[]{}".contains(*c) || c.is_control())
+    {
+        return Err(format!(
+            "prefix {p:?}: the character {c:?} is not allowed in an OSC address"
+        ));
     }
     if p.ends_with('/') {
         return Err(format!("prefix {p:?}: must not end with '/'"));
@@ -367,9 +389,9 @@ pub fn check_prefix(p: &str) -> Result<(), String> {
 
 /// Resolves `host:port`.
 pub fn parse_target(t: &str) -> Result<SocketAddr, String> {
-    let addrs = t.to_socket_addrs().map_err(|e| {
-        format!("target {t:?}: {e} (expected host:port, e.g. \"127.0.0.1:57120\")")
-    })?;
+    let addrs = t
+        .to_socket_addrs()
+        .map_err(|e| format!("target {t:?}: {e} (expected host:port, e.g. \"127.0.0.1:57120\")"))?;
     let mut v: Vec<SocketAddr> = addrs.collect();
     v.sort_by_key(|a| !a.is_ipv4());
     v.into_iter()
@@ -429,8 +451,10 @@ impl Plugin for SoundPlugin {
             Ok(s) => {
                 let to: Vec<String> = self.config.targets.iter().map(|t| t.to_string()).collect();
                 tracing::info!("sound: OSC to {} at {} Hz", to.join(", "), self.config.rate);
-                app.insert_resource(s)
-                    .add_systems(Frame, send_sound.in_set(SoundSet::Send).in_set(Phase::Output));
+                app.insert_resource(s).add_systems(
+                    Frame,
+                    send_sound.in_set(SoundSet::Send).in_set(Phase::Output),
+                );
             }
             Err(e) => startup_error(app, format!("sound: {e}")),
         }
@@ -452,7 +476,15 @@ fn send_sound(
     }
     let level = sound.config.glow_level;
     let mut speeds = std::mem::take(&mut sound.speeds);
-    let raw = aggregate(time, &water, glow.as_deref(), stereo.as_deref(), &tank, level, &mut speeds);
+    let raw = aggregate(
+        time,
+        &water,
+        glow.as_deref(),
+        stereo.as_deref(),
+        &tank,
+        level,
+        &mut speeds,
+    );
     sound.speeds = speeds;
     sound.update(&raw);
     diag.set_status(
@@ -520,7 +552,13 @@ mod tests {
                 _ => String::new(),
             })
             .collect();
-        for a in ["/n/time", "/n/glow/count", "/n/flow/max", "/n/touch/count", "/n/touch"] {
+        for a in [
+            "/n/time",
+            "/n/glow/count",
+            "/n/flow/max",
+            "/n/touch/count",
+            "/n/touch",
+        ] {
             assert!(addrs.iter().any(|x| x == a), "{a} missing from {addrs:?}");
         }
         let bytes = rosc::encoder::encode(&OscPacket::Bundle(b)).unwrap();

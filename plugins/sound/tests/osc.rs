@@ -26,12 +26,14 @@ fn scene(dir: &std::path::Path, targets: &str) -> App {
     let p = dir.join("s.toml");
     std::fs::write(&p, text).unwrap();
     let plan = ScenePlan::load(&p, &registry()).unwrap_or_else(|e| panic!("{e}"));
-    plan.build_app(EngineOptions::default()).unwrap_or_else(|e| panic!("{e:?}"))
+    plan.build_app(EngineOptions::default())
+        .unwrap_or_else(|e| panic!("{e:?}"))
 }
 
 fn receiver() -> (UdpSocket, String) {
     let s = UdpSocket::bind("127.0.0.1:0").unwrap();
-    s.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    s.set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
     let addr = s.local_addr().unwrap().to_string();
     (s, addr)
 }
@@ -56,7 +58,8 @@ fn drain(s: &UdpSocket) -> Vec<Vec<(String, Vec<OscType>)>> {
         );
         s.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
     }
-    s.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    s.set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
     out
 }
 
@@ -77,7 +80,11 @@ fn parameters_rise_with_a_stir_and_fall_after_it() {
     }
     let still = drain(&rx);
     // 30 frames of 1/60 s at 30 updates per second.
-    assert!((14..=16).contains(&still.len()), "{} bundles for 0.5 s at 30 Hz", still.len());
+    assert!(
+        (14..=16).contains(&still.len()),
+        "{} bundles for 0.5 s at 30 Hz",
+        still.len()
+    );
     let b = still.last().unwrap();
     // Every documented address, with its types.
     for (addr, ty) in [
@@ -92,7 +99,11 @@ fn parameters_rise_with_a_stir_and_fall_after_it() {
         ("/noctiluca/flow/energy", "f"),
         ("/noctiluca/touch/count", "i"),
     ] {
-        let args = &b.iter().find(|(a, _)| a == addr).unwrap_or_else(|| panic!("{addr} missing")).1;
+        let args = &b
+            .iter()
+            .find(|(a, _)| a == addr)
+            .unwrap_or_else(|| panic!("{addr} missing"))
+            .1;
         let got: String = args
             .iter()
             .map(|a| match a {
@@ -109,12 +120,14 @@ fn parameters_rise_with_a_stir_and_fall_after_it() {
     // Stir: a hand-sized region driven at 1 m/s, touching the glow.
     let c = Vec3::new(0.3, 0.08, 0.15);
     for _ in 0..30 {
-        app.world_mut().resource_mut::<Water>().set_velocity_inputs(&[VelocityInput {
-            center: c,
-            radius: 0.08,
-            velocity: Vec3::new(1.0, 0.0, 0.0),
-            strength: 0.2,
-        }]);
+        app.world_mut()
+            .resource_mut::<Water>()
+            .set_velocity_inputs(&[VelocityInput {
+                center: c,
+                radius: 0.08,
+                velocity: Vec3::new(1.0, 0.0, 0.0),
+                strength: 0.2,
+            }]);
         app.world_mut().resource_mut::<Touches>().0.push(Touch {
             center: c,
             radius: 0.08,
@@ -125,23 +138,38 @@ fn parameters_rise_with_a_stir_and_fall_after_it() {
     }
     let stir = drain(&rx);
     let b = stir.last().unwrap();
-    let (lit, fast) = (float(b, "/noctiluca/glow/mean"), float(b, "/noctiluca/flow/mean"));
-    assert!(lit > 0.02 && lit > 10.0 * dark.max(1e-4), "light {dark} → {lit}");
+    let (lit, fast) = (
+        float(b, "/noctiluca/glow/mean"),
+        float(b, "/noctiluca/flow/mean"),
+    );
+    assert!(
+        lit > 0.02 && lit > 10.0 * dark.max(1e-4),
+        "light {dark} → {lit}"
+    );
     assert!(fast > calm + 0.05, "flow {calm} → {fast}");
     // Released: the light fades with the flash decay, the flow calms down.
-    app.world_mut().resource_mut::<Water>().set_velocity_inputs(&[]);
+    app.world_mut()
+        .resource_mut::<Water>()
+        .set_velocity_inputs(&[]);
     for _ in 0..120 {
         app.update();
     }
     let after = drain(&rx);
     let b = after.last().unwrap();
-    let (faded, calmer) = (float(b, "/noctiluca/glow/mean"), float(b, "/noctiluca/flow/mean"));
+    let (faded, calmer) = (
+        float(b, "/noctiluca/glow/mean"),
+        float(b, "/noctiluca/flow/mean"),
+    );
     assert!(faded < 0.3 * lit, "light {lit} → {faded}");
     assert!(calmer < fast, "flow {fast} → {calmer}");
     // The recording holds every update.
     let lines = std::fs::read_to_string(dir.path().join("sound.jsonl")).unwrap();
     let n = lines.lines().count();
-    assert_eq!(n, still.len() + stir.len() + after.len(), "one line per bundle");
+    assert_eq!(
+        n,
+        still.len() + stir.len() + after.len(),
+        "one line per bundle"
+    );
     let last: serde_json::Value = serde_json::from_str(lines.lines().last().unwrap()).unwrap();
     assert!((last["glow_mean"].as_f64().unwrap() - faded as f64).abs() < 1e-6);
 }
@@ -151,7 +179,10 @@ fn an_unreachable_target_never_stalls_a_frame() {
     let dir = tempfile::tempdir().unwrap();
     let (rx, addr) = receiver();
     // A blackholed address first, then the live receiver.
-    let mut app = scene(dir.path(), &format!("\"10.255.255.1:57120\", \"127.0.0.1:9\", {addr:?}"));
+    let mut app = scene(
+        dir.path(),
+        &format!("\"10.255.255.1:57120\", \"127.0.0.1:9\", {addr:?}"),
+    );
     let mut worst = Duration::ZERO;
     for _ in 0..20 {
         let t = Instant::now();
@@ -159,7 +190,10 @@ fn an_unreachable_target_never_stalls_a_frame() {
         worst = worst.max(t.elapsed());
     }
     assert!(worst < Duration::from_secs(1), "a frame took {worst:?}");
-    assert!(drain(&rx).len() >= 9, "the reachable target still gets its bundles");
+    assert!(
+        drain(&rx).len() >= 9,
+        "the reachable target still gets its bundles"
+    );
 }
 
 #[test]
@@ -172,9 +206,15 @@ fn malformed_targets_and_prefixes_are_errors_at_load() {
     )
     .unwrap();
     let e = ScenePlan::load(&p, &registry()).unwrap_err().to_string();
-    assert!(e.contains("`sound.targets`") && e.contains("\"127.0.0.1\""), "{e}");
+    assert!(
+        e.contains("`sound.targets`") && e.contains("\"127.0.0.1\""),
+        "{e}"
+    );
     assert!(e.contains("99999"), "{e}");
-    assert!(e.contains("`sound.prefix`") && e.contains("starts with '/'"), "{e}");
+    assert!(
+        e.contains("`sound.prefix`") && e.contains("starts with '/'"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -184,14 +224,17 @@ fn the_python_osc_receiver_example_hears_the_engine() {
         let s = UdpSocket::bind("127.0.0.1:0").unwrap();
         s.local_addr().unwrap().port()
     };
-    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/examples/osc_receiver.py");
-    let child = std::process::Command::new(std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into()))
-        .arg(&script)
-        .args(["--port", &port.to_string(), "--seconds", "3"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("python3");
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../python/examples/osc_receiver.py");
+    let child = std::process::Command::new(
+        std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into()),
+    )
+    .arg(&script)
+    .args(["--port", &port.to_string(), "--seconds", "3"])
+    .stdout(std::process::Stdio::piped())
+    .stderr(std::process::Stdio::piped())
+    .spawn()
+    .expect("python3");
     // Let it bind, then send for a couple of seconds.
     std::thread::sleep(Duration::from_millis(700));
     let mut app = scene(dir.path(), &format!("\"127.0.0.1:{port}\""));
@@ -203,7 +246,10 @@ fn the_python_osc_receiver_example_hears_the_engine() {
     let out = child.wait_with_output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
-        text.contains("listening on") && text.lines().any(|l| l.starts_with("glow ") && l.contains("flow")),
+        text.contains("listening on")
+            && text
+                .lines()
+                .any(|l| l.starts_with("glow ") && l.contains("flow")),
         "stdout: {text}\nstderr: {}",
         String::from_utf8_lossy(&out.stderr)
     );

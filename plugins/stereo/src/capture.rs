@@ -28,7 +28,12 @@ impl CapturePublisher {
             .initial_max_slice_len(65_536)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .create()
-            .map_err(|e| format!("cannot publish on {service:?}: {e:?} (at most {} publishers)", contract::MAX_PUBLISHERS))?;
+            .map_err(|e| {
+                format!(
+                    "cannot publish on {service:?}: {e:?} (at most {} publishers)",
+                    contract::MAX_PUBLISHERS
+                )
+            })?;
         Ok(CapturePublisher {
             _node: node,
             _service: svc,
@@ -40,7 +45,12 @@ impl CapturePublisher {
     }
 
     /// Sends one frame captured at `capture_ns` (0: now).
-    pub fn publish(&mut self, points: &[Point], capture_ns: u64, confidence: bool) -> Result<(), String> {
+    pub fn publish(
+        &mut self,
+        points: &[Point],
+        capture_ns: u64,
+        confidence: bool,
+    ) -> Result<(), String> {
         let mut sample = self
             .publisher
             .loan_slice_uninit(points.len())
@@ -49,7 +59,11 @@ impl CapturePublisher {
             version: CONTRACT_VERSION,
             sensor_id: self.sensor_id,
             frame: self.frame,
-            capture_ns: if capture_ns == 0 { contract::now_ns() } else { capture_ns },
+            capture_ns: if capture_ns == 0 {
+                contract::now_ns()
+            } else {
+                capture_ns
+            },
             point_count: points.len() as u32,
             flags: if confidence { FLAG_CONFIDENCE } else { 0 },
             nominal_fps: self.fps,
@@ -161,8 +175,16 @@ impl Synthetic {
             Script::Swipe => vec![c + Vec3::new(2.0 * r * (w * t).sin(), 0.0, 0.0)],
             Script::Plunge => vec![c + Vec3::new(0.0, r * (w * t).sin(), 0.0)],
             Script::TwoHands => vec![
-                c + Vec3::new(-2.0 * r + 0.6 * r * (w * t).cos(), 0.0, 0.5 * r * (w * t).sin()),
-                c + Vec3::new(2.0 * r + 0.6 * r * (w * t).cos(), 0.0, -0.5 * r * (w * t).sin()),
+                c + Vec3::new(
+                    -2.0 * r + 0.6 * r * (w * t).cos(),
+                    0.0,
+                    0.5 * r * (w * t).sin(),
+                ),
+                c + Vec3::new(
+                    2.0 * r + 0.6 * r * (w * t).cos(),
+                    0.0,
+                    -0.5 * r * (w * t).sin(),
+                ),
             ],
         }
     }
@@ -192,7 +214,8 @@ impl Synthetic {
                         let (u, v) = (self.rng.next_f32(), self.rng.next_f32());
                         let theta = u * std::f32::consts::TAU;
                         let phi = (2.0 * v - 1.0).acos();
-                        let dir = Vec3::new(phi.sin() * theta.cos(), phi.cos(), phi.sin() * theta.sin());
+                        let dir =
+                            Vec3::new(phi.sin() * theta.cos(), phi.cos(), phi.sin() * theta.sin());
                         let local = if k < 0.6 {
                             dir * Vec3::new(0.045, 0.015, 0.05)
                         } else {
@@ -207,7 +230,8 @@ impl Synthetic {
                 if self.dropout > 0.0 && self.rng.next_f32() < self.dropout {
                     continue;
                 }
-                let n = Vec3::new(self.rng.normal(), self.rng.normal(), self.rng.normal()) * self.noise;
+                let n =
+                    Vec3::new(self.rng.normal(), self.rng.normal(), self.rng.normal()) * self.noise;
                 let q = p + n;
                 out.push(Point {
                     x: q.x,
@@ -359,15 +383,16 @@ pub mod ply {
         let mut r = BufReader::new(f);
         let mut line = String::new();
         let mut lines = 0;
-        let mut next = |r: &mut BufReader<std::fs::File>, line: &mut String| -> Result<(), String> {
-            line.clear();
-            lines += 1;
-            match r.read_line(line) {
-                Ok(0) => Err(format!("line {lines}: the header ends early")),
-                Ok(_) => Ok(()),
-                Err(e) => Err(format!("line {lines}: {e}")),
-            }
-        };
+        let mut next =
+            |r: &mut BufReader<std::fs::File>, line: &mut String| -> Result<(), String> {
+                line.clear();
+                lines += 1;
+                match r.read_line(line) {
+                    Ok(0) => Err(format!("line {lines}: the header ends early")),
+                    Ok(_) => Ok(()),
+                    Err(e) => Err(format!("line {lines}: {e}")),
+                }
+            };
         next(&mut r, &mut line).map_err(err)?;
         if line.trim() != "ply" {
             return Err(err("line 1: not a PLY file (no `ply` magic)".into()));
@@ -380,16 +405,25 @@ pub mod ply {
             match t.as_slice() {
                 ["format", "binary_little_endian", _] => binary = Some(true),
                 ["format", "ascii", _] => binary = Some(false),
-                ["format", other, _] => return Err(err(format!("format {other} is not supported (binary_little_endian or ascii)"))),
+                ["format", other, _] => {
+                    return Err(err(format!(
+                        "format {other} is not supported (binary_little_endian or ascii)"
+                    )));
+                }
                 ["comment", "capture_ns", n] => capture_ns = n.parse().ok(),
                 ["element", "vertex", n] => {
-                    count = Some(n.parse::<usize>().map_err(|_| err(format!("element vertex {n}: not a count")))?);
+                    count = Some(
+                        n.parse::<usize>()
+                            .map_err(|_| err(format!("element vertex {n}: not a count")))?,
+                    );
                     in_vertex = true;
                 }
                 ["element", ..] => in_vertex = false,
                 ["property", ty, name] if in_vertex => {
                     if *ty != "float" && *ty != "float32" {
-                        return Err(err(format!("vertex property {name} is {ty}; only float is supported")));
+                        return Err(err(format!(
+                            "vertex property {name} is {ty}; only float is supported"
+                        )));
                     }
                     props.push(name.to_string());
                 }
@@ -399,7 +433,10 @@ pub mod ply {
         }
         let count = count.ok_or_else(|| err("no `element vertex`".into()))?;
         if count > contract::MAX_POINTS {
-            return Err(err(format!("{count} points; at most {}", contract::MAX_POINTS)));
+            return Err(err(format!(
+                "{count} points; at most {}",
+                contract::MAX_POINTS
+            )));
         }
         let idx = |n: &str| props.iter().position(|p| p == n);
         let (ix, iy, iz) = match (idx("x"), idx("y"), idx("z")) {
@@ -413,14 +450,17 @@ pub mod ply {
         for i in 0..count {
             if binary.unwrap_or(false) {
                 let mut b = vec![0u8; 4 * np];
-                r.read_exact(&mut b).map_err(|_| err(format!("vertex {i}: the file ends early")))?;
+                r.read_exact(&mut b)
+                    .map_err(|_| err(format!("vertex {i}: the file ends early")))?;
                 for (k, v) in vals.iter_mut().enumerate() {
                     *v = f32::from_le_bytes(b[4 * k..4 * k + 4].try_into().expect("4 bytes"));
                 }
             } else {
                 next(&mut r, &mut line).map_err(err)?;
                 for (k, tok) in line.split_whitespace().take(np).enumerate() {
-                    vals[k] = tok.parse().map_err(|_| err(format!("vertex {i}: {tok:?} is not a number")))?;
+                    vals[k] = tok
+                        .parse()
+                        .map_err(|_| err(format!("vertex {i}: {tok:?} is not a number")))?;
                 }
             }
             out.push(Point {
@@ -469,7 +509,13 @@ mod tests {
 
     #[test]
     fn depth_pixels_deproject_through_the_pinhole() {
-        let k = Intrinsics { fx: 100.0, fy: 100.0, cx: 1.0, cy: 1.0, depth_scale: 0.001 };
+        let k = Intrinsics {
+            fx: 100.0,
+            fy: 100.0,
+            cx: 1.0,
+            cy: 1.0,
+            depth_scale: 0.001,
+        };
         // 3 × 2 image, pitch 8 bytes (one pixel of padding per row).
         let mut img = vec![0u8; 16];
         img[0..2].copy_from_slice(&1000u16.to_le_bytes()); // (0, 0): 1 m
@@ -489,14 +535,25 @@ mod tests {
     fn ply_round_trips_and_bad_files_say_why() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("f.ply");
-        let pts = vec![Point { x: 1.0, y: 2.0, z: 3.0, confidence: 0.5 }; 3];
+        let pts = vec![
+            Point {
+                x: 1.0,
+                y: 2.0,
+                z: 3.0,
+                confidence: 0.5
+            };
+            3
+        ];
         ply::write(&p, &pts, 42).unwrap();
         let (back, ns) = ply::read(&p).unwrap();
         assert_eq!((back, ns), (pts, Some(42)));
         let a = dir.path().join("a.ply");
         std::fs::write(&a, "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 1 2\n3 4 five\n").unwrap();
         let e = ply::read(&a).unwrap_err();
-        assert!(e.contains("a.ply") && e.contains("vertex 1") && e.contains("five"), "{e}");
+        assert!(
+            e.contains("a.ply") && e.contains("vertex 1") && e.contains("five"),
+            "{e}"
+        );
         std::fs::write(&a, "hello\n").unwrap();
         assert!(ply::read(&a).unwrap_err().contains("not a PLY"));
         std::fs::write(&a, "ply\nformat binary_little_endian 1.0\nelement vertex 5\nproperty float x\nproperty float y\nproperty float z\nend_header\n").unwrap();

@@ -5,7 +5,13 @@ use noctiluca_engine::scene::Tank;
 
 /// An RGBA image `width × height` (two views side by side): the tank's outline in grey,
 /// the points in cyan, touched regions' centroids as white crosses.
-pub fn calibration_image(tank: &Tank, points: &[Vec3], centroids: &[Vec3], width: u32, height: u32) -> Vec<u8> {
+pub fn calibration_image(
+    tank: &Tank,
+    points: &[Vec3],
+    centroids: &[Vec3],
+    width: u32,
+    height: u32,
+) -> Vec<u8> {
     let (w, h) = (width as usize, height as usize);
     let mut img = vec![0u8; w * h * 4];
     for px in img.chunks_exact_mut(4) {
@@ -69,7 +75,8 @@ mod tests {
     fn points_land_where_the_tank_says() {
         let tank = Tank::new(Vec3::ZERO, Vec3::new(1.0, 1.0, 1.0));
         let img = calibration_image(&tank, &[Vec3::new(0.5, 0.5, 0.5)], &[], 200, 100);
-        let cyan = |x: usize, y: usize| img[(y * 200 + x) * 4..(y * 200 + x) * 4 + 3] == [40, 220, 255];
+        let cyan =
+            |x: usize, y: usize| img[(y * 200 + x) * 4..(y * 200 + x) * 4 + 3] == [40, 220, 255];
         // Front view: 80 px for 1 m from a 10 px margin, centre at (50, 50).
         assert!(cyan(50, 50));
         assert!(cyan(150, 50), "top view");

@@ -182,11 +182,28 @@ mod tests {
         let l = Limits::default();
         assert!(check_header(&header(3), 3, &l).is_ok());
         let e = check_header(&header(3), 4, &l).unwrap_err();
-        assert!(e.to_string().contains("point_count = 3 but the payload holds 4"));
-        let h = FrameHeader { version: 9, ..header(1) };
-        assert!(matches!(check_header(&h, 1, &l), Err(FrameError::Version(9))));
-        let h = FrameHeader { nominal_fps: f32::NAN, ..header(1) };
-        assert!(check_header(&h, 1, &l).unwrap_err().to_string().contains("nominal_fps"));
+        assert!(
+            e.to_string()
+                .contains("point_count = 3 but the payload holds 4")
+        );
+        let h = FrameHeader {
+            version: 9,
+            ..header(1)
+        };
+        assert!(matches!(
+            check_header(&h, 1, &l),
+            Err(FrameError::Version(9))
+        ));
+        let h = FrameHeader {
+            nominal_fps: f32::NAN,
+            ..header(1)
+        };
+        assert!(
+            check_header(&h, 1, &l)
+                .unwrap_err()
+                .to_string()
+                .contains("nominal_fps")
+        );
         let big = Limits { max_points: 2, ..l };
         assert!(matches!(
             check_header(&header(3), 3, &big),
@@ -197,26 +214,58 @@ mod tests {
     #[test]
     fn bad_points_are_dropped_and_counted_good_ones_transformed() {
         let tank = Tank::new(Vec3::ZERO, Vec3::ONE);
-        let cal = Calibration::from_degrees(Vec3::new(0.0, 90.0, 0.0), Vec3::new(0.5, 0.5, 0.5), 0.5);
-        let pt = |x, y, z, c| Point { x, y, z, confidence: c };
+        let cal =
+            Calibration::from_degrees(Vec3::new(0.0, 90.0, 0.0), Vec3::new(0.5, 0.5, 0.5), 0.5);
+        let pt = |x, y, z, c| Point {
+            x,
+            y,
+            z,
+            confidence: c,
+        };
         let pts = [
-            pt(0.0, 0.0, 0.2, 1.0),      // → (0.6, 0.5, 0.5): rotated about y, scaled, moved
+            pt(0.0, 0.0, 0.2, 1.0), // → (0.6, 0.5, 0.5): rotated about y, scaled, moved
             pt(f32::NAN, 0.0, 0.0, 1.0), // non-finite
             pt(0.0, f32::INFINITY, 0.0, 1.0),
-            pt(100.0, 0.0, 0.0, 1.0),    // beyond the sensor's range
-            pt(0.0, 0.0, 0.1, 0.1),      // low confidence
-            pt(0.0, 1.5, 0.0, 1.0),      // outside the tank after calibration
+            pt(100.0, 0.0, 0.0, 1.0), // beyond the sensor's range
+            pt(0.0, 0.0, 0.1, 0.1),   // low confidence
+            pt(0.0, 1.5, 0.0, 1.0),   // outside the tank after calibration
         ];
-        let h = FrameHeader { flags: FLAG_CONFIDENCE, ..header(pts.len()) };
-        let limits = Limits { min_confidence: 0.5, ..Limits::default() };
+        let h = FrameHeader {
+            flags: FLAG_CONFIDENCE,
+            ..header(pts.len())
+        };
+        let limits = Limits {
+            min_confidence: 0.5,
+            ..Limits::default()
+        };
         let (mut out, mut c) = (Vec::new(), Counts::default());
         ingest(&pts, &h, &cal, &tank, &limits, &mut out, &mut c);
         assert_eq!(out.len(), 1);
-        assert!((out[0] - Vec3::new(0.6, 0.5, 0.5)).length() < 1e-6, "{}", out[0]);
-        assert_eq!((c.non_finite, c.out_of_range, c.low_confidence, c.outside_tank), (2, 1, 1, 1));
+        assert!(
+            (out[0] - Vec3::new(0.6, 0.5, 0.5)).length() < 1e-6,
+            "{}",
+            out[0]
+        );
+        assert_eq!(
+            (
+                c.non_finite,
+                c.out_of_range,
+                c.low_confidence,
+                c.outside_tank
+            ),
+            (2, 1, 1, 1)
+        );
         // Without the confidence flag the confidence is ignored.
         let (mut out, mut c) = (Vec::new(), Counts::default());
-        ingest(&pts[4..5], &header(1), &cal, &tank, &limits, &mut out, &mut c);
+        ingest(
+            &pts[4..5],
+            &header(1),
+            &cal,
+            &tank,
+            &limits,
+            &mut out,
+            &mut c,
+        );
         assert_eq!(out.len(), 1);
     }
 }

@@ -171,14 +171,19 @@ impl Stereo {
 
     /// Sensors heard from, with the age of their last frame.
     pub fn sensors(&self) -> Vec<(u32, Duration)> {
-        self.sensors.iter().map(|s| (s.id, s.seen.elapsed())).collect()
+        self.sensors
+            .iter()
+            .map(|s| (s.id, s.seen.elapsed()))
+            .collect()
     }
 
     /// 1 while frames arrive, falling to 0 over `fade` seconds after the last one.
     pub fn presence(&self) -> f32 {
         match self.last_data {
             None => 0.0,
-            Some(t) => (1.0 - t.elapsed().as_secs_f32() / self.config.fade.max(1e-6)).clamp(0.0, 1.0),
+            Some(t) => {
+                (1.0 - t.elapsed().as_secs_f32() / self.config.fade.max(1e-6)).clamp(0.0, 1.0)
+            }
         }
     }
 
@@ -209,8 +214,12 @@ impl Stereo {
             let points = sample.payload();
             if let Err(e) = ingest::check_header(&header, points.len(), &self.config.limits) {
                 self.counts.frames_dropped += 1;
-                self.header_log
-                    .warn(|| format!("frame {} of sensor {} dropped: {e}", header.frame, header.sensor_id));
+                self.header_log.warn(|| {
+                    format!(
+                        "frame {} of sensor {} dropped: {e}",
+                        header.frame, header.sensor_id
+                    )
+                });
                 continue;
             }
             let cal = self.calibration(header.sensor_id);
@@ -361,8 +370,7 @@ fn calibration(r: &SectionReader, d: Calibration) -> Calibration {
 
 impl Effect for StereoPlugin {
     const NAME: &'static str = "stereo";
-    const SUMMARY: &'static str =
-        "a visitor's hand from a depth camera (separate capture process, iceoryx2) stirs and lights the water";
+    const SUMMARY: &'static str = "a visitor's hand from a depth camera (separate capture process, iceoryx2) stirs and lights the water";
     const REQUIRES: &'static [&'static str] = &["water"];
 
     fn from_scene(_scene: &SceneCommon, r: &SectionReader) -> Self {
@@ -372,10 +380,22 @@ impl Effect for StereoPlugin {
             r.error("service", "the service name must have 1 to 255 characters");
         }
         let limits = Limits {
-            max_points: r.u32("max_points", d.limits.max_points as u32, 1, contract::MAX_POINTS as u32)
-                as usize,
-            max_range: r.f32("max_range", d.limits.max_range, Bounds::above_to(0.0, 1000.0)),
-            min_confidence: r.f32("min_confidence", d.limits.min_confidence, Bounds::between(0.0, 1.0)),
+            max_points: r.u32(
+                "max_points",
+                d.limits.max_points as u32,
+                1,
+                contract::MAX_POINTS as u32,
+            ) as usize,
+            max_range: r.f32(
+                "max_range",
+                d.limits.max_range,
+                Bounds::above_to(0.0, 1000.0),
+            ),
+            min_confidence: r.f32(
+                "min_confidence",
+                d.limits.min_confidence,
+                Bounds::between(0.0, 1.0),
+            ),
         };
         let touch = TouchSettings {
             cell: r.f32("cell", d.touch.cell, Bounds::above_to(0.001, 1.0)),
@@ -402,7 +422,11 @@ impl Effect for StereoPlugin {
                 sensors,
                 fade: r.f32("fade", d.fade, Bounds::above_to(0.0, 60.0)),
                 coupling: r.f32("coupling", d.coupling, Bounds::between(0.0, 1.0)),
-                touch_strength: r.f32("touch_strength", d.touch_strength, Bounds::between(0.0, 1e4)),
+                touch_strength: r.f32(
+                    "touch_strength",
+                    d.touch_strength,
+                    Bounds::between(0.0, 1e4),
+                ),
                 speed_for_double: r.f32(
                     "speed_for_double",
                     d.speed_for_double,
@@ -418,7 +442,10 @@ impl Plugin for StereoPlugin {
         let tank = *app.world().resource::<Tank>();
         match Stereo::new(self.config.clone(), tank) {
             Ok(s) => {
-                tracing::info!("stereo: listening on iceoryx2 service {:?}", self.config.service);
+                tracing::info!(
+                    "stereo: listening on iceoryx2 service {:?}",
+                    self.config.service
+                );
                 app.insert_resource(s).add_systems(
                     Frame,
                     ingest_stereo
@@ -460,11 +487,18 @@ fn ingest_stereo(
                 c.non_finite + c.out_of_range + c.low_confidence
             )
         } else {
-            format!("waiting for {:?} ({} frames so far)", stereo.config().service, c.frames)
+            format!(
+                "waiting for {:?} ({} frames so far)",
+                stereo.config().service,
+                c.frames
+            )
         },
     );
     diag.set_count("stereo.frames", c.frames);
     diag.set_count("stereo.frames_dropped", c.frames_dropped);
     diag.set_count("stereo.points", c.points);
-    diag.set_count("stereo.points_dropped", c.non_finite + c.out_of_range + c.low_confidence);
+    diag.set_count(
+        "stereo.points_dropped",
+        c.non_finite + c.out_of_range + c.low_confidence,
+    );
 }

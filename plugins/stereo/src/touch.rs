@@ -233,23 +233,42 @@ mod tests {
     }
 
     fn grid() -> TouchGrid {
-        TouchGrid::new(&Tank::new(Vec3::ZERO, Vec3::new(1.2, 0.8, 0.4)), TouchSettings::default())
+        TouchGrid::new(
+            &Tank::new(Vec3::ZERO, Vec3::new(1.2, 0.8, 0.4)),
+            TouchSettings::default(),
+        )
     }
 
     #[test]
     fn two_hands_apart_are_two_regions_with_their_own_velocity() {
         let mut g = grid();
         let (a, b) = (Vec3::new(0.3, 0.2, 0.2), Vec3::new(0.9, 0.2, 0.2));
-        let frame = |t: f32| [blob(a + Vec3::X * (-0.5 * t), 200), blob(b + Vec3::X * (0.5 * t), 200)].concat();
+        let frame = |t: f32| {
+            [
+                blob(a + Vec3::X * (-0.5 * t), 200),
+                blob(b + Vec3::X * (0.5 * t), 200),
+            ]
+            .concat()
+        };
         let dt = 1.0 / 30.0;
         for k in 0..10 {
             g.update(&frame(k as f32 * dt), dt);
         }
         let r = g.regions();
         assert_eq!(r.len(), 2, "{r:?}");
-        let (left, right) = if r[0].centroid.x < r[1].centroid.x { (r[0], r[1]) } else { (r[1], r[0]) };
-        assert!((left.velocity - Vec3::new(-0.5, 0.0, 0.0)).length() < 0.02, "{left:?}");
-        assert!((right.velocity - Vec3::new(0.5, 0.0, 0.0)).length() < 0.02, "{right:?}");
+        let (left, right) = if r[0].centroid.x < r[1].centroid.x {
+            (r[0], r[1])
+        } else {
+            (r[1], r[0])
+        };
+        assert!(
+            (left.velocity - Vec3::new(-0.5, 0.0, 0.0)).length() < 0.02,
+            "{left:?}"
+        );
+        assert!(
+            (right.velocity - Vec3::new(0.5, 0.0, 0.0)).length() < 0.02,
+            "{right:?}"
+        );
         // The paper's single global estimate would be their mean: zero.
         assert!(left.velocity.x < -0.4 && right.velocity.x > 0.4);
         assert!(g.cells().len() >= 2 && left.points == 200);
@@ -258,7 +277,9 @@ mod tests {
     #[test]
     fn sparse_noise_touches_nothing_and_speed_is_clamped() {
         let mut g = grid();
-        let noise: Vec<Vec3> = (0..30).map(|i| Vec3::new(0.04 * i as f32 + 0.01, 0.3, 0.2)).collect();
+        let noise: Vec<Vec3> = (0..30)
+            .map(|i| Vec3::new(0.04 * i as f32 + 0.01, 0.3, 0.2))
+            .collect();
         g.update(&noise, 0.03);
         assert!(g.regions().is_empty(), "one point per cell is noise");
         let c = Vec3::new(0.3, 0.2, 0.2);
@@ -272,7 +293,14 @@ mod tests {
     #[test]
     fn points_outside_the_grid_are_ignored() {
         let mut g = grid();
-        g.update(&[Vec3::splat(-1.0), Vec3::splat(5.0), Vec3::new(1.2, 0.8, 0.4)], 0.03);
+        g.update(
+            &[
+                Vec3::splat(-1.0),
+                Vec3::splat(5.0),
+                Vec3::new(1.2, 0.8, 0.4),
+            ],
+            0.03,
+        );
         assert!(g.regions().is_empty());
     }
 }

@@ -68,5 +68,8 @@ fn ingesting_a_frame_does_not_allocate() {
         }
     }
     assert_eq!(stereo.grid().regions().len(), 2);
-    assert_eq!(engine_allocs, 0, "{engine_allocs} allocations in {frames} frames");
+    assert_eq!(
+        engine_allocs, 0,
+        "{engine_allocs} allocations in {frames} frames"
+    );
 }

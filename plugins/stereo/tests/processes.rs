@@ -38,7 +38,8 @@ fn engine(dir: &Path, service: &str, glow: bool) -> App {
     let path = dir.join("stereo.toml");
     std::fs::write(&path, text).unwrap();
     let plan = ScenePlan::load(&path, &registry()).unwrap_or_else(|e| panic!("{e}"));
-    plan.build_app(EngineOptions::default()).unwrap_or_else(|e| panic!("{e:?}"))
+    plan.build_app(EngineOptions::default())
+        .unwrap_or_else(|e| panic!("{e:?}"))
 }
 
 struct Capture(Child);
@@ -57,7 +58,9 @@ impl Capture {
 
     /// `kill -9`, and reap it (a zombie keeps its node alive, DESIGN.md §10).
     fn kill9(mut self) {
-        let _ = Command::new("kill").args(["-9", &self.0.id().to_string()]).status();
+        let _ = Command::new("kill")
+            .args(["-9", &self.0.id().to_string()])
+            .status();
         let _ = self.0.wait();
     }
 }
@@ -70,7 +73,11 @@ impl Drop for Capture {
 }
 
 /// Runs frames until `cond` holds or `limit` passes; the longest frame (wall time).
-fn run_until(app: &mut App, limit: Duration, mut cond: impl FnMut(&mut App) -> bool) -> (bool, Duration) {
+fn run_until(
+    app: &mut App,
+    limit: Duration,
+    mut cond: impl FnMut(&mut App) -> bool,
+) -> (bool, Duration) {
     let t0 = Instant::now();
     let mut worst = Duration::ZERO;
     while t0.elapsed() < limit {
@@ -104,7 +111,17 @@ fn the_synthetic_stir_moves_and_lights_the_water() {
         app.update();
     }
     assert_eq!(regions(&app), 0);
-    let _cap = Capture::start(&svc, &["--script", "stir", "--points", "3000", "--center", "0.6,0.15,0.2"]);
+    let _cap = Capture::start(
+        &svc,
+        &[
+            "--script",
+            "stir",
+            "--points",
+            "3000",
+            "--center",
+            "0.6,0.15,0.2",
+        ],
+    );
     let (seen, _) = run_until(&mut app, Duration::from_secs(30), |a| regions(a) > 0);
     assert!(seen, "no touch region from the capture process");
     // Let the hand stir for 90 frames (1.5 s of simulated time).
@@ -114,11 +131,18 @@ fn the_synthetic_stir_moves_and_lights_the_water() {
     let s = app.world().resource::<Stereo>();
     assert_eq!(s.grid().regions().len(), 1, "one hand");
     let r = s.grid().regions()[0];
-    assert!((r.centroid - Vec3::new(0.6, 0.15, 0.2)).length() < 0.2, "{r:?}");
+    assert!(
+        (r.centroid - Vec3::new(0.6, 0.15, 0.2)).length() < 0.2,
+        "{r:?}"
+    );
     // The circling hand moves at ω r ≈ 0.3–0.5 m/s.
     let v = r.velocity.length();
     assert!(v > 0.1 && v < 1.5, "hand speed {v}");
-    assert!(s.counts.frames > 10 && s.counts.frames_dropped == 0, "{:?}", s.counts);
+    assert!(
+        s.counts.frames > 10 && s.counts.frames_dropped == 0,
+        "{:?}",
+        s.counts
+    );
     // The operator's HUD line.
     let status = &app.world().resource::<Diagnostics>().status["camera"];
     assert!(status.starts_with("1 sensor(s), 1 hand(s)"), "{status}");
@@ -130,8 +154,17 @@ fn the_synthetic_stir_moves_and_lights_the_water() {
         control.update();
     }
     let (stirred, still) = (mean_speed(&app), mean_speed(&control));
-    assert!(stirred > still + 0.01, "the hand did not move the water: {still} vs {stirred}");
-    let lit = app.world().resource::<Glow>().levels().iter().filter(|&&l| l > 0.01).count();
+    assert!(
+        stirred > still + 0.01,
+        "the hand did not move the water: {still} vs {stirred}"
+    );
+    let lit = app
+        .world()
+        .resource::<Glow>()
+        .levels()
+        .iter()
+        .filter(|&&l| l > 0.01)
+        .count();
     assert!(lit > 10, "{lit} particles lit by the hand");
 }
 
@@ -152,7 +185,10 @@ fn kill_9_fades_the_hand_and_a_restarted_capture_is_picked_up() {
     assert!(gone, "the hand did not fade");
     app.update();
     // No frame waits for the dead process (a blocking wait would take seconds).
-    assert!(worst < normal * 4 + Duration::from_secs(1), "a frame took {worst:?} (normal {normal:?})");
+    assert!(
+        worst < normal * 4 + Duration::from_secs(1),
+        "a frame took {worst:?} (normal {normal:?})"
+    );
     assert_eq!(regions(&app), 0);
     let frames = app.world().resource::<Stereo>().counts.frames;
     // Restarted: picked up without restarting the engine.
@@ -168,12 +204,41 @@ fn two_cameras_are_merged_into_two_hands() {
     let dir = tempfile::tempdir().unwrap();
     let svc = service("two");
     let mut app = engine(dir.path(), &svc, false);
-    let _a = Capture::start(&svc, &["--sensor-id", "1", "--script", "stir", "--center", "0.3,0.15,0.2", "--radius", "0.05"]);
-    let _b = Capture::start(&svc, &["--sensor-id", "2", "--script", "stir", "--center", "0.9,0.15,0.2", "--radius", "0.05"]);
+    let _a = Capture::start(
+        &svc,
+        &[
+            "--sensor-id",
+            "1",
+            "--script",
+            "stir",
+            "--center",
+            "0.3,0.15,0.2",
+            "--radius",
+            "0.05",
+        ],
+    );
+    let _b = Capture::start(
+        &svc,
+        &[
+            "--sensor-id",
+            "2",
+            "--script",
+            "stir",
+            "--center",
+            "0.9,0.15,0.2",
+            "--radius",
+            "0.05",
+        ],
+    );
     let (both, _) = run_until(&mut app, Duration::from_secs(30), |a| {
         a.world().resource::<Stereo>().sensors().len() == 2 && regions(a) == 2
     });
-    assert!(both, "sensors {:?}, regions {}", app.world().resource::<Stereo>().sensors(), regions(&app));
+    assert!(
+        both,
+        "sensors {:?}, regions {}",
+        app.world().resource::<Stereo>().sensors(),
+        regions(&app)
+    );
 }
 
 #[test]
@@ -181,10 +246,20 @@ fn the_python_publisher_example_reaches_the_engine() {
     let dir = tempfile::tempdir().unwrap();
     let svc = service("python");
     let mut app = engine(dir.path(), &svc, false);
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/examples/publish_points.py");
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/examples/publish_points.py");
     let mut child = Command::new(std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into()))
         .arg(&script)
-        .args(["--service", &svc, "--frames", "600", "--points", "3000", "--bad-every", "10"])
+        .args([
+            "--service",
+            &svc,
+            "--frames",
+            "600",
+            "--points",
+            "3000",
+            "--bad-every",
+            "10",
+        ])
         .stderr(Stdio::piped())
         .spawn()
         .expect("python3");
@@ -209,7 +284,10 @@ fn capture_cmd(args: &[&str]) -> (i32, String) {
         .args(args)
         .output()
         .expect("run noctiluca-capture");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned())
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 #[test]
@@ -217,21 +295,40 @@ fn bad_options_files_and_devices_get_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path().to_str().unwrap();
     let cases: Vec<(Vec<&str>, &str)> = vec![
-        (vec!["synthetic", "--script", "wave"], "unknown script \"wave\""),
+        (
+            vec!["synthetic", "--script", "wave"],
+            "unknown script \"wave\"",
+        ),
         (vec!["synthetic", "--dropout", "1.5"], "--dropout 1.5"),
         (vec!["synthetic", "--center", "1,2"], "--center"),
         (vec!["replay", d], "no .ply frames"),
-        (vec!["depth", "--device", "/dev/nonexistent-camera", "--seconds", "1"], "/dev/nonexistent-camera"),
+        (
+            vec![
+                "depth",
+                "--device",
+                "/dev/nonexistent-camera",
+                "--seconds",
+                "1",
+            ],
+            "/dev/nonexistent-camera",
+        ),
     ];
     for (args, want) in cases {
         let (code, err) = capture_cmd(&args);
         assert_eq!(code, 2, "{args:?}: {err}");
         assert!(err.contains(want), "{args:?}: {err}");
     }
-    std::fs::write(dir.path().join("frame_000000.ply"), "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n").unwrap();
+    std::fs::write(
+        dir.path().join("frame_000000.ply"),
+        "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n",
+    )
+    .unwrap();
     let (code, err) = capture_cmd(&["replay", d]);
     assert_eq!(code, 2);
-    assert!(err.contains("frame_000000.ply") && err.contains("x, y and z"), "{err}");
+    assert!(
+        err.contains("frame_000000.ply") && err.contains("x, y and z"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -241,9 +338,19 @@ fn a_recording_replays_into_the_engine() {
     let rec_dir = dir.path().join("rec");
     let rec_dir_s = rec_dir.to_str().unwrap().to_string();
     let svc2 = svc.clone();
-    let recorder = std::thread::spawn(move || capture_cmd(&["record", "--service", &svc2, "--seconds", "3", &rec_dir_s]));
+    let recorder = std::thread::spawn(move || {
+        capture_cmd(&["record", "--service", &svc2, "--seconds", "3", &rec_dir_s])
+    });
     std::thread::sleep(Duration::from_millis(500));
-    let (code, err) = capture_cmd(&["synthetic", "--service", &svc, "--seconds", "1.5", "--points", "1000"]);
+    let (code, err) = capture_cmd(&[
+        "synthetic",
+        "--service",
+        &svc,
+        "--seconds",
+        "1.5",
+        "--points",
+        "1000",
+    ]);
     assert_eq!(code, 0, "{err}");
     let (code, err) = recorder.join().unwrap();
     assert_eq!(code, 0, "{err}");
@@ -253,7 +360,13 @@ fn a_recording_replays_into_the_engine() {
     let svc3 = service("replay");
     let mut app = engine(dir.path(), &svc3, false);
     let mut replay = Command::new(env!("CARGO_BIN_EXE_noctiluca-capture"))
-        .args(["replay", "--service", &svc3, "--once", rec_dir.to_str().unwrap()])
+        .args([
+            "replay",
+            "--service",
+            &svc3,
+            "--once",
+            rec_dir.to_str().unwrap(),
+        ])
         .stderr(Stdio::null())
         .spawn()
         .unwrap();

@@ -13,7 +13,10 @@ use noctiluca_stereo::capture::{CapturePublisher, Script, Synthetic, ply};
 use noctiluca_stereo::contract::{self, FrameHeader, Point};
 
 #[derive(Parser)]
-#[command(name = "noctiluca-capture", about = "Publishes point clouds to the Noctiluca engine")]
+#[command(
+    name = "noctiluca-capture",
+    about = "Publishes point clouds to the Noctiluca engine"
+)]
 struct Cli {
     #[command(subcommand)]
     source: Source,
@@ -113,8 +116,7 @@ enum Source {
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "info".into()),
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
         .init();
@@ -137,8 +139,15 @@ fn main() -> ExitCode {
             radius,
             period,
             seed,
-        } => synthetic(&common, &script, points, noise, dropout, fps, &center, radius, period, seed, &stop),
-        Source::Replay { common, dir, fps, once } => replay(&common, &dir, fps, once, &stop),
+        } => synthetic(
+            &common, &script, points, noise, dropout, fps, &center, radius, period, seed, &stop,
+        ),
+        Source::Replay {
+            common,
+            dir,
+            fps,
+            once,
+        } => replay(&common, &dir, fps, once, &stop),
         Source::Record { common, dir } => record(&common, &dir, &stop),
         Source::Depth {
             common,
@@ -149,7 +158,17 @@ fn main() -> ExitCode {
             step,
             max_depth,
             fps,
-        } => depth(&common, &device, size.as_deref(), &intrinsics, depth_scale, step, max_depth, fps, &stop),
+        } => depth(
+            &common,
+            &device,
+            size.as_deref(),
+            &intrinsics,
+            depth_scale,
+            step,
+            max_depth,
+            fps,
+            &stop,
+        ),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -191,13 +210,22 @@ fn synthetic(
     check(points > 0 && points <= contract::MAX_POINTS, || {
         format!("--points {points}: must be 1 to {}", contract::MAX_POINTS)
     })?;
-    check(noise.is_finite() && noise >= 0.0, || format!("--noise {noise}: must be ≥ 0"))?;
-    check((0.0..1.0).contains(&dropout), || format!("--dropout {dropout}: must be in [0, 1)"))?;
-    check(fps > 0.0 && fps <= 1000.0, || format!("--fps {fps}: must be in (0, 1000]"))?;
-    check(center.len() == 3 && center.iter().all(|x| x.is_finite()), || {
-        format!("--center {center:?}: three numbers x,y,z")
+    check(noise.is_finite() && noise >= 0.0, || {
+        format!("--noise {noise}: must be ≥ 0")
     })?;
-    check(radius > 0.0 && period > 0.0, || "--radius and --period must be > 0".to_string())?;
+    check((0.0..1.0).contains(&dropout), || {
+        format!("--dropout {dropout}: must be in [0, 1)")
+    })?;
+    check(fps > 0.0 && fps <= 1000.0, || {
+        format!("--fps {fps}: must be in (0, 1000]")
+    })?;
+    check(
+        center.len() == 3 && center.iter().all(|x| x.is_finite()),
+        || format!("--center {center:?}: three numbers x,y,z"),
+    )?;
+    check(radius > 0.0 && period > 0.0, || {
+        "--radius and --period must be > 0".to_string()
+    })?;
     let mut src = Synthetic::new(script, points, seed);
     src.noise = noise;
     src.dropout = dropout;
@@ -230,14 +258,28 @@ fn synthetic(
     Ok(())
 }
 
-fn replay(c: &Common, dir: &std::path::Path, fps: f32, once: bool, stop: &AtomicBool) -> Result<(), String> {
-    check(fps > 0.0 && fps <= 1000.0, || format!("--fps {fps}: must be in (0, 1000]"))?;
+fn replay(
+    c: &Common,
+    dir: &std::path::Path,
+    fps: f32,
+    once: bool,
+    stop: &AtomicBool,
+) -> Result<(), String> {
+    check(fps > 0.0 && fps <= 1000.0, || {
+        format!("--fps {fps}: must be in (0, 1000]")
+    })?;
     let files = ply::frames(dir)?;
     // Read everything first: a bad file is reported before anything is sent.
-    let frames: Vec<(Vec<Point>, Option<u64>)> =
-        files.iter().map(|f| ply::read(f)).collect::<Result<_, _>>()?;
+    let frames: Vec<(Vec<Point>, Option<u64>)> = files
+        .iter()
+        .map(|f| ply::read(f))
+        .collect::<Result<_, _>>()?;
     let mut publisher = CapturePublisher::new(&c.service, c.sensor_id, fps)?;
-    tracing::info!("capture: replaying {} frames from {}", frames.len(), dir.display());
+    tracing::info!(
+        "capture: replaying {} frames from {}",
+        frames.len(),
+        dir.display()
+    );
     let start = Instant::now();
     loop {
         let pass = Instant::now();
@@ -251,7 +293,9 @@ fn replay(c: &Common, dir: &std::path::Path, fps: f32, once: bool, stop: &Atomic
             if !pace(pass + offset, stop) {
                 return Ok(());
             }
-            if c.seconds.is_some_and(|s| start.elapsed().as_secs_f64() >= s) {
+            if c.seconds
+                .is_some_and(|s| start.elapsed().as_secs_f64() >= s)
+            {
                 return Ok(());
             }
             publisher.publish(pts, 0, true)?;
@@ -260,7 +304,10 @@ fn replay(c: &Common, dir: &std::path::Path, fps: f32, once: bool, stop: &Atomic
             return Ok(());
         }
         // The gap after the last frame: one frame time.
-        if !pace(Instant::now() + Duration::from_secs_f64(1.0 / fps as f64), stop) {
+        if !pace(
+            Instant::now() + Duration::from_secs_f64(1.0 / fps as f64),
+            stop,
+        ) {
             return Ok(());
         }
     }
@@ -278,7 +325,11 @@ fn record(c: &Common, dir: &std::path::Path, stop: &AtomicBool) -> Result<(), St
     tracing::info!("capture: recording {:?} into {}", c.service, dir.display());
     let start = Instant::now();
     let mut n = 0u64;
-    while !stop.load(Ordering::SeqCst) && !c.seconds.is_some_and(|s| start.elapsed().as_secs_f64() >= s) {
+    while !stop.load(Ordering::SeqCst)
+        && !c
+            .seconds
+            .is_some_and(|s| start.elapsed().as_secs_f64() >= s)
+    {
         match sub.receive() {
             Ok(Some(sample)) => {
                 let h: FrameHeader = *sample.user_header();
@@ -316,12 +367,20 @@ fn depth(
             Some((w, h))
         }
     };
-    check(intrinsics.len() == 4 && intrinsics.iter().all(|x| x.is_finite()) && intrinsics[0] > 0.0 && intrinsics[1] > 0.0, || {
-        format!("--intrinsics {intrinsics:?}: expected fx,fy,cx,cy with fx, fy > 0")
+    check(
+        intrinsics.len() == 4
+            && intrinsics.iter().all(|x| x.is_finite())
+            && intrinsics[0] > 0.0
+            && intrinsics[1] > 0.0,
+        || format!("--intrinsics {intrinsics:?}: expected fx,fy,cx,cy with fx, fy > 0"),
+    )?;
+    check(depth_scale > 0.0 && depth_scale.is_finite(), || {
+        format!("--depth-scale {depth_scale}: must be > 0")
     })?;
-    check(depth_scale > 0.0 && depth_scale.is_finite(), || format!("--depth-scale {depth_scale}: must be > 0"))?;
     check(step >= 1, || "--step must be ≥ 1".to_string())?;
-    check(max_depth > 0.0, || format!("--max-depth {max_depth}: must be > 0"))?;
+    check(max_depth > 0.0, || {
+        format!("--max-depth {max_depth}: must be > 0")
+    })?;
     let k = noctiluca_stereo::capture::Intrinsics {
         fx: intrinsics[0],
         fy: intrinsics[1],
@@ -345,13 +404,19 @@ fn run_depth(
     stop: &AtomicBool,
 ) -> Result<(), String> {
     if !device.exists() {
-        return Err(format!("no depth camera at {} (is it plugged in? `v4l2-ctl --list-devices` lists the nodes)", device.display()));
+        return Err(format!(
+            "no depth camera at {} (is it plugged in? `v4l2-ctl --list-devices` lists the nodes)",
+            device.display()
+        ));
     }
     let mut publisher = CapturePublisher::new(&c.service, c.sensor_id, fps)?;
     let start = Instant::now();
     noctiluca_stereo::capture::run_v4l2(device, size, step, k, max_depth, |pts| {
         publisher.publish(pts, 0, false)?;
-        Ok(!stop.load(Ordering::SeqCst) && !c.seconds.is_some_and(|s| start.elapsed().as_secs_f64() >= s))
+        Ok(!stop.load(Ordering::SeqCst)
+            && !c
+                .seconds
+                .is_some_and(|s| start.elapsed().as_secs_f64() >= s))
     })
 }
 
