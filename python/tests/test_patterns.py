@@ -26,8 +26,6 @@ def test_every_shipped_pattern_loads_and_its_hooks_write_valid_colours(patterns_
     assert isinstance(p, nl.Pattern)
     frame = synthetic()
     frame.color = np.tile(frame.light[:, None], (1, 3)) * 0.5
-    if name in PRESETS:
-        p.on_touch  # the decorator exists
     p.run_frame(frame)
     c = np.asarray(frame.color)
     assert c.shape == (500, 3)

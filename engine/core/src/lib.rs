@@ -18,6 +18,7 @@ pub mod gpu;
 pub mod logging;
 pub mod phase;
 pub mod scene;
+pub mod testing;
 
 // One version of each for every plugin.
 pub use bevy_app;

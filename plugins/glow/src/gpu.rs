@@ -1,27 +1,10 @@
 //! The glow model on the GPU (`shaders/glow.wgsl`), reading the SPH solver's own buffers.
 use glam::Vec4;
-use noctiluca_engine::gpu::GpuContext;
+use noctiluca_engine::gpu::{GpuContext, bind_buffers, buffer_entry, compute_storage};
 
 use crate::model::{FlashState, GlowUniform, MAX_TOUCHES, Touch};
 
 const WG: u32 = 64;
-
-fn entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
-fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
-    entry(binding, wgpu::BufferBindingType::Storage { read_only })
-}
 
 /// The SPH buffers one frame reads (they alternate with the solver's ping-pong).
 #[derive(Clone, PartialEq)]
@@ -90,29 +73,31 @@ impl GlowGpu {
         let own_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("glow own"),
             entries: &[
-                entry(0, wgpu::BufferBindingType::Uniform),
-                storage(1, true),
-                storage(2, false),
-                storage(3, false),
-                storage(4, true),
+                buffer_entry(
+                    0,
+                    wgpu::ShaderStages::COMPUTE,
+                    wgpu::BufferBindingType::Uniform,
+                ),
+                compute_storage(1, true),
+                compute_storage(2, false),
+                compute_storage(3, false),
+                compute_storage(4, true),
             ],
         });
         let water_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("glow water"),
-            entries: &[storage(0, true), storage(1, true), storage(2, true)],
+            entries: &[
+                compute_storage(0, true),
+                compute_storage(1, true),
+                compute_storage(2, true),
+            ],
         });
-        let own_bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("glow own"),
-            layout: &own_layout,
-            entries: &[&uniform, &touches, &state, &emission, &hook_colours]
-                .iter()
-                .enumerate()
-                .map(|(i, b)| wgpu::BindGroupEntry {
-                    binding: i as u32,
-                    resource: b.as_entire_binding(),
-                })
-                .collect::<Vec<_>>(),
-        });
+        let own_bg = bind_buffers(
+            device,
+            &own_layout,
+            "glow own",
+            &[&uniform, &touches, &state, &emission, &hook_colours],
+        );
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("glow.wgsl"),
             source: wgpu::ShaderSource::Wgsl(include_str!("../../../shaders/glow.wgsl").into()),
@@ -158,21 +143,12 @@ impl GlowGpu {
         if let Some((_, bg)) = self.water_bgs.iter().find(|(k, _)| k == w) {
             return bg.clone();
         }
-        let bg = self
-            .ctx
-            .device
-            .create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("glow water"),
-                layout: &self.water_layout,
-                entries: &[&w.ids, &w.positions, &w.aux]
-                    .iter()
-                    .enumerate()
-                    .map(|(i, b)| wgpu::BindGroupEntry {
-                        binding: i as u32,
-                        resource: b.as_entire_binding(),
-                    })
-                    .collect::<Vec<_>>(),
-            });
+        let bg = bind_buffers(
+            &self.ctx.device,
+            &self.water_layout,
+            "glow water",
+            &[&w.ids, &w.positions, &w.aux],
+        );
         // The solver alternates two arrangements; anything older is stale.
         if self.water_bgs.len() >= 2 {
             self.water_bgs.remove(0);
@@ -195,7 +171,7 @@ impl GlowGpu {
             q.write_buffer(&self.touches, 0, bytemuck::cast_slice(&self.touch_scratch));
         }
         let bg = self.water_bg(water);
-        self.dispatch(&self.update.clone(), &bg, "glow update");
+        self.dispatch(&self.update, &bg, "glow update");
     }
 
     /// Replaces the emission with a hook's colours (rgb per particle id).
@@ -204,7 +180,7 @@ impl GlowGpu {
             .queue
             .write_buffer(&self.hook_colours, 0, bytemuck::cast_slice(colours));
         let bg = self.water_bg(water);
-        self.dispatch(&self.apply_hook.clone(), &bg, "glow hook colours");
+        self.dispatch(&self.apply_hook, &bg, "glow hook colours");
     }
 
     fn dispatch(&self, p: &wgpu::ComputePipeline, water_bg: &wgpu::BindGroup, label: &str) {
@@ -228,6 +204,10 @@ impl GlowGpu {
         }
         drop(profiler);
         ctx.queue.submit([enc.finish()]);
+    }
+
+    pub fn context(&self) -> &GpuContext {
+        &self.ctx
     }
 
     /// The state buffer (`array<FlashState>`, by particle id).

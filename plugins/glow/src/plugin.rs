@@ -264,49 +264,47 @@ impl Glow {
     fn run_hook(&mut self, water: &Water, touches: &[Touch], u: &GlowUniform, time: f64, dt: f32) {
         let n = self.n;
         self.arrays.resize(n);
-        // Per-id state for Python (ids are stable; slots are not).
-        let (states, positions, velocities, ids) = match (&self.backend, water.particles()) {
-            (
-                Backend::Cpu { state, .. },
-                ParticleData::Cpu {
-                    positions,
-                    velocities,
-                    ids,
-                    ..
-                },
-            ) => (
-                state.clone(),
-                positions.to_vec(),
-                velocities.to_vec(),
-                ids.to_vec(),
-            ),
-            (
-                Backend::Gpu(g),
-                ParticleData::Gpu {
-                    positions,
-                    velocities,
-                    ids,
-                    ..
-                },
-            ) => {
-                // One submission and one wait for all four.
-                let nb = n as u64;
-                let r = water.gpu().expect("gpu backend").context().read_buffers(&[
-                    (g.state_buffer(), nb * 32),
-                    (positions, nb * 16),
-                    (velocities, nb * 16),
-                    (ids, nb * 4),
-                ]);
-                // (Byte vectors carry no alignment guarantee: copy, don't cast in place.)
+        // Per-id state for Python (ids are stable; slots are not). The CPU backend's data
+        // is read in place; the GPU's comes back in one submission and one wait.
+        let gpu_copy: (Vec<FlashState>, Vec<Vec4>, Vec<Vec4>, Vec<u32>);
+        let (states, positions, velocities, ids): (&[FlashState], &[Vec4], &[Vec4], &[u32]) =
+            match (&self.backend, water.particles()) {
                 (
-                    bytemuck::pod_collect_to_vec::<u8, FlashState>(&r[0]),
-                    bytemuck::pod_collect_to_vec::<u8, Vec4>(&r[1]),
-                    bytemuck::pod_collect_to_vec::<u8, Vec4>(&r[2]),
-                    bytemuck::pod_collect_to_vec::<u8, u32>(&r[3]),
-                )
-            }
-            _ => return,
-        };
+                    Backend::Cpu { state, .. },
+                    ParticleData::Cpu {
+                        positions,
+                        velocities,
+                        ids,
+                        ..
+                    },
+                ) => (state, positions, velocities, ids),
+                (
+                    Backend::Gpu(g),
+                    ParticleData::Gpu {
+                        positions,
+                        velocities,
+                        ids,
+                        ..
+                    },
+                ) => {
+                    let nb = n as u64;
+                    let r = g.context().read_buffers(&[
+                        (g.state_buffer(), nb * 32),
+                        (positions, nb * 16),
+                        (velocities, nb * 16),
+                        (ids, nb * 4),
+                    ]);
+                    // (Byte vectors carry no alignment guarantee: copy, don't cast in place.)
+                    gpu_copy = (
+                        bytemuck::pod_collect_to_vec(&r[0]),
+                        bytemuck::pod_collect_to_vec(&r[1]),
+                        bytemuck::pod_collect_to_vec(&r[2]),
+                        bytemuck::pod_collect_to_vec(&r[3]),
+                    );
+                    (&gpu_copy.0, &gpu_copy.1, &gpu_copy.2, &gpu_copy.3)
+                }
+                _ => return,
+            };
         let a = &mut self.arrays;
         for (k, &id) in ids.iter().enumerate() {
             let i = id as usize;

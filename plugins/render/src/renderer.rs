@@ -4,7 +4,7 @@ use bytemuck::{Pod, Zeroable};
 use noctiluca_engine::bevy_ecs::prelude::*;
 use noctiluca_engine::frame::FrameImage;
 use noctiluca_engine::glam::{self, Vec3, Vec4};
-use noctiluca_engine::gpu::{GpuContext, with_mapped};
+use noctiluca_engine::gpu::{GpuContext, bind_buffers, buffer_entry, with_mapped};
 use noctiluca_engine::scene::Tank;
 use noctiluca_engine::wgpu;
 use noctiluca_glow::Emission;
@@ -213,29 +213,21 @@ impl Renderer {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let storage = |binding| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::VERTEX,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Storage { read_only: true },
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
+        let storage = |binding| {
+            buffer_entry(
+                binding,
+                wgpu::ShaderStages::VERTEX,
+                wgpu::BufferBindingType::Storage { read_only: true },
+            )
         };
         let scene_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("render scene"),
             entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
+                buffer_entry(
+                    0,
+                    wgpu::ShaderStages::VERTEX_FRAGMENT,
+                    wgpu::BufferBindingType::Uniform,
+                ),
                 storage(1),
                 storage(2),
                 storage(3),
@@ -594,23 +586,12 @@ impl Renderer {
         if let Some((_, bg)) = self.scene_bgs.iter().find(|(k, _)| *k == key) {
             return bg.clone();
         }
-        fn entry(binding: u32, b: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
-            wgpu::BindGroupEntry {
-                binding,
-                resource: b.as_entire_binding(),
-            }
-        }
-        let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("render scene"),
-            layout: &self.scene_layout,
-            entries: &[
-                entry(0, &self.camera_buf),
-                entry(1, pos),
-                entry(2, vel),
-                entry(3, scal),
-                entry(4, emission),
-            ],
-        });
+        let bg = bind_buffers(
+            device,
+            &self.scene_layout,
+            "render scene",
+            &[&self.camera_buf, pos, vel, scal, emission],
+        );
         // Two sets alternate on the GPU backend; anything older is stale.
         if self.scene_bgs.len() >= 4 {
             self.scene_bgs.remove(0);

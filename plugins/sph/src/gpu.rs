@@ -19,7 +19,7 @@ use crate::kernels::KernelConstants;
 use crate::params::{SolverKind, SphParams, Tank};
 use bytemuck::{Pod, Zeroable};
 use glam::{Vec3, Vec4};
-use noctiluca_engine::gpu::GpuContext;
+use noctiluca_engine::gpu::{GpuContext, bind_buffers, compute_storage};
 use noctiluca_engine::wgpu;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -202,19 +202,6 @@ fn body_gpu(m: crate::BodyMotion, t: f32) -> BodyGpu {
         rotation: m.rotation.to_array(),
         linear: m.linear_velocity.extend(0.0).to_array(),
         angular: m.angular_velocity.extend(t).to_array(),
-    }
-}
-
-fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
     }
 }
 
@@ -426,40 +413,40 @@ impl GpuSolver {
                     },
                     count: None,
                 },
-                storage_entry(1, false),
+                compute_storage(1, false),
             ],
         });
         let sort_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("sph sort"),
             entries: &[
-                storage_entry(0, true),
-                storage_entry(1, true),
-                storage_entry(2, true),
-                storage_entry(3, false),
-                storage_entry(4, false),
-                storage_entry(5, false),
-                storage_entry(6, false),
-                storage_entry(7, false),
-                storage_entry(8, false),
-                storage_entry(9, false),
-                storage_entry(10, false),
+                compute_storage(0, true),
+                compute_storage(1, true),
+                compute_storage(2, true),
+                compute_storage(3, false),
+                compute_storage(4, false),
+                compute_storage(5, false),
+                compute_storage(6, false),
+                compute_storage(7, false),
+                compute_storage(8, false),
+                compute_storage(9, false),
+                compute_storage(10, false),
             ],
         });
         let phys_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("sph physics"),
             entries: &[
-                storage_entry(0, false),
-                storage_entry(1, false),
-                storage_entry(2, false),
-                storage_entry(3, false),
-                storage_entry(4, false),
-                storage_entry(5, false),
-                storage_entry(6, true),
-                storage_entry(7, true),
-                storage_entry(8, true),
-                storage_entry(9, true),
-                storage_entry(10, false),
-                storage_entry(11, true),
+                compute_storage(0, false),
+                compute_storage(1, false),
+                compute_storage(2, false),
+                compute_storage(3, false),
+                compute_storage(4, false),
+                compute_storage(5, false),
+                compute_storage(6, true),
+                compute_storage(7, true),
+                compute_storage(8, true),
+                compute_storage(9, true),
+                compute_storage(10, false),
+                compute_storage(11, true),
             ],
         });
         let empty_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -467,19 +454,7 @@ impl GpuSolver {
             entries: &[],
         });
         let bind = |layout: &wgpu::BindGroupLayout, label: &str, bufs: &[&wgpu::Buffer]| {
-            let entries: Vec<_> = bufs
-                .iter()
-                .enumerate()
-                .map(|(i, b)| wgpu::BindGroupEntry {
-                    binding: i as u32,
-                    resource: b.as_entire_binding(),
-                })
-                .collect();
-            device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some(label),
-                layout,
-                entries: &entries,
-            })
+            bind_buffers(device, layout, label, bufs)
         };
         let common_bg = bind(&common_layout, "sph common", &[&param_buf, &step_buf]);
         let empty_bg = bind(&empty_layout, "sph empty", &[]);
@@ -639,15 +614,15 @@ impl GpuSolver {
             let move_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
                 label: Some("sph bodies"),
                 entries: &[
-                    storage_entry(0, true),
-                    storage_entry(1, true),
-                    storage_entry(2, true),
-                    storage_entry(3, false),
-                    storage_entry(4, false),
-                    storage_entry(5, true),
-                    storage_entry(6, true),
-                    storage_entry(7, false),
-                    storage_entry(8, false),
+                    compute_storage(0, true),
+                    compute_storage(1, true),
+                    compute_storage(2, true),
+                    compute_storage(3, false),
+                    compute_storage(4, false),
+                    compute_storage(5, true),
+                    compute_storage(6, true),
+                    compute_storage(7, false),
+                    compute_storage(8, false),
                 ],
             });
             let bimpulse = zeroed("sph body impulse", nb as u64 * 16);

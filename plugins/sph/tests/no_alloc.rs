@@ -9,31 +9,13 @@
 mod common;
 use common::*;
 use glam::Vec3;
+use noctiluca_engine::testing::CountingAllocator;
 use noctiluca_sph::cpu::{DerivedFields, VelocityInput};
 use noctiluca_sph::params::SolverKind;
 use noctiluca_sph::setup::Scenario;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(p, l, n) }
-    }
-}
 
 #[global_allocator]
-static A: Counting = Counting;
+static ALLOCS: CountingAllocator = CountingAllocator::new();
 
 #[test]
 fn stepping_does_not_allocate() {
@@ -61,11 +43,11 @@ fn stepping_does_not_allocate() {
         let n = pool.install(|| {
             // Warm up: thread-locals and deques are created on first use.
             s.advance(1.0 / 60.0);
-            let before = ALLOCS.load(Ordering::SeqCst);
+            let before = ALLOCS.allocations();
             for _ in 0..5 {
                 s.advance(1.0 / 60.0);
             }
-            ALLOCS.load(Ordering::SeqCst) - before
+            ALLOCS.allocations() - before
         });
         // rayon's worker deques still grow now and then when the scheduling differs (seen: 2
         // allocations in 1 run of 12, with another build competing for the 2 cores). A single

@@ -464,8 +464,10 @@ fn ingest_stereo(
     mut water: ResMut<Water>,
     touches: Option<ResMut<Touches>>,
     mut diag: ResMut<Diagnostics>,
+    mut was_present: Local<bool>,
 ) {
-    if stereo.receive() {
+    let fresh = stereo.receive();
+    if fresh {
         diag.record("stereo.latency_ms", stereo.latency_ms);
         diag.record("stereo.ingest_ms", stereo.ingest_ms);
         diag.record("stereo.regions", stereo.grid.regions().len() as f64);
@@ -475,25 +477,30 @@ fn ingest_stereo(
         stereo.touches(&mut t.0);
     }
     let c = stereo.counts;
-    diag.set_status(
-        "camera",
-        if stereo.presence() > 0.0 {
-            format!(
-                "{} sensor(s), {} hand(s), latency {:.1} ms, {} frames, {} points dropped",
-                stereo.sensors().len(),
-                stereo.grid().regions().len(),
-                stereo.latency_ms,
-                c.frames,
-                c.non_finite + c.out_of_range + c.low_confidence
-            )
-        } else {
-            format!(
-                "waiting for {:?} ({} frames so far)",
-                stereo.config().service,
-                c.frames
-            )
-        },
-    );
+    // The HUD line changes only with new frames or when the camera goes away.
+    let present = stereo.presence() > 0.0;
+    if fresh || present != *was_present || !diag.status.contains_key("camera") {
+        *was_present = present;
+        diag.set_status(
+            "camera",
+            if present {
+                format!(
+                    "{} sensor(s), {} hand(s), latency {:.1} ms, {} frames, {} points dropped",
+                    stereo.sensors().len(),
+                    stereo.grid().regions().len(),
+                    stereo.latency_ms,
+                    c.frames,
+                    c.non_finite + c.out_of_range + c.low_confidence
+                )
+            } else {
+                format!(
+                    "waiting for {:?} ({} frames so far)",
+                    stereo.config().service,
+                    c.frames
+                )
+            },
+        );
+    }
     diag.set_count("stereo.frames", c.frames);
     diag.set_count("stereo.frames_dropped", c.frames_dropped);
     diag.set_count("stereo.points", c.points);

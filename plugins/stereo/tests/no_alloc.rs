@@ -1,33 +1,15 @@
 //! Once warm, the engine's ingestion of a frame allocates nothing: receiving over iceoryx2
 //! (zero-copy), validation, calibration, touched cells, regions, velocity inputs and glow
 //! touches all reuse their buffers (a counting global allocator; one test in this binary).
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use noctiluca_engine::testing::CountingAllocator;
 
 use glam::Vec3;
 use noctiluca_engine::scene::Tank;
 use noctiluca_stereo::capture::{CapturePublisher, Script, Synthetic};
 use noctiluca_stereo::{Stereo, StereoConfig};
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static A: Counting = Counting;
+static ALLOCS: CountingAllocator = CountingAllocator::new();
 
 #[test]
 fn ingesting_a_frame_does_not_allocate() {
@@ -47,7 +29,7 @@ fn ingesting_a_frame_does_not_allocate() {
     for k in 0..40 {
         src.frame(k as f32 / 30.0, &mut buf);
         publisher.publish(&buf, 0, false).unwrap();
-        let before = ALLOCS.load(Ordering::SeqCst);
+        let before = ALLOCS.allocations();
         let mut fresh = false;
         for _ in 0..1000 {
             if stereo.receive() {
@@ -58,7 +40,7 @@ fn ingesting_a_frame_does_not_allocate() {
         let n = stereo.velocity_inputs().len();
         touches.clear();
         stereo.touches(&mut touches);
-        let after = ALLOCS.load(Ordering::SeqCst);
+        let after = ALLOCS.allocations();
         assert!(fresh, "frame {k} did not arrive");
         assert!(n > 0 && !touches.is_empty());
         // The first frames grow the buffers to their working size.
