@@ -175,7 +175,8 @@ fn accumulate_impulses(@builtin(global_invocation_id) gid: vec3<u32>) {
     let t = body.angular.w + step.simulated - step.dt;
     let c = body.position.xyz + body.linear.xyz * t;
     let f = bforce_in[slot].xyz * step.dt;
-    bimpulse[k] += vec4<f32>(f, 0.0);
+    // w: time with fluid neighbours (BodyForce::wetted).
+    bimpulse[k] += vec4<f32>(f, select(0.0, step.dt, any(f != vec3<f32>(0.0))));
     bangular[k] += vec4<f32>(cross(bworld[k].xyz - c, f), 0.0);
 }
 

@@ -82,17 +82,8 @@ impl Glow {
     /// Glow for every particle of `water`, on its backend.
     pub fn new(config: &GlowConfig, water: &Water) -> Result<Glow, String> {
         let n = water.len();
-        let backend = match water.gpu() {
-            Some(g) => Backend::Gpu(Box::new(GlowGpu::new(g.context(), n)?)),
-            None => Backend::Cpu {
-                state: vec![FlashState::RESTED; n],
-                emission: vec![Vec4::ZERO; n],
-                by_id: vec![Vec4::ZERO; n],
-                slot_of: vec![0; n],
-            },
-        };
         let mut glow = Glow {
-            backend,
+            backend: Self::backend_for(water)?,
             n,
             params: config.params.clone(),
             host: None,
@@ -110,6 +101,20 @@ impl Glow {
             glow.absorb(events);
         }
         Ok(glow)
+    }
+
+    /// Rested state for every particle of `water`, on its backend.
+    fn backend_for(water: &Water) -> Result<Backend, String> {
+        let n = water.len();
+        Ok(match water.gpu() {
+            Some(g) => Backend::Gpu(Box::new(GlowGpu::new(g.context(), n)?)),
+            None => Backend::Cpu {
+                state: vec![FlashState::RESTED; n],
+                emission: vec![Vec4::ZERO; n],
+                by_id: vec![Vec4::ZERO; n],
+                slot_of: vec![0; n],
+            },
+        })
     }
 
     /// The parameters that ran in the last frame.
@@ -194,7 +199,22 @@ impl Glow {
 
     /// One frame of `dt` seconds at simulation time `time` (after the water stepped).
     pub fn update(&mut self, water: &Water, touches: &[Touch], time: f64, dt: f32) {
-        if self.n == 0 || water.len() != self.n {
+        if water.len() != self.n {
+            // The water was rebuilt with another particle count (props displacing water
+            // at set-up): every particle starts rested again.
+            match Self::backend_for(water) {
+                Ok(b) => {
+                    tracing::info!("glow: {} particles now (were {})", water.len(), self.n);
+                    self.backend = b;
+                    self.n = water.len();
+                }
+                Err(e) => {
+                    tracing::error!("glow: cannot follow the water to {} particles: {e}", water.len());
+                    return;
+                }
+            }
+        }
+        if self.n == 0 {
             return;
         }
         let touches = &touches[..touches.len().min(MAX_TOUCHES)];

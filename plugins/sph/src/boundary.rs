@@ -97,6 +97,9 @@ impl BodyMotion {
 pub struct BodyForce {
     pub force: Vec3,
     pub torque: Vec3,
+    /// Fraction of the body's boundary particles that had fluid neighbours, averaged over
+    /// the same time: 0 out of the water, about the submerged share of the surface in it.
+    pub wetted: f32,
 }
 
 #[derive(Clone, Debug)]
@@ -107,7 +110,11 @@ struct Body {
     /// ∫ F dt and ∫ τ dt since [`BoundarySet::reset_impulses`], and the time they cover.
     impulse: Vec3,
     angular_impulse: Vec3,
+    /// ∫ (wetted fraction) dt.
+    wet_time: f32,
     duration: f32,
+    /// Number of boundary particles of the body.
+    particles: u32,
 }
 
 impl BoundarySet {
@@ -156,7 +163,9 @@ impl BoundarySet {
             t: 0.0,
             impulse: Vec3::ZERO,
             angular_impulse: Vec3::ZERO,
+            wet_time: 0.0,
             duration: 0.0,
+            particles: local_points.len() as u32,
         });
         self.src_points.extend_from_slice(local_points);
         self.src_psi.extend_from_slice(psi);
@@ -184,6 +193,11 @@ impl BoundarySet {
 
     pub fn body_count(&self) -> usize {
         self.bodies.len()
+    }
+
+    /// Number of boundary particles of each body.
+    pub fn body_particle_counts(&self) -> impl Iterator<Item = u32> + '_ {
+        self.bodies.iter().map(|b| b.particles)
     }
 
     /// True when some particles move, so the set is re-sorted every substep.
@@ -267,6 +281,7 @@ impl BoundarySet {
                 BodyForce {
                     force: b.impulse / d,
                     torque: b.angular_impulse / d,
+                    wetted: b.wet_time / d,
                 }
             })
             .collect()
@@ -277,6 +292,7 @@ impl BoundarySet {
         for b in &mut self.bodies {
             b.impulse = Vec3::ZERO;
             b.angular_impulse = Vec3::ZERO;
+            b.wet_time = 0.0;
             b.duration = 0.0;
         }
     }
@@ -294,23 +310,15 @@ impl BoundarySet {
         for (b, f) in self.bodies.iter_mut().zip(&sums) {
             b.impulse += f.force * dt;
             b.angular_impulse += f.torque * dt;
+            b.wet_time += f.wetted / b.particles.max(1) as f32 * dt;
             b.duration += dt;
         }
         self.impulse_scratch = sums;
     }
 
-    /// Adds impulses measured elsewhere (the GPU backend's per-body sums) over `dt`.
-    pub fn add_impulses(&mut self, impulses: &[BodyForce], dt: f32) {
-        for (b, f) in self.bodies.iter_mut().zip(impulses) {
-            b.impulse += f.force;
-            b.angular_impulse += f.torque;
-            b.duration += dt;
-        }
-    }
-
     /// Sums per-slot forces into per-body force and torque (about the body's position at
     /// its clock); `positions`, `forces` and `slot_source` are per slot, from the same
-    /// substep. Shared with the GPU backend, which reads its own back.
+    /// substep. `wetted` counts the particles with a non-zero force.
     pub fn accumulate_body_forces(
         &self,
         positions: &[Vec4],
@@ -328,6 +336,9 @@ impl BoundarySet {
             let f = f.truncate();
             out[b as usize].force += f;
             out[b as usize].torque += (x.truncate() - c).cross(f);
+            if f != Vec3::ZERO {
+                out[b as usize].wetted += 1.0;
+            }
         }
     }
 

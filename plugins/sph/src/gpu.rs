@@ -1005,12 +1005,14 @@ impl GpuSolver {
             if let Some(o) = out.get_mut(body as usize) {
                 o.force += i.truncate();
                 o.torque += a.truncate();
+                o.wetted += i.w;
             }
         }
         let d = rep.simulated_time.max(f32::MIN_POSITIVE);
-        for o in &mut out {
+        for (o, n) in out.iter_mut().zip(b.boundary.body_particle_counts()) {
             o.force /= d;
             o.torque /= d;
+            o.wetted /= d * n.max(1) as f32;
         }
         out
     }

@@ -25,7 +25,9 @@ pub use boundary::{BodyForce, BodyHandle, BodyMotion};
 pub use cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
 pub use gpu::GpuSolver;
 pub use params::{SolverKind, SphParams};
-pub use plugin::{Backend, FluidBlock, ParticleData, SphPlugin, Water, WaterConfig, WaterSet};
+pub use plugin::{
+    Backend, FluidBlock, NewBody, ParticleData, SphPlugin, Water, WaterConfig, WaterSet,
+};
 
 pub mod prelude {
     pub use crate::{Backend, SolverKind, SphPlugin, VelocityInput, Water, WaterSet};

@@ -87,8 +87,19 @@ pub struct Water {
     /// The last frame's step report.
     pub report: StepReport,
     inputs: Vec<VelocityInput>,
-    /// Every body added so far (to rebuild the GPU solver when one is added).
-    bodies: Vec<(Vec<Vec3>, Vec<f32>, BodyMotion)>,
+    /// Every body added so far (to rebuild the solver when more are added).
+    bodies: Vec<NewBody>,
+    /// Derived fields last requested (kept across rebuilds).
+    derived: DerivedFields,
+}
+
+/// A rigid body for [`Water::add_bodies`]: boundary particles in the body frame, their
+/// masses ψ (Akinci eq. 4) and the motion over the first frame.
+#[derive(Clone, Debug)]
+pub struct NewBody {
+    pub points: Vec<Vec3>,
+    pub psi: Vec<f32>,
+    pub motion: BodyMotion,
 }
 
 impl Water {
@@ -119,6 +130,7 @@ impl Water {
             report: StepReport::default(),
             inputs: Vec::new(),
             bodies: Vec::new(),
+            derived: DerivedFields::default(),
         })
     }
 
@@ -164,46 +176,80 @@ impl Water {
 
     /// Adds a rigid body (a prop) whose surface or volume is sampled by boundary particles at
     /// `local_points` (body frame) with masses `psi`; it moves with [`Water::set_body_motion`]
-    /// every substep and the fluid's force on it is [`Water::body_forces`]. Set-up time only:
-    /// with the GPU backend the solver is rebuilt from the current state.
+    /// every substep and the fluid's force on it is [`Water::body_forces`]. Set-up time only
+    /// (see [`Water::add_bodies`]).
     pub fn add_body(
         &mut self,
         local_points: &[Vec3],
         psi: &[f32],
         motion: BodyMotion,
     ) -> Result<BodyHandle, String> {
-        if local_points.len() != psi.len() {
-            return Err(format!(
-                "{} body points but {} masses",
-                local_points.len(),
-                psi.len()
-            ));
+        let body = NewBody {
+            points: local_points.to_vec(),
+            psi: psi.to_vec(),
+            motion,
+        };
+        let (handles, _) = self.add_bodies(vec![body], |_| false)?;
+        Ok(handles[0])
+    }
+
+    /// Adds rigid bodies, first removing the fluid particles for which `displaced` is true:
+    /// the water a prop is spawned into, which the boundary would otherwise expel in a
+    /// single substep. Returns the bodies' handles and how many particles were removed.
+    /// Set-up time only: the solver is rebuilt from the current state (particle slots and
+    /// ids start afresh, so consumers sized by [`Water::len`] must follow it).
+    pub fn add_bodies(
+        &mut self,
+        bodies: Vec<NewBody>,
+        displaced: impl Fn(Vec3) -> bool,
+    ) -> Result<(Vec<BodyHandle>, usize), String> {
+        for (i, b) in bodies.iter().enumerate() {
+            if b.points.len() != b.psi.len() {
+                return Err(format!(
+                    "body {i}: {} points but {} masses",
+                    b.points.len(),
+                    b.psi.len()
+                ));
+            }
         }
-        let handle = match &mut self.solver {
-            Solver::Cpu(s) => s.add_body(local_points, psi, motion),
+        let p3 = |v: &[Vec4]| v.iter().map(|x| x.truncate()).collect::<Vec<_>>();
+        let (pos, vel, tank) = match &self.solver {
+            Solver::Cpu(s) => (p3(s.positions()), p3(s.velocities()), *s.tank()),
+            Solver::Gpu(g) => (
+                p3(&g.read_positions()),
+                p3(&g.read_velocities()),
+                *g.tank(),
+            ),
+        };
+        let (pos, vel): (Vec<Vec3>, Vec<Vec3>) =
+            pos.into_iter().zip(vel).filter(|(p, _)| !displaced(*p)).unzip();
+        let removed = self.len() - pos.len();
+        let mut cpu = CpuSolver::new(self.config.params.clone(), tank, &pos, &vel)?;
+        for b in &self.bodies {
+            cpu.add_body(&b.points, &b.psi, b.motion);
+        }
+        let handles: Vec<BodyHandle> = bodies
+            .iter()
+            .map(|b| cpu.add_body(&b.points, &b.psi, b.motion))
+            .collect();
+        cpu.set_derived(self.derived);
+        self.solver = match &self.solver {
+            Solver::Cpu(_) => Solver::Cpu(Box::new(cpu)),
             Solver::Gpu(g) => {
-                let p3 = |v: Vec<Vec4>| v.into_iter().map(|x| x.truncate()).collect::<Vec<_>>();
-                let (pos, vel) = (p3(g.read_positions()), p3(g.read_velocities()));
-                let tank = *g.tank();
-                let mut cpu = CpuSolver::new(self.config.params.clone(), tank, &pos, &vel)?;
-                for (pts, psi, m) in &self.bodies {
-                    cpu.add_body(pts, psi, *m);
-                }
-                let h = cpu.add_body(local_points, psi, motion);
                 let ctx = g.context().clone();
-                *g = Box::new(GpuSolver::from_cpu(&ctx, &cpu)?);
-                h
+                let mut gpu = GpuSolver::from_cpu(&ctx, &cpu)?;
+                gpu.set_derived(self.derived);
+                Solver::Gpu(Box::new(gpu))
             }
         };
-        self.bodies
-            .push((local_points.to_vec(), psi.to_vec(), motion));
-        Ok(handle)
+        self.bodies.extend(bodies);
+        Ok((handles, removed))
     }
 
     /// The body's motion over the coming frame (pose now, constant velocities).
     pub fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
         if let Some(b) = self.bodies.get_mut(body.0 as usize) {
-            b.2 = motion;
+            b.motion = motion;
         }
         match &mut self.solver {
             Solver::Cpu(s) => s.set_body_motion(body, motion),
@@ -222,6 +268,7 @@ impl Water {
     /// Asks for per-particle derived fields (speed, shear rate) for consumers such as the
     /// glow. Nothing is computed for fields nobody asked for.
     pub fn request_derived(&mut self, derived: DerivedFields) {
+        self.derived = derived;
         match &mut self.solver {
             Solver::Cpu(s) => s.set_derived(derived),
             Solver::Gpu(s) => s.set_derived(derived),

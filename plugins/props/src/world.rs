@@ -1,0 +1,435 @@
+//! The props' rapier world and the per-frame coupling with the water
+//! (scheme and stability: [`crate::coupling`]).
+
+use glam::{Quat, Vec3};
+use noctiluca_engine::scene::Tank;
+use noctiluca_glow::{Touch, TouchSource};
+use noctiluca_sph::{BodyForce, BodyHandle, BodyMotion, NewBody, Water};
+use parry3d::shape::SharedShape;
+use rapier3d::prelude::*;
+
+use crate::coupling;
+use crate::path::KeyframePath;
+use crate::shape::{self, PropShape};
+
+/// The longest rapier step (s); a longer frame is split into equal steps.
+pub const MAX_RAPIER_STEP: f32 = 1.0 / 60.0;
+
+/// How a prop moves.
+#[derive(Clone, Debug)]
+pub enum PropKind {
+    /// Moved by gravity, the water and contacts.
+    Dynamic,
+    /// Follows a scripted path; pushes the water and dynamic props, is pushed by nothing.
+    Kinematic(KeyframePath),
+    /// Follows the tracked hand nearest to it (the stereo effect), at most `max_speed`;
+    /// stays where it is while no hand is seen.
+    Hand { offset: Vec3, max_speed: f32 },
+}
+
+impl PropKind {
+    pub fn name(&self) -> &'static str {
+        match self {
+            PropKind::Dynamic => "dynamic",
+            PropKind::Kinematic(_) => "kinematic",
+            PropKind::Hand { .. } => "hand",
+        }
+    }
+}
+
+/// How heavy a prop is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MassSpec {
+    /// kg/m³.
+    Density(f32),
+    /// kg.
+    Mass(f32),
+}
+
+/// One prop as a scene describes it.
+#[derive(Clone, Debug)]
+pub struct PropSpec {
+    pub name: String,
+    pub shape: PropShape,
+    pub mass: MassSpec,
+    pub position: Vec3,
+    pub rotation: Quat,
+    pub linear_velocity: Vec3,
+    pub kind: PropKind,
+    pub friction: f32,
+    pub restitution: f32,
+}
+
+impl PropSpec {
+    /// A dynamic prop at rest at `position`.
+    pub fn dynamic(name: &str, shape: PropShape, mass: MassSpec, position: Vec3) -> Self {
+        PropSpec {
+            name: name.to_string(),
+            shape,
+            mass,
+            position,
+            rotation: Quat::IDENTITY,
+            linear_velocity: Vec3::ZERO,
+            kind: PropKind::Dynamic,
+            friction: 0.5,
+            restitution: 0.1,
+        }
+    }
+
+    pub fn with_kind(mut self, kind: PropKind) -> Self {
+        self.kind = kind;
+        self
+    }
+}
+
+/// Settings of the props effect.
+#[derive(Clone, Debug)]
+pub struct PropsConfig {
+    pub props: Vec<PropSpec>,
+    /// C in the virtual added mass m_v = C ρ0 V w ([`crate::coupling`]); 0 turns it off.
+    pub added_mass: f32,
+    /// Stimulus of a prop moving at `speed_for_double` through the water, in multiples of
+    /// the glow threshold.
+    pub touch_strength: f32,
+    pub speed_for_double: f32,
+    /// Below this speed (m/s) a prop in the water is no stimulus.
+    pub min_touch_speed: f32,
+}
+
+impl Default for PropsConfig {
+    fn default() -> Self {
+        PropsConfig {
+            props: Vec::new(),
+            added_mass: coupling::ADDED_MASS_COEFFICIENT,
+            touch_strength: 2.0,
+            speed_for_double: 0.5,
+            min_touch_speed: 0.05,
+        }
+    }
+}
+
+/// A prop in the world.
+pub struct Prop {
+    pub name: String,
+    pub kind: PropKind,
+    pub rigid_body: RigidBodyHandle,
+    pub body: BodyHandle,
+    pub shape: SharedShape,
+    /// Boundary particles sampling it.
+    pub particles: usize,
+    pub volume: f32,
+    pub mass: f32,
+    pub bounding_radius: f32,
+    /// The fluid's mean force over the last frame (torque about the body origin).
+    pub fluid: BodyForce,
+    /// Force and torque (about the centre of mass) given to rapier last frame.
+    last_applied: (Vec3, Vec3),
+}
+
+/// A tracked hand for `hand` props: where it is and how it moves.
+#[derive(Clone, Copy, Debug)]
+pub struct HandTarget {
+    pub position: Vec3,
+    pub velocity: Vec3,
+}
+
+/// The props: a rapier world holding them and the tank, coupled to the water.
+#[derive(bevy_ecs::resource::Resource)]
+pub struct Props {
+    world: PhysicsWorld,
+    props: Vec<Prop>,
+    config: PropsConfig,
+    rest_density: f32,
+    spacing: f32,
+    time: f64,
+    /// Fluid particles removed at set-up because a prop took their place.
+    pub displaced_particles: usize,
+}
+
+fn pose(position: Vec3, rotation: Quat) -> Pose {
+    Pose::from_parts(position, rotation)
+}
+
+impl Props {
+    /// Puts the props into a rapier world with the tank's walls and into the water as
+    /// boundary bodies, removing the water they are spawned into. Errors name the prop.
+    pub fn new(config: PropsConfig, tank: &Tank, water: &mut Water) -> Result<Props, String> {
+        let params = water.config.params.clone();
+        let s = params.spacing;
+        let layers = (params.support_radius() / s - 1e-4).ceil().max(1.0) as u32;
+        let mut world = PhysicsWorld::new();
+        world.gravity = params.gravity;
+        add_tank_walls(&mut world, tank);
+        let mut props = Vec::new();
+        let mut bodies = Vec::new();
+        for spec in &config.props {
+            let name = &spec.name;
+            let shape = spec
+                .shape
+                .to_shared()
+                .map_err(|e| format!("prop `{name}`: {e}"))?;
+            let aabb = shape.compute_aabb(&pose(spec.position, spec.rotation));
+            if !(aabb.mins.cmpge(tank.min - 1e-4).all() && aabb.maxs.cmple(tank.max + 1e-4).all()) {
+                return Err(format!(
+                    "prop `{name}`: at {} it reaches {}…{}, outside the tank {}…{}",
+                    spec.position, aabb.mins, aabb.maxs, tank.min, tank.max
+                ));
+            }
+            let volume = shape::volume(&*shape.0);
+            let collider = ColliderBuilder::new(shape.clone())
+                .friction(spec.friction)
+                .restitution(spec.restitution);
+            let collider = match spec.mass {
+                MassSpec::Density(d) => collider.density(d),
+                MassSpec::Mass(m) => collider.mass(m),
+            };
+            let builder = match spec.kind {
+                PropKind::Dynamic => RigidBodyBuilder::dynamic().ccd_enabled(true),
+                _ => RigidBodyBuilder::kinematic_position_based(),
+            };
+            let rb = builder
+                .pose(pose(spec.position, spec.rotation))
+                .linvel(spec.linear_velocity)
+                // The water's force changes all the time; a sleeping body would miss it.
+                .can_sleep(false)
+                .build();
+            let (handle, _) = world.insert(rb, collider);
+            let body = &mut world.bodies[handle];
+            body.recompute_mass_properties_from_colliders(&world.colliders);
+            let mass = body.mass();
+            let points = shape::sample_boundary(&*shape.0, s, layers);
+            let psi = vec![params.rest_density * s * s * s; points.len()];
+            props.push(Prop {
+                name: name.clone(),
+                kind: spec.kind.clone(),
+                rigid_body: handle,
+                body: BodyHandle(u32::MAX),
+                particles: points.len(),
+                volume,
+                mass,
+                bounding_radius: shape::bounding_radius(&*shape.0),
+                shape,
+                fluid: BodyForce::default(),
+                last_applied: (Vec3::ZERO, Vec3::ZERO),
+            });
+            bodies.push(NewBody {
+                points,
+                psi,
+                motion: BodyMotion {
+                    position: spec.position,
+                    rotation: spec.rotation,
+                    linear_velocity: spec.linear_velocity,
+                    angular_velocity: Vec3::ZERO,
+                },
+            });
+        }
+        let poses: Vec<(Pose, &SharedShape)> = config
+            .props
+            .iter()
+            .zip(&props)
+            .map(|(spec, p)| (pose(spec.position, spec.rotation), &p.shape))
+            .collect();
+        // Water within half a spacing of a prop is where the prop's own cells are.
+        let displaced = |x: Vec3| {
+            poses
+                .iter()
+                .any(|(m, sh)| sh.distance_to_point(m, x, true) < 0.5 * s)
+        };
+        let (handles, removed) = water.add_bodies(bodies, displaced)?;
+        for (p, h) in props.iter_mut().zip(handles) {
+            p.body = h;
+        }
+        if removed > 0 {
+            tracing::info!("props: {removed} water particles displaced by the props at set-up");
+        }
+        Ok(Props {
+            world,
+            props,
+            rest_density: params.rest_density,
+            spacing: s,
+            time: 0.0,
+            displaced_particles: removed,
+            config,
+        })
+    }
+
+    pub fn props(&self) -> &[Prop] {
+        &self.props
+    }
+
+    pub fn config(&self) -> &PropsConfig {
+        &self.config
+    }
+
+    /// Number of boundary particles of all props.
+    pub fn boundary_particles(&self) -> usize {
+        self.props.iter().map(|p| p.particles).sum()
+    }
+
+    /// Pose of prop `i` (body origin, rotation).
+    pub fn pose(&self, i: usize) -> (Vec3, Quat) {
+        let b = &self.world.bodies[self.props[i].rigid_body];
+        (b.translation(), *b.rotation())
+    }
+
+    /// Linear and angular velocity of prop `i`.
+    pub fn velocity(&self, i: usize) -> (Vec3, Vec3) {
+        let b = &self.world.bodies[self.props[i].rigid_body];
+        (b.linvel(), b.angvel())
+    }
+
+    /// Index of the prop called `name`.
+    pub fn find(&self, name: &str) -> Option<usize> {
+        self.props.iter().position(|p| p.name == name)
+    }
+
+    /// One frame of `dt` before the water advances: the water's forces of the last frame
+    /// go to rapier, rapier steps, and the props' motion over this frame goes to the water.
+    pub fn step(&mut self, water: &mut Water, dt: f32, hands: &[HandTarget]) {
+        if dt <= 0.0 || self.props.is_empty() {
+            return;
+        }
+        let forces = water.body_forces();
+        let water_speed = water.report.v_max;
+        let t0 = self.time as f32;
+        let mut start = Vec::with_capacity(self.props.len());
+        for p in self.props.iter_mut() {
+            if let Some(f) = forces.get(p.body.0 as usize) {
+                if f.force.is_finite() && f.torque.is_finite() {
+                    p.fluid = *f;
+                } else {
+                    tracing::warn!("props: `{}`: non-finite fluid force {:?} ignored", p.name, f);
+                }
+            }
+            let rb = &mut self.world.bodies[p.rigid_body];
+            start.push((rb.translation(), *rb.rotation()));
+            if let PropKind::Dynamic = p.kind {
+                rb.reset_forces(true);
+                rb.reset_torques(true);
+                let k = coupling::virtual_mass_ratio(
+                    self.config.added_mass,
+                    self.rest_density,
+                    p.volume,
+                    p.mass,
+                    p.fluid.wetted,
+                );
+                // The water's torque is about the body origin; rapier's about the centre of
+                // mass: τ_c = τ_o + (o − c) × F.
+                let torque_com =
+                    p.fluid.torque + (rb.translation() - rb.center_of_mass()).cross(p.fluid.force);
+                let mut f = coupling::applied(k, p.fluid.force, p.last_applied.0);
+                let t = coupling::applied(k, torque_com, p.last_applied.1);
+                // A prop pushed by the water does not outrun the water: the lagged impulse of
+                // a splash on a prop lighter than a few particles could otherwise throw it
+                // faster than anything in the tank (see `coupling`).
+                let v = rb.linvel();
+                let dv = f / p.mass.max(f32::MIN_POSITIVE) * dt;
+                let cap = (water_speed + coupling::OVERTAKE_MARGIN).max(v.length());
+                if (v + dv).length() > cap && dv.length() > 0.0 {
+                    let room = (cap - v.length()).max(0.0);
+                    f *= (room / dv.length()).min(1.0);
+                }
+                p.last_applied = (f, t);
+                rb.add_force(f, true);
+                rb.add_torque(t, true);
+            }
+        }
+        let n = (dt / MAX_RAPIER_STEP).ceil().max(1.0) as u32;
+        let h = dt / n as f32;
+        self.world.integration_parameters.dt = h;
+        for j in 1..=n {
+            let t = t0 + h * j as f32;
+            for (p, &(x0, _)) in self.props.iter().zip(&start) {
+                let rb = &mut self.world.bodies[p.rigid_body];
+                match &p.kind {
+                    PropKind::Dynamic => {}
+                    PropKind::Kinematic(path) => {
+                        let (x, q) = path.pose_at(t);
+                        rb.set_next_kinematic_position(pose(x, q));
+                    }
+                    PropKind::Hand { offset, max_speed } => {
+                        let here = rb.translation();
+                        let nearest = hands.iter().min_by(|a, b| {
+                            a.position
+                                .distance_squared(x0)
+                                .total_cmp(&b.position.distance_squared(x0))
+                        });
+                        if let Some(hand) = nearest {
+                            let to = hand.position + *offset - here;
+                            let step = to.clamp_length_max(max_speed * h);
+                            rb.set_next_kinematic_position(pose(here + step, *rb.rotation()));
+                        } else {
+                            rb.set_next_kinematic_position(*rb.position());
+                        }
+                    }
+                }
+            }
+            self.world.step();
+        }
+        for (p, &(x0, q0)) in self.props.iter_mut().zip(&start) {
+            let rb = &self.world.bodies[p.rigid_body];
+            let (x1, q1) = (rb.translation(), *rb.rotation());
+            let mut dq = q1 * q0.inverse();
+            if dq.w < 0.0 {
+                dq = -dq;
+            }
+            water.set_body_motion(
+                p.body,
+                BodyMotion {
+                    position: x0,
+                    rotation: q0,
+                    linear_velocity: (x1 - x0) / dt,
+                    angular_velocity: dq.to_scaled_axis() / dt,
+                },
+            );
+        }
+        self.time += dt as f64;
+    }
+
+    /// Stimuli for the glow: every prop in the water moving faster than
+    /// `min_touch_speed` lights the water around it, more the faster it goes.
+    pub fn touches(&self, out: &mut Vec<Touch>) {
+        for (i, p) in self.props.iter().enumerate() {
+            if p.fluid.wetted <= 0.0 {
+                continue;
+            }
+            let (v, w) = self.velocity(i);
+            let speed = v.length() + w.length() * p.bounding_radius;
+            if speed < self.config.min_touch_speed {
+                continue;
+            }
+            if out.len() >= noctiluca_glow::model::MAX_TOUCHES {
+                return;
+            }
+            let b = &self.world.bodies[p.rigid_body];
+            out.push(Touch {
+                center: b.center_of_mass(),
+                radius: p.bounding_radius + self.spacing,
+                strength: self.config.touch_strength * speed / self.config.speed_for_double,
+                source: TouchSource::Prop,
+            });
+        }
+    }
+}
+
+/// The tank's six walls as fixed cuboids outside it (half a metre thick, so nothing
+/// tunnels through them).
+fn add_tank_walls(world: &mut PhysicsWorld, tank: &Tank) {
+    let t = 0.5;
+    let (c, half) = (tank.center(), 0.5 * tank.size());
+    for axis in 0..3 {
+        for side in [-1.0f32, 1.0] {
+            let mut he = half + Vec3::splat(t);
+            he[axis] = 0.5 * t;
+            let mut centre = c;
+            centre[axis] += side * (half[axis] + 0.5 * t);
+            world.insert_collider(
+                ColliderBuilder::cuboid(he.x, he.y, he.z)
+                    .translation(centre)
+                    .friction(0.5)
+                    .build(),
+                None,
+            );
+        }
+    }
+}

@@ -1,0 +1,223 @@
+//! Props in water with physical meaning, on both SPH backends: Archimedes (floating and
+//! sinking), a paddle stroke, a drop without leaks, and a thin wall that holds water back.
+//!
+//! Resolution: spacing s = 2 cm, balls of radius 3 s, so a case is a few thousand
+//! particles. At this resolution the water's pressure on a body is too high by a third
+//! (the near-wall layer of `noctiluca-sph`, measured on a held box in its `bodies.rs`:
+//! 1.33 ρ0 g V), so a ball of 0.5 ρ0 floats higher than half submerged: measured 0.375 of
+//! its diameter under the surface at R = 3 s and 0.44 at R = 4 s (s = 1.5 cm), converging
+//! on ½ as the resolution grows. The tolerance below, [0.3, 0.6] of the diameter, holds
+//! this resolution's error and fails a wrong sign, a missing added-mass term (it shakes),
+//! or a force twice too small or large (sunk, or riding on the surface).
+
+mod common;
+use common::*;
+use glam::{Quat, Vec3};
+use noctiluca_engine::scene::Tank;
+use noctiluca_props::path::{Interpolation, Keyframe, KeyframePath, Repeat};
+use noctiluca_props::prelude::*;
+use noctiluca_sph::Backend;
+
+const S: f32 = 0.02;
+
+fn floating_and_sinking(backend: Backend) {
+    let tank = Tank::new(Vec3::ZERO, Vec3::new(0.6, 0.4, 0.4));
+    let level = 0.2;
+    let r = 0.06;
+    let h = 0.05; // cube half size
+    let props = vec![
+        ball("float", r, 0.5 * RHO0, Vec3::new(0.13, level + 0.01, 0.12)),
+        ball("sink", r, 2.0 * RHO0, Vec3::new(0.13, level, 0.28)),
+        cube("light", h, 0.25 * RHO0, Vec3::new(0.45, level + 0.02, 0.12)),
+        cube("heavier", h, 0.75 * RHO0, Vec3::new(0.45, level, 0.28)),
+    ];
+    let mut w = World::new(backend, params(S), tank, level, props);
+    let mut sub = Vec::new();
+    let mut y_float = Vec::new();
+    for f in 0..150 {
+        w.frame();
+        if f >= 120 && f % 5 == 0 {
+            let (x, _) = w.pose("float");
+            let surface = w.surface(x, 2.0 * r);
+            sub.push((surface - (x.y - r)) / (2.0 * r));
+            y_float.push(x.y);
+        }
+    }
+    let mean = sub.iter().sum::<f32>() / sub.len() as f32;
+    eprintln!("{backend:?}: ball of 0.5 ρ0: {mean:.3} of its diameter submerged ({sub:?})");
+    assert!((0.3..0.6).contains(&mean), "{backend:?}: submerged share {mean}");
+    // At rest, not bobbing: over the last half second it moves less than a spacing.
+    let spread = y_float.iter().cloned().fold(f32::MIN, f32::max)
+        - y_float.iter().cloned().fold(f32::MAX, f32::min);
+    assert!(spread < S, "{backend:?}: floating ball still moves by {spread} m");
+
+    // The 2 ρ0 ball rests on the floor: its bottom within a spacing of it, at rest.
+    let i = w.props.find("sink").unwrap();
+    let (x, _) = w.props.pose(i);
+    let (v, _) = w.props.velocity(i);
+    eprintln!("{backend:?}: heavy ball at {x}, {v} m/s");
+    assert!(x.y - r < S, "{backend:?}: heavy ball not on the floor: y = {}", x.y);
+    assert!(v.length() < 0.05, "{backend:?}: heavy ball moving at {v}");
+
+    // Cubes: the lighter floats higher, both float.
+    let (light, _) = w.pose("light");
+    let (heavier, _) = w.pose("heavier");
+    eprintln!("{backend:?}: cube centres: 0.25 ρ0 at {}, 0.75 ρ0 at {}", light.y, heavier.y);
+    assert!(light.y > heavier.y + 0.02, "{backend:?}: {} vs {}", light.y, heavier.y);
+    assert!(heavier.y - h > 2.0 * S, "{backend:?}: the 0.75 ρ0 cube sank");
+    for (name, _) in [("light", 0), ("heavier", 1), ("float", 2)] {
+        let inside = w.inside(name, S);
+        assert!(inside == 0, "{backend:?}: {inside} fluid particles deep inside {name}");
+    }
+}
+
+#[test]
+fn floating_and_sinking_cpu() {
+    floating_and_sinking(Backend::Cpu);
+}
+
+#[test]
+fn floating_and_sinking_gpu() {
+    floating_and_sinking(Backend::Gpu);
+}
+
+fn paddle(duration: f32, distance: f32, x0: f32) -> PropSpec {
+    let key = |t: f32, x: f32| Keyframe {
+        time: t,
+        position: Vec3::new(x, 0.1, 0.2),
+        rotation: Quat::IDENTITY,
+    };
+    let path = KeyframePath::new(
+        vec![key(0.0, x0), key(duration, x0 + distance)],
+        Interpolation::Smooth,
+        Repeat::Once,
+    )
+    .unwrap();
+    PropSpec::dynamic(
+        "paddle",
+        PropShape::Cuboid {
+            half_extents: Vec3::new(0.015, 0.06, 0.1),
+        },
+        MassSpec::Density(RHO0),
+        Vec3::new(x0, 0.1, 0.2),
+    )
+    .with_kind(PropKind::Kinematic(path))
+}
+
+/// Mean fluid velocity (m/s).
+fn mean_velocity(w: &mut World) -> Vec3 {
+    let (_, v) = w.fluid();
+    v.iter().sum::<Vec3>() / v.len() as f32
+}
+
+fn max_speed(w: &mut World) -> f32 {
+    let (_, v) = w.fluid();
+    v.iter().map(|v| v.length()).fold(0.0, f32::max)
+}
+
+/// A paddle moved 0.2 m in +x over 0.5 s through still water pushes it along; after it
+/// stops, the water comes back to rest. (In a closed tank the mean velocity would be
+/// zero for a body filling a cross-section; this paddle fills a third of it and sits in
+/// the lower half, so the water ahead of it moves with it and the mean flow follows.)
+fn paddle_stroke(backend: Backend) {
+    let tank = Tank::new(Vec3::ZERO, Vec3::new(0.6, 0.3, 0.4));
+    let mut w = World::new(backend, params(S), tank, 0.24, vec![paddle(0.5, 0.2, 0.15)]);
+    w.run(15);
+    // Half-way through: the water in front of the paddle moves in +x.
+    let (x, _) = w.pose("paddle");
+    let (p, v) = w.fluid();
+    let ahead: Vec<Vec3> = p
+        .iter()
+        .zip(&v)
+        .filter(|(p, _)| p.x > x.x + 0.02 && p.x < x.x + 0.1 && (p.z - 0.2).abs() < 0.08 && p.y < 0.16)
+        .map(|(_, v)| *v)
+        .collect();
+    let ahead_v = ahead.iter().sum::<Vec3>() / ahead.len().max(1) as f32;
+    eprintln!("{backend:?}: paddle at {x}; {} particles ahead move at {ahead_v}", ahead.len());
+    assert!(ahead.len() > 20);
+    // The paddle moves at ~0.6 m/s mid-stroke (smooth start and stop).
+    assert!(ahead_v.x > 0.1, "{backend:?}: water ahead of the paddle {ahead_v}");
+    assert!(ahead_v.x > 3.0 * ahead_v.y.abs().max(ahead_v.z.abs()), "{backend:?}: {ahead_v}");
+    let peak = max_speed(&mut w);
+    w.run(15 + 150);
+    let rest = max_speed(&mut w);
+    eprintln!("{backend:?}: max speed mid-stroke {peak}, 2.5 s after the stroke {rest}");
+    assert!(rest < 0.25 * peak, "{backend:?}: water still moving at {rest} m/s");
+}
+
+#[test]
+fn paddle_stroke_cpu() {
+    paddle_stroke(Backend::Cpu);
+}
+
+#[test]
+fn paddle_stroke_gpu() {
+    paddle_stroke(Backend::Gpu);
+}
+
+/// A ball of 2 ρ0 dropped from 0.2 m above the surface splashes (water rises well above
+/// the surface) and no fluid particle ends up inside it; a thin wall (one spacing thick)
+/// swinging back and forth keeps the water on its side.
+fn no_leaks(backend: Backend) {
+    let tank = Tank::new(Vec3::ZERO, Vec3::new(0.5, 0.5, 0.3));
+    let level = 0.16;
+    let r = 0.05;
+    let key = |t: f32, x: f32| Keyframe {
+        time: t,
+        position: Vec3::new(x, 0.25, 0.15),
+        rotation: Quat::IDENTITY,
+    };
+    let wall_path = KeyframePath::new(
+        vec![key(0.0, 0.3), key(0.4, 0.26), key(0.8, 0.32)],
+        Interpolation::Smooth,
+        Repeat::PingPong,
+    )
+    .unwrap();
+    let wall = PropSpec::dynamic(
+        "wall",
+        PropShape::Cuboid {
+            half_extents: Vec3::new(0.5 * S, 0.25, 0.15),
+        },
+        MassSpec::Density(RHO0),
+        Vec3::new(0.3, 0.25, 0.15),
+    )
+    .with_kind(PropKind::Kinematic(wall_path));
+    // Water only left of the wall.
+    let water = water_block(backend, params(S), tank, Vec3::new(0.28, level, tank.max.z));
+    let drop = ball("drop", r, 2.0 * RHO0, Vec3::new(0.13, level + 0.2 + r, 0.15));
+    let mut w = World::with_water(water, tank, vec![drop, wall]);
+    let mut splash = 0.0f32;
+    let mut deepest_inside = 0;
+    let mut leaked = 0;
+    for f in 0..90 {
+        w.frame();
+        if f % 3 == 0 {
+            let (p, _) = w.fluid();
+            let (wx, _) = w.pose("wall");
+            let (bx, _) = w.pose("drop");
+            let top = p
+                .iter()
+                .filter(|x| (x.x - bx.x).abs() < 0.15)
+                .map(|x| x.y)
+                .fold(0.0, f32::max);
+            splash = splash.max(top - level);
+            leaked = leaked.max(p.iter().filter(|x| x.x > wx.x + 0.5 * S).count());
+            deepest_inside = deepest_inside.max(w.inside("drop", 0.5 * S));
+        }
+    }
+    eprintln!("{backend:?}: splash {splash} m above the surface, {deepest_inside} inside, {leaked} past the wall");
+    // Well above the ripples of the swinging wall (< 1 spacing, measured without the drop).
+    assert!(splash > 2.0 * S, "{backend:?}: no splash ({splash} m)");
+    assert_eq!(deepest_inside, 0, "{backend:?}: fluid inside the dropped ball");
+    assert_eq!(leaked, 0, "{backend:?}: water got past the wall");
+}
+
+#[test]
+fn no_leaks_cpu() {
+    no_leaks(Backend::Cpu);
+}
+
+#[test]
+fn no_leaks_gpu() {
+    no_leaks(Backend::Gpu);
+}
