@@ -47,3 +47,65 @@ fn the_default_scene_renders_water_in_the_tank() {
     assert_eq!(app.world().resource::<FrameCapture>().written, 3);
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn the_props_scene_stirs_the_water_with_its_paddle() {
+    let mut app = build(&repo().join("scenes/props.toml"), EngineOptions::default());
+    let start = {
+        let props = app.world().resource::<noctiluca_props::Props>();
+        props.pose(props.find("paddle").unwrap()).0
+    };
+    for _ in 0..40 {
+        app.update();
+    }
+    let props = app.world().resource::<noctiluca_props::Props>();
+    let paddle = props.pose(props.find("paddle").unwrap()).0;
+    assert!(paddle.x > start.x + 0.05, "paddle {start} → {paddle}");
+    let float = props.pose(props.find("float").unwrap()).0;
+    assert!(float.y > 0.18 && float.y < 0.35, "the ball floats: {float}");
+    let water = app.world().resource::<noctiluca_sph::Water>();
+    assert!(water.report.v_max > 0.1, "still water: {:?}", water.report);
+    let diag = app.world().resource::<Diagnostics>();
+    assert!(
+        diag.status
+            .get("props")
+            .is_some_and(|s| s.starts_with("3 props")),
+        "{:?}",
+        diag.status
+    );
+}
+
+#[test]
+fn props_scene_errors_name_file_line_and_field() {
+    use noctiluca_engine::scene::SourceFile;
+    let text = r#"
+effects = ["water", "props"]
+[water]
+[[water.block]]
+min = [0.0, 0.0, 0.0]
+max = [0.5, 0.2, 0.5]
+[[props.prop]]
+name = "hand"
+shape = "ball"
+kind = "hand"
+[[props.prop]]
+name = "rock"
+shape = "mesh"
+mesh = "no/such/rock.obj"
+[[props.prop]]
+name = "paddle"
+shape = "cuboid"
+half_extents = [0.01, 0.1, 0.1]
+kind = "kinematic"
+[[props.prop.key]]
+t = 1.0
+[[props.prop.key]]
+t = 0.5
+"#;
+    let e = ScenePlan::parse(SourceFile::new("bad.toml", text), &noctiluca::registry())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bad.toml:10") && e.contains("stereo"), "{e}");
+    assert!(e.contains("bad.toml:14") && e.contains("rock.obj"), "{e}");
+    assert!(e.contains("key 1") && e.contains("not after"), "{e}");
+}

@@ -9,6 +9,7 @@ pub fn registry() -> EffectRegistry {
         .register::<noctiluca_stereo::StereoPlugin>()
         .register::<noctiluca_glow::GlowPlugin>()
         .register::<noctiluca_sound::SoundPlugin>()
+        .register::<noctiluca_props::PropsPlugin>()
         .register::<noctiluca_render::RenderPlugin>();
     r
 }

@@ -209,7 +209,10 @@ impl Glow {
                     self.n = water.len();
                 }
                 Err(e) => {
-                    tracing::error!("glow: cannot follow the water to {} particles: {e}", water.len());
+                    tracing::error!(
+                        "glow: cannot follow the water to {} particles: {e}",
+                        water.len()
+                    );
                     return;
                 }
             }

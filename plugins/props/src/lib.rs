@@ -13,7 +13,8 @@ mod world;
 
 pub use plugin::{PropsPlugin, PropsSet};
 pub use world::{
-    HandTarget, MAX_RAPIER_STEP, MassSpec, Prop, PropKind, PropSpec, Props, PropsConfig,
+    DEFAULT_ANGULAR_DAMPING, HandTarget, MAX_RAPIER_STEP, MassSpec, Prop, PropKind, PropSpec,
+    Props, PropsConfig,
 };
 
 pub mod prelude {

@@ -105,13 +105,20 @@ impl KeyframePath {
         let (a, b) = (&k[i], &k[i + 1]);
         let u = ((t - a.time) / (b.time - a.time)).clamp(0.0, 1.0);
         match self.interpolation {
-            Interpolation::Linear => (a.position.lerp(b.position, u), a.rotation.slerp(b.rotation, u)),
+            Interpolation::Linear => (
+                a.position.lerp(b.position, u),
+                a.rotation.slerp(b.rotation, u),
+            ),
             Interpolation::Smooth => {
                 // Catmull–Rom (centripetal form not needed: keys are poses of one stroke)
                 // with end tangents from the neighbouring keys, or zero at the ends (the
                 // prop starts and stops at rest).
                 let p0 = if i > 0 { k[i - 1].position } else { a.position };
-                let p3 = if i + 2 < k.len() { k[i + 2].position } else { b.position };
+                let p3 = if i + 2 < k.len() {
+                    k[i + 2].position
+                } else {
+                    b.position
+                };
                 let dt = b.time - a.time;
                 let m1 = if i > 0 {
                     (b.position - p0) / (b.time - k[i - 1].time) * dt
@@ -150,15 +157,29 @@ mod tests {
     #[test]
     fn keys_are_hit_and_repeat_modes_fold_time() {
         for interp in [Interpolation::Linear, Interpolation::Smooth] {
-            let p = KeyframePath::new(vec![key(0.0, 0.0), key(1.0, 1.0), key(2.0, 0.5)], interp, Repeat::Once)
-                .unwrap();
+            let p = KeyframePath::new(
+                vec![key(0.0, 0.0), key(1.0, 1.0), key(2.0, 0.5)],
+                interp,
+                Repeat::Once,
+            )
+            .unwrap();
             for (t, x) in [(0.0, 0.0), (1.0, 1.0), (2.0, 0.5), (5.0, 0.5), (-1.0, 0.0)] {
                 assert!((p.pose_at(t).0.x - x).abs() < 1e-5, "{interp:?} t={t}");
             }
         }
-        let lp = KeyframePath::new(vec![key(0.0, 0.0), key(1.0, 1.0)], Interpolation::Linear, Repeat::Loop).unwrap();
+        let lp = KeyframePath::new(
+            vec![key(0.0, 0.0), key(1.0, 1.0)],
+            Interpolation::Linear,
+            Repeat::Loop,
+        )
+        .unwrap();
         assert!((lp.pose_at(2.25).0.x - 0.25).abs() < 1e-5);
-        let pp = KeyframePath::new(vec![key(0.0, 0.0), key(1.0, 1.0)], Interpolation::Linear, Repeat::PingPong).unwrap();
+        let pp = KeyframePath::new(
+            vec![key(0.0, 0.0), key(1.0, 1.0)],
+            Interpolation::Linear,
+            Repeat::PingPong,
+        )
+        .unwrap();
         assert!((pp.pose_at(1.25).0.x - 0.75).abs() < 1e-5);
         assert!((pp.pose_at(2.25).0.x - 0.25).abs() < 1e-5);
     }
@@ -183,8 +204,12 @@ mod tests {
 
     #[test]
     fn bad_keys_are_named() {
-        let e = KeyframePath::new(vec![key(0.0, 0.0), key(0.0, 1.0)], Interpolation::Linear, Repeat::Once)
-            .unwrap_err();
+        let e = KeyframePath::new(
+            vec![key(0.0, 0.0), key(0.0, 1.0)],
+            Interpolation::Linear,
+            Repeat::Once,
+        )
+        .unwrap_err();
         assert!(e.contains("key 1"), "{e}");
         assert!(KeyframePath::new(vec![], Interpolation::Linear, Repeat::Once).is_err());
     }

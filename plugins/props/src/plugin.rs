@@ -42,7 +42,8 @@ enum KindName {
 
 /// Euler angles in degrees, applied about x, then y, then z (as the stereo calibration).
 fn rotation(r: &SectionReader, key: &'static str) -> Quat {
-    let d = r.vec3(key, Vec3::ZERO, Bounds::between(-360.0, 360.0)) * (std::f32::consts::PI / 180.0);
+    let d =
+        r.vec3(key, Vec3::ZERO, Bounds::between(-360.0, 360.0)) * (std::f32::consts::PI / 180.0);
     Quat::from_euler(EulerRot::ZYX, d.z, d.y, d.x)
 }
 
@@ -60,7 +61,10 @@ fn read_shape(scene: &SceneCommon, r: &SectionReader) -> PropShape {
         ],
     );
     if !r.contains("shape") {
-        r.error("shape", "missing: one of \"ball\", \"cuboid\", \"capsule\", \"cylinder\", \"mesh\"");
+        r.error(
+            "shape",
+            "missing: one of \"ball\", \"cuboid\", \"capsule\", \"cylinder\", \"mesh\"",
+        );
     }
     match kind {
         ShapeKind::Ball => PropShape::Ball {
@@ -84,10 +88,18 @@ fn read_shape(scene: &SceneCommon, r: &SectionReader) -> PropShape {
             let path = if path.is_absolute() {
                 path
             } else {
-                scene.info.path.parent().map(|d| d.join(&path)).unwrap_or(path)
+                scene
+                    .info
+                    .path
+                    .parent()
+                    .map(|d| d.join(&path))
+                    .unwrap_or(path)
             };
             let points = if file.is_empty() {
-                r.error("mesh", "missing: a .obj or ASCII .ply file (relative to the scene file's folder)");
+                r.error(
+                    "mesh",
+                    "missing: a .obj or ASCII .ply file (relative to the scene file's folder)",
+                );
                 Vec::new()
             } else {
                 match load_mesh_points(&path, scale) {
@@ -131,13 +143,20 @@ fn read_prop(scene: &SceneCommon, r: &SectionReader, index: usize) -> PropSpec {
             ("hand", KindName::Hand),
         ],
     );
-    let mut position = r.vec3("position", scene.tank.center(), Bounds::between(-100.0, 100.0));
+    let mut position = r.vec3(
+        "position",
+        scene.tank.center(),
+        Bounds::between(-100.0, 100.0),
+    );
     let mut rot = rotation(r, "rotation_deg");
     let kind = match kind_name {
         KindName::Dynamic => PropKind::Dynamic,
         KindName::Hand => {
             if !scene.info.effects.iter().any(|e| e == "stereo") {
-                r.error("kind", "a \"hand\" prop follows the camera: add \"stereo\" to `effects`");
+                r.error(
+                    "kind",
+                    "a \"hand\" prop follows the camera: add \"stereo\" to `effects`",
+                );
             }
             PropKind::Hand {
                 offset: r.vec3("hand_offset", Vec3::ZERO, Bounds::between(-10.0, 10.0)),
@@ -148,19 +167,30 @@ fn read_prop(scene: &SceneCommon, r: &SectionReader, index: usize) -> PropSpec {
             let interpolation = r.choice(
                 "interpolation",
                 Interpolation::Smooth,
-                &[("smooth", Interpolation::Smooth), ("linear", Interpolation::Linear)],
+                &[
+                    ("smooth", Interpolation::Smooth),
+                    ("linear", Interpolation::Linear),
+                ],
             );
             let repeat = r.choice(
                 "repeat",
                 Repeat::Loop,
-                &[("once", Repeat::Once), ("loop", Repeat::Loop), ("pingpong", Repeat::PingPong)],
+                &[
+                    ("once", Repeat::Once),
+                    ("loop", Repeat::Loop),
+                    ("pingpong", Repeat::PingPong),
+                ],
             );
             let mut keys = Vec::new();
             for k in r.tables("key") {
                 keys.push(Keyframe {
                     time: k.f32("t", 0.0, Bounds::between(0.0, 1e6)),
                     position: k.vec3("position", position, Bounds::between(-100.0, 100.0)),
-                    rotation: if k.contains("rotation_deg") { rotation(&k, "rotation_deg") } else { rot },
+                    rotation: if k.contains("rotation_deg") {
+                        rotation(&k, "rotation_deg")
+                    } else {
+                        rot
+                    },
                 });
                 k.finish();
             }
@@ -172,7 +202,10 @@ fn read_prop(scene: &SceneCommon, r: &SectionReader, index: usize) -> PropSpec {
                     PropKind::Kinematic(path)
                 }
                 Err(e) => {
-                    r.error("key", format!("{e} (keys are [[props.prop.key]] tables with t and position)"));
+                    r.error(
+                        "key",
+                        format!("{e} (keys are [[props.prop.key]] tables with t and position)"),
+                    );
                     PropKind::Dynamic
                 }
             }
@@ -188,13 +221,17 @@ fn read_prop(scene: &SceneCommon, r: &SectionReader, index: usize) -> PropSpec {
         kind,
         friction: r.f32("friction", 0.5, Bounds::between(0.0, 10.0)),
         restitution: r.f32("restitution", 0.1, Bounds::between(0.0, 1.0)),
+        angular_damping: r.f32(
+            "angular_damping",
+            crate::world::DEFAULT_ANGULAR_DAMPING,
+            Bounds::between(0.0, 1000.0),
+        ),
     }
 }
 
 impl Effect for PropsPlugin {
     const NAME: &'static str = "props";
-    const SUMMARY: &'static str =
-        "rigid props (rapier3d): balls, paddles, sticks and meshes that float, sink and stir the water, coupled both ways";
+    const SUMMARY: &'static str = "rigid props (rapier3d): balls, paddles, sticks and meshes that float, sink and stir the water, coupled both ways";
     const REQUIRES: &'static [&'static str] = &["water"];
 
     fn from_scene(scene: &SceneCommon, r: &SectionReader) -> Self {
@@ -209,13 +246,20 @@ impl Effect for PropsPlugin {
             p.finish();
         }
         if props.is_empty() {
-            r.error("prop", "no props: add [[props.prop]] tables (or drop \"props\" from `effects`)");
+            r.error(
+                "prop",
+                "no props: add [[props.prop]] tables (or drop \"props\" from `effects`)",
+            );
         }
         PropsPlugin {
             config: PropsConfig {
                 props,
                 added_mass: r.f32("added_mass", d.added_mass, Bounds::between(0.0, 10.0)),
-                touch_strength: r.f32("touch_strength", d.touch_strength, Bounds::between(0.0, 1e4)),
+                touch_strength: r.f32(
+                    "touch_strength",
+                    d.touch_strength,
+                    Bounds::between(0.0, 1e4),
+                ),
                 speed_for_double: r.f32(
                     "speed_for_double",
                     d.speed_for_double,
@@ -282,7 +326,11 @@ fn step_props(
         props.touches(&mut t.0);
     }
     diag.record("props.step_ms", t0.elapsed().as_secs_f64() * 1e3);
-    let wet = props.props().iter().filter(|p| p.fluid.wetted > 0.0).count();
+    let wet = props
+        .props()
+        .iter()
+        .filter(|p| p.fluid.wetted > 0.0)
+        .count();
     let fastest = (0..props.props().len())
         .map(|i| props.velocity(i).0.length())
         .fold(0.0f32, f32::max);

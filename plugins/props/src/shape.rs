@@ -8,14 +8,26 @@ use std::path::Path;
 /// The shape of a prop, in its body frame (centred on the body's origin).
 #[derive(Clone, Debug)]
 pub enum PropShape {
-    Ball { radius: f32 },
-    Cuboid { half_extents: Vec3 },
+    Ball {
+        radius: f32,
+    },
+    Cuboid {
+        half_extents: Vec3,
+    },
     /// Along the body's y axis: a cylinder of `half_height` with hemispherical caps.
-    Capsule { half_height: f32, radius: f32 },
+    Capsule {
+        half_height: f32,
+        radius: f32,
+    },
     /// Along the body's y axis.
-    Cylinder { half_height: f32, radius: f32 },
+    Cylinder {
+        half_height: f32,
+        radius: f32,
+    },
     /// The convex hull of these points (a mesh file's vertices).
-    Hull { points: Vec<Vec3> },
+    Hull {
+        points: Vec<Vec3>,
+    },
 }
 
 impl PropShape {
@@ -138,7 +150,10 @@ pub fn load_mesh_points(path: &Path, scale: f32) -> Result<Vec<Vec3>, String> {
     let pts = match ext.as_str() {
         "obj" => parse_obj(&text),
         "ply" => parse_ply(&text),
-        _ => Err((0, format!("unknown mesh format {ext:?} (use .obj or an ASCII .ply)"))),
+        _ => Err((
+            0,
+            format!("unknown mesh format {ext:?} (use .obj or an ASCII .ply)"),
+        )),
     }
     .map_err(|(line, e)| {
         if line > 0 {
@@ -159,7 +174,10 @@ pub fn load_mesh_points(path: &Path, scale: f32) -> Result<Vec<Vec3>, String> {
 
 fn parse_xyz(words: &[&str], line: usize) -> Result<Vec3, (usize, String)> {
     if words.len() < 3 {
-        return Err((line, format!("a vertex needs x y z, found {:?}", words.join(" "))));
+        return Err((
+            line,
+            format!("a vertex needs x y z, found {:?}", words.join(" ")),
+        ));
     }
     let mut v = [0f32; 3];
     for (k, w) in words[..3].iter().enumerate() {
@@ -167,7 +185,12 @@ fn parse_xyz(words: &[&str], line: usize) -> Result<Vec3, (usize, String)> {
             .parse::<f32>()
             .ok()
             .filter(|x| x.is_finite())
-            .ok_or_else(|| (line, format!("vertex coordinate {w:?} is not a finite number")))?;
+            .ok_or_else(|| {
+                (
+                    line,
+                    format!("vertex coordinate {w:?} is not a finite number"),
+                )
+            })?;
     }
     Ok(Vec3::from_array(v))
 }
@@ -217,10 +240,10 @@ fn parse_ply(text: &str) -> Result<Vec<Vec3>, (usize, String)> {
     }
     let n = vertices.ok_or((header_end, "no `element vertex` in the header".to_string()))?;
     let col = |name: &str| {
-        props
-            .iter()
-            .position(|p| p == name)
-            .ok_or((header_end, format!("the vertex element has no property {name}")))
+        props.iter().position(|p| p == name).ok_or((
+            header_end,
+            format!("the vertex element has no property {name}"),
+        ))
     };
     let (cx, cy, cz) = (col("x")?, col("y")?, col("z")?);
     let mut pts = Vec::with_capacity(n);
@@ -250,16 +273,23 @@ mod tests {
         assert!(!pts.is_empty());
         for p in &pts {
             let r = p.length();
-            assert!(r <= 0.05 + 1e-6 && r >= 0.05 - 2.0 * s - 1e-6, "{p} at r = {r}");
+            assert!(
+                r <= 0.05 + 1e-6 && r >= 0.05 - 2.0 * s - 1e-6,
+                "{p} at r = {r}"
+            );
         }
         // Symmetric: the centroid is the centre.
         let c: Vec3 = pts.iter().sum::<Vec3>() / pts.len() as f32;
         assert!(c.length() < 1e-4, "{c}");
         // A shell of 2 s from r = 0.05 holds (r³ − (r − 2s)³)·4π/3 / s³ cells.
-        let expect = (0.05f32.powi(3) - 0.03f32.powi(3)) * 4.0 / 3.0 * std::f32::consts::PI
-            / (s * s * s);
+        let expect =
+            (0.05f32.powi(3) - 0.03f32.powi(3)) * 4.0 / 3.0 * std::f32::consts::PI / (s * s * s);
         let ratio = pts.len() as f32 / expect;
-        assert!((0.85..1.15).contains(&ratio), "{} cells, {expect} expected", pts.len());
+        assert!(
+            (0.85..1.15).contains(&ratio),
+            "{} cells, {expect} expected",
+            pts.len()
+        );
     }
 
     #[test]
@@ -283,7 +313,11 @@ mod tests {
     fn meshes_load_and_errors_name_the_line() {
         let dir = tempfile::tempdir().unwrap();
         let obj = dir.path().join("tetra.obj");
-        std::fs::write(&obj, "# tetra\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\n").unwrap();
+        std::fs::write(
+            &obj,
+            "# tetra\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\n",
+        )
+        .unwrap();
         let pts = load_mesh_points(&obj, 0.1).unwrap();
         assert_eq!(pts.len(), 4);
         assert!((pts[1] - Vec3::new(0.1, 0.0, 0.0)).length() < 1e-6);

@@ -58,7 +58,14 @@ pub struct PropSpec {
     pub kind: PropKind,
     pub friction: f32,
     pub restitution: f32,
+    /// Rapier's angular damping (1/s): the rotational drag of the water, which the
+    /// boundary particles give only through `boundary_viscosity` (0 by default), and which
+    /// keeps the torque noise of a lattice-sampled round prop from spinning it up.
+    pub angular_damping: f32,
 }
+
+/// Default [`PropSpec::angular_damping`].
+pub const DEFAULT_ANGULAR_DAMPING: f32 = 2.0;
 
 impl PropSpec {
     /// A dynamic prop at rest at `position`.
@@ -73,6 +80,7 @@ impl PropSpec {
             kind: PropKind::Dynamic,
             friction: 0.5,
             restitution: 0.1,
+            angular_damping: DEFAULT_ANGULAR_DAMPING,
         }
     }
 
@@ -190,6 +198,7 @@ impl Props {
             let rb = builder
                 .pose(pose(spec.position, spec.rotation))
                 .linvel(spec.linear_velocity)
+                .angular_damping(spec.angular_damping)
                 // The water's force changes all the time; a sleeping body would miss it.
                 .can_sleep(false)
                 .build();
@@ -298,7 +307,11 @@ impl Props {
                 if f.force.is_finite() && f.torque.is_finite() {
                     p.fluid = *f;
                 } else {
-                    tracing::warn!("props: `{}`: non-finite fluid force {:?} ignored", p.name, f);
+                    tracing::warn!(
+                        "props: `{}`: non-finite fluid force {:?} ignored",
+                        p.name,
+                        f
+                    );
                 }
             }
             let rb = &mut self.world.bodies[p.rigid_body];

@@ -45,29 +45,53 @@ fn floating_and_sinking(backend: Backend) {
     }
     let mean = sub.iter().sum::<f32>() / sub.len() as f32;
     eprintln!("{backend:?}: ball of 0.5 ρ0: {mean:.3} of its diameter submerged ({sub:?})");
-    assert!((0.3..0.6).contains(&mean), "{backend:?}: submerged share {mean}");
+    assert!(
+        (0.3..0.6).contains(&mean),
+        "{backend:?}: submerged share {mean}"
+    );
     // At rest, not bobbing: over the last half second it moves less than a spacing.
     let spread = y_float.iter().cloned().fold(f32::MIN, f32::max)
         - y_float.iter().cloned().fold(f32::MAX, f32::min);
-    assert!(spread < S, "{backend:?}: floating ball still moves by {spread} m");
+    assert!(
+        spread < S,
+        "{backend:?}: floating ball still moves by {spread} m"
+    );
 
     // The 2 ρ0 ball rests on the floor: its bottom within a spacing of it, at rest.
     let i = w.props.find("sink").unwrap();
     let (x, _) = w.props.pose(i);
     let (v, _) = w.props.velocity(i);
     eprintln!("{backend:?}: heavy ball at {x}, {v} m/s");
-    assert!(x.y - r < S, "{backend:?}: heavy ball not on the floor: y = {}", x.y);
+    assert!(
+        x.y - r < S,
+        "{backend:?}: heavy ball not on the floor: y = {}",
+        x.y
+    );
     assert!(v.length() < 0.05, "{backend:?}: heavy ball moving at {v}");
 
     // Cubes: the lighter floats higher, both float.
     let (light, _) = w.pose("light");
     let (heavier, _) = w.pose("heavier");
-    eprintln!("{backend:?}: cube centres: 0.25 ρ0 at {}, 0.75 ρ0 at {}", light.y, heavier.y);
-    assert!(light.y > heavier.y + 0.02, "{backend:?}: {} vs {}", light.y, heavier.y);
-    assert!(heavier.y - h > 2.0 * S, "{backend:?}: the 0.75 ρ0 cube sank");
+    eprintln!(
+        "{backend:?}: cube centres: 0.25 ρ0 at {}, 0.75 ρ0 at {}",
+        light.y, heavier.y
+    );
+    assert!(
+        light.y > heavier.y + 0.02,
+        "{backend:?}: {} vs {}",
+        light.y,
+        heavier.y
+    );
+    assert!(
+        heavier.y - h > 2.0 * S,
+        "{backend:?}: the 0.75 ρ0 cube sank"
+    );
     for (name, _) in [("light", 0), ("heavier", 1), ("float", 2)] {
         let inside = w.inside(name, S);
-        assert!(inside == 0, "{backend:?}: {inside} fluid particles deep inside {name}");
+        assert!(
+            inside == 0,
+            "{backend:?}: {inside} fluid particles deep inside {name}"
+        );
     }
 }
 
@@ -129,20 +153,34 @@ fn paddle_stroke(backend: Backend) {
     let ahead: Vec<Vec3> = p
         .iter()
         .zip(&v)
-        .filter(|(p, _)| p.x > x.x + 0.02 && p.x < x.x + 0.1 && (p.z - 0.2).abs() < 0.08 && p.y < 0.16)
+        .filter(|(p, _)| {
+            p.x > x.x + 0.02 && p.x < x.x + 0.1 && (p.z - 0.2).abs() < 0.08 && p.y < 0.16
+        })
         .map(|(_, v)| *v)
         .collect();
     let ahead_v = ahead.iter().sum::<Vec3>() / ahead.len().max(1) as f32;
-    eprintln!("{backend:?}: paddle at {x}; {} particles ahead move at {ahead_v}", ahead.len());
+    eprintln!(
+        "{backend:?}: paddle at {x}; {} particles ahead move at {ahead_v}",
+        ahead.len()
+    );
     assert!(ahead.len() > 20);
     // The paddle moves at ~0.6 m/s mid-stroke (smooth start and stop).
-    assert!(ahead_v.x > 0.1, "{backend:?}: water ahead of the paddle {ahead_v}");
-    assert!(ahead_v.x > 3.0 * ahead_v.y.abs().max(ahead_v.z.abs()), "{backend:?}: {ahead_v}");
+    assert!(
+        ahead_v.x > 0.1,
+        "{backend:?}: water ahead of the paddle {ahead_v}"
+    );
+    assert!(
+        ahead_v.x > 3.0 * ahead_v.y.abs().max(ahead_v.z.abs()),
+        "{backend:?}: {ahead_v}"
+    );
     let peak = max_speed(&mut w);
     w.run(15 + 150);
     let rest = max_speed(&mut w);
     eprintln!("{backend:?}: max speed mid-stroke {peak}, 2.5 s after the stroke {rest}");
-    assert!(rest < 0.25 * peak, "{backend:?}: water still moving at {rest} m/s");
+    assert!(
+        rest < 0.25 * peak,
+        "{backend:?}: water still moving at {rest} m/s"
+    );
 }
 
 #[test]
@@ -184,7 +222,12 @@ fn no_leaks(backend: Backend) {
     .with_kind(PropKind::Kinematic(wall_path));
     // Water only left of the wall.
     let water = water_block(backend, params(S), tank, Vec3::new(0.28, level, tank.max.z));
-    let drop = ball("drop", r, 2.0 * RHO0, Vec3::new(0.13, level + 0.2 + r, 0.15));
+    let drop = ball(
+        "drop",
+        r,
+        2.0 * RHO0,
+        Vec3::new(0.13, level + 0.2 + r, 0.15),
+    );
     let mut w = World::with_water(water, tank, vec![drop, wall]);
     let mut splash = 0.0f32;
     let mut deepest_inside = 0;
@@ -205,10 +248,15 @@ fn no_leaks(backend: Backend) {
             deepest_inside = deepest_inside.max(w.inside("drop", 0.5 * S));
         }
     }
-    eprintln!("{backend:?}: splash {splash} m above the surface, {deepest_inside} inside, {leaked} past the wall");
+    eprintln!(
+        "{backend:?}: splash {splash} m above the surface, {deepest_inside} inside, {leaked} past the wall"
+    );
     // Well above the ripples of the swinging wall (< 1 spacing, measured without the drop).
     assert!(splash > 2.0 * S, "{backend:?}: no splash ({splash} m)");
-    assert_eq!(deepest_inside, 0, "{backend:?}: fluid inside the dropped ball");
+    assert_eq!(
+        deepest_inside, 0,
+        "{backend:?}: fluid inside the dropped ball"
+    );
     assert_eq!(leaked, 0, "{backend:?}: water got past the wall");
 }
 

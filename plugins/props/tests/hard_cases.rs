@@ -22,14 +22,23 @@ fn hard_cases(backend: Backend) {
     };
     // 0.4 m in 0.08 s: 5 m/s, then back.
     let stroke = KeyframePath::new(
-        vec![key(0.0, 0.08), key(0.2, 0.08), key(0.28, 0.48), key(0.6, 0.48), key(0.68, 0.08)],
+        vec![
+            key(0.0, 0.08),
+            key(0.2, 0.08),
+            key(0.28, 0.48),
+            key(0.6, 0.48),
+            key(0.68, 0.08),
+        ],
         Interpolation::Linear,
         Repeat::Once,
     )
     .unwrap();
     let stick = PropSpec::dynamic(
         "stick",
-        PropShape::Capsule { half_height: 0.06, radius: 0.015 },
+        PropShape::Capsule {
+            half_height: 0.06,
+            radius: 0.015,
+        },
         MassSpec::Density(RHO0),
         Vec3::new(0.08, 0.12, 0.15),
     )
@@ -41,19 +50,28 @@ fn hard_cases(backend: Backend) {
         stick,
     ];
     let mut w = World::new(backend, params(S), tank, level, props);
-    assert!(w.props.displaced_particles > 0, "the props were spawned into the water");
+    assert!(
+        w.props.displaced_particles > 0,
+        "the props were spawned into the water"
+    );
     let mut v_max = 0.0f32;
     let mut light_max = 0.0f32;
     for f in 0..120 {
         w.frame();
         if f % 3 == 2 {
             let (p, v) = w.fluid();
-            assert!(p.iter().chain(&v).all(|x| x.is_finite()), "{backend:?}: frame {f}: not finite");
+            assert!(
+                p.iter().chain(&v).all(|x| x.is_finite()),
+                "{backend:?}: frame {f}: not finite"
+            );
             let out = p
                 .iter()
                 .filter(|x| x.cmplt(tank.min - S).any() || x.cmpgt(tank.max + S).any())
                 .count();
-            assert_eq!(out, 0, "{backend:?}: frame {f}: {out} particles left the tank");
+            assert_eq!(
+                out, 0,
+                "{backend:?}: frame {f}: {out} particles left the tank"
+            );
             let vm = v.iter().map(|v| v.length()).fold(0.0, f32::max);
             v_max = v_max.max(vm);
             for i in 0..w.props.props().len() {
@@ -63,7 +81,10 @@ fn hard_cases(backend: Backend) {
                     light_max = light_max.max(lv.length());
                 }
                 assert!(x.is_finite() && q.is_finite() && lv.is_finite() && av.is_finite());
-                assert!(x.cmpge(tank.min).all() && x.cmple(tank.max).all(), "{backend:?}: prop {i} at {x}");
+                assert!(
+                    x.cmpge(tank.min).all() && x.cmple(tank.max).all(),
+                    "{backend:?}: prop {i} at {x}"
+                );
             }
         }
     }
@@ -75,15 +96,24 @@ fn hard_cases(backend: Backend) {
     // And the tank calms down: the last frame is far slower.
     let (_, v) = w.fluid();
     let v_end = v.iter().map(|v| v.length()).fold(0.0, f32::max);
-    assert!(v_end < 0.2 * v_max, "{backend:?}: still {v_end} m/s at the end");
+    assert!(
+        v_end < 0.2 * v_max,
+        "{backend:?}: still {v_end} m/s at the end"
+    );
     let (heavy, _) = w.pose("heavy");
     let (light, _) = w.pose("light");
     eprintln!("{backend:?}: heavy ball at {heavy}, light cube at {light}");
-    assert!(heavy.y < 0.04 + S, "{backend:?}: heavy ball not on the floor: {heavy}");
+    assert!(
+        heavy.y < 0.04 + S,
+        "{backend:?}: heavy ball not on the floor: {heavy}"
+    );
     // A cube of 0.02 ρ0 (7 g, less than one water particle) is tossed about by the
     // sloshing for a long time; it stays bounded: in the tank (above) and no faster than
     // the water that throws it.
-    assert!(light_max < 4.0 * 5.0, "{backend:?}: light cube at {light_max} m/s");
+    assert!(
+        light_max < 4.0 * 5.0,
+        "{backend:?}: light cube at {light_max} m/s"
+    );
 }
 
 #[test]

@@ -215,14 +215,13 @@ impl Water {
         let p3 = |v: &[Vec4]| v.iter().map(|x| x.truncate()).collect::<Vec<_>>();
         let (pos, vel, tank) = match &self.solver {
             Solver::Cpu(s) => (p3(s.positions()), p3(s.velocities()), *s.tank()),
-            Solver::Gpu(g) => (
-                p3(&g.read_positions()),
-                p3(&g.read_velocities()),
-                *g.tank(),
-            ),
+            Solver::Gpu(g) => (p3(&g.read_positions()), p3(&g.read_velocities()), *g.tank()),
         };
-        let (pos, vel): (Vec<Vec3>, Vec<Vec3>) =
-            pos.into_iter().zip(vel).filter(|(p, _)| !displaced(*p)).unzip();
+        let (pos, vel): (Vec<Vec3>, Vec<Vec3>) = pos
+            .into_iter()
+            .zip(vel)
+            .filter(|(p, _)| !displaced(*p))
+            .unzip();
         let removed = self.len() - pos.len();
         let mut cpu = CpuSolver::new(self.config.params.clone(), tank, &pos, &vel)?;
         for b in &self.bodies {

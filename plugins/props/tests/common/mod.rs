@@ -29,7 +29,12 @@ pub fn params(spacing: f32) -> SphParams {
 
 /// Water filling `tank` to `level`, at rest.
 pub fn water(backend: Backend, params: SphParams, tank: Tank, level: f32) -> Water {
-    water_block(backend, params, tank, Vec3::new(tank.max.x, tank.min.y + level, tank.max.z))
+    water_block(
+        backend,
+        params,
+        tank,
+        Vec3::new(tank.max.x, tank.min.y + level, tank.max.z),
+    )
 }
 
 /// Water at rest from the tank's min corner to `max`.
@@ -62,7 +67,13 @@ pub struct World {
 }
 
 impl World {
-    pub fn new(backend: Backend, params: SphParams, tank: Tank, level: f32, props: Vec<PropSpec>) -> Self {
+    pub fn new(
+        backend: Backend,
+        params: SphParams,
+        tank: Tank,
+        level: f32,
+        props: Vec<PropSpec>,
+    ) -> Self {
         Self::with_water(water(backend, params, tank, level), tank, props)
     }
 
@@ -135,9 +146,21 @@ impl World {
 }
 
 pub fn ball(name: &str, radius: f32, density: f32, at: Vec3) -> PropSpec {
-    PropSpec::dynamic(name, PropShape::Ball { radius }, MassSpec::Density(density), at)
+    PropSpec::dynamic(
+        name,
+        PropShape::Ball { radius },
+        MassSpec::Density(density),
+        at,
+    )
 }
 
 pub fn cube(name: &str, half: f32, density: f32, at: Vec3) -> PropSpec {
-    PropSpec::dynamic(name, PropShape::Cuboid { half_extents: Vec3::splat(half) }, MassSpec::Density(density), at)
+    PropSpec::dynamic(
+        name,
+        PropShape::Cuboid {
+            half_extents: Vec3::splat(half),
+        },
+        MassSpec::Density(density),
+        at,
+    )
 }

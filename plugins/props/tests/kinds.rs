@@ -1,0 +1,180 @@
+//! The three kinds of prop and the glow stimulus, on the CPU backend (the coupling itself
+//! is tested on both in `coupling.rs` and `hard_cases.rs`): a kinematic prop follows its
+//! path exactly, a hand prop follows the nearest tracked hand at its speed limit and stays
+//! put without one, a dynamic prop out of the water falls freely (the virtual added mass
+//! is only where the water is), and only a prop moving through the water lights it.
+
+mod common;
+use common::*;
+use glam::{Quat, Vec3};
+use noctiluca_engine::scene::Tank;
+use noctiluca_glow::{Touch, TouchSource};
+use noctiluca_props::HandTarget;
+use noctiluca_props::path::{Interpolation, Keyframe, KeyframePath, Repeat};
+use noctiluca_props::prelude::*;
+use noctiluca_sph::Backend;
+
+const S: f32 = 0.025;
+
+fn tank() -> Tank {
+    Tank::new(Vec3::ZERO, Vec3::new(0.5, 0.5, 0.3))
+}
+
+#[test]
+fn kinematic_props_follow_their_path() {
+    let key = |t: f32, x: f32, deg: f32| Keyframe {
+        time: t,
+        position: Vec3::new(x, 0.1, 0.15),
+        rotation: Quat::from_rotation_y(deg.to_radians()),
+    };
+    let path = KeyframePath::new(
+        vec![key(0.0, 0.1, 0.0), key(0.5, 0.3, 45.0), key(1.0, 0.2, 90.0)],
+        Interpolation::Smooth,
+        Repeat::Loop,
+    )
+    .unwrap();
+    let spec = PropSpec::dynamic(
+        "stick",
+        PropShape::Cylinder {
+            half_height: 0.05,
+            radius: 0.02,
+        },
+        MassSpec::Density(RHO0),
+        Vec3::new(0.1, 0.1, 0.15),
+    )
+    .with_kind(PropKind::Kinematic(path.clone()));
+    let mut w = World::new(Backend::Cpu, params(S), tank(), 0.15, vec![spec]);
+    for f in 1..=50 {
+        w.frame();
+        let t = f as f32 * FRAME;
+        let (x, q) = w.pose("stick");
+        let (px, pq) = path.pose_at(t);
+        assert!((x - px).length() < 1e-4, "t = {t}: {x} vs {px}");
+        assert!(1.0 - q.dot(pq).abs() < 1e-6, "t = {t}: {q} vs {pq}");
+    }
+}
+
+#[test]
+fn hand_props_follow_the_nearest_hand_and_wait_without_one() {
+    let start = Vec3::new(0.25, 0.3, 0.15);
+    let spec = PropSpec::dynamic(
+        "hand",
+        PropShape::Ball { radius: 0.03 },
+        MassSpec::Density(RHO0),
+        start,
+    )
+    .with_kind(PropKind::Hand {
+        offset: Vec3::new(0.0, -0.02, 0.0),
+        max_speed: 1.0,
+    });
+    let mut w = World::new(Backend::Cpu, params(S), tank(), 0.15, vec![spec]);
+    let near = HandTarget {
+        position: Vec3::new(0.35, 0.3, 0.15),
+        velocity: Vec3::ZERO,
+    };
+    let far = HandTarget {
+        position: Vec3::new(0.05, 0.05, 0.05),
+        velocity: Vec3::ZERO,
+    };
+    // 1 m/s: 1/60 m per frame towards the nearer hand (0.1 m away, plus the offset).
+    w.props.step(&mut w.water, FRAME, &[far, near]);
+    w.water.advance(FRAME);
+    let (x, _) = w.pose("hand");
+    let to = near.position + Vec3::new(0.0, -0.02, 0.0) - start;
+    let expect = start + to.normalize() * FRAME;
+    assert!((x - expect).length() < 1e-4, "{x} vs {expect}");
+    for _ in 0..30 {
+        w.props.step(&mut w.water, FRAME, &[far, near]);
+        w.water.advance(FRAME);
+    }
+    let (x, _) = w.pose("hand");
+    assert!(
+        (x - (near.position + Vec3::new(0.0, -0.02, 0.0))).length() < 1e-3,
+        "arrived: {x}"
+    );
+    // No hand: it stays.
+    for _ in 0..10 {
+        w.props.step(&mut w.water, FRAME, &[]);
+        w.water.advance(FRAME);
+    }
+    let (y, _) = w.pose("hand");
+    assert!((y - x).length() < 1e-5, "{x} → {y}");
+}
+
+#[test]
+fn a_dry_prop_falls_freely() {
+    let y0 = 0.45;
+    let spec = ball("ball", 0.03, 0.1 * RHO0, Vec3::new(0.25, y0, 0.15));
+    let mut w = World::new(Backend::Cpu, params(S), tank(), 0.1, vec![spec]);
+    w.run(12);
+    let t = 12.0 * FRAME;
+    let (x, _) = w.pose("ball");
+    let expect = y0 - 0.5 * 9.81 * t * t;
+    // Rapier's symplectic Euler drops a little further than the exact parabola.
+    assert!((x.y - expect).abs() < 0.01, "{} vs {expect}", x.y);
+    assert_eq!(w.props.props()[0].fluid.wetted, 0.0);
+}
+
+#[test]
+fn only_a_prop_moving_through_the_water_lights_it() {
+    let path = KeyframePath::new(
+        vec![
+            Keyframe {
+                time: 0.0,
+                position: Vec3::new(0.1, 0.08, 0.15),
+                rotation: Quat::IDENTITY,
+            },
+            Keyframe {
+                time: 1.0,
+                position: Vec3::new(0.4, 0.08, 0.15),
+                rotation: Quat::IDENTITY,
+            },
+        ],
+        Interpolation::Linear,
+        Repeat::Once,
+    )
+    .unwrap();
+    let dry_path = KeyframePath::new(
+        path.keys()
+            .iter()
+            .map(|k| Keyframe {
+                position: k.position + Vec3::new(0.0, 0.27, 0.0),
+                ..*k
+            })
+            .collect(),
+        Interpolation::Linear,
+        Repeat::Once,
+    )
+    .unwrap();
+    let props = vec![
+        PropSpec::dynamic(
+            "stirrer",
+            PropShape::Ball { radius: 0.04 },
+            MassSpec::Density(RHO0),
+            Vec3::new(0.1, 0.08, 0.15),
+        )
+        .with_kind(PropKind::Kinematic(path)),
+        // Resting on the floor, fully under water, and still (away from the stirrer).
+        ball("rock", 0.04, 3.0 * RHO0, Vec3::new(0.4, 0.04, 0.3)),
+        // Moving as fast, but in the air.
+        PropSpec::dynamic(
+            "dry",
+            PropShape::Ball { radius: 0.03 },
+            MassSpec::Density(RHO0),
+            Vec3::new(0.1, 0.35, 0.15),
+        )
+        .with_kind(PropKind::Kinematic(dry_path)),
+    ];
+    let tank = Tank::new(Vec3::ZERO, Vec3::new(0.5, 0.5, 0.4));
+    let mut w = World::new(Backend::Cpu, params(S), tank, 0.15, props);
+    w.run(30);
+    let mut t: Vec<Touch> = Vec::new();
+    w.props.touches(&mut t);
+    assert_eq!(t.len(), 1, "{t:?}");
+    let stirrer = w.props.find("stirrer").unwrap();
+    let (x, _) = w.props.pose(stirrer);
+    assert!((t[0].center - x).length() < 1e-4);
+    assert_eq!(t[0].source, TouchSource::Prop);
+    // 0.3 m/s through the water: strength 2 · 0.3 / 0.5.
+    assert!((t[0].strength - 1.2).abs() < 0.05, "{}", t[0].strength);
+}
