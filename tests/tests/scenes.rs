@@ -109,3 +109,21 @@ t = 0.5
     assert!(e.contains("bad.toml:14") && e.contains("rock.obj"), "{e}");
     assert!(e.contains("key 1") && e.contains("not after"), "{e}");
 }
+
+#[test]
+fn a_scene_asking_for_an_unstable_setting_loads_with_a_warning_that_says_why() {
+    use noctiluca_engine::scene::SourceFile;
+    let text = "effects = [\"water\"]\n[water]\nsolver = \"wcsph\"\ncfl = 0.9\n";
+    let plan =
+        ScenePlan::parse(SourceFile::new("fast.toml", text), &noctiluca::registry()).unwrap();
+    assert_eq!(plan.warnings.len(), 1, "{:?}", plan.warnings);
+    let w = plan.warnings[0].to_string();
+    assert!(
+        w.starts_with("fast.toml:4:") && w.contains("water.cfl") && w.contains("stable"),
+        "{w}"
+    );
+    let calm = "effects = [\"water\"]\n[water]\nsolver = \"wcsph\"\n";
+    let plan =
+        ScenePlan::parse(SourceFile::new("calm.toml", calm), &noctiluca::registry()).unwrap();
+    assert!(plan.warnings.is_empty(), "{:?}", plan.warnings);
+}

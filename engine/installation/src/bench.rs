@@ -35,6 +35,10 @@ pub enum Which {
     /// particles: water alone, and water with floating balls (rapier step, force readback,
     /// moving boundary particles), per backend.
     Props(PropsBench),
+    /// What accuracy costs in time: validation cases (hydrostatic column, dam break against
+    /// experiments, viscous decay, drift) per solver, spacing and time-step factor, written
+    /// as a Markdown table, an SVG plot of error against cost and JSON.
+    Accuracy(crate::accuracy::AccuracyBench),
 }
 
 #[derive(Args)]
@@ -108,7 +112,7 @@ pub enum SolverArg {
 }
 
 impl SolverArg {
-    fn kind(self) -> SolverKind {
+    pub(crate) fn kind(self) -> SolverKind {
         match self {
             SolverArg::Mueller2003 => SolverKind::Mueller2003,
             SolverArg::Wcsph => SolverKind::Wcsph,
@@ -151,6 +155,7 @@ pub fn run(args: BenchArgs) -> ExitCode {
         Which::Render(a) => render(a),
         Which::Glow(a) => glow(a),
         Which::Props(a) => props(a),
+        Which::Accuracy(a) => crate::accuracy::run(a),
         Which::Stereo(a) => stereo(a),
     }
 }
@@ -750,7 +755,7 @@ fn props(a: PropsBench) -> ExitCode {
                     }
                 };
                 let dt = 1.0 / 60.0;
-                let mut frame = |props: &mut Props, water: &mut Water| -> f64 {
+                let frame = |props: &mut Props, water: &mut Water| -> f64 {
                     let t = Instant::now();
                     props.step(water, dt, &[]);
                     let step = t.elapsed().as_secs_f64();

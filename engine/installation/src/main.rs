@@ -4,6 +4,7 @@
 //! 1 runtime failure (no GPU, an output that cannot be written), 2 bad input
 //! (invalid scene, bad arguments).
 
+mod accuracy;
 mod bench;
 
 use clap::{Parser, Subcommand};
@@ -189,8 +190,13 @@ fn check(scenes: &[PathBuf]) -> ExitCode {
                 // What the file alone cannot tell: a pattern file that fails to run.
                 let problems = plan.preflight();
                 if problems.is_empty() {
+                    // Warnings were logged when the scene was read; count them here.
+                    let warned = match plan.warnings.len() {
+                        0 => String::new(),
+                        n => format!(", {n} warning(s) above"),
+                    };
                     println!(
-                        "{}: ok (effects: {})",
+                        "{}: ok (effects: {}){warned}",
                         path.display(),
                         plan.effects().collect::<Vec<_>>().join(", ")
                     );

@@ -432,3 +432,62 @@ fn check_reports_a_broken_pattern_file() {
         .unwrap();
     assert!(out.status.success(), "{}", show(&out));
 }
+
+#[test]
+fn bench_accuracy_writes_a_report_from_real_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = noctiluca()
+        .args([
+            "bench",
+            "accuracy",
+            "--solver",
+            "wcsph,dfsph",
+            "--levels",
+            "1",
+            "--dt-factor",
+            "1",
+            "--out",
+        ])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let md = std::fs::read_to_string(dir.path().join("accuracy.md")).unwrap();
+    for case in [
+        "hydrostatic",
+        "dam_break",
+        "viscous_decay",
+        "drift",
+        "16 ms frame",
+    ] {
+        assert!(md.contains(case), "{case} missing from\n{md}");
+    }
+    let svg = std::fs::read_to_string(dir.path().join("accuracy.svg")).unwrap();
+    assert!(
+        svg.starts_with("<svg") && svg.contains("<circle"),
+        "{}",
+        &svg[..200.min(svg.len())]
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("accuracy.json")).unwrap())
+            .unwrap();
+    let runs = json["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 4 * 2);
+    for r in runs {
+        // Every run measured something and cost time.
+        assert!(r["wall_s_per_simulated_s"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["particle_steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["error"].as_f64().is_some_and(|e| e.is_finite()), "{r}");
+    }
+    // The dam-break front moves: the simulated surge reaches beyond 3 column widths.
+    let front = runs.iter().find(|r| r["case"] == "dam_break").unwrap()["details"]["front"]
+        .as_array()
+        .unwrap();
+    let last = front.last().unwrap()[1].as_f64().unwrap();
+    assert!(last > 3.0, "front at z/a = {last}");
+}

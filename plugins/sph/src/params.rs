@@ -173,6 +173,90 @@ impl SphParams {
         }
     }
 
+    /// The largest CFL number each solver is known to run stably at (warned beyond):
+    /// measured by `noctiluca bench accuracy` (CFL ×2 = 0.8) and the long runs of
+    /// `tests/hard_cases.rs` (`long_run_at_the_largest_stable_cfl`).
+    pub fn max_stable_cfl(solver: SolverKind) -> f32 {
+        match solver {
+            SolverKind::Mueller2003 | SolverKind::Wcsph => 0.5,
+            SolverKind::Dfsph => 0.6,
+        }
+    }
+
+    /// Settings that run but are known to be unstable or inaccurate, as (scene key, why), for
+    /// water `fluid_height` metres deep. [`SphParams::validate`] rejects what cannot run.
+    pub fn stability_warnings(&self, fluid_height: f32) -> Vec<(&'static str, String)> {
+        let mut w = Vec::new();
+        let g = self.gravity.length();
+        let max_cfl = Self::max_stable_cfl(self.solver);
+        if self.cfl_factor > max_cfl {
+            w.push((
+                "cfl",
+                format!(
+                    "{} is above {max_cfl}, the largest CFL number {} is known to stay stable at (dt ≤ λ h/(c + v)): impacts can blow up",
+                    self.cfl_factor,
+                    self.solver.as_str()
+                ),
+            ));
+        }
+        // The explicit visc-Laplacian update is stable for dt < h²/(15ν) (see Default).
+        if self.viscous_dt_factor > 0.53 {
+            w.push((
+                "viscous_dt_factor",
+                format!(
+                    "{} lets dt exceed h²/(15ν), where the explicit viscosity update is unstable (≤ 0.53 is safe)",
+                    self.viscous_dt_factor
+                ),
+            ));
+        }
+        match self.solver {
+            SolverKind::Wcsph if self.speed_of_sound > 0.0 && g > 0.0 => {
+                // Compression gH/c0² (Becker & Teschner 2007 ask ≤ 1 %: c0 ≥ 10 √(2gH)).
+                let need = 10.0 * (2.0 * g * fluid_height).sqrt();
+                if self.speed_of_sound < 0.5 * need {
+                    w.push((
+                        "speed_of_sound",
+                        format!(
+                            "{} m/s is under half of 10·√(2gH) = {need:.1} m/s for {fluid_height} m of water: the water compresses by {:.1} % and a splash can outrun the sound speed",
+                            self.speed_of_sound,
+                            100.0 * g * fluid_height / (self.speed_of_sound * self.speed_of_sound)
+                        ),
+                    ));
+                }
+            }
+            SolverKind::Mueller2003 => {
+                if g > 0.0 && self.stiffness < 100.0 * g * fluid_height {
+                    w.push((
+                        "stiffness",
+                        format!(
+                            "k = {} compresses {fluid_height} m of water by {:.1} % (gH/k; k ≥ {:.0} keeps it under 1 %)",
+                            self.stiffness,
+                            100.0 * g * fluid_height / self.stiffness,
+                            100.0 * g * fluid_height
+                        ),
+                    ));
+                }
+                if !self.clamp_negative_pressure {
+                    w.push((
+                        "clamp_negative_pressure",
+                        "the paper's unclamped p = k(ρ − ρ0) pulls the free surface together with p ≈ −kρ0/2: the surface collapses and energy grows (9× in the hard cases)".to_string(),
+                    ));
+                }
+            }
+            SolverKind::Dfsph if self.density_tolerance > 0.01 => {
+                w.push((
+                    "density_tolerance",
+                    format!(
+                        "{} lets the incompressible solve leave more than 1 % compression: the water visibly bounces",
+                        self.density_tolerance
+                    ),
+                ));
+            }
+            _ => {}
+        }
+        w
+    }
+
     /// Reject values that cannot run (non-finite, non-positive where a positive is needed).
     pub fn validate(&self) -> Result<(), String> {
         fn pos(name: &str, v: f32) -> Result<(), String> {

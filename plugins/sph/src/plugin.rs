@@ -453,6 +453,15 @@ impl Effect for SphPlugin {
         }
         if let Err(e) = config.params.validate() {
             r.error("solver", e);
+        } else {
+            let height = config
+                .blocks
+                .iter()
+                .map(|b| b.max.y - tank.min.y)
+                .fold(0.0, f32::max);
+            for (field, why) in config.params.stability_warnings(height) {
+                r.warn(field, why);
+            }
         }
         SphPlugin { config }
     }

@@ -380,3 +380,65 @@ fn huge_requested_frame_dt_is_capped(backend: Backend) {
         );
     }
 }
+
+/// The stability suite's long runs: 5 s of a dam break at the largest CFL number each solver is said to run stably at
+/// (`SphParams::max_stable_cfl`, beyond which a scene gets a warning), with a large dt
+/// cap so the CFL condition is what limits the step. Finite, bounded, no energy growth.
+fn long_run_at_the_largest_stable_cfl(backend: Backend) {
+    for solver in SolverKind::ALL {
+        let params = SphParams {
+            cfl_factor: SphParams::max_stable_cfl(solver),
+            dt_max: 0.01,
+            ..p(solver)
+        };
+        let sc = Scenario::new(tank(0.5, 0.4, 0.1), params).block(
+            Vec3::ZERO,
+            Vec3::new(0.15, 0.3, 0.1),
+            Vec3::ZERO,
+        );
+        let lim = Limits {
+            v_max: 5.0,
+            density_error: err_bound(solver),
+            energy_growth: energy_growth(solver),
+        };
+        run("long_run", &sc, backend, PerBackend::both(300), &[], &lim);
+    }
+}
+
+on_both_backends!(long_run_at_the_largest_stable_cfl);
+
+#[test]
+fn unstable_settings_are_warned_with_the_reason() {
+    let quiet = SphParams::default();
+    assert!(
+        quiet.stability_warnings(0.5).is_empty(),
+        "{:?}",
+        quiet.stability_warnings(0.5)
+    );
+    let loud = SphParams {
+        cfl_factor: 0.9,
+        viscous_dt_factor: 1.0,
+        speed_of_sound: 3.0,
+        ..Default::default()
+    };
+    let w = loud.stability_warnings(0.5);
+    let fields: Vec<&str> = w.iter().map(|(f, _)| *f).collect();
+    assert_eq!(
+        fields,
+        ["cfl", "viscous_dt_factor", "speed_of_sound"],
+        "{w:?}"
+    );
+    assert!(w[2].1.contains("31.3 m/s"), "{}", w[2].1);
+    let paper = SphParams {
+        solver: SolverKind::Mueller2003,
+        stiffness: 10.0,
+        clamp_negative_pressure: false,
+        ..Default::default()
+    };
+    let fields: Vec<&str> = paper
+        .stability_warnings(0.5)
+        .iter()
+        .map(|(f, _)| *f)
+        .collect();
+    assert_eq!(fields, ["stiffness", "clamp_negative_pressure"]);
+}

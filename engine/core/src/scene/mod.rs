@@ -80,6 +80,8 @@ pub struct ScenePlan {
     pub common: SceneCommon,
     /// Effect name and its plugin, prerequisites first.
     pub(crate) plugins: Vec<(&'static str, Box<dyn crate::effect::PlannedEffect>)>,
+    /// Settings that run but are known to be unstable or inaccurate (logged at load).
+    pub warnings: Vec<SceneError>,
 }
 
 impl std::fmt::Debug for ScenePlan {
@@ -222,8 +224,16 @@ impl ScenePlan {
         top.finish();
 
         let errors = sink.take();
+        let warnings = sink.take_warnings();
         if errors.is_empty() {
-            Ok(ScenePlan { common, plugins })
+            for w in &warnings {
+                tracing::warn!("{w}");
+            }
+            Ok(ScenePlan {
+                common,
+                plugins,
+                warnings,
+            })
         } else {
             Err(SceneErrors(errors))
         }

@@ -17,6 +17,7 @@ use std::rc::Rc;
 pub struct ErrorSink {
     source: Rc<SourceFile>,
     errors: Rc<RefCell<Vec<(usize, SceneError)>>>,
+    warnings: Rc<RefCell<Vec<(usize, SceneError)>>>,
 }
 
 impl ErrorSink {
@@ -24,6 +25,7 @@ impl ErrorSink {
         ErrorSink {
             source,
             errors: Rc::default(),
+            warnings: Rc::default(),
         }
     }
 
@@ -32,8 +34,29 @@ impl ErrorSink {
     }
 
     pub fn error(&self, span: Span, field: &str, message: impl Into<String>) {
+        self.errors
+            .borrow_mut()
+            .push(self.located(span, field, message));
+    }
+
+    /// A setting that runs but is known to be unstable or inaccurate: the scene loads,
+    /// and the warning (file, line, field, why) is logged and kept in the plan.
+    pub fn warn(&self, span: Span, field: &str, message: impl Into<String>) {
+        self.warnings
+            .borrow_mut()
+            .push(self.located(span, field, message));
+    }
+
+    /// The warnings in file order.
+    pub fn take_warnings(&self) -> Vec<SceneError> {
+        let mut v = std::mem::take(&mut *self.warnings.borrow_mut());
+        v.sort_by_key(|(pos, _)| *pos);
+        v.into_iter().map(|(_, e)| e).collect()
+    }
+
+    fn located(&self, span: Span, field: &str, message: impl Into<String>) -> (usize, SceneError) {
         let (line, column) = self.source.line_column(span.start);
-        self.errors.borrow_mut().push((
+        (
             span.start,
             SceneError {
                 file: self.source.path.clone(),
@@ -42,7 +65,7 @@ impl ErrorSink {
                 field: field.to_string(),
                 message: message.into(),
             },
-        ));
+        )
     }
 
     pub fn has_errors(&self) -> bool {
@@ -180,6 +203,12 @@ impl SectionReader {
     pub fn error(&self, key: &str, message: impl Into<String>) {
         let span = self.table.get(key).map_or(self.span, |(_, v)| v.span);
         self.sink.error(span, &self.field(key), message);
+    }
+
+    /// Records a warning about `key`: it runs, but is known to be unstable or inaccurate.
+    pub fn warn(&self, key: &str, message: impl Into<String>) {
+        let span = self.table.get(key).map_or(self.span, |(_, v)| v.span);
+        self.sink.warn(span, &self.field(key), message);
     }
 
     fn wrong_type(&self, key: &str, v: &Spanned<Value>, expected: &str) {
