@@ -65,11 +65,14 @@ fn the_props_scene_stirs_the_water_with_its_paddle() {
     assert!(float.y > 0.18 && float.y < 0.35, "the ball floats: {float}");
     let water = app.world().resource::<noctiluca_sph::Water>();
     assert!(water.report.v_max > 0.1, "still water: {:?}", water.report);
+    // The pebble (a mesh hull, 2.6 ρ0) stays on the floor.
+    let pebble = props.pose(props.find("pebble").unwrap()).0;
+    assert!(pebble.y < 0.06, "pebble {pebble}");
     let diag = app.world().resource::<Diagnostics>();
     assert!(
         diag.status
             .get("props")
-            .is_some_and(|s| s.starts_with("3 props")),
+            .is_some_and(|s| s.starts_with("4 props")),
         "{:?}",
         diag.status
     );

@@ -12,8 +12,9 @@
 //! - **viscous decay**: one Taylor–Green cell u = U (sin kx cos ky, −cos kx sin ky, 0) in a
 //!   closed box with free-slip walls and no gravity, an exact solution whose kinetic
 //!   energy decays as exp(−4νk²t); error = |fitted rate / 4νk² − 1|;
-//! - **drift**: a free blob of water moving at 0.5 m/s without gravity; error = the
-//!   largest relative change of its momentum and kinetic energy.
+//! - **drift**: two blobs colliding head-on without gravity; error = the larger of the
+//!   momentum's relative drift and the kinetic energy's relative growth (a collision may
+//!   only dissipate).
 //!
 //! Cost is wall-clock seconds per simulated second and particle-steps per second, of
 //! the solver's `advance` only (readbacks for the measurements excluded).
@@ -497,34 +498,41 @@ fn viscous_decay(solver: SolverKind, level: u32, dt_factor: f32) -> (Setup, Visc
     )
 }
 
-// ------------------------------------------------------------------ drift of a free blob
+// ------------------------------------------------------------------ drift: colliding blobs
 
+/// Two blobs of water collide head-on without gravity or walls in reach. The pair forces
+/// are antisymmetric, so momentum must stay what it was exactly; the collision can only
+/// dissipate kinetic energy (viscosity, the clamped pressure), never create it.
 struct Drift {
     mass: f32,
     p0: Option<(Vec3, f64)>,
-    worst: (f64, f64),
+    momentum: f64,
+    energy_growth: f64,
+    energy_end: f64,
 }
 
 impl Observer for Drift {
     fn frame(&mut self, _t: f32, _pos: &[Vec4], vel: &[Vec4], _rho: &[f32], _p: &[f32]) {
         let p: Vec3 = vel.iter().map(|v| v.truncate() * self.mass).sum();
-        let e: f64 = vel
-            .iter()
-            .map(|v| 0.5 * (self.mass * v.truncate().length_squared()) as f64)
-            .sum();
+        let e: f64 = vel.iter().map(|v| 0.5 * (self.mass * v.truncate().length_squared()) as f64).sum();
         match self.p0 {
             None => self.p0 = Some((p, e)),
             Some((p0, e0)) => {
-                self.worst.0 = self.worst.0.max(((p - p0).length() / p0.length()) as f64);
-                self.worst.1 = self.worst.1.max((e - e0).abs() / e0);
+                self.momentum = self.momentum.max(((p - p0).length() / p0.length()) as f64);
+                self.energy_growth = self.energy_growth.max((e - e0) / e0);
+                self.energy_end = e / e0;
             }
         }
     }
     fn finish(&self) -> (Option<f64>, serde_json::Value) {
-        let (dp, de) = self.worst;
+        let err = self.momentum.max(self.energy_growth.max(0.0));
         (
-            Some(dp.max(de)),
-            json!({ "momentum_drift": dp, "energy_drift": de }),
+            Some(err),
+            json!({
+                "momentum_drift": self.momentum,
+                "energy_growth": self.energy_growth,
+                "kinetic_energy_end_over_start": self.energy_end,
+            }),
         )
     }
 }
@@ -532,32 +540,21 @@ impl Observer for Drift {
 fn drift(solver: SolverKind, level: u32, dt_factor: f32) -> (Setup, Drift) {
     let side = 0.1;
     let s = side / (8.0 * 1.5f32.powi(level as i32 - 1));
-    let tank = Tank::new(Vec3::ZERO, Vec3::new(0.6, 0.3, 0.3));
-    let lo = Vec3::new(0.1, 0.1, 0.1);
-    let pos = lattice_block(lo, lo + Vec3::splat(side), s, 0.5 * s);
-    let vel = vec![Vec3::new(0.5, 0.0, 0.0); pos.len()];
+    let tank = Tank::new(Vec3::ZERO, Vec3::new(0.8, 0.3, 0.3));
+    let (a, b) = (Vec3::new(0.15, 0.1, 0.1), Vec3::new(0.35, 0.1, 0.1));
+    let mut pos = lattice_block(a, a + Vec3::splat(side), s, 0.5 * s);
+    let n_a = pos.len();
+    pos.extend(lattice_block(b, b + Vec3::splat(side), s, 0.5 * s));
+    // +0.8 and −0.2 m/s: they meet after 0.1 s; the merged blob drifts at +0.3 m/s.
+    let vel: Vec<Vec3> = (0..pos.len())
+        .map(|i| Vec3::new(if i < n_a { 0.8 } else { -0.2 }, 0.0, 0.0))
+        .collect();
     let mut params = base_params(solver, s, dt_factor);
     params.gravity = Vec3::ZERO;
     params.speed_of_sound = 10.0;
     let mass = params.particle_mass();
-    let obs = Drift {
-        mass,
-        p0: None,
-        worst: (0.0, 0.0),
-    };
-    // 0.5 m/s for 0.5 s: 0.25 m, clear of the far wall.
-    (
-        Setup {
-            params,
-            tank,
-            pos,
-            vel,
-            duration: 0.5,
-            frame: 1.0 / 60.0,
-            observe_from: 0.0,
-        },
-        obs,
-    )
+    let obs = Drift { mass, p0: None, momentum: 0.0, energy_growth: 0.0, energy_end: 1.0 };
+    (Setup { params, tank, pos, vel, duration: 0.4, frame: 1.0 / 60.0, observe_from: 0.0 }, obs)
 }
 
 // ------------------------------------------------------------------ sweep and report
@@ -727,7 +724,7 @@ fn error_name(case: &str) -> &'static str {
         "hydrostatic" => "mean compression (ρ − ρ0)⁺/ρ0",
         "dam_break" => "RMS front z/a vs experiments",
         "viscous_decay" => "|decay rate / 4νk² − 1|",
-        _ => "max relative drift of P and E",
+        _ => "max(momentum drift, energy growth)",
     }
 }
 
