@@ -514,7 +514,10 @@ struct Drift {
 impl Observer for Drift {
     fn frame(&mut self, _t: f32, _pos: &[Vec4], vel: &[Vec4], _rho: &[f32], _p: &[f32]) {
         let p: Vec3 = vel.iter().map(|v| v.truncate() * self.mass).sum();
-        let e: f64 = vel.iter().map(|v| 0.5 * (self.mass * v.truncate().length_squared()) as f64).sum();
+        let e: f64 = vel
+            .iter()
+            .map(|v| 0.5 * (self.mass * v.truncate().length_squared()) as f64)
+            .sum();
         match self.p0 {
             None => self.p0 = Some((p, e)),
             Some((p0, e0)) => {
@@ -553,8 +556,25 @@ fn drift(solver: SolverKind, level: u32, dt_factor: f32) -> (Setup, Drift) {
     params.gravity = Vec3::ZERO;
     params.speed_of_sound = 10.0;
     let mass = params.particle_mass();
-    let obs = Drift { mass, p0: None, momentum: 0.0, energy_growth: 0.0, energy_end: 1.0 };
-    (Setup { params, tank, pos, vel, duration: 0.4, frame: 1.0 / 60.0, observe_from: 0.0 }, obs)
+    let obs = Drift {
+        mass,
+        p0: None,
+        momentum: 0.0,
+        energy_growth: 0.0,
+        energy_end: 1.0,
+    };
+    (
+        Setup {
+            params,
+            tank,
+            pos,
+            vel,
+            duration: 0.4,
+            frame: 1.0 / 60.0,
+            observe_from: 0.0,
+        },
+        obs,
+    )
 }
 
 // ------------------------------------------------------------------ sweep and report
