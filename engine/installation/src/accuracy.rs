@@ -246,6 +246,13 @@ impl Observer for Hydrostatic {
     }
 }
 
+/// Σ ½ m v² (J) of particles of equal mass.
+fn kinetic_energy(mass: f32, vel: &[Vec4]) -> f64 {
+    vel.iter()
+        .map(|v| 0.5 * (mass * v.truncate().length_squared()) as f64)
+        .sum()
+}
+
 /// Least-squares slope of p against y.
 fn fit_slope(samples: &[(f32, f32)]) -> Option<f64> {
     let n = samples.len() as f64;
@@ -431,10 +438,7 @@ struct ViscousDecay {
 
 impl Observer for ViscousDecay {
     fn frame(&mut self, t: f32, _pos: &[Vec4], vel: &[Vec4], _rho: &[f32], _p: &[f32]) {
-        let e: f64 = vel
-            .iter()
-            .map(|v| 0.5 * (self.mass * v.truncate().length_squared()) as f64)
-            .sum();
+        let e = kinetic_energy(self.mass, vel);
         self.energy.push((t, e));
     }
     fn finish(&self) -> (Option<f64>, serde_json::Value) {
@@ -514,10 +518,7 @@ struct Drift {
 impl Observer for Drift {
     fn frame(&mut self, _t: f32, _pos: &[Vec4], vel: &[Vec4], _rho: &[f32], _p: &[f32]) {
         let p: Vec3 = vel.iter().map(|v| v.truncate() * self.mass).sum();
-        let e: f64 = vel
-            .iter()
-            .map(|v| 0.5 * (self.mass * v.truncate().length_squared()) as f64)
-            .sum();
+        let e = kinetic_energy(self.mass, vel);
         match self.p0 {
             None => self.p0 = Some((p, e)),
             Some((p0, e0)) => {
@@ -607,7 +608,7 @@ fn run_case(
             (s, Box::new(o))
         }
     };
-    let (spacing, duration, params) = (setup.params.spacing, setup.duration, setup.params.clone());
+    let (spacing, duration) = (setup.params.spacing, setup.duration);
     let (ok, wall, substeps, n) = simulate(backend, gpu, setup, obs.as_mut())?;
     let (error, extra) = if ok {
         obs.finish()
@@ -627,22 +628,12 @@ fn run_case(
         particle_steps_per_s: (substeps as f64 * n as f64) / wall.max(1e-9),
         substeps_per_sim_s: substeps as f64 / duration as f64,
     })
-    .map(|r| {
-        let _ = params;
-        r
-    })
 }
 
 pub fn run(a: AccuracyBench) -> ExitCode {
-    let gpu = match a.backend {
-        BackendArg::Gpu => match GpuContext::new() {
-            Ok(c) => Some(c),
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::from(1);
-            }
-        },
-        BackendArg::Cpu => None,
+    let gpu = match crate::bench::gpu_if(a.backend == BackendArg::Gpu) {
+        Ok(g) => g,
+        Err(code) => return code,
     };
     let backend_name = match a.backend {
         BackendArg::Cpu => format!("cpu ({} threads)", rayon::current_num_threads()),

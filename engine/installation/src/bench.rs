@@ -104,6 +104,33 @@ pub enum BackendArg {
     Gpu,
 }
 
+impl BackendArg {
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            BackendArg::Cpu => "cpu",
+            BackendArg::Gpu => "gpu",
+        }
+    }
+
+    fn water_backend(self) -> noctiluca_sph::Backend {
+        match self {
+            BackendArg::Cpu => noctiluca_sph::Backend::Cpu,
+            BackendArg::Gpu => noctiluca_sph::Backend::Gpu,
+        }
+    }
+}
+
+/// The GPU context when one is `needed`; an error is printed and becomes the exit code.
+pub(crate) fn gpu_if(needed: bool) -> Result<Option<GpuContext>, ExitCode> {
+    if !needed {
+        return Ok(None);
+    }
+    GpuContext::new().map(Some).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(1)
+    })
+}
+
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum SolverArg {
     Mueller2003,
@@ -181,16 +208,9 @@ impl Row {
 }
 
 fn sph(a: SphBench) -> ExitCode {
-    let gpu = if a.backend.contains(&BackendArg::Gpu) {
-        match GpuContext::new() {
-            Ok(c) => Some(c),
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::from(1);
-            }
-        }
-    } else {
-        None
+    let gpu = match gpu_if(a.backend.contains(&BackendArg::Gpu)) {
+        Ok(g) => g,
+        Err(code) => return code,
     };
     let threads = rayon::current_num_threads();
     println!(
@@ -513,17 +533,10 @@ fn glow(a: GlowBench) -> ExitCode {
     use noctiluca_engine::scene::Tank;
     use noctiluca_glow::{Glow, GlowConfig, Touch, TouchSource};
     use noctiluca_python::{GlowParams, HostConfig};
-    use noctiluca_sph::{Backend, DerivedFields, FluidBlock, SphParams, Water, WaterConfig};
-    let gpu = if a.backend.contains(&BackendArg::Gpu) {
-        match GpuContext::new() {
-            Ok(c) => Some(c),
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::from(1);
-            }
-        }
-    } else {
-        None
+    use noctiluca_sph::{DerivedFields, FluidBlock, SphParams, Water, WaterConfig};
+    let gpu = match gpu_if(a.backend.contains(&BackendArg::Gpu)) {
+        Ok(g) => g,
+        Err(code) => return code,
     };
     let dir = std::env::temp_dir().join(format!("noctiluca-bench-glow-{}", std::process::id()));
     let hook = dir.join("bench_hook.py");
@@ -548,10 +561,7 @@ fn glow(a: GlowBench) -> ExitCode {
         for &n in &a.particles {
             let spacing = (2.0f32 * 0.5 * 0.5 / n.max(1) as f32).cbrt();
             let config = WaterConfig {
-                backend: match backend {
-                    BackendArg::Cpu => Backend::Cpu,
-                    BackendArg::Gpu => Backend::Gpu,
-                },
+                backend: backend.water_backend(),
                 params: SphParams {
                     spacing,
                     ..Default::default()
@@ -624,10 +634,7 @@ fn glow(a: GlowBench) -> ExitCode {
                     return ExitCode::from(1);
                 }
             };
-            let name = match backend {
-                BackendArg::Cpu => "cpu",
-                BackendArg::Gpu => "gpu",
-            };
+            let name = backend.name();
             println!(
                 "{:>8} {:>10} {:>11.3} ms {:>11.3} ms {:>7.1}×",
                 name,
@@ -663,17 +670,10 @@ fn props(a: PropsBench) -> ExitCode {
     use noctiluca_engine::glam::Vec3;
     use noctiluca_engine::scene::Tank;
     use noctiluca_props::prelude::*;
-    use noctiluca_sph::{Backend, FluidBlock, SphParams, Water, WaterConfig};
-    let gpu = if a.backend.contains(&BackendArg::Gpu) {
-        match GpuContext::new() {
-            Ok(c) => Some(c),
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::from(1);
-            }
-        }
-    } else {
-        None
+    use noctiluca_sph::{FluidBlock, SphParams, Water, WaterConfig};
+    let gpu = match gpu_if(a.backend.contains(&BackendArg::Gpu)) {
+        Ok(g) => g,
+        Err(code) => return code,
     };
     println!(
         "props benchmark: ms per frame (1/60 s simulated), {} frames each after 10 to settle{}",
@@ -697,10 +697,7 @@ fn props(a: PropsBench) -> ExitCode {
                     continue;
                 }
                 let config = WaterConfig {
-                    backend: match backend {
-                        BackendArg::Cpu => Backend::Cpu,
-                        BackendArg::Gpu => Backend::Gpu,
-                    },
+                    backend: backend.water_backend(),
                     params: SphParams {
                         spacing: 0.02,
                         ..Default::default()
@@ -776,10 +773,7 @@ fn props(a: PropsBench) -> ExitCode {
                 let ms = t0.elapsed().as_secs_f64() * 1e3 / a.frames as f64;
                 let step_ms = step_s * 1e3 / a.frames as f64;
                 let base = *baseline.get_or_insert(ms);
-                let name = match backend {
-                    BackendArg::Cpu => "cpu",
-                    BackendArg::Gpu => "gpu",
-                };
+                let name = backend.name();
                 let shown_radius = if count == 0 { 0.0 } else { radius };
                 println!(
                     "{:>8} {:>6} {:>7.2} {:>9} {:>10} {:>9.2} ms {:>9.3} ms {:>8.2}×",

@@ -318,7 +318,6 @@ fn step_props(
     {
         hands.extend(s.grid().regions().iter().map(|r| HandTarget {
             position: r.centroid,
-            velocity: r.velocity,
         }));
     }
     props.step(&mut water, dt, &hands);

@@ -59,16 +59,6 @@ impl PropShape {
             }
         })
     }
-
-    pub fn kind(&self) -> &'static str {
-        match self {
-            PropShape::Ball { .. } => "ball",
-            PropShape::Cuboid { .. } => "cuboid",
-            PropShape::Capsule { .. } => "capsule",
-            PropShape::Cylinder { .. } => "cylinder",
-            PropShape::Hull { .. } => "mesh",
-        }
-    }
 }
 
 /// Volume (m³) of a shape: its mass at unit density.
@@ -99,42 +89,27 @@ pub fn sample_boundary(shape: &dyn Shape, s: f32, layers: u32) -> Vec<Vec3> {
     // Centre the lattice on the box so symmetric shapes get symmetric samples.
     let offset = lo + 0.5 * ((aabb.maxs - lo) - n.as_vec3() * s);
     let depth_max = layers as f32 * s;
+    // A shape under two spacings thick (a paddle, a sheet) also keeps the cells its
+    // surface passes through whose centres lie just outside, or it would have no layer.
+    let thin = (aabb.maxs - aabb.mins).min_element() < 2.0 * s;
     let mut pts = Vec::new();
-    let mut nearest: Option<(f32, Vec3)> = None;
     for k in 0..n.z {
         for j in 0..n.y {
             for i in 0..n.x {
                 let p = offset + (Vec3::new(i as f32, j as f32, k as f32) + 0.5) * s;
                 let proj = shape.project_local_point(p, false);
                 let d = (proj.point - p).length();
-                if proj.is_inside {
-                    if d <= depth_max {
-                        pts.push(p);
-                    }
-                } else if d <= 0.5 * s * 3f32.sqrt() {
-                    // A cell the surface passes through but whose centre is just outside:
-                    // kept when the shape is thin (no cell centre inside along that axis).
-                    if nearest.is_none_or(|(dn, _)| d < dn) {
-                        nearest = Some((d, p));
-                    }
-                    if shape_is_thin(shape, s) && d <= 0.5 * s {
-                        pts.push(p);
-                    }
+                if (proj.is_inside && d <= depth_max) || (thin && !proj.is_inside && d <= 0.5 * s) {
+                    pts.push(p);
                 }
             }
         }
     }
     if pts.is_empty() {
         // Smaller than a cell: one particle at the centre keeps it visible to the fluid.
-        pts.push(nearest.map(|(_, p)| p).unwrap_or(Vec3::ZERO));
+        pts.push(Vec3::ZERO);
     }
     pts
-}
-
-/// True when some extent of the shape is under two spacings (a paddle, a sheet).
-fn shape_is_thin(shape: &dyn Shape, s: f32) -> bool {
-    let aabb = shape.compute_local_aabb();
-    (aabb.maxs - aabb.mins).min_element() < 2.0 * s
 }
 
 /// Vertices of a mesh file for a convex hull: Wavefront OBJ (`v x y z` lines) or ASCII

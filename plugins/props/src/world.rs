@@ -134,11 +134,10 @@ pub struct Prop {
     last_applied: (Vec3, Vec3),
 }
 
-/// A tracked hand for `hand` props: where it is and how it moves.
+/// A tracked hand for `hand` props: where it is.
 #[derive(Clone, Copy, Debug)]
 pub struct HandTarget {
     pub position: Vec3,
-    pub velocity: Vec3,
 }
 
 /// The props: a rapier world holding them and the tank, coupled to the water.
@@ -152,6 +151,8 @@ pub struct Props {
     time: f64,
     /// Fluid particles removed at set-up because a prop took their place.
     pub displaced_particles: usize,
+    /// Scratch: each prop's pose at the frame's start.
+    start: Vec<(Vec3, Quat)>,
 }
 
 fn pose(position: Vec3, rotation: Quat) -> Pose {
@@ -251,6 +252,7 @@ impl Props {
         if removed > 0 {
             tracing::info!("props: {removed} water particles displaced by the props at set-up");
         }
+        let start = Vec::with_capacity(props.len());
         Ok(Props {
             world,
             props,
@@ -258,6 +260,7 @@ impl Props {
             spacing: s,
             time: 0.0,
             displaced_particles: removed,
+            start,
             config,
         })
     }
@@ -301,7 +304,8 @@ impl Props {
         let forces = water.body_forces();
         let water_speed = water.report.v_max;
         let t0 = self.time as f32;
-        let mut start = Vec::with_capacity(self.props.len());
+        let start = &mut self.start;
+        start.clear();
         for p in self.props.iter_mut() {
             if let Some(f) = forces.get(p.body.0 as usize) {
                 if f.force.is_finite() && f.torque.is_finite() {
@@ -352,7 +356,7 @@ impl Props {
         self.world.integration_parameters.dt = h;
         for j in 1..=n {
             let t = t0 + h * j as f32;
-            for (p, &(x0, _)) in self.props.iter().zip(&start) {
+            for (p, &(x0, _)) in self.props.iter().zip(start.iter()) {
                 let rb = &mut self.world.bodies[p.rigid_body];
                 match &p.kind {
                     PropKind::Dynamic => {}
@@ -379,7 +383,7 @@ impl Props {
             }
             self.world.step();
         }
-        for (p, &(x0, q0)) in self.props.iter_mut().zip(&start) {
+        for (p, &(x0, q0)) in self.props.iter_mut().zip(start.iter()) {
             let rb = &self.world.bodies[p.rigid_body];
             let (x1, q1) = (rb.translation(), *rb.rotation());
             let mut dq = q1 * q0.inverse();

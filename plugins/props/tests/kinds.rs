@@ -70,11 +70,9 @@ fn hand_props_follow_the_nearest_hand_and_wait_without_one() {
     let mut w = World::new(Backend::Cpu, params(S), tank(), 0.15, vec![spec]);
     let near = HandTarget {
         position: Vec3::new(0.35, 0.3, 0.15),
-        velocity: Vec3::ZERO,
     };
     let far = HandTarget {
         position: Vec3::new(0.05, 0.05, 0.05),
-        velocity: Vec3::ZERO,
     };
     // 1 m/s: 1/60 m per frame towards the nearer hand (0.1 m away, plus the offset).
     w.props.step(&mut w.water, FRAME, &[far, near]);
