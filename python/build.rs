@@ -1,4 +1,4 @@
-// Embedding (DESIGN.md §10):
+// Embedding (docs/pitfalls.md):
 // - without an rpath the binary may load the system's older libpython instead of the
 //   interpreter it was built against;
 // - the embedded interpreter finds its standard library and site-packages from its home,

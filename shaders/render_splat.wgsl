@@ -49,7 +49,7 @@ fn vs_splat(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32) ->
     let world = p + (cam.right.xyz * c.x + cam.up.xyz * c.y) * cam.params.x;
     let speed = length(velocities[ii].xyz);
     // Without the glow plugin: light grows with the flow speed above a threshold (a proxy;
-    // the organism flashes only above a stimulus threshold, DESIGN.md §6).
+    // the organism flashes only above a stimulus threshold, docs/glow.md).
     let t = cam.params2.x;
     let glow = clamp((speed - t) / max(cam.params.z - t, 1e-6), 0.0, 1.0);
     var out: SplatOut;

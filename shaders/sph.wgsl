@@ -639,7 +639,7 @@ fn explicit_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let r = sqrt(r2);
                 let sj = scal[j];
                 if SOLVER == MUELLER {
-                    // Seed eqs. (7), (8) corrected (DESIGN §4), divided by ρ_i (eq. 12).
+                    // Seed eqs. (7), (8) corrected (docs/sph.md), divided by ρ_i (eq. 12).
                     let mj = m / sj.x;
                     f -= spiky_grad(x, r) * (mj * (si.y + sj.y) * 0.5);
                     f += (vel[j].xyz - vi) * (mu * mj * visc_laplacian(r));

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Peer benchmark: SPlisHSPlasH (PyPI `pysplishsplash`) on the Noctiluca reference dam break.
 
-Scene (shared/DESIGN.md section 9): closed tank [0,2]x[0,1.5]x[0,0.5] m, y up, g = 9.81 m/s^2;
+Scene (docs/validation.md): closed tank [0,2]x[0,1.5]x[0,0.5] m, y up, g = 9.81 m/s^2;
 water block [0,0.5]x[0,1.0]x[0,0.5] m at the x = 0 end, rho0 = 1000 kg/m^3; fluid particles on
 a cubic lattice of spacing 2r starting 3r inside each block face, nx = nz = n, ny = 2n + 2,
 r = 0.25/(n + 2), support radius 4r (SPlisHSPlasH's fixed choice), kinematic viscosity
@@ -9,7 +9,7 @@ r = 0.25/(n + 2), support radius 4r (SPlisHSPlasH's fixed choice), kinematic vis
 
 The script writes a scene JSON and a tank OBJ into a work folder, then runs the simulator in two
 fresh child processes: the first only initialises it (this builds and caches the boundary volume
-map, which takes long; see DESIGN.md section 10) and the second initialises from the cache, runs
+map, which takes long; see docs/pitfalls.md) and the second initialises from the cache, runs
 --warmup substeps and then times --steps substeps (the timing covers only the substeps). The
 time step is fixed (cflMethod 0), one substep per SimulatorBase.timeStepNoGUI() call
 (numberOfStepsPerRenderUpdate 1); the substep count is checked against the simulated time.
@@ -32,7 +32,7 @@ import tempfile
 import time
 
 # ---------------------------------------------------------------------------------------------
-# LD_PRELOAD of the system libGL (DESIGN.md section 10)
+# LD_PRELOAD of the system libGL (docs/pitfalls.md)
 
 
 def _find_system_libgl():

@@ -112,7 +112,7 @@ def main() -> None:
             sample.assume_init().send()
             time.sleep(max(0.0, start + (k + 1) / a.fps - time.monotonic()))
     finally:
-        # Drop the ports before the node (DESIGN.md §10).
+        # Drop the ports before the node (docs/pitfalls.md).
         del publisher, svc, node
 
 

@@ -1,4 +1,4 @@
-//! Module `noctiluca`: the artists' Python API for glow patterns (DESIGN.md §7).
+//! Module `noctiluca`: the artists' Python API for glow patterns (docs/patterns.md).
 //!
 //! The same code is the wheel that `pytest` imports (built by maturin from
 //! `python/pyproject.toml`) and the module the installation embeds ([`host`]). A pattern is

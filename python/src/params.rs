@@ -2,7 +2,7 @@
 //!
 //! One table ([`PARAMS`]) names every parameter with its unit, range and default, so the
 //! Python API, the scene's `[glow]` section and the error messages all say the same thing.
-//! The defaults follow the organism (DESIGN.md §6); each line cites its source.
+//! The defaults follow the organism (docs/glow.md); each line cites its source.
 
 /// Largest number of colour-ramp stops (they go to the GPU in a fixed-size uniform).
 pub const MAX_RAMP_STOPS: usize = 8;
@@ -80,7 +80,7 @@ impl Ramp {
     }
 }
 
-/// Noctiluca's emission peaks at 472–475 nm (DESIGN.md §6): a saturated blue, whitening
+/// Noctiluca's emission peaks at 472–475 nm (docs/glow.md): a saturated blue, whitening
 /// towards the brightest flashes. Linear RGB.
 pub fn noctiluca_blue() -> Ramp {
     Ramp::new(vec![
@@ -152,7 +152,7 @@ pub const PARAMS: &[ParamSpec] = &[
         false,
         1e4,
         0.1,
-        "shear stress that triggers a flash (dinoflagellates: roughly 0.02–0.3 Pa, Latz et al. 2004, J. Plankton Res. 26:1529; DESIGN.md §6)"
+        "shear stress that triggers a flash (dinoflagellates: roughly 0.02–0.3 Pa, Latz et al. 2004, J. Plankton Res. 26:1529; docs/glow.md)"
     ),
     param!(
         saturation,

@@ -20,7 +20,7 @@ pub struct BenchArgs {
 #[derive(Subcommand)]
 pub enum Which {
     /// SPH throughput: particle-steps per second and time per substep on the reference
-    /// dam break (DESIGN.md §9) for several particle counts, per backend and solver.
+    /// dam break (docs/validation.md) for several particle counts, per backend and solver.
     Sph(SphBench),
     /// Render cost per frame: splats + tone map into the offscreen target, for several
     /// particle counts (a still block of water; the GPU is waited for each frame).
@@ -214,7 +214,7 @@ fn sph(a: SphBench) -> ExitCode {
     };
     let threads = rayon::current_num_threads();
     println!(
-        "SPH benchmark: reference dam break (DESIGN.md §9), fixed dt = the adaptive dt of the initial state; CPU {threads} threads{}",
+        "SPH benchmark: reference dam break (docs/validation.md), fixed dt = the adaptive dt of the initial state; CPU {threads} threads{}",
         gpu.as_ref()
             .map(|g| format!(", GPU {} ({:?})", g.info.name, g.info.device_type))
             .unwrap_or_default()
@@ -342,7 +342,7 @@ fn sph(a: SphBench) -> ExitCode {
     if let Some(path) = &a.json {
         let out = json!({
             "benchmark": "sph",
-            "scene": "reference dam break, DESIGN.md §9",
+            "scene": "reference dam break, docs/validation.md",
             "cpu_threads": threads,
             "gpu_adapter": gpu.as_ref().map(|g| g.info.name.clone()),
             "gpu_device_type": gpu.as_ref().map(|g| format!("{:?}", g.info.device_type)),

@@ -1,4 +1,4 @@
-//! The luminescence model of one particle (DESIGN.md §6), on the CPU; `shaders/glow.wgsl`
+//! The luminescence model of one particle (docs/glow.md), on the CPU; `shaders/glow.wgsl`
 //! is the same model line for line.
 //!
 //! A particle stands for many cells. Per particle:

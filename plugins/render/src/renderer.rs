@@ -48,7 +48,7 @@ pub struct RenderSettings {
     pub rest_density: f32,
     /// Brightness of still water, so the operator sees the fluid; 0 for pure darkness.
     pub water_light: f32,
-    /// Emission colour: Noctiluca's light peaks near 472–475 nm (DESIGN.md §6).
+    /// Emission colour: Noctiluca's light peaks near 472–475 nm (docs/glow.md).
     pub glow_color: Vec3,
     pub water_color: Vec3,
     pub fullscreen: bool,

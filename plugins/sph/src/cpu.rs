@@ -8,7 +8,7 @@
 //! 1. **grid**: cell per particle, counts, exclusive prefix sum, scatter → `sorted`.
 //! 2. **reorder**: permute `pos`, `vel`, `id` into slot order (ping-pong buffers).
 //!
-//! `mueller2003` (Müller et al. 2003, seed §3 with DESIGN §4 corrections; poly6 / spiky / visc):
+//! `mueller2003` (Müller et al. 2003, seed §3 with docs/sph.md corrections; poly6 / spiky / visc):
 //! 3. **density**: ρ_i = Σ_j m W_poly6 + Σ_b ψ_b W_poly6 (eq. 5 + Akinci eq. 6); p_i = k(ρ_i − ρ0).
 //! 4. **forces**: a_i = (f_press + f_vis)/ρ_i + g (eqs. 7, 8, 12) plus the boundary terms.
 //! 5. **integrate**: v += dt a; velocity inputs; x += dt v (eq. 13); clamp into the tank.
@@ -54,7 +54,7 @@ pub struct VelocityInput {
     pub strength: f32,
 }
 
-/// Fields computed only on request (DESIGN §3: a term nobody reads is not computed).
+/// Fields computed only on request (docs/architecture.md: a term nobody reads is not computed).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct DerivedFields {
     /// |v| per particle.
@@ -642,7 +642,7 @@ impl CpuSolver {
                 *nb = count;
                 match solver {
                     SolverKind::Mueller2003 => {
-                        // DESIGN eq. (6): p = k(ρ − ρ0). Unclamped, negative values are the
+                        // docs/sph.md eq. (6): p = k(ρ − ρ0). Unclamped, negative values are the
                         // paper's cohesion (see `SphParams::clamp_negative_pressure`); walls
                         // always see only p⁺ (they push, never pull).
                         *pr = k * (d - rho0);
@@ -756,7 +756,7 @@ impl CpuSolver {
                 let mut a = Vec3::ZERO;
                 match solver {
                     SolverKind::Mueller2003 => {
-                        // Seed eqs. (7), (8) corrected (DESIGN §4), then divided by ρ_i (eq. 12).
+                        // Seed eqs. (7), (8) corrected (docs/sph.md), then divided by ρ_i (eq. 12).
                         let mut f = Vec3::ZERO;
                         c.fluid(xi, |j, x, r| {
                             let mj = c.m / rho[j];

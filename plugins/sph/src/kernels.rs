@@ -1,7 +1,7 @@
 //! Smoothing kernels, all with compact support radius `h` (zero for |r| ≥ h).
 //!
 //! - Müller, Charypar & Gross 2003, "Particle-based fluid simulation for interactive
-//!   applications" (SCA 2003), eqs. (20)–(22); DESIGN.md §4 eqs. (9)–(11) of the seed paper:
+//!   applications" (SCA 2003), eqs. (20)–(22); docs/sph.md eqs. (9)–(11) of the seed paper:
 //!   `poly6` for density, `spiky` gradient for pressure, `visc` Laplacian for viscosity.
 //! - Monaghan 1992, "Smoothed particle hydrodynamics" (ARA&A 30), the cubic B-spline, in the
 //!   form with support `h` (not 2h) used by SPlisHSPlasH (`CubicKernel` in SPHKernels.h):
@@ -255,7 +255,7 @@ mod tests {
 
     #[test]
     fn lattice_sums_are_near_one_at_support_two_spacings() {
-        // DESIGN §9: support 4r = 2 spacings. On a cubic lattice of spacing s the discrete
+        // docs/validation.md: support 4r = 2 spacings. On a cubic lattice of spacing s the discrete
         // sum s³ Σ W(x_j) is then ≈ 1, so m = ρ0 s³ gives ρ ≈ ρ0 in a full neighbourhood.
         let s = 0.05f32;
         let k = KernelConstants::new(2.0 * s);

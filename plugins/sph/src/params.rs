@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum SolverKind {
-    /// The seed paper's method (Müller et al. 2003, with DESIGN §4 corrections):
+    /// The seed paper's method (Müller et al. 2003, with docs/sph.md corrections):
     /// poly6 density, p = k(ρ − ρ0), spiky pressure, visc-Laplacian viscosity.
     Mueller2003,
     /// Weakly compressible SPH (Becker & Teschner 2007): Tait equation of state.
@@ -59,7 +59,7 @@ impl std::fmt::Display for SolverKind {
 /// plugin.
 pub use noctiluca_engine::scene::Tank;
 
-/// The DESIGN §9 reference tank [0,2]×[0,1.5]×[0,0.5] m.
+/// The docs/validation.md reference tank [0,2]×[0,1.5]×[0,0.5] m.
 pub fn reference_tank() -> Tank {
     Tank::new(Vec3::ZERO, Vec3::new(2.0, 1.5, 0.5))
 }
@@ -69,15 +69,15 @@ pub fn reference_tank() -> Tank {
 #[serde(default)]
 pub struct SphParams {
     pub solver: SolverKind,
-    /// Particle spacing 2r (m). The support radius is 2·spacing (DESIGN §9: 4r).
+    /// Particle spacing 2r (m). The support radius is 2·spacing (docs/validation.md: 4r).
     pub spacing: f32,
     /// Rest density ρ0 (kg/m³).
     pub rest_density: f32,
-    /// Kinematic viscosity ν (m²/s). DESIGN §9 uses 0.01 (an artificial, numerical value).
+    /// Kinematic viscosity ν (m²/s). docs/validation.md uses 0.01 (an artificial, numerical value).
     pub kinematic_viscosity: f32,
     /// Gravity (m/s²).
     pub gravity: Vec3,
-    /// Gas constant k (J/kg = m²/s²) for `mueller2003`: p = k(ρ − ρ0) (DESIGN eq. 6).
+    /// Gas constant k (J/kg = m²/s²) for `mueller2003`: p = k(ρ − ρ0) (docs/sph.md eq. 6).
     /// Its sound speed is √k; 1000 gives ~1 % compression under 1 m of water.
     pub stiffness: f32,
     /// Tait exponent γ (Becker & Teschner 2007 use 7).
@@ -141,7 +141,7 @@ impl Default for SphParams {
 }
 
 impl SphParams {
-    /// Support radius h = 2·spacing (DESIGN §9: support 4r with spacing 2r).
+    /// Support radius h = 2·spacing (docs/validation.md: support 4r with spacing 2r).
     pub fn support_radius(&self) -> f32 {
         2.0 * self.spacing
     }

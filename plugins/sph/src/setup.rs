@@ -1,4 +1,4 @@
-//! Initial particle lattices: blocks of fluid, and the DESIGN §9 reference dam break.
+//! Initial particle lattices: blocks of fluid, and the docs/validation.md reference dam break.
 
 use crate::params::{SolverKind, SphParams, Tank};
 use glam::Vec3;
@@ -77,7 +77,7 @@ impl Scenario {
         self
     }
 
-    /// The DESIGN §9 reference dam break with resolution `n` and the given solver: tank
+    /// The docs/validation.md reference dam break with resolution `n` and the given solver: tank
     /// [0,2]×[0,1.5]×[0,0.5], block [0,0.5]×[0,1]×[0,0.5], r = 0.25/(n+2), spacing 2r,
     /// lattice starting 3r inside each block face, n × (2n+2) × n particles, ν = 0.01 m²/s.
     pub fn dam_break(n: u32, solver: SolverKind) -> Self {

@@ -136,7 +136,7 @@ fn derived_fields_only_when_asked_and_shear_of_simple_shear() {
 
 #[test]
 fn reference_dam_break_builds_and_steps() {
-    // DESIGN §9, n = 17: 10,404 particles. On the lattice the interior density is ρ0 to the
+    // docs/validation.md, n = 17: 10,404 particles. On the lattice the interior density is ρ0 to the
     // kernel's lattice sum (cubic: 1 ± 1e-3), which checks mass, spacing and support together.
     let sc = Scenario::dam_break(17, SolverKind::Wcsph);
     let mut s = build(&sc);

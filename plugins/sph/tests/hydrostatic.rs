@@ -1,4 +1,4 @@
-//! A column of water at rest in a closed tank must stay at rest (DESIGN §9: p = ρ g h).
+//! A column of water at rest in a closed tank must stay at rest (docs/validation.md: p = ρ g h).
 mod common;
 use common::*;
 use glam::Vec3;

@@ -1,4 +1,4 @@
-//! The contract between a capture process and the engine (DESIGN.md §5): one iceoryx2
+//! The contract between a capture process and the engine (docs/stereo.md): one iceoryx2
 //! publish-subscribe service whose payload is a slice of [`Point`]s with a
 //! [`FrameHeader`] as user header. Both sides use these definitions (and the same service
 //! settings, [`open_service`]); a capture program in Python or C++ declares the same
@@ -27,7 +27,7 @@ pub struct Point {
 }
 
 /// Per frame. `point_count` repeats the slice length (the Python binding's `Slice.len()`
-/// reports bytes, DESIGN.md §10), so a mismatch is detected.
+/// reports bytes, docs/pitfalls.md), so a mismatch is detected.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("noctiluca::StereoFrameHeader")]

@@ -1,4 +1,4 @@
-//! Noctiluca stereo ingestion (effect `stereo`, DESIGN.md §5): point clouds of a visitor's
+//! Noctiluca stereo ingestion (effect `stereo`, docs/stereo.md): point clouds of a visitor's
 //! hand from a separate capture process, over iceoryx2 shared memory.
 //!
 //! - [`contract`]: the service, payload and header types both processes share.

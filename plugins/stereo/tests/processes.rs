@@ -56,7 +56,7 @@ impl Capture {
         Capture(child)
     }
 
-    /// `kill -9`, and reap it (a zombie keeps its node alive, DESIGN.md §10).
+    /// `kill -9`, and reap it (a zombie keeps its node alive, docs/pitfalls.md).
     fn kill9(mut self) {
         let _ = Command::new("kill")
             .args(["-9", &self.0.id().to_string()])

@@ -1,6 +1,6 @@
 //! Peer benchmark: salva3d (Dimforge) on the Noctiluca reference dam break.
 //!
-//! Scene (shared/DESIGN.md §9): closed tank [0,2]×[0,1.5]×[0,0.5] m, y up, g = 9.81 m/s²;
+//! Scene (docs/validation.md): closed tank [0,2]×[0,1.5]×[0,0.5] m, y up, g = 9.81 m/s²;
 //! water block [0,0.5]×[0,1.0]×[0,0.5] m at the x = 0 end, ρ₀ = 1000 kg/m³; fluid particles on
 //! a cubic lattice of spacing 2r starting 3r inside each block face, nx = nz = n, ny = 2n + 2,
 //! r = 0.25/(n + 2), support radius 4r, kinematic viscosity 0.01 m²/s.
