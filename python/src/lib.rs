@@ -19,7 +19,8 @@
 //! - [`host`]: the embedded interpreter (hot reload, hook budget, faults).
 pub mod api;
 pub mod host;
-pub mod params;
+/// The parameter table lives with the model (`noctiluca-glow-model`, no Python there).
+pub use noctiluca_glow_model::params;
 
 pub use host::{
     HookOutcome, HostConfig, HostEvent, PatternError, PatternHost, PatternSpec, TouchEvent,

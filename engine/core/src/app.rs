@@ -6,6 +6,7 @@ use crate::frame::{FrameCapture, FrameImage, write_frame};
 use crate::phase::{EngineSet, Frame, Phase};
 use crate::scene::{SceneCommon, ScenePlan};
 use bevy_app::{App, Plugin};
+use bevy_ecs::message::message_update_system;
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::ScheduleLabel;
 use std::path::PathBuf;
@@ -102,7 +103,9 @@ impl Plugin for EnginePlugin {
         )
         .add_systems(
             Frame,
-            (end_frame_mark, write_frame)
+            // Messages between plugins live for one frame after they were written: each
+            // reader sees each message once whatever its place in the frame.
+            (end_frame_mark, write_frame, message_update_system)
                 .chain()
                 .in_set(EngineSet::EndFrame),
         );

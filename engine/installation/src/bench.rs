@@ -484,7 +484,7 @@ fn render(a: RenderBench) -> ExitCode {
         };
         let mut image = FrameImage::default();
         let mut frame = || {
-            renderer.draw(&ctx, &water, None, None);
+            renderer.draw(&ctx, &water, &noctiluca_signals::Emission::None, None);
             if a.readback {
                 renderer.read_back(&ctx, &mut image, 0);
             } else {
@@ -531,8 +531,9 @@ def shimmer(frame):
 fn glow(a: GlowBench) -> ExitCode {
     use noctiluca_engine::glam::Vec3;
     use noctiluca_engine::scene::Tank;
-    use noctiluca_glow::{Glow, GlowConfig, Touch, TouchSource};
+    use noctiluca_glow::{Glow, GlowConfig};
     use noctiluca_python::{GlowParams, HostConfig};
+    use noctiluca_signals::{Touch, TouchSource};
     use noctiluca_sph::{DerivedFields, FluidBlock, SphParams, Water, WaterConfig};
     let gpu = match gpu_if(a.backend.contains(&BackendArg::Gpu)) {
         Ok(g) => g,
@@ -670,7 +671,7 @@ fn props(a: PropsBench) -> ExitCode {
     use noctiluca_engine::glam::Vec3;
     use noctiluca_engine::scene::Tank;
     use noctiluca_props::prelude::*;
-    use noctiluca_sph::{FluidBlock, SphParams, Water, WaterConfig};
+    use noctiluca_sph::{FluidBlock, SphParams, Water, WaterBuilder, WaterConfig};
     let gpu = match gpu_if(a.backend.contains(&BackendArg::Gpu)) {
         Ok(g) => g,
         Err(code) => return code,
@@ -708,13 +709,7 @@ fn props(a: PropsBench) -> ExitCode {
                         velocity: Vec3::ZERO,
                     }],
                 };
-                let mut water = match Water::new(config, &tank, gpu.as_ref()) {
-                    Ok(w) => w,
-                    Err(e) => {
-                        eprintln!("error: {e}");
-                        return ExitCode::from(1);
-                    }
-                };
+                let mut builder = WaterBuilder::new(config);
                 // Floating balls on a grid over the surface.
                 let per_row = (count as f32).sqrt().ceil().max(1.0) as usize;
                 let specs: Vec<PropSpec> = (0..count)
@@ -743,9 +738,16 @@ fn props(a: PropsBench) -> ExitCode {
                         ..Default::default()
                     },
                     &tank,
-                    &mut water,
+                    &mut builder,
                 ) {
                     Ok(p) => p,
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return ExitCode::from(1);
+                    }
+                };
+                let mut water = match builder.build(&tank, gpu.as_ref()) {
+                    Ok((w, _)) => w,
                     Err(e) => {
                         eprintln!("error: {e}");
                         return ExitCode::from(1);

@@ -2,7 +2,7 @@
 use glam::Vec4;
 use noctiluca_engine::gpu::{GpuContext, bind_buffers, buffer_entry, compute_storage};
 
-use crate::model::{FlashState, GlowUniform, MAX_TOUCHES, Touch};
+use noctiluca_glow_model::model::{FlashState, GlowUniform, MAX_TOUCHES, TouchSphere};
 
 const WG: u32 = 64;
 
@@ -158,7 +158,7 @@ impl GlowGpu {
     }
 
     /// Advances every particle by one frame (`u.time.z` seconds).
-    pub fn update(&mut self, u: &GlowUniform, touches: &[Touch], water: &WaterBuffers) {
+    pub fn update(&mut self, u: &GlowUniform, touches: &[TouchSphere], water: &WaterBuffers) {
         let q = &self.ctx.queue;
         q.write_buffer(&self.uniform, 0, bytemuck::bytes_of(u));
         if u.counts[1] > 0 {

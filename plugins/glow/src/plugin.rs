@@ -6,8 +6,8 @@ use std::time::{Duration, Instant};
 use glam::{Vec3, Vec4};
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
+use noctiluca_glow_model::params::{PARAMS, Ramp, parse_hex_colour};
 use noctiluca_python::api::FrameArrays;
-use noctiluca_python::params::{PARAMS, Ramp, parse_hex_colour};
 use noctiluca_python::{
     GlowParams, HookOutcome, HostConfig, HostEvent, PatternError, PatternHost, PatternSpec,
     TouchEvent,
@@ -16,7 +16,8 @@ use noctiluca_sph::{DerivedFields, ParticleData, Water, WaterSet};
 use rayon::prelude::*;
 
 use crate::gpu::{GlowGpu, WaterBuffers};
-use crate::model::{self, FlashState, GlowUniform, MAX_TOUCHES, Touch};
+use crate::model::{self, FlashState, GlowUniform, MAX_TOUCHES, TouchSphere};
+use noctiluca_signals::{Emission, ParticleLight, Touch};
 
 /// What the scene's `[glow]` section asks for.
 #[derive(Clone, Debug)]
@@ -29,22 +30,10 @@ pub struct GlowConfig {
     pub host: HostConfig,
 }
 
-/// Stimuli for this frame from other plugins (stereo touches, props). Cleared by the glow
-/// after each frame.
-#[derive(Resource, Default, Debug)]
-pub struct Touches(pub Vec<Touch>);
-
 /// System sets of the glow plugin.
 #[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum GlowSet {
     Update,
-}
-
-/// Per-slot emission for the renderer, where the backend keeps it.
-pub enum Emission<'a> {
-    Cpu(&'a [Vec4]),
-    /// `array<vec4<f32>>`, slot order of the water's current arrangement.
-    Gpu(&'a wgpu::Buffer),
 }
 
 enum Backend {
@@ -76,6 +65,9 @@ pub struct Glow {
     reported: u64,
     /// Derived fields last requested from the water.
     shear_requested: Option<bool>,
+    /// This frame's touches, the glow's own limit and priority applied.
+    touches: Vec<Touch>,
+    spheres: Vec<TouchSphere>,
 }
 
 impl Glow {
@@ -94,6 +86,8 @@ impl Glow {
             faults: 0,
             reported: 0,
             shear_requested: None,
+            touches: Vec::with_capacity(MAX_TOUCHES),
+            spheres: Vec::with_capacity(MAX_TOUCHES),
         };
         if let Some(path) = &config.pattern {
             let (host, events) = PatternHost::start(path, config.host);
@@ -137,10 +131,31 @@ impl Glow {
         self.faults
     }
 
-    pub fn emission(&self) -> Emission<'_> {
+    /// Hands this frame's light to the other plugins: the emission where it lives (the CPU
+    /// backend's copied into `light`'s buffer, which is kept; the GPU's buffer shared), and
+    /// the levels if a consumer asked for them.
+    pub fn publish(&self, light: &mut ParticleLight) {
         match &self.backend {
-            Backend::Cpu { emission, .. } => Emission::Cpu(emission),
-            Backend::Gpu(g) => Emission::Gpu(g.emission()),
+            Backend::Cpu { emission, .. } => match &mut light.emission {
+                Emission::Cpu(out) => {
+                    out.clear();
+                    out.extend_from_slice(emission);
+                }
+                other => *other = Emission::Cpu(emission.clone()),
+            },
+            Backend::Gpu(g) => {
+                if !matches!(&light.emission, Emission::Gpu(b) if b == g.emission()) {
+                    light.emission = Emission::Gpu(g.emission().clone());
+                }
+            }
+        }
+        if light.levels_wanted() {
+            let u = GlowUniform::new(&self.params, self.n, 0, 0.0, 0.0);
+            let states = self.states();
+            light.set_levels(|l| {
+                l.clear();
+                l.extend(states.iter().map(|s| model::level(s, &u)));
+            });
         }
     }
 
@@ -197,31 +212,28 @@ impl Glow {
         }
     }
 
-    /// One frame of `dt` seconds at simulation time `time` (after the water stepped).
+    /// One frame of `dt` seconds at simulation time `time` (after the water stepped), under
+    /// this frame's `touches` from every producer. The glow evaluates at most
+    /// [`MAX_TOUCHES`]: camera touches first, then props', then scripted ones
+    /// ([`TouchSource::priority`](noctiluca_signals::TouchSource::priority)), each source's
+    /// in the order they were written.
     pub fn update(&mut self, water: &Water, touches: &[Touch], time: f64, dt: f32) {
-        if water.len() != self.n {
-            // The water was rebuilt with another particle count (props displacing water
-            // at set-up): every particle starts rested again.
-            match Self::backend_for(water) {
-                Ok(b) => {
-                    tracing::info!("glow: {} particles now (were {})", water.len(), self.n);
-                    self.backend = b;
-                    self.n = water.len();
-                }
-                Err(e) => {
-                    tracing::error!(
-                        "glow: cannot follow the water to {} particles: {e}",
-                        water.len()
-                    );
-                    return;
-                }
-            }
-        }
+        debug_assert_eq!(water.len(), self.n, "the glow is built for this water");
+        self.touches.clear();
+        self.touches.extend_from_slice(touches);
+        self.touches.sort_by_key(|t| t.source.priority());
+        self.touches.truncate(MAX_TOUCHES);
+        self.spheres.clear();
+        self.spheres
+            .extend(self.touches.iter().map(|t| TouchSphere {
+                center: t.center,
+                radius: t.radius,
+                strength: t.strength,
+            }));
         if self.n == 0 {
             return;
         }
-        let touches = &touches[..touches.len().min(MAX_TOUCHES)];
-        let u = GlowUniform::new(&self.params, self.n, touches.len(), time, dt);
+        let u = GlowUniform::new(&self.params, self.n, self.spheres.len(), time, dt);
         let wants_hook = self.host.as_ref().is_some_and(|h| h.wants_frame());
         match (&mut self.backend, water.particles()) {
             (
@@ -246,6 +258,7 @@ impl Glow {
                     slot_of[id as usize] = k as u32;
                 }
                 let slot_of = &*slot_of;
+                let touches = &self.spheres;
                 by_id
                     .par_iter_mut()
                     .zip(state.par_iter_mut())
@@ -275,12 +288,14 @@ impl Glow {
                     positions: positions.clone(),
                     aux: aux.clone(),
                 };
-                g.update(&u, touches, &wb);
+                g.update(&u, &self.spheres, &wb);
             }
             _ => return,
         }
         if wants_hook {
-            self.run_hook(water, touches, &u, time, dt);
+            let touches = std::mem::take(&mut self.touches);
+            self.run_hook(water, &touches, &u, time, dt);
+            self.touches = touches;
         }
     }
 
@@ -501,21 +516,26 @@ impl Effect for GlowPlugin {
 
 impl Plugin for GlowPlugin {
     fn build(&self, app: &mut App) {
+        noctiluca_signals::register(app);
+        app.add_systems(
+            Frame,
+            (
+                prepare_glow.before(WaterSet::Step).in_set(Phase::Simulate),
+                update_glow.in_set(GlowSet::Update).in_set(Phase::Effects),
+            ),
+        );
+    }
+
+    /// The glow is sized to the water, which exists from the water's `finish` on (it runs
+    /// first: the water is a required effect, so its plugin was added first).
+    fn finish(&self, app: &mut App) {
         let Some(water) = app.world().get_resource::<Water>() else {
             // The water failed to start and said so.
             return;
         };
         match Glow::new(&self.config, water) {
             Ok(glow) => {
-                app.insert_resource(glow)
-                    .init_resource::<Touches>()
-                    .add_systems(
-                        Frame,
-                        (
-                            prepare_glow.before(WaterSet::Step).in_set(Phase::Simulate),
-                            update_glow.in_set(GlowSet::Update).in_set(Phase::Effects),
-                        ),
-                    );
+                app.insert_resource(glow);
             }
             Err(e) => startup_error(app, format!("glow: {e}")),
         }
@@ -526,17 +546,23 @@ fn prepare_glow(mut glow: ResMut<Glow>, mut water: ResMut<Water>, clock: Res<Sim
     glow.prepare(&mut water, clock.sim_time);
 }
 
+#[allow(clippy::too_many_arguments)]
 fn update_glow(
     mut glow: ResMut<Glow>,
     water: Res<Water>,
-    mut touches: ResMut<Touches>,
+    mut touches: MessageReader<Touch>,
+    mut scratch: Local<Vec<Touch>>,
+    mut light: ResMut<ParticleLight>,
     clock: Res<SimClock>,
     mut diag: ResMut<Diagnostics>,
 ) {
     let dt = clock.frame_dt() as f32;
     let t0 = Instant::now();
-    glow.update(&water, &touches.0, clock.sim_time, dt);
-    touches.0.clear();
+    scratch.clear();
+    scratch.extend(touches.read().copied());
+    light.begin_frame();
+    glow.update(&water, &scratch, clock.sim_time, dt);
+    glow.publish(&mut light);
     diag.record("glow.update_ms", t0.elapsed().as_secs_f64() * 1e3);
     if glow.faults > glow.reported {
         glow.reported = glow.faults;
@@ -544,6 +570,22 @@ fn update_glow(
             diag.report_error(format!("glow pattern: {}", first_line(e)));
         }
         diag.record("glow.faults", glow.faults as f64);
+    }
+    let pattern = match (glow.pattern(), glow.last_fault()) {
+        (Some(p), fault) => format!(
+            "{} ({}){}",
+            p.name,
+            p.path.display(),
+            if fault.is_some() {
+                "   faults: see last error"
+            } else {
+                ""
+            }
+        ),
+        (None, _) => "scene parameters".to_string(),
+    };
+    if diag.status.get("pattern") != Some(&pattern) {
+        diag.set_status("pattern", pattern);
     }
 }
 

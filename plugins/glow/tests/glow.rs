@@ -7,8 +7,9 @@ use glam::{Vec3, Vec4};
 use noctiluca_engine::effect::EffectRegistry;
 use noctiluca_engine::gpu::GpuContext;
 use noctiluca_engine::prelude::*;
-use noctiluca_glow::{Glow, GlowConfig, Touch, TouchSource};
+use noctiluca_glow::{Glow, GlowConfig};
 use noctiluca_python::{GlowParams, HostConfig};
+use noctiluca_signals::{Touch, TouchSource};
 use noctiluca_sph::{Backend, FluidBlock, SolverKind, SphParams, Water, WaterConfig};
 
 fn repo() -> PathBuf {

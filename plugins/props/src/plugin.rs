@@ -4,9 +4,8 @@ use std::time::Instant;
 
 use glam::{EulerRot, Quat};
 use noctiluca_engine::prelude::*;
-use noctiluca_glow::Touches;
-use noctiluca_sph::{Water, WaterSet};
-use noctiluca_stereo::Stereo;
+use noctiluca_signals::{Touch, TrackedHands};
+use noctiluca_sph::{Water, WaterBuilder, WaterSet};
 
 use crate::path::{Interpolation, Keyframe, KeyframePath, Repeat};
 use crate::shape::{PropShape, load_mesh_points};
@@ -278,10 +277,12 @@ impl Effect for PropsPlugin {
 impl Plugin for PropsPlugin {
     fn build(&self, app: &mut App) {
         let tank = *app.world().resource::<Tank>();
-        let Some(mut water) = app.world_mut().get_resource_mut::<Water>() else {
+        noctiluca_signals::register(app);
+        let Some(mut water) = app.world_mut().get_resource_mut::<WaterBuilder>() else {
             return startup_error(app, "props: the water did not start");
         };
-        match Props::new(self.config.clone(), &tank, &mut water) {
+        let props = Props::new(self.config.clone(), &tank, &mut water);
+        match props {
             Ok(props) => {
                 tracing::info!(
                     "props: {} props, {} boundary particles",
@@ -301,29 +302,27 @@ impl Plugin for PropsPlugin {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn step_props(
     mut props: ResMut<Props>,
     mut water: ResMut<Water>,
     clock: Res<SimClock>,
-    stereo: Option<Res<Stereo>>,
-    touches: Option<ResMut<Touches>>,
+    tracked: Res<TrackedHands>,
+    mut touches: MessageWriter<Touch>,
     mut diag: ResMut<Diagnostics>,
     mut hands: Local<Vec<HandTarget>>,
+    mut scratch: Local<Vec<Touch>>,
 ) {
     let dt = clock.frame_dt() as f32;
     let t0 = Instant::now();
     hands.clear();
-    if let Some(s) = &stereo
-        && s.presence() > 0.0
-    {
-        hands.extend(s.grid().regions().iter().map(|r| HandTarget {
-            position: r.centroid,
-        }));
-    }
+    hands.extend(tracked.present().iter().map(|h| HandTarget {
+        position: h.centroid,
+    }));
     props.step(&mut water, dt, &hands);
-    if let Some(mut t) = touches {
-        props.touches(&mut t.0);
-    }
+    scratch.clear();
+    props.touches(&mut scratch);
+    touches.write_batch(scratch.drain(..));
     diag.record("props.step_ms", t0.elapsed().as_secs_f64() * 1e3);
     let wet = props
         .props()

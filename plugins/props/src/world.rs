@@ -3,8 +3,8 @@
 
 use glam::{Quat, Vec3};
 use noctiluca_engine::scene::Tank;
-use noctiluca_glow::{Touch, TouchSource};
-use noctiluca_sph::{BodyForce, BodyHandle, BodyMotion, NewBody, Water};
+use noctiluca_signals::{SpeedStimulus, Touch, TouchSource};
+use noctiluca_sph::{BodyForce, BodyHandle, BodyMotion, NewBody, Water, WaterBuilder};
 use parry3d::shape::SharedShape;
 use rapier3d::prelude::*;
 
@@ -160,10 +160,15 @@ fn pose(position: Vec3, rotation: Quat) -> Pose {
 }
 
 impl Props {
-    /// Puts the props into a rapier world with the tank's walls and into the water as
-    /// boundary bodies, removing the water they are spawned into. Errors name the prop.
-    pub fn new(config: PropsConfig, tank: &Tank, water: &mut Water) -> Result<Props, String> {
-        let params = water.config.params.clone();
+    /// Puts the props into a rapier world with the tank's walls and into the water (before
+    /// it is built) as boundary bodies, removing the water they are spawned into. Errors
+    /// name the prop.
+    pub fn new(
+        config: PropsConfig,
+        tank: &Tank,
+        water: &mut WaterBuilder,
+    ) -> Result<Props, String> {
+        let params = water.params().clone();
         let s = params.spacing;
         let layers = (params.support_radius() / s - 1e-4).ceil().max(1.0) as u32;
         let mut world = PhysicsWorld::new();
@@ -233,14 +238,14 @@ impl Props {
                 },
             });
         }
-        let poses: Vec<(Pose, &SharedShape)> = config
+        let poses: Vec<(Pose, SharedShape)> = config
             .props
             .iter()
             .zip(&props)
-            .map(|(spec, p)| (pose(spec.position, spec.rotation), &p.shape))
+            .map(|(spec, p)| (pose(spec.position, spec.rotation), p.shape.clone()))
             .collect();
         // Water within half a spacing of a prop is where the prop's own cells are.
-        let displaced = |x: Vec3| {
+        let displaced = move |x: Vec3| {
             poses
                 .iter()
                 .any(|(m, sh)| sh.distance_to_point(m, x, true) < 0.5 * s)
@@ -403,9 +408,12 @@ impl Props {
         self.time += dt as f64;
     }
 
-    /// Stimuli for the glow: every prop in the water moving faster than
-    /// `min_touch_speed` lights the water around it, more the faster it goes.
+    /// Stimuli for the light: every prop in the water moving faster than
+    /// `min_touch_speed` touches the water around it, more the faster it goes
+    /// ([`SpeedStimulus::proportional`]: `touch_strength` at `speed_for_double`).
     pub fn touches(&self, out: &mut Vec<Touch>) {
+        let rule =
+            SpeedStimulus::proportional(self.config.touch_strength, self.config.speed_for_double);
         for (i, p) in self.props.iter().enumerate() {
             if p.fluid.wetted <= 0.0 {
                 continue;
@@ -415,14 +423,11 @@ impl Props {
             if speed < self.config.min_touch_speed {
                 continue;
             }
-            if out.len() >= noctiluca_glow::model::MAX_TOUCHES {
-                return;
-            }
             let b = &self.world.bodies[p.rigid_body];
             out.push(Touch {
                 center: b.center_of_mass(),
                 radius: p.bounding_radius + self.spacing,
-                strength: self.config.touch_strength * speed / self.config.speed_for_double,
+                strength: rule.at(speed),
                 source: TouchSource::Prop,
             });
         }

@@ -8,10 +8,10 @@ mod common;
 use common::*;
 use glam::{Quat, Vec3};
 use noctiluca_engine::scene::Tank;
-use noctiluca_glow::{Touch, TouchSource};
 use noctiluca_props::HandTarget;
 use noctiluca_props::path::{Interpolation, Keyframe, KeyframePath, Repeat};
 use noctiluca_props::prelude::*;
+use noctiluca_signals::{Touch, TouchSource};
 use noctiluca_sph::Backend;
 
 const S: f32 = 0.025;

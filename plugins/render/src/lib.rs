@@ -13,7 +13,7 @@ pub use renderer::{Camera, RenderSettings, Renderer, View};
 
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
-use noctiluca_glow::Glow;
+use noctiluca_signals::ParticleLight;
 use noctiluca_sph::Water;
 
 /// System sets of this plugin, for ordering against it.
@@ -89,9 +89,17 @@ impl Effect for RenderPlugin {
 
 impl Plugin for RenderPlugin {
     fn build(&self, app: &mut App) {
-        let ctx = match GpuContext::require(app) {
-            Ok(c) => c,
-            Err(e) => return startup_error(app, format!("render: {e}")),
+        noctiluca_signals::register(app);
+        if let Err(e) = GpuContext::require(app) {
+            startup_error(app, format!("render: {e}"));
+        }
+    }
+
+    /// After the water is built (its `finish` runs first): the renderer reads its rest
+    /// density.
+    fn finish(&self, app: &mut App) {
+        let Some(ctx) = app.world().get_resource::<GpuContext>().cloned() else {
+            return; // no GPU, said in build
         };
         let output = app
             .world()
@@ -112,15 +120,7 @@ impl Plugin for RenderPlugin {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn hud_lines(
-    scene: &str,
-    fps: f64,
-    water: &Water,
-    glow: Option<&Glow>,
-    diag: &Diagnostics,
-    view: View,
-) -> Vec<String> {
+fn hud_lines(scene: &str, fps: f64, water: &Water, diag: &Diagnostics, view: View) -> Vec<String> {
     let ms = |p: Phase| diag.phase_mean(p) * 1e3;
     let r = &water.report;
     vec![
@@ -140,22 +140,6 @@ fn hud_lines(
             ms(Phase::Output),
             ms(Phase::Render)
         ),
-        match glow {
-            None => "pattern: none (no glow effect in this scene)".to_string(),
-            Some(g) => match (g.pattern(), g.last_fault()) {
-                (Some(p), fault) => format!(
-                    "pattern: {} ({}){}",
-                    p.name,
-                    p.path.display(),
-                    if fault.is_some() {
-                        "   faults: see last error"
-                    } else {
-                        ""
-                    }
-                ),
-                (None, _) => "pattern: scene parameters".to_string(),
-            },
-        },
     ]
     .into_iter()
     .chain(diag.status.iter().map(|(k, v)| format!("{k}: {v}")))
@@ -176,7 +160,7 @@ fn draw(
     info: Res<noctiluca_engine::scene::SceneInfo>,
     mut image: ResMut<FrameImage>,
     present: Option<Res<window::PresentTarget>>,
-    glow: Option<Res<Glow>>,
+    light: Res<ParticleLight>,
     mut last: Local<Option<(std::time::Instant, f64)>>,
 ) {
     // Frames per second of the display (wall clock), smoothed.
@@ -190,21 +174,13 @@ fn draw(
     };
     *last = Some((now, fps));
     if renderer.hud_visible {
-        let lines = hud_lines(
-            &info.name,
-            fps,
-            &water,
-            glow.as_deref(),
-            &diag,
-            renderer.settings.view,
-        );
+        let lines = hud_lines(&info.name, fps, &water, &diag, renderer.settings.view);
         renderer.set_hud(lines);
     }
-    let emission = glow.as_ref().map(|g| g.emission());
     renderer.draw(
         &ctx,
         &water,
-        emission,
+        &light.emission,
         present.as_ref().map(|p| (&p.view, p.format)),
     );
     if capture.wants_frame() {

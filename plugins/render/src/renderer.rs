@@ -7,7 +7,7 @@ use noctiluca_engine::glam::{self, Vec3, Vec4};
 use noctiluca_engine::gpu::{GpuContext, bind_buffers, buffer_entry, with_mapped};
 use noctiluca_engine::scene::Tank;
 use noctiluca_engine::wgpu;
-use noctiluca_glow::Emission;
+use noctiluca_signals::Emission;
 use noctiluca_sph::{ParticleData, Water};
 
 const HDR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
@@ -724,19 +724,18 @@ impl Renderer {
     }
 
     /// Renders the water; into `surface` too when given (a window), else only offscreen.
-    /// Renders the water; into `surface` too when given (a window), else only offscreen.
-    /// `emission` is the glow's light per particle (none: the flow-speed proxy).
+    /// `emission` is the particles' light ([`Emission::None`]: the flow-speed proxy).
     pub fn draw(
         &mut self,
         ctx: &GpuContext,
         water: &Water,
-        emission: Option<Emission<'_>>,
+        emission: &Emission,
         surface: Option<(&wgpu::TextureView, wgpu::TextureFormat)>,
     ) {
         let device = &ctx.device;
         let n = water.len();
         let mut cam = self.camera_uniform(n);
-        cam.glow_color[3] = emission.is_some() as u32 as f32;
+        cam.glow_color[3] = !matches!(emission, Emission::None) as u32 as f32;
         ctx.queue
             .write_buffer(&self.camera_buf, 0, bytemuck::bytes_of(&cam));
         let (pos_buf, vel_buf, scal_buf) = match water.particles() {
@@ -773,8 +772,8 @@ impl Renderer {
             }
         };
         let emission_buf = match emission {
-            Some(Emission::Gpu(b)) => b.clone(),
-            Some(Emission::Cpu(e)) => {
+            Emission::Gpu(b) => b.clone(),
+            Emission::Cpu(e) => {
                 self.ensure_upload(device, n as u64);
                 let b = self.upload_emission.clone().expect("upload buffers");
                 if n > 0 && e.len() == n {
@@ -782,7 +781,7 @@ impl Renderer {
                 }
                 b
             }
-            None => self.no_emission.clone(),
+            Emission::None => self.no_emission.clone(),
         };
         let scene_bg = self.scene_bind_group(device, &pos_buf, &vel_buf, &scal_buf, &emission_buf);
         let out_i = self.tonemap_for(device, OUTPUT_FORMAT);

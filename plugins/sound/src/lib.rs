@@ -29,9 +29,8 @@ use std::time::{Duration, Instant, SystemTime};
 use glam::Vec3;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
-use noctiluca_glow::Glow;
+use noctiluca_signals::{ParticleLight, TrackedHands};
 use noctiluca_sph::{ParticleData, Water};
-use noctiluca_stereo::Stereo;
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
 
 /// What the scene's `[sound]` section asks for.
@@ -174,12 +173,14 @@ impl SoundParams {
     }
 }
 
-/// The raw parameters of this frame.
+/// The raw parameters of this frame, from the water, its light (levels asked for with
+/// [`ParticleLight::want_levels`] this frame; none without a light producer) and the
+/// tracked hands.
 pub fn aggregate(
     time: f64,
     water: &Water,
-    glow: Option<&Glow>,
-    stereo: Option<&Stereo>,
+    light: &ParticleLight,
+    hands: &TrackedHands,
     tank: &Tank,
     glow_level: f32,
     speeds: &mut Vec<f32>,
@@ -189,21 +190,12 @@ pub fn aggregate(
         ..Default::default()
     };
     let n = water.len().max(1) as f32;
-    if let Some(g) = glow {
-        let levels = g.levels();
-        let (mut count, mut sum, mut peak) = (0u32, 0.0f64, 0.0f32);
-        for &l in &levels {
-            if l >= glow_level {
-                count += 1;
-            }
-            sum += l as f64;
-            peak = peak.max(l);
-        }
-        p.glow_count = count;
-        p.glow_fraction = count as f32 / n;
-        p.glow_total = sum as f32;
-        p.glow_mean = (sum / n as f64) as f32;
-        p.glow_peak = peak;
+    if let Some(stats) = light.stats(glow_level) {
+        p.glow_count = stats.count;
+        p.glow_fraction = stats.count as f32 / n;
+        p.glow_total = stats.sum as f32;
+        p.glow_mean = (stats.sum / n as f64) as f32;
+        p.glow_peak = stats.peak;
     }
     speeds.clear();
     match water.particles() {
@@ -225,19 +217,16 @@ pub fn aggregate(
     p.flow_mean = (sum / n as f64) as f32;
     p.flow_max = max;
     p.flow_energy = (e / n as f64) as f32;
-    if let Some(s) = stereo {
-        let size = tank.size().max(Vec3::splat(1e-6));
-        p.touches = s
-            .grid()
-            .regions()
-            .iter()
-            .map(|r| TouchParam {
-                position: ((r.centroid - tank.min) / size).clamp(Vec3::ZERO, Vec3::ONE),
-                speed: r.velocity.length(),
-                points: r.points,
-            })
-            .collect();
-    }
+    let size = tank.size().max(Vec3::splat(1e-6));
+    p.touches = hands
+        .hands
+        .iter()
+        .map(|h| TouchParam {
+            position: ((h.centroid - tank.min) / size).clamp(Vec3::ZERO, Vec3::ONE),
+            speed: h.velocity.length(),
+            points: h.points,
+        })
+        .collect();
     p
 }
 
@@ -451,9 +440,13 @@ impl Plugin for SoundPlugin {
             Ok(s) => {
                 let to: Vec<String> = self.config.targets.iter().map(|t| t.to_string()).collect();
                 tracing::info!("sound: OSC to {} at {} Hz", to.join(", "), self.config.rate);
+                noctiluca_signals::register(app);
                 app.insert_resource(s).add_systems(
                     Frame,
-                    send_sound.in_set(SoundSet::Send).in_set(Phase::Output),
+                    (
+                        ask_for_light.in_set(Phase::Simulate),
+                        send_sound.in_set(SoundSet::Send).in_set(Phase::Output),
+                    ),
                 );
             }
             Err(e) => startup_error(app, format!("sound: {e}")),
@@ -461,11 +454,19 @@ impl Plugin for SoundPlugin {
     }
 }
 
+/// Light levels cost a readback on the GPU: ask for them only in frames that send.
+fn ask_for_light(sound: Res<Sound>, clock: Res<SimClock>, mut light: ResMut<ParticleLight>) {
+    if sound.due(clock.sim_time) {
+        light.want_levels();
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 fn send_sound(
     mut sound: ResMut<Sound>,
     water: Res<Water>,
-    glow: Option<Res<Glow>>,
-    stereo: Option<Res<Stereo>>,
+    light: Res<ParticleLight>,
+    hands: Res<TrackedHands>,
     tank: Res<Tank>,
     clock: Res<SimClock>,
     mut diag: ResMut<Diagnostics>,
@@ -476,15 +477,7 @@ fn send_sound(
     }
     let level = sound.config.glow_level;
     let mut speeds = std::mem::take(&mut sound.speeds);
-    let raw = aggregate(
-        time,
-        &water,
-        glow.as_deref(),
-        stereo.as_deref(),
-        &tank,
-        level,
-        &mut speeds,
-    );
+    let raw = aggregate(time, &water, &light, &hands, &tank, level, &mut speeds);
     sound.speeds = speeds;
     sound.update(&raw);
     diag.set_status(

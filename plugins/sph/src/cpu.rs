@@ -40,19 +40,8 @@ use crate::timestep::{adaptive_dt, substeps_for_frame};
 use glam::{Mat3, Vec3, Vec4};
 use rayon::prelude::*;
 
-/// A sphere in which fluid velocity is forced (the hand, a stirrer).
-///
-/// Each substep, every fluid particle with |x − center| < radius gets
-/// v ← v + strength·(velocity − v), after the non-pressure forces and before the pressure
-/// solve (DFSPH) or the position update (explicit solvers). `strength` ∈ [0, 1] is per
-/// substep: 1 sets the velocity outright.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct VelocityInput {
-    pub center: Vec3,
-    pub radius: f32,
-    pub velocity: Vec3,
-    pub strength: f32,
-}
+/// Forcing of the water (the hand, a stirrer): a contract type, written by other plugins.
+pub use noctiluca_signals::VelocityInput;
 
 /// Fields computed only on request (docs/architecture.md: a term nobody reads is not computed).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -240,6 +229,8 @@ pub struct CpuSolver {
     /// Largest density at the last density pass (kg/m³), for the Tait sound speed.
     rho_max: f32,
     time: f64,
+    /// The last `advance`'s report.
+    last_report: StepReport,
 }
 
 impl CpuSolver {
@@ -305,6 +296,7 @@ impl CpuSolver {
             a_max: params.gravity.length(),
             rho_max: params.rest_density,
             time: 0.0,
+            last_report: StepReport::default(),
             params,
             tank,
         };
@@ -366,7 +358,13 @@ impl CpuSolver {
         if self.derived.speed || self.derived.shear_rate {
             self.update_derived();
         }
+        self.last_report = rep;
         rep
+    }
+
+    /// The last `advance`'s report (the CPU has nothing in flight to wait for).
+    pub fn last_report(&self) -> StepReport {
+        self.last_report
     }
 
     /// The adaptive step limit for the current state (s).

@@ -7,10 +7,12 @@
 //! - [`boundary`]  boundary particles (Akinci et al. 2012)
 //! - [`timestep`]  adaptive time step (CFL, viscous, force conditions)
 //! - [`setup`]     initial particle lattices (blocks, the reference dam break)
+//! - [`backend`]   the [`SphBackend`] trait both backends implement, and [`new_backend`]
 //! - [`cpu`]       the CPU reference backend (rayon)
 //! - [`gpu`]       the GPU backend (wgpu compute, `shaders/sph.wgsl`)
 //! - [`plugin`]    the `water` effect: scene section, [`Water`] resource, systems
 
+pub mod backend;
 pub mod boundary;
 pub mod cpu;
 pub mod gpu;
@@ -21,14 +23,13 @@ pub mod plugin;
 pub mod setup;
 pub mod timestep;
 
+pub use backend::{Backend, NewBody, ParticleData, Snapshot, SphBackend, new_backend};
 pub use boundary::{BodyForce, BodyHandle, BodyMotion};
 pub use cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
 pub use gpu::GpuSolver;
 pub use params::{SolverKind, SphParams};
-pub use plugin::{
-    Backend, FluidBlock, NewBody, ParticleData, SphPlugin, Water, WaterConfig, WaterSet,
-};
+pub use plugin::{FluidBlock, SphPlugin, Water, WaterBuilder, WaterConfig, WaterSet};
 
 pub mod prelude {
-    pub use crate::{Backend, SolverKind, SphPlugin, VelocityInput, Water, WaterSet};
+    pub use crate::{Backend, SolverKind, SphBackend, SphPlugin, VelocityInput, Water, WaterSet};
 }

@@ -1,5 +1,11 @@
 //! The `water` effect: scene section, the [`Water`] resource, and the simulate system.
+//!
+//! Set-up in two stages, as Bevy's `Plugin::build` then `Plugin::finish`: during `build`
+//! the [`WaterBuilder`] collects what other plugins put into the water (props' bodies and
+//! the water they displace); in `finish` the water is built once, whole. Plugins that size
+//! themselves to the water (glow) build theirs in their own `finish`, which runs after.
 
+use crate::backend::{Backend, NewBody, ParticleData, Snapshot, SphBackend, new_backend};
 use crate::boundary::{BodyForce, BodyHandle, BodyMotion};
 use crate::cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
 use crate::gpu::GpuSolver;
@@ -7,16 +13,6 @@ use crate::params::{SolverKind, SphParams};
 use crate::setup::lattice_block;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
-use noctiluca_engine::wgpu;
-
-/// Which backend steps the water.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Backend {
-    /// rayon on the CPU: the reference the GPU backend is tested against.
-    Cpu,
-    /// wgpu compute (WGSL in `shaders/`).
-    Gpu,
-}
 
 /// A box of water at the start, filled on the particle lattice.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -48,160 +44,43 @@ impl WaterConfig {
     }
 }
 
-/// Particle state for consumers (render, glow): where it lives depends on the backend.
-pub enum ParticleData<'a> {
-    Cpu {
-        positions: &'a [Vec4],
-        velocities: &'a [Vec4],
-        /// kg/m³, of the last density pass.
-        densities: &'a [f32],
-        /// Original particle index of each slot (slots change with every re-sort).
-        ids: &'a [u32],
-        /// Shear rate γ̇ (1/s) per slot, if requested with [`Water::request_derived`].
-        shear_rate: &'a [f32],
-    },
-    Gpu {
-        /// `array<vec4<f32>>`, xyz in metres.
-        positions: &'a wgpu::Buffer,
-        /// `array<vec4<f32>>`, xyz in m/s.
-        velocities: &'a wgpu::Buffer,
-        /// `array<vec4<f32>>`: x ρ (kg/m³), y p (Pa), z p/ρ², w α.
-        scalars: &'a wgpu::Buffer,
-        /// `array<u32>`: original particle index of each slot.
-        ids: &'a wgpu::Buffer,
-        /// `array<vec4<f32>>`: z speed, w shear rate (1/s), if requested.
-        aux: &'a wgpu::Buffer,
-    },
-}
+type Displaced = Box<dyn Fn(Vec3) -> bool + Send + Sync>;
 
-enum Solver {
-    Cpu(Box<CpuSolver>),
-    Gpu(Box<GpuSolver>),
-}
-
-/// The water: its solver and what the last frame did.
+/// The water before it exists: its configuration, and the bodies other plugins add to it
+/// during set-up. [`WaterBuilder::build`] makes the [`Water`] once, whole.
 #[derive(Resource)]
-pub struct Water {
-    solver: Solver,
-    pub config: WaterConfig,
-    /// The last frame's step report.
-    pub report: StepReport,
-    inputs: Vec<VelocityInput>,
-    /// Every body added so far (to rebuild the solver when more are added).
+pub struct WaterBuilder {
+    config: WaterConfig,
     bodies: Vec<NewBody>,
-    /// Derived fields last requested (kept across rebuilds).
-    derived: DerivedFields,
+    displaced: Vec<Displaced>,
 }
 
-/// A rigid body for [`Water::add_bodies`]: boundary particles in the body frame, their
-/// masses ψ (Akinci eq. 4) and the motion over the first frame.
-#[derive(Clone, Debug)]
-pub struct NewBody {
-    pub points: Vec<Vec3>,
-    pub psi: Vec<f32>,
-    pub motion: BodyMotion,
-}
-
-impl Water {
-    /// `gpu` is needed for the GPU backend only.
-    pub fn new(config: WaterConfig, tank: &Tank, gpu: Option<&GpuContext>) -> Result<Self, String> {
-        let (pos, vel) = config.particles();
-        let solver = match config.backend {
-            Backend::Cpu => Solver::Cpu(Box::new(CpuSolver::new(
-                config.params.clone(),
-                *tank,
-                &pos,
-                &vel,
-            )?)),
-            Backend::Gpu => {
-                let ctx = gpu.ok_or("the GPU backend needs a GPU context")?;
-                Solver::Gpu(Box::new(GpuSolver::new(
-                    ctx,
-                    config.params.clone(),
-                    *tank,
-                    &pos,
-                    &vel,
-                )?))
-            }
-        };
-        Ok(Water {
-            solver,
+impl WaterBuilder {
+    pub fn new(config: WaterConfig) -> Self {
+        WaterBuilder {
             config,
-            report: StepReport::default(),
-            inputs: Vec::new(),
             bodies: Vec::new(),
-            derived: DerivedFields::default(),
-        })
-    }
-
-    pub fn len(&self) -> usize {
-        match &self.solver {
-            Solver::Cpu(s) => s.len(),
-            Solver::Gpu(s) => s.len(),
+            displaced: Vec::new(),
         }
     }
 
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
+    pub fn config(&self) -> &WaterConfig {
+        &self.config
     }
 
-    pub fn backend(&self) -> Backend {
-        self.config.backend
+    pub fn params(&self) -> &SphParams {
+        &self.config.params
     }
 
-    pub fn particles(&self) -> ParticleData<'_> {
-        match &self.solver {
-            Solver::Cpu(s) => ParticleData::Cpu {
-                positions: s.positions(),
-                velocities: s.velocities(),
-                densities: s.densities(),
-                ids: s.particle_ids(),
-                shear_rate: s.shear_rate(),
-            },
-            Solver::Gpu(s) => ParticleData::Gpu {
-                positions: s.positions_buffer(),
-                velocities: s.velocities_buffer(),
-                scalars: s.scalars_buffer(),
-                ids: s.ids_buffer(),
-                aux: s.aux_buffer(),
-            },
-        }
-    }
-
-    /// Forcing for the next frame (the hand, a stirrer); replaces the previous set.
-    pub fn set_velocity_inputs(&mut self, inputs: &[VelocityInput]) {
-        self.inputs.clear();
-        self.inputs.extend_from_slice(inputs);
-    }
-
-    /// Adds a rigid body (a prop) whose surface or volume is sampled by boundary particles at
-    /// `local_points` (body frame) with masses `psi`; it moves with [`Water::set_body_motion`]
-    /// every substep and the fluid's force on it is [`Water::body_forces`]. Set-up time only
-    /// (see [`Water::add_bodies`]).
-    pub fn add_body(
-        &mut self,
-        local_points: &[Vec3],
-        psi: &[f32],
-        motion: BodyMotion,
-    ) -> Result<BodyHandle, String> {
-        let body = NewBody {
-            points: local_points.to_vec(),
-            psi: psi.to_vec(),
-            motion,
-        };
-        let (handles, _) = self.add_bodies(vec![body], |_| false)?;
-        Ok(handles[0])
-    }
-
-    /// Adds rigid bodies, first removing the fluid particles for which `displaced` is true:
-    /// the water a prop is spawned into, which the boundary would otherwise expel in a
-    /// single substep. Returns the bodies' handles and how many particles were removed.
-    /// Set-up time only: the solver is rebuilt from the current state (particle slots and
-    /// ids start afresh, so consumers sized by [`Water::len`] must follow it).
+    /// Adds rigid bodies (props) sampled by boundary particles, and removes the fluid
+    /// particles for which `displaced` is true: the water a prop is spawned into, which the
+    /// boundary would otherwise expel in a single substep. They move with
+    /// [`Water::set_body_motion`] and feel [`Water::body_forces`]. Returns their handles
+    /// and how many of the initial particles `displaced` removes.
     pub fn add_bodies(
         &mut self,
         bodies: Vec<NewBody>,
-        displaced: impl Fn(Vec3) -> bool,
+        displaced: impl Fn(Vec3) -> bool + Send + Sync + 'static,
     ) -> Result<(Vec<BodyHandle>, usize), String> {
         for (i, b) in bodies.iter().enumerate() {
             if b.points.len() != b.psi.len() {
@@ -212,105 +91,140 @@ impl Water {
                 ));
             }
         }
-        let p3 = |v: &[Vec4]| v.iter().map(|x| x.truncate()).collect::<Vec<_>>();
-        let (pos, vel, tank) = match &self.solver {
-            Solver::Cpu(s) => (p3(s.positions()), p3(s.velocities()), *s.tank()),
-            Solver::Gpu(g) => (p3(&g.read_positions()), p3(&g.read_velocities()), *g.tank()),
-        };
+        let first = self.bodies.len() as u32;
+        let handles = (first..first + bodies.len() as u32)
+            .map(BodyHandle)
+            .collect();
+        let removed = self
+            .config
+            .particles()
+            .0
+            .into_iter()
+            .filter(|p| displaced(*p))
+            .count();
+        self.bodies.extend(bodies);
+        self.displaced.push(Box::new(displaced));
+        Ok((handles, removed))
+    }
+
+    /// The water, and how many particles the bodies displaced. `gpu` is needed for the GPU
+    /// backend only.
+    pub fn build(self, tank: &Tank, gpu: Option<&GpuContext>) -> Result<(Water, usize), String> {
+        let (pos, vel) = self.config.particles();
+        let total = pos.len();
         let (pos, vel): (Vec<Vec3>, Vec<Vec3>) = pos
             .into_iter()
             .zip(vel)
-            .filter(|(p, _)| !displaced(*p))
+            .filter(|(p, _)| !self.displaced.iter().any(|d| d(*p)))
             .unzip();
-        let removed = self.len() - pos.len();
-        let mut cpu = CpuSolver::new(self.config.params.clone(), tank, &pos, &vel)?;
-        for b in &self.bodies {
-            cpu.add_body(&b.points, &b.psi, b.motion);
-        }
-        let handles: Vec<BodyHandle> = bodies
-            .iter()
-            .map(|b| cpu.add_body(&b.points, &b.psi, b.motion))
-            .collect();
-        cpu.set_derived(self.derived);
-        self.solver = match &self.solver {
-            Solver::Cpu(_) => Solver::Cpu(Box::new(cpu)),
-            Solver::Gpu(g) => {
-                let ctx = g.context().clone();
-                let mut gpu = GpuSolver::from_cpu(&ctx, &cpu)?;
-                gpu.set_derived(self.derived);
-                Solver::Gpu(Box::new(gpu))
-            }
-        };
-        self.bodies.extend(bodies);
-        Ok((handles, removed))
+        let removed = total - pos.len();
+        let backend = new_backend(
+            self.config.backend,
+            gpu,
+            self.config.params.clone(),
+            *tank,
+            &pos,
+            &vel,
+            &self.bodies,
+        )?;
+        Ok((
+            Water {
+                backend,
+                config: self.config,
+                report: StepReport::default(),
+            },
+            removed,
+        ))
+    }
+}
+
+/// The water: its backend and what the last frame did.
+#[derive(Resource)]
+pub struct Water {
+    backend: Box<dyn SphBackend>,
+    pub config: WaterConfig,
+    /// The last frame's step report.
+    pub report: StepReport,
+}
+
+impl Water {
+    /// Water of `config` without bodies (see [`WaterBuilder`] for those). `gpu` is needed
+    /// for the GPU backend only.
+    pub fn new(config: WaterConfig, tank: &Tank, gpu: Option<&GpuContext>) -> Result<Self, String> {
+        Ok(WaterBuilder::new(config).build(tank, gpu)?.0)
+    }
+
+    pub fn len(&self) -> usize {
+        self.backend.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn backend(&self) -> Backend {
+        self.config.backend
+    }
+
+    /// The backend, for what the water's own API does not cover (benchmarks, tests).
+    pub fn solver(&self) -> &dyn SphBackend {
+        self.backend.as_ref()
+    }
+
+    pub fn solver_mut(&mut self) -> &mut dyn SphBackend {
+        self.backend.as_mut()
+    }
+
+    pub fn particles(&self) -> ParticleData<'_> {
+        self.backend.particles()
+    }
+
+    /// The particle state copied out (GPU: one blocking readback).
+    pub fn snapshot(&self) -> Snapshot {
+        self.backend.snapshot()
+    }
+
+    /// Forcing for the next frame (the hand, a stirrer); replaces the previous set. In an
+    /// app the water system sets it each frame from every [`VelocityInput`] message.
+    pub fn set_velocity_inputs(&mut self, inputs: &[VelocityInput]) {
+        self.backend.set_velocity_inputs(inputs);
     }
 
     /// The body's motion over the coming frame (pose now, constant velocities).
     pub fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
-        if let Some(b) = self.bodies.get_mut(body.0 as usize) {
-            b.motion = motion;
-        }
-        match &mut self.solver {
-            Solver::Cpu(s) => s.set_body_motion(body, motion),
-            Solver::Gpu(s) => s.set_body_motion(body, motion),
-        }
+        self.backend.set_body_motion(body, motion);
     }
 
     /// The fluid's mean force and torque on each body over the last frame (GPU: a readback).
     pub fn body_forces(&mut self) -> Vec<BodyForce> {
-        match &mut self.solver {
-            Solver::Cpu(s) => s.body_forces(),
-            Solver::Gpu(s) => s.body_forces(),
-        }
+        self.backend.body_forces()
     }
 
     /// Asks for per-particle derived fields (speed, shear rate) for consumers such as the
     /// glow. Nothing is computed for fields nobody asked for.
     pub fn request_derived(&mut self, derived: DerivedFields) {
-        self.derived = derived;
-        match &mut self.solver {
-            Solver::Cpu(s) => s.set_derived(derived),
-            Solver::Gpu(s) => s.set_derived(derived),
-        }
+        self.backend.set_derived(derived);
     }
 
     /// Advances by `frame_dt` simulated seconds in adaptive substeps.
     pub fn advance(&mut self, frame_dt: f32) -> StepReport {
-        let report = match &mut self.solver {
-            Solver::Cpu(s) => {
-                s.set_velocity_inputs(&self.inputs);
-                s.advance(frame_dt)
-            }
-            Solver::Gpu(s) => {
-                s.set_velocity_inputs(&self.inputs);
-                s.advance(frame_dt)
-            }
-        };
+        let report = self.backend.advance(frame_dt);
         self.report = report;
         report
     }
 
     /// The CPU solver, when that is the backend (tests, benchmarks).
     pub fn cpu(&self) -> Option<&CpuSolver> {
-        match &self.solver {
-            Solver::Cpu(s) => Some(s),
-            Solver::Gpu(_) => None,
-        }
+        self.backend.as_cpu()
     }
 
     /// The GPU solver, when that is the backend.
     pub fn gpu(&self) -> Option<&GpuSolver> {
-        match &self.solver {
-            Solver::Gpu(s) => Some(s),
-            Solver::Cpu(_) => None,
-        }
+        self.backend.as_gpu()
     }
 
     pub fn gpu_mut(&mut self) -> Option<&mut GpuSolver> {
-        match &mut self.solver {
-            Solver::Gpu(s) => Some(s),
-            Solver::Cpu(_) => None,
-        }
+        self.backend.as_gpu_mut()
     }
 }
 
@@ -469,27 +383,49 @@ impl Effect for SphPlugin {
 
 impl Plugin for SphPlugin {
     fn build(&self, app: &mut App) {
-        let tank = *app.world().resource::<Tank>();
-        let gpu = match self.config.backend {
-            Backend::Cpu => None,
-            Backend::Gpu => match GpuContext::require(app) {
-                Ok(ctx) => Some(ctx),
-                Err(e) => return startup_error(app, format!("water: {e}")),
-            },
+        noctiluca_signals::register(app);
+        if self.config.backend == Backend::Gpu
+            && let Err(e) = GpuContext::require(app)
+        {
+            return startup_error(app, format!("water: {e}"));
+        }
+        app.insert_resource(WaterBuilder::new(self.config.clone()))
+            .add_systems(
+                Frame,
+                step_water.in_set(WaterSet::Step).in_set(Phase::Simulate),
+            );
+    }
+
+    /// Builds the water once, with every body the other plugins added during `build`.
+    fn finish(&self, app: &mut App) {
+        let Some(builder) = app.world_mut().remove_resource::<WaterBuilder>() else {
+            return; // the build failed and said so
         };
-        match Water::new(self.config.clone(), &tank, gpu.as_ref()) {
-            Ok(water) => {
-                app.insert_resource(water).add_systems(
-                    Frame,
-                    step_water.in_set(WaterSet::Step).in_set(Phase::Simulate),
-                );
+        let tank = *app.world().resource::<Tank>();
+        let gpu = app.world().get_resource::<GpuContext>().cloned();
+        match builder.build(&tank, gpu.as_ref()) {
+            Ok((water, removed)) => {
+                if removed > 0 {
+                    tracing::info!("water: {removed} particles displaced by bodies at set-up");
+                }
+                app.insert_resource(water);
             }
             Err(e) => startup_error(app, format!("water: {e}")),
         }
     }
 }
 
-fn step_water(mut water: ResMut<Water>, clock: Res<SimClock>, mut diag: ResMut<Diagnostics>) {
+fn step_water(
+    mut water: ResMut<Water>,
+    mut inputs: MessageReader<VelocityInput>,
+    mut scratch: Local<Vec<VelocityInput>>,
+    clock: Res<SimClock>,
+    mut diag: ResMut<Diagnostics>,
+) {
+    // Every producer's inputs of this frame, drained whether or not the clock moves.
+    scratch.clear();
+    scratch.extend(inputs.read().copied());
+    water.set_velocity_inputs(&scratch);
     let frame_dt = clock.frame_dt() as f32;
     if frame_dt <= 0.0 {
         return;

@@ -257,12 +257,12 @@ fn gpu_body_forces_match_cpu() {
     );
 }
 
-/// The `water` resource's body interface on both backends (the GPU solver is rebuilt when a
-/// body is added): the same held box gets the same mean force from either.
+/// The `water` resource's body interface on both backends (bodies added to the builder, the
+/// water built once): the same driven box gets the same mean force from either.
 #[test]
 fn water_resource_bodies_on_both_backends() {
     use noctiluca_engine::scene::Tank as EngineTank;
-    use noctiluca_sph::{Backend as WaterBackend, FluidBlock, Water, WaterConfig};
+    use noctiluca_sph::{Backend as WaterBackend, FluidBlock, NewBody, WaterBuilder, WaterConfig};
     let half = Vec3::splat(0.05);
     let c = Vec3::new(0.15, 0.1, 0.15);
     let config = |backend| WaterConfig {
@@ -287,14 +287,20 @@ fn water_resource_bodies_on_both_backends() {
     let ctx = gpu_context();
     let mut forces = Vec::new();
     for backend in [WaterBackend::Cpu, WaterBackend::Gpu] {
-        let mut w = Water::new(config(backend), &tank, Some(&ctx)).unwrap();
         let motion = BodyMotion {
             position: c,
             linear_velocity: Vec3::new(0.0, -0.5, 0.0),
             ..Default::default()
         };
-        let h = w.add_body(&pts, &psi, motion).unwrap();
-        assert_eq!(h.0, 0);
+        let mut b = WaterBuilder::new(config(backend));
+        let body = NewBody {
+            points: pts.clone(),
+            psi: psi.clone(),
+            motion,
+        };
+        let (h, removed) = b.add_bodies(vec![body], |_| false).unwrap();
+        assert_eq!((h[0].0, removed), (0, 0));
+        let (mut w, _) = b.build(&tank, Some(&ctx)).unwrap();
         // The box is driven down at 0.5 m/s into a thin layer of water: the water pushes
         // back hardest around frame 4–5 (measured ≈ 47 N), then escapes round it.
         let mut per_frame = Vec::new();

@@ -1,5 +1,6 @@
 //! The `stereo` effect: subscribe, validate, calibrate, find touched cells and their
-//! motion, and hand them to the water (velocity inputs) and the glow (touches).
+//! motion, and publish them as contract signals: velocity inputs (for the water), touches
+//! (for the light) and tracked hands (for props and sound).
 use std::time::{Duration, Instant};
 
 use glam::Vec3;
@@ -7,8 +8,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
-use noctiluca_glow::{Touch, TouchSource, Touches};
-use noctiluca_sph::{VelocityInput, Water, WaterSet};
+use noctiluca_signals::{Hand, SpeedStimulus, Touch, TouchSource, TrackedHands, VelocityInput};
 
 use crate::contract::{self, FrameHeader, Point};
 use crate::ingest::{self, Calibration, Counts, Limits};
@@ -32,6 +32,10 @@ pub struct StereoConfig {
     /// Speed (m/s) at which the stimulus of a touch has doubled.
     pub speed_for_double: f32,
 }
+
+/// Most touches the camera sends per frame, shared evenly among the tracked regions (the
+/// most populated cells of each).
+pub const TOUCH_CELLS: usize = 64;
 
 impl Default for StereoConfig {
     fn default() -> Self {
@@ -316,27 +320,28 @@ impl Stereo {
         &self.inputs
     }
 
-    /// Stimuli for the glow: the most populated cells of each region, strength growing
-    /// with the region's speed.
+    /// Stimuli for the light: the most populated cells of each region ([`TOUCH_CELLS`] in
+    /// all), strength growing with the region's speed ([`SpeedStimulus::doubling`]).
     pub fn touches(&mut self, out: &mut Vec<Touch>) {
         let fade = self.presence();
         if fade == 0.0 {
             return;
         }
-        let budget = noctiluca_glow::model::MAX_TOUCHES.saturating_sub(out.len());
+        let budget = TOUCH_CELLS;
+        let start = out.len();
+        let rule =
+            SpeedStimulus::doubling(self.config.touch_strength, self.config.speed_for_double);
         let regions = self.grid.regions();
         let per_region = (budget / regions.len().max(1)).max(1);
         for region in regions {
-            let speed = region.velocity.length();
-            let strength =
-                self.config.touch_strength * (1.0 + speed / self.config.speed_for_double) * fade;
+            let strength = rule.at(region.velocity.length()) * fade;
             let cells = &self.grid.cells()[region.cells.0..region.cells.1];
             let idx = &mut self.order;
             idx.clear();
             idx.extend(0..cells.len());
             idx.sort_unstable_by_key(|&i| std::cmp::Reverse(cells[i].points));
             for &i in idx.iter().take(per_region) {
-                if out.len() >= noctiluca_glow::model::MAX_TOUCHES {
+                if out.len() - start >= budget {
                     return;
                 }
                 out.push(Touch {
@@ -347,6 +352,19 @@ impl Stereo {
                 });
             }
         }
+    }
+}
+
+impl Stereo {
+    /// The tracked regions as contract [`Hand`]s, with the camera's presence.
+    pub fn hands(&self, out: &mut TrackedHands) {
+        out.hands.clear();
+        out.hands.extend(self.grid.regions().iter().map(|r| Hand {
+            centroid: r.centroid,
+            velocity: r.velocity,
+            points: r.points,
+        }));
+        out.presence = self.presence();
     }
 }
 
@@ -446,12 +464,10 @@ impl Plugin for StereoPlugin {
                     "stereo: listening on iceoryx2 service {:?}",
                     self.config.service
                 );
+                noctiluca_signals::register(app);
                 app.insert_resource(s).add_systems(
                     Frame,
-                    ingest_stereo
-                        .in_set(StereoSet::Ingest)
-                        .in_set(Phase::Input)
-                        .before(WaterSet::Step),
+                    ingest_stereo.in_set(StereoSet::Ingest).in_set(Phase::Input),
                 );
             }
             Err(e) => startup_error(app, format!("stereo: {e}")),
@@ -459,11 +475,14 @@ impl Plugin for StereoPlugin {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn ingest_stereo(
     mut stereo: ResMut<Stereo>,
-    mut water: ResMut<Water>,
-    touches: Option<ResMut<Touches>>,
+    mut inputs: MessageWriter<VelocityInput>,
+    mut touches: MessageWriter<Touch>,
+    mut hands: ResMut<TrackedHands>,
     mut diag: ResMut<Diagnostics>,
+    mut scratch: Local<Vec<Touch>>,
     mut was_present: Local<bool>,
 ) {
     let fresh = stereo.receive();
@@ -472,10 +491,11 @@ fn ingest_stereo(
         diag.record("stereo.ingest_ms", stereo.ingest_ms);
         diag.record("stereo.regions", stereo.grid.regions().len() as f64);
     }
-    water.set_velocity_inputs(stereo.velocity_inputs());
-    if let Some(mut t) = touches {
-        stereo.touches(&mut t.0);
-    }
+    inputs.write_batch(stereo.velocity_inputs().iter().copied());
+    scratch.clear();
+    stereo.touches(&mut scratch);
+    touches.write_batch(scratch.drain(..));
+    stereo.hands(&mut hands);
     let c = stereo.counts;
     // The HUD line changes only with new frames or when the camera goes away.
     let present = stereo.presence() > 0.0;

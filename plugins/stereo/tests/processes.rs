@@ -1,22 +1,22 @@
 //! The capture process and the engine as separate processes over iceoryx2: the synthetic
-//! stir moves and lights the water; `kill -9`, a restart, a late start, two cameras, bad
+//! stir moves the water and touches it (the signals the light answers); `kill -9`, a restart, a late start, two cameras, bad
 //! frames and a Python publisher.
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use glam::Vec3;
+use noctiluca_engine::bevy_ecs::message::Messages;
 use noctiluca_engine::effect::EffectRegistry;
 use noctiluca_engine::prelude::*;
-use noctiluca_glow::Glow;
+use noctiluca_signals::{Touch, TouchSource, TrackedHands};
 use noctiluca_sph::Water;
 use noctiluca_stereo::Stereo;
 
 fn registry() -> EffectRegistry {
     let mut r = EffectRegistry::new();
     r.register::<noctiluca_sph::SphPlugin>()
-        .register::<noctiluca_stereo::StereoPlugin>()
-        .register::<noctiluca_glow::GlowPlugin>();
+        .register::<noctiluca_stereo::StereoPlugin>();
     r
 }
 
@@ -25,15 +25,12 @@ fn service(test: &str) -> String {
     format!("noctiluca/test/{}/{test}", std::process::id())
 }
 
-/// Water filling the bottom of a 1.2 × 0.4 × 0.4 tank, the stereo effect on `service`,
-/// and the glow (shear off: light only where the hand touches).
-fn engine(dir: &Path, service: &str, glow: bool) -> App {
+/// Water filling the bottom of a 1.2 × 0.4 × 0.4 tank and the stereo effect on `service`.
+fn engine(dir: &Path, service: &str) -> App {
     let text = format!(
-        "name = \"stereo\"\neffects = [\"water\", \"stereo\"{}]\n[tank]\nmax = [1.2, 0.4, 0.4]\n\
+        "name = \"stereo\"\neffects = [\"water\", \"stereo\"]\n[tank]\nmax = [1.2, 0.4, 0.4]\n\
          [water]\nspacing = 0.03\n[[water.block]]\nmax = [1.2, 0.24, 0.4]\n\
-         [stereo]\nservice = {service:?}\nfade = 0.4\n\
-         [glow]\nshear = false\n",
-        if glow { ", \"glow\"" } else { "" }
+         [stereo]\nservice = {service:?}\nfade = 0.4\n"
     );
     let path = dir.join("stereo.toml");
     std::fs::write(&path, text).unwrap();
@@ -102,11 +99,11 @@ fn mean_speed(app: &App) -> f32 {
 }
 
 #[test]
-fn the_synthetic_stir_moves_and_lights_the_water() {
+fn the_synthetic_stir_moves_the_water_and_touches_it() {
     let dir = tempfile::tempdir().unwrap();
     let svc = service("stir");
     // The engine first: it creates the service and waits.
-    let mut app = engine(dir.path(), &svc, true);
+    let mut app = engine(dir.path(), &svc);
     for _ in 0..5 {
         app.update();
     }
@@ -149,7 +146,7 @@ fn the_synthetic_stir_moves_and_lights_the_water() {
     // Against the same water run for as many frames without a hand (the clock is
     // lockstep: one fixed step per frame).
     let frames = app.world().resource::<SimClock>().frame;
-    let mut control = engine(dir.path(), &service("stir-control"), false);
+    let mut control = engine(dir.path(), &service("stir-control"));
     for _ in 0..=frames {
         control.update();
     }
@@ -158,21 +155,30 @@ fn the_synthetic_stir_moves_and_lights_the_water() {
         stirred > still + 0.01,
         "the hand did not move the water: {still} vs {stirred}"
     );
-    let lit = app
-        .world()
-        .resource::<Glow>()
-        .levels()
-        .iter()
-        .filter(|&&l| l > 0.01)
-        .count();
-    assert!(lit > 10, "{lit} particles lit by the hand");
+    // The signals other plugins answer: the hand as a tracked hand, and camera touches
+    // where it is (the last frame's messages).
+    let hands = app.world().resource::<TrackedHands>();
+    assert_eq!(hands.present().len(), 1, "{hands:?}");
+    assert!((hands.hands[0].centroid - r.centroid).length() < 1e-6);
+    let messages = app.world().resource::<Messages<Touch>>();
+    let mut cursor = messages.get_cursor();
+    let touches: Vec<&Touch> = cursor.read(messages).collect();
+    assert!(!touches.is_empty(), "no touches from the hand");
+    for t in touches {
+        assert_eq!(t.source, TouchSource::Camera);
+        assert!(
+            (t.center - r.centroid).length() < 0.3,
+            "{t:?} far from {r:?}"
+        );
+        assert!(t.strength > 0.0);
+    }
 }
 
 #[test]
 fn kill_9_fades_the_hand_and_a_restarted_capture_is_picked_up() {
     let dir = tempfile::tempdir().unwrap();
     let svc = service("kill");
-    let mut app = engine(dir.path(), &svc, false);
+    let mut app = engine(dir.path(), &svc);
     let cap = Capture::start(&svc, &["--script", "swipe", "--points", "2000"]);
     let (seen, normal) = run_until(&mut app, Duration::from_secs(30), |a| regions(a) > 0);
     assert!(seen);
@@ -203,7 +209,7 @@ fn kill_9_fades_the_hand_and_a_restarted_capture_is_picked_up() {
 fn two_cameras_are_merged_into_two_hands() {
     let dir = tempfile::tempdir().unwrap();
     let svc = service("two");
-    let mut app = engine(dir.path(), &svc, false);
+    let mut app = engine(dir.path(), &svc);
     let _a = Capture::start(
         &svc,
         &[
@@ -245,7 +251,7 @@ fn two_cameras_are_merged_into_two_hands() {
 fn the_python_publisher_example_reaches_the_engine() {
     let dir = tempfile::tempdir().unwrap();
     let svc = service("python");
-    let mut app = engine(dir.path(), &svc, false);
+    let mut app = engine(dir.path(), &svc);
     let script =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/examples/publish_points.py");
     let mut child = Command::new(std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into()))
@@ -358,7 +364,7 @@ fn a_recording_replays_into_the_engine() {
     assert!(frames > 20, "{frames} frames recorded");
     // Replayed on a fresh service into an engine.
     let svc3 = service("replay");
-    let mut app = engine(dir.path(), &svc3, false);
+    let mut app = engine(dir.path(), &svc3);
     let mut replay = Command::new(env!("CARGO_BIN_EXE_noctiluca-capture"))
         .args([
             "replay",

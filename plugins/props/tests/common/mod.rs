@@ -6,7 +6,7 @@ use glam::{Quat, Vec3};
 use noctiluca_engine::gpu::GpuContext;
 use noctiluca_engine::scene::Tank;
 use noctiluca_props::prelude::*;
-use noctiluca_sph::{Backend, FluidBlock, SolverKind, SphParams, Water, WaterConfig};
+use noctiluca_sph::{Backend, FluidBlock, SolverKind, SphParams, Water, WaterBuilder, WaterConfig};
 use std::sync::OnceLock;
 
 pub const FRAME: f32 = 1.0 / 60.0;
@@ -27,8 +27,8 @@ pub fn params(spacing: f32) -> SphParams {
     }
 }
 
-/// Water filling `tank` to `level`, at rest.
-pub fn water(backend: Backend, params: SphParams, tank: Tank, level: f32) -> Water {
+/// Water filling `tank` to `level`, at rest (not yet built: props go in first).
+pub fn water(backend: Backend, params: SphParams, tank: Tank, level: f32) -> WaterBuilder {
     water_block(
         backend,
         params,
@@ -37,8 +37,8 @@ pub fn water(backend: Backend, params: SphParams, tank: Tank, level: f32) -> Wat
     )
 }
 
-/// Water at rest from the tank's min corner to `max`.
-pub fn water_block(backend: Backend, params: SphParams, tank: Tank, max: Vec3) -> Water {
+/// Water at rest from the tank's min corner to `max` (not yet built).
+pub fn water_block(backend: Backend, params: SphParams, tank: Tank, max: Vec3) -> WaterBuilder {
     let config = WaterConfig {
         backend,
         params,
@@ -48,8 +48,7 @@ pub fn water_block(backend: Backend, params: SphParams, tank: Tank, max: Vec3) -
             velocity: Vec3::ZERO,
         }],
     };
-    let gpu = (backend == Backend::Gpu).then(gpu_context);
-    Water::new(config, &tank, gpu.as_ref()).unwrap()
+    WaterBuilder::new(config)
 }
 
 pub fn config(props: Vec<PropSpec>) -> PropsConfig {
@@ -77,8 +76,10 @@ impl World {
         Self::with_water(water(backend, params, tank, level), tank, props)
     }
 
-    pub fn with_water(mut water: Water, tank: Tank, props: Vec<PropSpec>) -> Self {
+    pub fn with_water(mut water: WaterBuilder, tank: Tank, props: Vec<PropSpec>) -> Self {
         let props = Props::new(config(props), &tank, &mut water).unwrap();
+        let gpu = (water.config().backend == Backend::Gpu).then(gpu_context);
+        let (water, _) = water.build(&tank, gpu.as_ref()).unwrap();
         World { props, water, tank }
     }
 

@@ -4,7 +4,8 @@
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::SourceFile;
 use noctiluca_render::{RenderPlugin, Renderer};
-use noctiluca_sph::{SphPlugin, VelocityInput, Water};
+use noctiluca_signals::VelocityInput;
+use noctiluca_sph::{SphPlugin, Water};
 
 fn registry() -> EffectRegistry {
     let mut r = EffectRegistry::new();
@@ -118,9 +119,7 @@ fn touch_lights(scene: &str, name: &str) {
         strength: 0.3,
     };
     for _ in 0..4 {
-        app.world_mut()
-            .resource_mut::<Water>()
-            .set_velocity_inputs(&[touch]);
+        app.world_mut().write_message(touch);
         app.update();
     }
     let img = app.world().resource::<FrameImage>();

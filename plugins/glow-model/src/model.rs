@@ -21,10 +21,9 @@
 //!
 //! The state is kept per particle id, so the light travels with its particle through the
 //! SPH solver's re-sorting.
+use crate::params::{GlowParams, MAX_RAMP_STOPS};
 use bytemuck::{Pod, Zeroable};
 use glam::{Vec3, Vec4};
-use noctiluca_python::GlowParams;
-use noctiluca_python::params::MAX_RAMP_STOPS;
 
 /// Most touches evaluated per frame (a uniform array on the GPU).
 pub const MAX_TOUCHES: usize = 64;
@@ -61,31 +60,13 @@ impl FlashState {
     }
 }
 
-/// A touch: particles within `radius` of `center` get stimulus `strength` (× threshold).
+/// A touch as the model sees it: particles within `radius` of `center` get stimulus
+/// `strength` (× threshold). Where it came from is the glow plugin's business.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Touch {
+pub struct TouchSphere {
     pub center: Vec3,
     pub radius: f32,
     pub strength: f32,
-    pub source: TouchSource,
-}
-
-/// Where a touch came from (for `on_touch` hooks and diagnostics).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum TouchSource {
-    Camera,
-    Prop,
-    Script,
-}
-
-impl TouchSource {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            TouchSource::Camera => "camera",
-            TouchSource::Prop => "prop",
-            TouchSource::Script => "script",
-        }
-    }
 }
 
 /// The model's uniform block (`GlowUniform` in glow.wgsl): parameters in the form the
@@ -146,7 +127,7 @@ impl GlowUniform {
 }
 
 /// Stimulus in multiples of the threshold: shear stress and the strongest touch.
-pub fn stimulus(u: &GlowUniform, position: Vec3, shear_rate: f32, touches: &[Touch]) -> f32 {
+pub fn stimulus(u: &GlowUniform, position: Vec3, shear_rate: f32, touches: &[TouchSphere]) -> f32 {
     let mut s = 0.0f32;
     if u.shear_on() {
         s = shear_rate * u.stim.x;
@@ -381,11 +362,10 @@ mod tests {
     #[test]
     fn shear_and_touch_stimuli_follow_the_switches() {
         let mut p = GlowParams::default();
-        let touch = [Touch {
+        let touch = [TouchSphere {
             center: Vec3::ZERO,
             radius: 0.1,
             strength: 3.0,
-            source: TouchSource::Camera,
         }];
         let u = uniform(&p, 0.01);
         // τ = μ γ̇: γ̇ = 200/s → 0.2 Pa = 2 × threshold.
@@ -403,7 +383,7 @@ mod tests {
     fn flicker_modulates_within_its_fraction_and_the_ramp_interpolates() {
         let p = GlowParams {
             flicker: 0.3,
-            ramp: noctiluca_python::Ramp::new(vec![(0.0, [0.0; 3]), (1.0, [1.0; 3])]).unwrap(),
+            ramp: crate::params::Ramp::new(vec![(0.0, [0.0; 3]), (1.0, [1.0; 3])]).unwrap(),
             ..GlowParams::default()
         };
         let u = GlowUniform::new(&p, 1, 0, 12.34, 0.01);

@@ -5,8 +5,7 @@ use std::time::{Duration, Instant};
 use glam::Vec3;
 use noctiluca_engine::effect::EffectRegistry;
 use noctiluca_engine::prelude::*;
-use noctiluca_glow::{Touch, TouchSource, Touches};
-use noctiluca_sph::{VelocityInput, Water};
+use noctiluca_signals::{Touch, TouchSource, VelocityInput};
 use rosc::{OscPacket, OscType};
 
 fn registry() -> EffectRegistry {
@@ -120,15 +119,13 @@ fn parameters_rise_with_a_stir_and_fall_after_it() {
     // Stir: a hand-sized region driven at 1 m/s, touching the glow.
     let c = Vec3::new(0.3, 0.08, 0.15);
     for _ in 0..30 {
-        app.world_mut()
-            .resource_mut::<Water>()
-            .set_velocity_inputs(&[VelocityInput {
-                center: c,
-                radius: 0.08,
-                velocity: Vec3::new(1.0, 0.0, 0.0),
-                strength: 0.2,
-            }]);
-        app.world_mut().resource_mut::<Touches>().0.push(Touch {
+        app.world_mut().write_message(VelocityInput {
+            center: c,
+            radius: 0.08,
+            velocity: Vec3::new(1.0, 0.0, 0.0),
+            strength: 0.2,
+        });
+        app.world_mut().write_message(Touch {
             center: c,
             radius: 0.08,
             strength: 10.0,
@@ -147,10 +144,7 @@ fn parameters_rise_with_a_stir_and_fall_after_it() {
         "light {dark} → {lit}"
     );
     assert!(fast > calm + 0.05, "flow {calm} → {fast}");
-    // Released: the light fades with the flash decay, the flow calms down.
-    app.world_mut()
-        .resource_mut::<Water>()
-        .set_velocity_inputs(&[]);
+    // Released (no more inputs): the light fades with the flash decay, the flow calms down.
     for _ in 0..120 {
         app.update();
     }
@@ -224,8 +218,8 @@ fn the_python_osc_receiver_example_hears_the_engine() {
         let s = UdpSocket::bind("127.0.0.1:0").unwrap();
         s.local_addr().unwrap().port()
     };
-    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../python/examples/osc_receiver.py");
+    let script =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../python/examples/osc_receiver.py");
     let child = std::process::Command::new(
         std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into()),
     )
