@@ -6,7 +6,8 @@ use crate::frame::{FrameCapture, FrameImage, write_frame};
 use crate::phase::{EngineSet, Frame, Phase};
 use crate::scene::{SceneCommon, ScenePlan};
 use bevy_app::{App, Plugin};
-use bevy_ecs::message::message_update_system;
+use bevy_ecs::change_detection::Tick;
+use bevy_ecs::message::MessageRegistry;
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::ScheduleLabel;
 use std::path::PathBuf;
@@ -105,11 +106,21 @@ impl Plugin for EnginePlugin {
             Frame,
             // Messages between plugins live for one frame after they were written: each
             // reader sees each message once whatever its place in the frame.
-            (end_frame_mark, write_frame, message_update_system)
+            (end_frame_mark, write_frame, update_messages)
                 .chain()
                 .in_set(EngineSet::EndFrame),
         );
     }
+}
+
+/// Ages every registered message queue by one frame (Bevy's `message_update_system`, which
+/// runs in the `First` schedule this engine does not have): a message lives through the
+/// frame it was written in and the next, so each reader sees it once.
+fn update_messages(world: &mut World, mut last_change_tick: Local<Tick>) {
+    world.try_resource_scope(|world, mut registry: Mut<MessageRegistry>| {
+        registry.run_updates(world, *last_change_tick);
+    });
+    *last_change_tick = world.change_tick();
 }
 
 impl ScenePlan {

@@ -23,7 +23,9 @@ pub enum Backend {
 }
 
 impl Backend {
-    pub fn name(self) -> &'static str {
+    pub const ALL: [Backend; 2] = [Backend::Cpu, Backend::Gpu];
+
+    pub fn as_str(self) -> &'static str {
         match self {
             Backend::Cpu => "cpu",
             Backend::Gpu => "gpu",

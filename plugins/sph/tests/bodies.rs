@@ -7,20 +7,21 @@ use common::*;
 use glam::{Quat, Vec3};
 use noctiluca_sph::params::{SolverKind, SphParams, Tank};
 use noctiluca_sph::setup::lattice_block;
-use noctiluca_sph::{BodyMotion, CpuSolver, GpuSolver};
+use noctiluca_sph::{BodyMotion, NewBody, SphBackend, new_backend};
 
 const S: f32 = 0.025;
 const SOLVER_B: SolverKind = SolverKind::Dfsph;
 
 /// A tank with water to `level`, a box of half extents `half` at `center` (the fluid
-/// lattice leaves the box and half a spacing around it empty).
+/// lattice leaves the box and half a spacing around it empty), on `backend`.
 fn with_box(
     solver: SolverKind,
     center: Vec3,
     half: Vec3,
     level: f32,
     motion: BodyMotion,
-) -> CpuSolver {
+    backend: Backend,
+) -> Box<dyn SphBackend> {
     let params = SphParams {
         solver,
         spacing: S,
@@ -35,7 +36,6 @@ fn with_box(
         .filter(|p| !(p.cmpgt(lo).all() && p.cmplt(hi).all()))
         .collect();
     let vel = vec![Vec3::ZERO; pts.len()];
-    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
     // The box as "frozen fluid": boundary particles on the fluid lattice filling it, each of
     // the fluid particle mass — the tank walls' model (boundary.rs), so the fluid next to
     // it sees the density of the interior. (A single surface layer with Akinci's ψ, eq. 5,
@@ -45,57 +45,31 @@ fn with_box(
         let psi = vec![params.particle_mass(); pts.len()];
         (pts, psi)
     };
-    cpu.add_body(&surface, &psi, motion);
-    cpu
+    let body = NewBody {
+        points: surface,
+        psi,
+        motion,
+    };
+    let ctx = (backend == Backend::Gpu).then(gpu_context);
+    new_backend(backend, ctx.as_ref(), params, tank, &pts, &vel, &[body]).unwrap()
 }
 
-enum Either {
-    Cpu(CpuSolver),
-    Gpu(Box<GpuSolver>),
+/// One frame, waited for.
+fn advance(sim: &mut dyn SphBackend, dt: f32) {
+    sim.advance(dt);
+    sim.sync();
 }
 
-impl Either {
-    fn new(cpu: CpuSolver, backend: Backend) -> Self {
-        match backend {
-            Backend::Cpu => Either::Cpu(cpu),
-            Backend::Gpu => {
-                Either::Gpu(Box::new(GpuSolver::from_cpu(&gpu_context(), &cpu).unwrap()))
-            }
-        }
-    }
-    fn advance(&mut self, dt: f32) {
-        match self {
-            Either::Cpu(s) => {
-                s.advance(dt);
-            }
-            Either::Gpu(s) => {
-                s.advance(dt);
-                s.sync();
-            }
-        }
-    }
-    fn step(&mut self, dt: f32) {
-        match self {
-            Either::Cpu(s) => s.step(dt),
-            Either::Gpu(s) => s.step(dt),
-        }
-    }
-    fn force(&mut self) -> Vec3 {
-        match self {
-            Either::Cpu(s) => s.body_forces()[0].force,
-            Either::Gpu(s) => s.body_forces()[0].force,
-        }
-    }
-    fn fluid(&self) -> (Vec<Vec3>, Vec<Vec3>) {
-        let (p, v) = match self {
-            Either::Cpu(s) => (s.positions().to_vec(), s.velocities().to_vec()),
-            Either::Gpu(s) => (s.read_positions(), s.read_velocities()),
-        };
-        (
-            p.iter().map(|x| x.truncate()).collect(),
-            v.iter().map(|x| x.truncate()).collect(),
-        )
-    }
+fn force(sim: &mut dyn SphBackend) -> Vec3 {
+    sim.body_forces()[0].force
+}
+
+fn fluid(sim: &dyn SphBackend) -> (Vec<Vec3>, Vec<Vec3>) {
+    let s = sim.snapshot();
+    (
+        s.positions.iter().map(|x| x.truncate()).collect(),
+        s.velocities.iter().map(|x| x.truncate()).collect(),
+    )
 }
 
 /// A box held still under water feels the weight of the water it displaces, F_y = ρ0 g V
@@ -110,13 +84,13 @@ fn buoyancy(backend: Backend) {
         position: c,
         ..Default::default()
     };
-    let mut sim = Either::new(with_box(SOLVER_B, c, half, 0.275, motion), backend);
+    let mut sim = with_box(SOLVER_B, c, half, 0.275, motion, backend);
     let mut sum = Vec3::ZERO;
     let frames = 60; // 1 s: the initial settling has died down
     for f in 0..frames {
-        sim.advance(1.0 / 60.0);
+        advance(sim.as_mut(), 1.0 / 60.0);
         if f >= frames - 20 {
-            sum += sim.force();
+            sum += force(sim.as_mut());
         }
     }
     let f = sum / 20.0;
@@ -158,14 +132,14 @@ fn stroke(backend: Backend) {
         linear_velocity: Vec3::new(speed, 0.0, 0.0),
         angular_velocity: Vec3::ZERO,
     };
-    let mut sim = Either::new(with_box(SolverKind::Wcsph, c, half, 0.2, motion), backend);
+    let mut sim = with_box(SolverKind::Wcsph, c, half, 0.2, motion, backend);
     let frames = 8; // 0.13 s: the box travels 0.13 m of the 0.3 m tank
     let mut drag = 0.0;
     for _ in 0..frames {
-        sim.advance(1.0 / 60.0);
-        drag += sim.force().x;
+        advance(sim.as_mut(), 1.0 / 60.0);
+        drag += force(sim.as_mut()).x;
     }
-    let (pos, vel) = sim.fluid();
+    let (pos, vel) = fluid(sim.as_ref());
     // Where the box is now: c + v t.
     let now = c + Vec3::new(speed * frames as f32 / 60.0, 0.0, 0.0);
     let ahead: Vec<f32> = pos
@@ -235,17 +209,13 @@ fn gpu_body_forces_match_cpu() {
         linear_velocity: Vec3::new(0.5, 0.0, 0.0),
         angular_velocity: Vec3::new(0.0, 2.0, 0.0),
     };
-    let cpu = with_box(SolverKind::Wcsph, c, half, 0.2, motion);
-    let mut g = Either::new(
-        with_box(SolverKind::Wcsph, c, half, 0.2, motion),
-        Backend::Gpu,
-    );
-    let mut cpu = Either::Cpu(cpu);
+    let mut cpu = with_box(SolverKind::Wcsph, c, half, 0.2, motion, Backend::Cpu);
+    let mut g = with_box(SolverKind::Wcsph, c, half, 0.2, motion, Backend::Gpu);
     for _ in 0..100 {
         cpu.step(5e-4);
         g.step(5e-4);
     }
-    let (fc, fg) = (cpu.force(), g.force());
+    let (fc, fg) = (force(cpu.as_mut()), force(g.as_mut()));
     eprintln!("body force after 100 steps: CPU {fc} N, GPU {fg} N");
     assert!(
         fc.length() > 0.1,

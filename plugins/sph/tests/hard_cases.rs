@@ -364,11 +364,12 @@ fn huge_requested_frame_dt_is_capped(backend: Backend) {
             "{tag}: {r:?}"
         );
         assert!(r.dt_max <= s.params().dt_max * (1.0 + 1e-6), "{tag}: {r:?}");
-        match s {
-            Sim::Cpu(ref c) => {
-                assert!((c.time() as f32 - r.simulated_time).abs() < 1e-5, "{tag}");
+        match s.backend() {
+            Backend::Cpu => {
+                let t = s.solver().time() as f32;
+                assert!((t - r.simulated_time).abs() < 1e-5, "{tag}");
             }
-            Sim::Gpu { .. } => {
+            Backend::Gpu => {
                 // f32 sum of 40 substeps: 1e-5 s as for the CPU's clock.
                 assert!((r.requested_time - 10.0).abs() < 1e-5, "{tag}: {r:?}");
             }

@@ -6,9 +6,9 @@
 use glam::{Vec3, Vec4};
 use noctiluca_engine::gpu::GpuContext;
 use noctiluca_sph::cpu::{CpuSolver, StepReport, VelocityInput};
-use noctiluca_sph::gpu::GpuSolver;
 use noctiluca_sph::params::{SolverKind, SphParams, Tank};
 use noctiluca_sph::setup::{Scenario, fluid_height};
+use noctiluca_sph::{SphBackend, new_backend};
 use std::borrow::Cow;
 use std::sync::OnceLock;
 
@@ -23,22 +23,7 @@ pub fn params(solver: SolverKind, spacing: f32) -> SphParams {
 }
 
 /// Which solver implementation a test runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Backend {
-    Cpu,
-    Gpu,
-}
-
-impl Backend {
-    pub const ALL: [Backend; 2] = [Backend::Cpu, Backend::Gpu];
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Backend::Cpu => "cpu",
-            Backend::Gpu => "gpu",
-        }
-    }
-}
+pub use noctiluca_sph::Backend;
 
 /// A per-backend value (frame counts, ...): the one place where a case differs by backend.
 #[derive(Clone, Copy, Debug)]
@@ -66,20 +51,15 @@ pub fn gpu_context() -> GpuContext {
         .clone()
 }
 
-/// Either backend, driven the same way.
-pub enum Sim {
-    Cpu(CpuSolver),
-    Gpu {
-        solver: GpuSolver,
-        ctx: GpuContext,
-        tank: Tank,
-        sound_speed: f32,
-        /// Before the first frame: the initial state. `GpuSolver::new` uploads the state of a
-        /// `CpuSolver` built from the same input (positions, velocities, ids), but computes
-        /// densities only in the first substep, so its density buffer is still zero here;
-        /// this is the CPU's snapshot of that same initial state, densities included.
-        initial: Option<Snapshot>,
-    },
+/// Either backend, driven the same way (through [`SphBackend`]), every call waited for.
+pub struct Sim {
+    solver: Box<dyn SphBackend>,
+    sound_speed: f32,
+    /// Before the first frame: the initial state. The GPU solver uploads the state of a
+    /// `CpuSolver` built from the same input (positions, velocities, ids), but computes
+    /// densities only in the first substep, so its density buffer is still zero here;
+    /// this is the CPU's snapshot of that same initial state, densities included.
+    initial: Option<Snapshot>,
 }
 
 /// Host copy of a simulation's state. Every per-particle array is in slot order, the same
@@ -159,48 +139,45 @@ pub fn build(s: &Scenario) -> CpuSolver {
 /// A simulation of `s` on `backend`. (`build(&Scenario)` keeps its CPU-only signature for
 /// `api.rs` and `no_alloc.rs`.)
 pub fn build_sim(s: &Scenario, backend: Backend) -> Sim {
-    match backend {
-        Backend::Cpu => Sim::Cpu(build(s)),
-        Backend::Gpu => {
-            let ctx = gpu_context();
-            let solver =
-                GpuSolver::new(&ctx, s.params.clone(), s.tank, &s.positions, &s.velocities)
-                    .expect("valid scenario");
-            // The sound speed both backends use (cpu.rs new, gpu.rs new).
-            let sound_speed = s
-                .params
-                .effective_sound_speed(fluid_height(&s.positions, s.params.spacing));
-            Sim::Gpu {
-                solver,
-                ctx,
-                tank: s.tank,
-                sound_speed,
-                initial: Some(cpu_snapshot(&build(s))),
-            }
-        }
+    let ctx = (backend == Backend::Gpu).then(gpu_context);
+    let solver = new_backend(
+        backend,
+        ctx.as_ref(),
+        s.params.clone(),
+        s.tank,
+        &s.positions,
+        &s.velocities,
+        &[],
+    )
+    .expect("valid scenario");
+    // The sound speed both backends use (cpu.rs new, gpu.rs new).
+    let sound_speed = s
+        .params
+        .effective_sound_speed(fluid_height(&s.positions, s.params.spacing));
+    let initial = (backend == Backend::Gpu).then(|| cpu_snapshot(&build(s)));
+    Sim {
+        solver,
+        sound_speed,
+        initial,
     }
 }
 
 impl Sim {
     pub fn backend(&self) -> Backend {
-        match self {
-            Sim::Cpu(_) => Backend::Cpu,
-            Sim::Gpu { .. } => Backend::Gpu,
-        }
+        self.solver.kind()
+    }
+
+    /// The backend itself, for what the helpers below do not cover.
+    pub fn solver(&self) -> &dyn SphBackend {
+        self.solver.as_ref()
     }
 
     pub fn len(&self) -> usize {
-        match self {
-            Sim::Cpu(s) => s.len(),
-            Sim::Gpu { solver, .. } => solver.len(),
-        }
+        self.solver.len()
     }
 
     pub fn params(&self) -> &SphParams {
-        match self {
-            Sim::Cpu(s) => s.params(),
-            Sim::Gpu { solver, .. } => solver.params(),
-        }
+        self.solver.params()
     }
 
     pub fn particle_mass(&self) -> f32 {
@@ -210,86 +187,44 @@ impl Sim {
     /// One frame of `frame_dt`, and the report of that frame. The GPU's `advance` returns
     /// the report of the last frame whose readback arrived, so wait for this one.
     pub fn advance(&mut self, frame_dt: f32) -> StepReport {
-        match self {
-            Sim::Cpu(s) => s.advance(frame_dt),
-            Sim::Gpu {
-                solver, initial, ..
-            } => {
-                *initial = None;
-                solver.advance(frame_dt);
-                solver.sync()
-            }
-        }
+        self.initial = None;
+        self.solver.advance(frame_dt);
+        self.solver.sync()
     }
 
     /// One substep of exactly `dt` (waits for the GPU).
     pub fn step(&mut self, dt: f32) {
-        match self {
-            Sim::Cpu(s) => s.step(dt),
-            Sim::Gpu {
-                solver, initial, ..
-            } => {
-                *initial = None;
-                solver.step(dt);
-                solver.sync();
-            }
-        }
+        self.initial = None;
+        self.solver.step(dt);
+        self.solver.sync();
     }
 
     pub fn set_velocity_inputs(&mut self, inputs: &[VelocityInput]) {
-        match self {
-            Sim::Cpu(s) => s.set_velocity_inputs(inputs),
-            Sim::Gpu { solver, .. } => solver.set_velocity_inputs(inputs),
-        }
+        self.solver.set_velocity_inputs(inputs);
     }
 
     /// The fluid's total force on the walls after the last substep (N).
     pub fn boundary_force(&self) -> Vec3 {
-        match self {
-            Sim::Cpu(s) => s.boundary().total_force(),
-            Sim::Gpu { solver, .. } => solver
-                .read_boundary_forces()
-                .iter()
-                .map(|f| f.truncate())
-                .sum(),
-        }
+        self.solver.boundary_force()
     }
 
     /// The current state (blocking readbacks on the GPU).
     pub fn snapshot(&self) -> Snapshot {
-        match self {
-            Sim::Cpu(s) => cpu_snapshot(s),
-            Sim::Gpu {
-                initial: Some(init),
-                ..
-            } => init.clone(),
-            Sim::Gpu {
-                solver,
-                ctx,
-                tank,
-                sound_speed,
-                initial: None,
-            } => {
-                let n = solver.len();
-                // Per slot vec4(ρ, p, p/ρ², α).
-                let scal: Vec<Vec4> = if n == 0 {
-                    Vec::new()
-                } else {
-                    let bytes = ctx.read_buffer(solver.scalars_buffer(), 0, n as u64 * 16);
-                    bytemuck::cast_slice(&bytes).to_vec()
-                };
-                Snapshot {
-                    positions: solver.read_positions(),
-                    velocities: solver.read_velocities(),
-                    densities: scal.iter().map(|s| s.x).collect(),
-                    pressures: scal.iter().map(|s| s.y).collect(),
-                    ids: solver.read_ids(),
-                    params: solver.params().clone(),
-                    tank: *tank,
-                    mass: solver.params().particle_mass(),
-                    sound_speed: *sound_speed,
-                }
-            }
+        if let Some(init) = &self.initial {
+            return init.clone();
+        }
+        let s = self.solver.snapshot();
+        let params = self.solver.params().clone();
+        Snapshot {
+            positions: s.positions,
+            velocities: s.velocities,
+            densities: s.densities,
+            pressures: s.pressures,
+            ids: s.ids,
+            mass: params.particle_mass(),
+            params,
+            tank: *self.solver.tank(),
+            sound_speed: self.sound_speed,
         }
     }
 }
