@@ -4,7 +4,7 @@
 //! ([`EffectRegistry::register`]); a scene names the ones it wants, and only their
 //! plugins are built ("simulate only the effects a scene calls for").
 
-use crate::scene::{SceneCommon, SectionReader};
+use crate::scene::{KeyDoc, SceneCommon, SectionReader};
 use bevy_app::{App, Plugin};
 
 /// A plugin that a scene can ask for by name.
@@ -19,6 +19,12 @@ pub trait Effect: Plugin + Sized {
     /// Reads this effect's section. Record problems on `section` and return
     /// defaults: the scene is rejected as a whole if any error was recorded.
     fn from_scene(scene: &SceneCommon, section: &SectionReader) -> Self;
+
+    /// The keys of this effect's section, from its schema table (`noctiluca effects
+    /// --keys`, the README's key tables).
+    fn keys() -> Vec<KeyDoc> {
+        Vec::new()
+    }
 
     /// Checks that need more than the scene file (a pattern file that has to run, say),
     /// each a message naming what and where. `noctiluca check` runs them; building a scene
@@ -49,6 +55,8 @@ pub struct EffectSpec {
     pub name: &'static str,
     pub summary: &'static str,
     pub requires: &'static [&'static str],
+    /// The section's keys, documented.
+    pub keys: fn() -> Vec<KeyDoc>,
     pub(crate) configure: Configure,
 }
 
@@ -58,6 +66,7 @@ impl EffectSpec {
             name: E::NAME,
             summary: E::SUMMARY,
             requires: E::REQUIRES,
+            keys: E::keys,
             configure: |scene, section| Box::new(E::from_scene(scene, section)),
         }
     }

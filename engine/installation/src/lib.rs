@@ -13,3 +13,19 @@ pub fn registry() -> EffectRegistry {
         .register::<noctiluca_render::RenderPlugin>();
     r
 }
+
+/// Every effect's section keys as Markdown, from the plugins' schema tables: the output of
+/// `noctiluca effects --keys`, and the README's key tables (a test holds them equal).
+pub fn key_tables() -> String {
+    let mut out = String::new();
+    for spec in registry().specs() {
+        let rows = (spec.keys)();
+        if rows.is_empty() {
+            continue;
+        }
+        out.push_str(&format!("#### `[{}]`\n\n", spec.name));
+        out.push_str(&noctiluca_engine::scene::schema::markdown_table(&rows));
+        out.push('\n');
+    }
+    out
+}

@@ -46,7 +46,11 @@ enum Command {
         scenes: Vec<PathBuf>,
     },
     /// List the effects a scene can ask for.
-    Effects,
+    Effects {
+        /// Also every key of each effect's section (Markdown tables, as in the README).
+        #[arg(long)]
+        keys: bool,
+    },
     /// Check a camera calibration: listen to the scene's stereo service for a while and
     /// write an image of the points over the tank (front and top views).
     Calibrate {
@@ -94,7 +98,11 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Run(args) => run(args),
         Command::Check { scenes } => check(&scenes),
-        Command::Effects => {
+        Command::Effects { keys: true } => {
+            print!("{}", noctiluca::key_tables());
+            ExitCode::SUCCESS
+        }
+        Command::Effects { keys: false } => {
             for spec in registry().specs() {
                 let req = if spec.requires.is_empty() {
                     String::new()

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use glam::{Vec3, Vec4};
 use noctiluca_engine::prelude::*;
-use noctiluca_engine::scene::Bounds;
+use noctiluca_engine::scene::{Bounds, KeyDoc};
 use noctiluca_glow_model::params::{PARAMS, Ramp, parse_hex_colour};
 use noctiluca_python::api::FrameArrays;
 use noctiluca_python::{
@@ -411,6 +411,8 @@ impl Glow {
     }
 }
 
+const HOOK_BUDGET_MS: Bounds = Bounds::above_to(0.0, 10_000.0);
+
 /// The glow effect.
 pub struct GlowPlugin {
     pub config: GlowConfig,
@@ -421,6 +423,64 @@ impl Effect for GlowPlugin {
     const SUMMARY: &'static str =
         "bioluminescence: particles flash where the flow shears or a hand touches; Python patterns";
     const REQUIRES: &'static [&'static str] = &["water"];
+
+    /// The numeric keys are the parameter table the Python API shares ([`PARAMS`]).
+    fn keys() -> Vec<KeyDoc> {
+        let mut rows: Vec<KeyDoc> = PARAMS
+            .iter()
+            .map(|s| KeyDoc {
+                key: s.name.to_string(),
+                field: format!("params.{}", s.name),
+                unit: s.unit.to_string(),
+                default: format!("{}", s.default),
+                // (Through the f32's shortest decimal: 1e-4, not 0.0000999999974…)
+                expects: Bounds {
+                    min: Some((f64_of(s.min), s.min_inclusive)),
+                    max: Some((f64_of(s.max), true)),
+                }
+                .describe(),
+                doc: s.doc.to_string(),
+            })
+            .collect();
+        let d = GlowParams::default();
+        for (key, default, doc) in [
+            ("shear", d.shear, "flashes where the flow shears"),
+            ("touch", d.touch, "flashes where a hand or a prop touches"),
+        ] {
+            rows.push(KeyDoc {
+                key: key.to_string(),
+                field: format!("params.{key}"),
+                unit: String::new(),
+                default: default.to_string(),
+                expects: "true or false".to_string(),
+                doc: doc.to_string(),
+            });
+        }
+        rows.push(KeyDoc::other(
+            "colour",
+            "\"#rrggbb\"",
+            "one colour for every level",
+        ));
+        rows.push(KeyDoc::other(
+            "ramp",
+            "tables with `level` (0…1) and `colour` (\"#rrggbb\"), 1 to 8",
+            "colour by light level (default: Noctiluca's blue)",
+        ));
+        rows.push(KeyDoc::other(
+            "pattern",
+            "a path (relative: to the scene file's folder)",
+            "a Python pattern file; replaces the keys above while it runs",
+        ));
+        rows.push(KeyDoc {
+            key: "hook_budget_ms".into(),
+            field: "host.hook_budget".into(),
+            unit: "ms".into(),
+            default: format!("{}", HostConfig::default().hook_budget.as_secs_f32() * 1e3),
+            expects: HOOK_BUDGET_MS.describe(),
+            doc: "longest a frame waits for the pattern's hooks; an overrun is interrupted".into(),
+        });
+        rows
+    }
 
     fn from_scene(scene: &SceneCommon, r: &SectionReader) -> Self {
         let mut params = GlowParams::default();
@@ -480,7 +540,7 @@ impl Effect for GlowPlugin {
         let budget = r.f32(
             "hook_budget_ms",
             d.hook_budget.as_secs_f32() * 1e3,
-            Bounds::above_to(0.0, 10_000.0),
+            HOOK_BUDGET_MS,
         );
         let host = HostConfig {
             hook_budget: Duration::from_secs_f32(budget / 1e3),
@@ -587,6 +647,10 @@ fn update_glow(
     if diag.status.get("pattern") != Some(&pattern) {
         diag.set_status("pattern", pattern);
     }
+}
+
+fn f64_of(x: f32) -> f64 {
+    x.to_string().parse().unwrap_or(x as f64)
 }
 
 fn first_line(e: &PatternError) -> String {

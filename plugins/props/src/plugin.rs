@@ -3,7 +3,9 @@
 use std::time::Instant;
 
 use glam::{EulerRot, Quat};
+use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
+use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
 use noctiluca_signals::{Touch, TrackedHands};
 use noctiluca_sph::{Water, WaterBuilder, WaterSet};
 
@@ -228,7 +230,26 @@ fn read_prop(scene: &SceneCommon, r: &SectionReader, index: usize) -> PropSpec {
     }
 }
 
+/// The `[props]` section's own keys (each `[[props.prop]]` table is read in code: its keys
+/// depend on its shape and kind).
+const KEYS: &[Key<PropsConfig>] = &[
+    key!(f32 "added_mass" => added_mass, Bounds::between(0.0, 10.0), "", "C in the virtual added mass C ρ0 V w of the coupling (0: off)"),
+    key!(f32 "touch_strength" => touch_strength, Bounds::between(0.0, 1e4), "× threshold", "light stimulus of a prop moving at speed_for_double"),
+    key!(f32 "speed_for_double" => speed_for_double, Bounds::above_to(0.0, 100.0), "m/s", "prop speed at which the stimulus is touch_strength (0 at rest)"),
+    key!(f32 "min_touch_speed" => min_touch_speed, Bounds::between(0.0, 100.0), "m/s", "a slower prop is no stimulus"),
+];
+
 impl Effect for PropsPlugin {
+    fn keys() -> Vec<KeyDoc> {
+        let mut rows = schema::doc_rows(KEYS, &PropsConfig::default());
+        rows.push(KeyDoc::other(
+            "prop",
+            "tables: `name`, `shape` (ball, cuboid, capsule, cylinder, mesh) and its sizes, `density` or `mass`, `kind` (dynamic, kinematic with `[[props.prop.key]]`, hand), `position`, `rotation_deg`, `velocity`, `friction`, `restitution`, `angular_damping`",
+            "the props (at least one)",
+        ));
+        rows
+    }
+
     const NAME: &'static str = "props";
     const SUMMARY: &'static str = "rigid props (rapier3d): balls, paddles, sticks and meshes that float, sink and stir the water, coupled both ways";
     const REQUIRES: &'static [&'static str] = &["water"];
@@ -250,27 +271,9 @@ impl Effect for PropsPlugin {
                 "no props: add [[props.prop]] tables (or drop \"props\" from `effects`)",
             );
         }
-        PropsPlugin {
-            config: PropsConfig {
-                props,
-                added_mass: r.f32("added_mass", d.added_mass, Bounds::between(0.0, 10.0)),
-                touch_strength: r.f32(
-                    "touch_strength",
-                    d.touch_strength,
-                    Bounds::between(0.0, 1e4),
-                ),
-                speed_for_double: r.f32(
-                    "speed_for_double",
-                    d.speed_for_double,
-                    Bounds::above_to(0.0, 100.0),
-                ),
-                min_touch_speed: r.f32(
-                    "min_touch_speed",
-                    d.min_touch_speed,
-                    Bounds::between(0.0, 100.0),
-                ),
-            },
-        }
+        let mut config = PropsConfig { props, ..d };
+        r.read_keys(KEYS, &mut config);
+        PropsPlugin { config }
     }
 }
 

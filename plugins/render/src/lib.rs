@@ -11,8 +11,10 @@ pub mod window;
 
 pub use renderer::{Camera, RenderSettings, Renderer, View};
 
+use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
+use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
 use noctiluca_signals::ParticleLight;
 use noctiluca_sph::Water;
 
@@ -26,54 +28,59 @@ pub struct RenderPlugin {
     pub settings: RenderSettings,
 }
 
+const VIEWS: &[(&str, View)] = &[
+    ("glow", View::Glow),
+    ("speed", View::Speed),
+    ("density", View::Density),
+    ("index", View::Index),
+];
+
+/// The `[render]` section's keys.
+const KEYS: &[Key<RenderSettings>] = &[
+    key!(f32 "splat_radius" => splat_radius, Bounds::above_to(0.0, 1.0), "m", "radius of a particle's splat"),
+    key!(f32 "exposure" => exposure, Bounds::above_to(0.0, 1000.0), "", "overall brightness"),
+    key!(f32 "glow_speed" => glow_speed, Bounds::above_to(0.0, 100.0), "m/s", "without the glow effect: flow speed of full light"),
+    key!(f32 "glow_threshold" => glow_threshold, Bounds::between(0.0, 100.0), "m/s", "without the glow effect: flow speed below which nothing lights"),
+    key!(f32 "water_light" => water_light, Bounds::between(0.0, 1.0), "", "brightness of still water (0: darkness)"),
+    key!(f32 "bloom" => bloom, Bounds::between(0.0, 10.0), "", "glare around bright light (0: none)"),
+    key!(f32 "bloom_threshold" => bloom_threshold, Bounds::between(0.0, 100.0), "", "HDR level above which light glares"),
+    key!(choice "view" => view, VIEWS, "", "what the colour shows (V cycles in the window)"),
+    key!(bool "fullscreen" => fullscreen, "", "start the window fullscreen"),
+    key!(bool "vsync" => vsync, "", "wait for the display's refresh"),
+];
+
+/// The `[render.camera]` table's keys.
+const CAMERA_KEYS: &[Key<Camera>] = &[
+    key!(vec3 "eye" => eye, Bounds::ANY, "m", "camera position (default: in front of the tank)"),
+    key!(vec3 "target" => target, Bounds::ANY, "m", "point looked at (default: the tank's centre)"),
+    key!(f32 "fov_y_deg" => fov_y_deg, Bounds::between(5.0, 150.0), "°", "vertical field of view"),
+];
+
 impl Effect for RenderPlugin {
     const NAME: &'static str = "render";
     const SUMMARY: &'static str = "glowing particles over black: a window, or PNG frames headless";
     const REQUIRES: &'static [&'static str] = &["water"];
 
+    fn keys() -> Vec<KeyDoc> {
+        // Defaults of the reference tank; the camera's follow the scene's tank.
+        let d = RenderSettings::for_tank(&Tank::new(Vec3::ZERO, Vec3::new(2.0, 1.5, 0.5)));
+        let mut rows = schema::doc_rows(KEYS, &d);
+        for mut row in schema::doc_rows(CAMERA_KEYS, &d.camera) {
+            row.key = format!("camera.{}", row.key);
+            rows.push(row);
+        }
+        rows
+    }
+
     fn from_scene(scene: &SceneCommon, r: &SectionReader) -> Self {
-        let d = RenderSettings::for_tank(&scene.tank);
+        let mut settings = RenderSettings::for_tank(&scene.tank);
         let cam = r.table("camera");
-        let camera = Camera {
-            eye: cam.vec3("eye", d.camera.eye, Bounds::ANY),
-            target: cam.vec3("target", d.camera.target, Bounds::ANY),
-            fov_y_deg: cam.f32("fov_y_deg", d.camera.fov_y_deg, Bounds::between(5.0, 150.0)),
-        };
-        if camera.eye.distance(camera.target) < 1e-4 {
+        cam.read_keys(CAMERA_KEYS, &mut settings.camera);
+        if settings.camera.eye.distance(settings.camera.target) < 1e-4 {
             cam.error("eye", "camera eye and target must differ");
         }
         cam.finish();
-        let settings = RenderSettings {
-            camera,
-            splat_radius: r.f32("splat_radius", d.splat_radius, Bounds::above_to(0.0, 1.0)),
-            exposure: r.f32("exposure", d.exposure, Bounds::above_to(0.0, 1000.0)),
-            glow_speed: r.f32("glow_speed", d.glow_speed, Bounds::above_to(0.0, 100.0)),
-            glow_threshold: r.f32(
-                "glow_threshold",
-                d.glow_threshold,
-                Bounds::between(0.0, 100.0),
-            ),
-            water_light: r.f32("water_light", d.water_light, Bounds::between(0.0, 1.0)),
-            bloom: r.f32("bloom", d.bloom, Bounds::between(0.0, 10.0)),
-            bloom_threshold: r.f32(
-                "bloom_threshold",
-                d.bloom_threshold,
-                Bounds::between(0.0, 100.0),
-            ),
-            view: r.choice(
-                "view",
-                d.view,
-                &[
-                    ("glow", View::Glow),
-                    ("speed", View::Speed),
-                    ("density", View::Density),
-                    ("index", View::Index),
-                ],
-            ),
-            fullscreen: r.bool("fullscreen", d.fullscreen),
-            vsync: r.bool("vsync", d.vsync),
-            ..d
-        };
+        r.read_keys(KEYS, &mut settings);
         if settings.glow_threshold >= settings.glow_speed {
             r.error(
                 "glow_threshold",

@@ -27,8 +27,10 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant, SystemTime};
 
 use glam::Vec3;
+use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
+use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
 use noctiluca_signals::{ParticleLight, TrackedHands};
 use noctiluca_sph::{ParticleData, Water};
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
@@ -388,7 +390,30 @@ pub fn parse_target(t: &str) -> Result<SocketAddr, String> {
         .ok_or_else(|| format!("target {t:?}: the host has no address"))
 }
 
+/// The `[sound]` section's keys (`targets` and `record` are read in code).
+const KEYS: &[Key<SoundConfig>] = &[
+    key!(f32 "rate" => rate, Bounds::above_to(0.0, 1000.0), "Hz", "updates per second of simulated time"),
+    key!(f32 "smoothing" => smoothing, Bounds::between(0.0, 60.0), "s", "time constant of the smoothing (0: none)"),
+    key!(f32 "glow_level" => glow_level, Bounds::between(0.0, 100.0), "", "light level from which a particle counts as glowing"),
+    key!(string "prefix" => prefix, "", "OSC address prefix"),
+];
+
 impl Effect for SoundPlugin {
+    fn keys() -> Vec<KeyDoc> {
+        let mut rows = vec![KeyDoc::other(
+            "targets",
+            "a list of \"host:port\"",
+            "where the bundles go (default: [\"127.0.0.1:57120\"])",
+        )];
+        rows.extend(schema::doc_rows(KEYS, &SoundConfig::default()));
+        rows.push(KeyDoc::other(
+            "record",
+            "a path (relative: to the scene file's folder)",
+            "also write every update to this JSON Lines file",
+        ));
+        rows
+    }
+
     const NAME: &'static str = "sound";
     const SUMMARY: &'static str =
         "sound parameters (glow, flow, touches) as OSC bundles for music tools, and a recorder";
@@ -407,8 +432,9 @@ impl Effect for SoundPlugin {
         } else {
             targets = d.targets.clone();
         }
-        let prefix = r.string("prefix", &d.prefix);
-        if let Err(e) = check_prefix(&prefix) {
+        let mut config = SoundConfig { targets, ..d };
+        r.read_keys(KEYS, &mut config);
+        if let Err(e) = check_prefix(&config.prefix) {
             r.error("prefix", e);
         }
         let record = if r.contains("record") {
@@ -421,16 +447,8 @@ impl Effect for SoundPlugin {
         } else {
             None
         };
-        SoundPlugin {
-            config: SoundConfig {
-                targets,
-                rate: r.f32("rate", d.rate, Bounds::above_to(0.0, 1000.0)),
-                smoothing: r.f32("smoothing", d.smoothing, Bounds::between(0.0, 60.0)),
-                glow_level: r.f32("glow_level", d.glow_level, Bounds::between(0.0, 100.0)),
-                prefix,
-                record,
-            },
-        }
+        config.record = record;
+        SoundPlugin { config }
     }
 }
 

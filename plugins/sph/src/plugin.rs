@@ -11,8 +11,10 @@ use crate::cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
 use crate::gpu::GpuSolver;
 use crate::params::{SolverKind, SphParams};
 use crate::setup::lattice_block;
+use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
+use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
 
 /// A box of water at the start, filled on the particle lattice.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -27,6 +29,17 @@ pub struct WaterConfig {
     pub backend: Backend,
     pub params: SphParams,
     pub blocks: Vec<FluidBlock>,
+}
+
+impl Default for WaterConfig {
+    /// The CPU reference backend, default parameters, no blocks.
+    fn default() -> Self {
+        WaterConfig {
+            backend: Backend::Cpu,
+            params: SphParams::default(),
+            blocks: Vec::new(),
+        }
+    }
 }
 
 impl WaterConfig {
@@ -246,65 +259,50 @@ const SOLVERS: &[(&str, SolverKind)] = &[
     ("dfsph", SolverKind::Dfsph),
 ];
 
+const BACKENDS: &[(&str, Backend)] = &[("cpu", Backend::Cpu), ("gpu", Backend::Gpu)];
+
 /// Beyond this a scene is almost surely a typo (a spacing in mm for a tank in m).
 pub const MAX_PARTICLES: u64 = 4_000_000;
+
+/// The `[water]` section's keys (the blocks, `[[water.block]]`, are read in code).
+const KEYS: &[Key<WaterConfig>] = &[
+    key!(choice "backend" => backend, BACKENDS, "", "where the water is simulated"),
+    key!(choice "solver" => params.solver, SOLVERS, "", "the SPH method (docs/sph.md)"),
+    key!(f32 "spacing" => params.spacing, Bounds::above_to(0.0, 1.0), "m", "particle spacing 2r; the support radius is 2 spacings"),
+    key!(f32 "rest_density" => params.rest_density, Bounds::between(1.0, 1e5), "kg/m³", "rest density ρ0"),
+    key!(f32 "kinematic_viscosity" => params.kinematic_viscosity, Bounds::between(0.0, 10.0), "m²/s", "kinematic viscosity ν"),
+    key!(f32 "boundary_viscosity" => params.boundary_viscosity, Bounds::between(0.0, 10.0), "m²/s", "viscosity against the walls (0: free slip)"),
+    key!(vec3 "gravity" => params.gravity, Bounds::between(-1000.0, 1000.0), "m/s²", "gravity"),
+    key!(f32 "stiffness" => params.stiffness, Bounds::above_to(0.0, 1e9), "m²/s²", "mueller2003: gas constant k in p = k(ρ − ρ0)"),
+    key!(f32 "tait_gamma" => params.tait_gamma, Bounds::between(1.0, 10.0), "", "wcsph: Tait exponent γ"),
+    key!(f32 "speed_of_sound" => params.speed_of_sound, Bounds::between(0.0, 1e5), "m/s", "wcsph: speed of sound c0 (0: 10·√(2gH) from the fluid height)"),
+    key!(f32 "cfl" => params.cfl_factor, Bounds::above_to(0.0, 1.0), "", "CFL number λ: dt ≤ λ h / (c + v_max)"),
+    key!(f32 "viscous_dt_factor" => params.viscous_dt_factor, Bounds::above_to(0.0, 1.0), "", "viscous condition dt ≤ factor · 0.125 h²/ν"),
+    key!(f32 "force_dt_factor" => params.force_dt_factor, Bounds::above_to(0.0, 1.0), "", "force condition dt ≤ factor · √(h / a_max)"),
+    key!(f32 "dt_max" => params.dt_max, Bounds::above_to(0.0, 1.0), "s", "largest substep"),
+    key!(u32 "max_substeps" => params.max_substeps_per_frame, 1..=100_000, "", "substeps per frame at most (beyond: the frame simulates less time)"),
+    key!(f32 "density_tolerance" => params.density_tolerance, Bounds::above_to(0.0, 0.5), "", "dfsph: mean relative density error per solve"),
+    key!(u32 "max_iterations" => params.max_iterations, 1..=10_000, "", "dfsph: iterations per solve at most"),
+    key!(u32 "min_iterations" => params.min_iterations, 0..=10_000, "", "dfsph: iterations of the density solve at least"),
+];
 
 impl Effect for SphPlugin {
     const NAME: &'static str = "water";
     const SUMMARY: &'static str = "SPH water in the tank (GPU or CPU backend)";
 
+    fn keys() -> Vec<KeyDoc> {
+        let mut rows = schema::doc_rows(KEYS, &WaterConfig::default());
+        rows.push(KeyDoc::other(
+            "block",
+            "tables with `min`, `max` (m, inside the tank) and `velocity` (m/s)",
+            "boxes of water at the start (default: the bottom 40 % of the tank)",
+        ));
+        rows
+    }
+
     fn from_scene(scene: &SceneCommon, r: &SectionReader) -> Self {
-        let d = SphParams::default();
-        let backend = r.choice(
-            "backend",
-            Backend::Cpu,
-            &[("cpu", Backend::Cpu), ("gpu", Backend::Gpu)],
-        );
-        let solver = r.choice("solver", d.solver, SOLVERS);
-        let params = SphParams {
-            solver,
-            spacing: r.f32("spacing", d.spacing, Bounds::above_to(0.0, 1.0)),
-            rest_density: r.f32("rest_density", d.rest_density, Bounds::between(1.0, 1e5)),
-            kinematic_viscosity: r.f32(
-                "kinematic_viscosity",
-                d.kinematic_viscosity,
-                Bounds::between(0.0, 10.0),
-            ),
-            boundary_viscosity: r.f32(
-                "boundary_viscosity",
-                d.boundary_viscosity,
-                Bounds::between(0.0, 10.0),
-            ),
-            gravity: r.vec3("gravity", d.gravity, Bounds::between(-1000.0, 1000.0)),
-            stiffness: r.f32("stiffness", d.stiffness, Bounds::above_to(0.0, 1e9)),
-            tait_gamma: r.f32("tait_gamma", d.tait_gamma, Bounds::between(1.0, 10.0)),
-            speed_of_sound: r.f32(
-                "speed_of_sound",
-                d.speed_of_sound,
-                Bounds::between(0.0, 1e5),
-            ),
-            cfl_factor: r.f32("cfl", d.cfl_factor, Bounds::above_to(0.0, 1.0)),
-            viscous_dt_factor: r.f32(
-                "viscous_dt_factor",
-                d.viscous_dt_factor,
-                Bounds::above_to(0.0, 1.0),
-            ),
-            force_dt_factor: r.f32(
-                "force_dt_factor",
-                d.force_dt_factor,
-                Bounds::above_to(0.0, 1.0),
-            ),
-            dt_max: r.f32("dt_max", d.dt_max, Bounds::above_to(0.0, 1.0)),
-            max_substeps_per_frame: r.u32("max_substeps", d.max_substeps_per_frame, 1, 100_000),
-            density_tolerance: r.f32(
-                "density_tolerance",
-                d.density_tolerance,
-                Bounds::above_to(0.0, 0.5),
-            ),
-            max_iterations: r.u32("max_iterations", d.max_iterations, 1, 10_000),
-            min_iterations: r.u32("min_iterations", d.min_iterations, 0, 10_000),
-            ..d
-        };
+        let mut config = WaterConfig::default();
+        r.read_keys(KEYS, &mut config);
         let tank = scene.tank;
         let mut blocks = Vec::new();
         for b in r.tables("block") {
@@ -343,11 +341,7 @@ impl Effect for SphPlugin {
                 velocity: Vec3::ZERO,
             });
         }
-        let config = WaterConfig {
-            backend,
-            params,
-            blocks,
-        };
+        config.blocks = blocks;
         let estimate: f64 = config
             .blocks
             .iter()

@@ -6,8 +6,10 @@ use std::time::{Duration, Instant};
 use glam::Vec3;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
+use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
 use noctiluca_signals::{Hand, SpeedStimulus, Touch, TouchSource, TrackedHands, VelocityInput};
 
 use crate::contract::{self, FrameHeader, Point};
@@ -386,42 +388,49 @@ fn calibration(r: &SectionReader, d: Calibration) -> Calibration {
     Calibration::from_degrees(rot, t, s)
 }
 
+/// The `[stereo]` section's keys (calibrations are read in code).
+const KEYS: &[Key<StereoConfig>] = &[
+    key!(string "service" => service, "", "the iceoryx2 service the capture process publishes on"),
+    key!(usize "max_points" => limits.max_points, 1..=contract::MAX_POINTS, "", "a frame with more points is dropped"),
+    key!(f32 "max_range" => limits.max_range, Bounds::above_to(0.0, 1000.0), "m", "points farther from the camera are dropped"),
+    key!(f32 "min_confidence" => limits.min_confidence, Bounds::between(0.0, 1.0), "", "points of lower confidence are dropped"),
+    key!(f32 "cell" => touch.cell, Bounds::above_to(0.001, 1.0), "m", "edge of a touch-grid cell"),
+    key!(u32 "min_points" => touch.min_points, 1..=100_000, "", "points that make a cell touched"),
+    key!(f32 "max_jump" => touch.max_jump, Bounds::above_to(0.0, 10.0), "m", "farthest a region moves between frames and stays the same region"),
+    key!(f32 "smoothing" => touch.smoothing, Bounds::above_to(0.0, 1.0), "", "weight α of a new velocity in the smoothed one"),
+    key!(f32 "max_speed" => touch.max_speed, Bounds::above_to(0.0, 100.0), "m/s", "region velocities are clamped to this"),
+    key!(f32 "fade" => fade, Bounds::above_to(0.0, 60.0), "s", "a hand's influence fades over this after its camera's last frame"),
+    key!(f32 "coupling" => coupling, Bounds::between(0.0, 1.0), "", "per-substep strength of the hand's velocity on touched water"),
+    key!(f32 "touch_strength" => touch_strength, Bounds::between(0.0, 1e4), "× threshold", "light stimulus of a still hand"),
+    key!(f32 "speed_for_double" => speed_for_double, Bounds::above_to(0.0, 100.0), "m/s", "hand speed at which the stimulus has doubled"),
+];
+
 impl Effect for StereoPlugin {
     const NAME: &'static str = "stereo";
     const SUMMARY: &'static str = "a visitor's hand from a depth camera (separate capture process, iceoryx2) stirs and lights the water";
     const REQUIRES: &'static [&'static str] = &["water"];
 
+    fn keys() -> Vec<KeyDoc> {
+        let mut rows = schema::doc_rows(KEYS, &StereoConfig::default());
+        rows.push(KeyDoc::other(
+            "calibration",
+            "a table: `rotation_deg` (°, about x then y then z), `translation` (m), `scale`",
+            "camera frame → tank frame, for sensors not listed in `sensor`",
+        ));
+        rows.push(KeyDoc::other(
+            "sensor",
+            "tables: `id` and the calibration keys",
+            "a calibration per camera id",
+        ));
+        rows
+    }
+
     fn from_scene(_scene: &SceneCommon, r: &SectionReader) -> Self {
-        let d = StereoConfig::default();
-        let service = r.string("service", &d.service);
-        if service.is_empty() || service.len() > 255 {
+        let mut config = StereoConfig::default();
+        r.read_keys(KEYS, &mut config);
+        if config.service.is_empty() || config.service.len() > 255 {
             r.error("service", "the service name must have 1 to 255 characters");
         }
-        let limits = Limits {
-            max_points: r.u32(
-                "max_points",
-                d.limits.max_points as u32,
-                1,
-                contract::MAX_POINTS as u32,
-            ) as usize,
-            max_range: r.f32(
-                "max_range",
-                d.limits.max_range,
-                Bounds::above_to(0.0, 1000.0),
-            ),
-            min_confidence: r.f32(
-                "min_confidence",
-                d.limits.min_confidence,
-                Bounds::between(0.0, 1.0),
-            ),
-        };
-        let touch = TouchSettings {
-            cell: r.f32("cell", d.touch.cell, Bounds::above_to(0.001, 1.0)),
-            min_points: r.u32("min_points", d.touch.min_points, 1, 100_000),
-            max_jump: r.f32("max_jump", d.touch.max_jump, Bounds::above_to(0.0, 10.0)),
-            smoothing: r.f32("smoothing", d.touch.smoothing, Bounds::above_to(0.0, 1.0)),
-            max_speed: r.f32("max_speed", d.touch.max_speed, Bounds::above_to(0.0, 100.0)),
-        };
         let cal = r.table("calibration");
         let default_calibration = calibration(&cal, Calibration::default());
         cal.finish();
@@ -431,27 +440,9 @@ impl Effect for StereoPlugin {
             sensors.push((id, calibration(&s, Calibration::default())));
             s.finish();
         }
-        StereoPlugin {
-            config: StereoConfig {
-                service,
-                limits,
-                touch,
-                calibration: default_calibration,
-                sensors,
-                fade: r.f32("fade", d.fade, Bounds::above_to(0.0, 60.0)),
-                coupling: r.f32("coupling", d.coupling, Bounds::between(0.0, 1.0)),
-                touch_strength: r.f32(
-                    "touch_strength",
-                    d.touch_strength,
-                    Bounds::between(0.0, 1e4),
-                ),
-                speed_for_double: r.f32(
-                    "speed_for_double",
-                    d.speed_for_double,
-                    Bounds::above_to(0.0, 100.0),
-                ),
-            },
-        }
+        config.calibration = default_calibration;
+        config.sensors = sensors;
+        StereoPlugin { config }
     }
 }
 

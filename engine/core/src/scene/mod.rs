@@ -13,11 +13,13 @@
 
 mod error;
 mod reader;
+pub mod schema;
 mod source;
 mod value;
 
 pub use error::{SceneError, SceneErrors};
 pub use reader::{Bounds, ErrorSink, SectionReader, did_you_mean};
+pub use schema::{Key, KeyDoc};
 pub use source::{SourceFile, Span};
 pub use value::{Spanned, Table, Value};
 
