@@ -8,7 +8,7 @@
 //! - [`timestep`]  adaptive time step (CFL, viscous, force conditions)
 //! - [`setup`]     initial particle lattices (blocks, the reference dam break)
 //! - [`cpu`]       the CPU reference backend (rayon)
-//! - [`gpu`]       the GPU backend (wgpu compute, `shaders/sph.wgsl`)
+//! - [`gpu`]       the GPU backend (wgpu compute, one pass per `shaders/sph/*.wgsl`)
 //! - [`plugin`]    the `water` effect: scene section, [`Water`] resource, systems
 
 pub mod boundary;

@@ -1,0 +1,70 @@
+//! DFSPH (Bender & Koschier 2015/2017; `shaders/sph/dfsph.wgsl`; cpu.rs dfsph_solve): the
+//! divergence and density solves, each a dispatched number of iterations of (a) κ and the
+//! per-particle error, the mean error and convergence test (density_error.rs), (b) the
+//! velocity update; iterations after convergence do no work.
+
+use super::buffers::Buffers;
+use super::shader::{self, NEIGHBOURS};
+use super::{neighbour_group, neighbour_layout};
+use noctiluca_engine::gpu::compute_storage;
+use noctiluca_engine::wgpu;
+
+const SOURCE: &str = include_str!("../../../../shaders/sph/dfsph.wgsl");
+
+pub fn source() -> String {
+    shader::compose(&[NEIGHBOURS, SOURCE])
+}
+
+pub struct DfsphPass {
+    /// κ sums restart each substep.
+    pub begin_substep: wgpu::ComputePipeline,
+    pub kappa_divergence: wgpu::ComputePipeline,
+    pub kappa_density: wgpu::ComputePipeline,
+    pub update_velocity: wgpu::ComputePipeline,
+    /// The equivalent pressure κ·ρ² for output and boundary forces.
+    pub pressure: wgpu::ComputePipeline,
+    /// Group 1 by the current buffer set.
+    pub groups: [wgpu::BindGroup; 2],
+}
+
+impl DfsphPass {
+    pub fn new(
+        device: &wgpu::Device,
+        shared: &wgpu::BindGroupLayout,
+        b: &Buffers,
+        solver: f64,
+    ) -> Self {
+        let label = "sph dfsph";
+        let layout = neighbour_layout(
+            device,
+            label,
+            &[
+                compute_storage(4, true),  // pos
+                compute_storage(5, false), // vel
+                compute_storage(6, false), // scal
+                compute_storage(7, false), // accel
+                compute_storage(8, false), // aux
+            ],
+        );
+        let groups = [0usize, 1].map(|s| {
+            neighbour_group(
+                device,
+                &layout,
+                label,
+                b,
+                &[&b.pos[s], &b.vel[s], &b.scal, &b.accel, &b.aux],
+            )
+        });
+        let module = shader::module(device, "sph/dfsph.wgsl", &source());
+        let pl = shader::pipeline_layout(device, label, &[shared, &layout]);
+        let make = |e: &str| shader::pipeline(device, &module, &pl, e, &[("SOLVER", solver)]);
+        DfsphPass {
+            begin_substep: make("dfsph_begin_substep"),
+            kappa_divergence: make("dfsph_kappa_divergence"),
+            kappa_density: make("dfsph_kappa_density"),
+            update_velocity: make("dfsph_update_velocity"),
+            pressure: make("dfsph_pressure"),
+            groups,
+        }
+    }
+}

@@ -1,0 +1,499 @@
+//! The GPU backend (wgpu compute, `shaders/sph/`): the CPU backend's passes, one
+//! dispatch each, over the same structure-of-arrays layout.
+//!
+//! Per frame the CPU records `begin_frame`, then K substeps (`plan`, the counting sort,
+//! the solver's passes, `advect`), and submits once. `plan` chooses each substep's dt on
+//! the GPU from the previous substep's maximum speed and acceleration, so nothing waits
+//! for a readback; K comes from the last frame's report (read back asynchronously, a
+//! frame late), with a margin, and substeps planned after the frame's time is covered
+//! do nothing. Time the K substeps could not cover is carried into the next frame.
+//! DFSPH solves likewise run a dispatched number of iterations that stop doing work once
+//! the GPU has seen the error fall below the tolerance.
+//!
+//! Buffers ping-pong between two sets (`pos`, `vel`, `id`): the sort of each substep
+//! reads one set and writes the other, which the physics passes then use.
+//!
+//! One module per pass, each owning its pipelines, its group-1 layout and bind groups,
+//! and one shader file per pass (`shaders/sph/<pass>.wgsl`, composed with `common.wgsl`
+//! by `shader`): `plan` (`begin_frame`, `plan`), `sort`, `density`, `forces` (explicit
+//! forces, non-pressure forces, integrate, advect, boundary forces), `dfsph`,
+//! `density_error` (the mean error, DFSPH convergence), `derived`, `bodies`. Buffers are
+//! apart from the pipelines (`buffers`); `uniforms` mirrors the WGSL structs; `readback`
+//! reads the reports and buffers back.
+//!
+//! Every pass binds group 0, the shared group (the `Params` uniform and the `StepState`),
+//! and group 1, its own. Nothing else is shared in group 0: every other buffer is written
+//! by some pass (the sort writes the grid and the particle sets, the body sort the
+//! boundary), and a buffer bound read-write in one group cannot be bound read-only in
+//! another in the same dispatch.
+
+mod bodies;
+mod buffers;
+mod density;
+mod density_error;
+mod derived;
+mod dfsph;
+mod forces;
+mod plan;
+mod readback;
+mod shader;
+mod sort;
+mod uniforms;
+
+pub use buffers::MAX_INPUTS;
+
+use crate::cpu::{StepReport, VelocityInput};
+use crate::params::{SolverKind, SphParams, Tank};
+use bodies::Bodies;
+use buffers::Buffers;
+use density::DensityPass;
+use density_error::DensityErrorPass;
+use derived::DerivedPass;
+use dfsph::DfsphPass;
+use forces::ForcesPass;
+use glam::Vec3;
+use noctiluca_engine::gpu::{GpuContext, bind_buffers, buffer_entry, compute_storage};
+use noctiluca_engine::wgpu;
+use plan::PlanPass;
+use readback::Readbacks;
+use shader::WG;
+use sort::SortPass;
+use uniforms::{GpuVelocityInput, Params, StepState};
+
+/// The shared group (0) of every pass: the params uniform and the step state.
+fn shared_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
+    shader::bind_group_layout(
+        device,
+        "sph shared",
+        &[
+            buffer_entry(
+                0,
+                wgpu::ShaderStages::COMPUTE,
+                wgpu::BufferBindingType::Uniform,
+            ),
+            compute_storage(1, false),
+        ],
+    )
+}
+
+fn shared_group(
+    device: &wgpu::Device,
+    layout: &wgpu::BindGroupLayout,
+    label: &str,
+    params: &wgpu::Buffer,
+    step: &wgpu::Buffer,
+) -> wgpu::BindGroup {
+    bind_buffers(device, layout, label, &[params, step])
+}
+
+/// A group-1 layout of a pass that searches neighbours: `neighbours.wgsl`'s bindings 0–3
+/// (read-only), then the pass's `own` entries (bindings from 4).
+fn neighbour_layout(
+    device: &wgpu::Device,
+    label: &str,
+    own: &[wgpu::BindGroupLayoutEntry],
+) -> wgpu::BindGroupLayout {
+    let mut entries: Vec<_> = (0..4).map(|i| compute_storage(i, true)).collect();
+    entries.extend_from_slice(own);
+    shader::bind_group_layout(device, label, &entries)
+}
+
+/// A group 1 of [`neighbour_layout`]: [`Buffers::neighbours`], then `own`.
+fn neighbour_group(
+    device: &wgpu::Device,
+    layout: &wgpu::BindGroupLayout,
+    label: &str,
+    b: &Buffers,
+    own: &[&wgpu::Buffer],
+) -> wgpu::BindGroup {
+    let mut all = b.neighbours().to_vec();
+    all.extend_from_slice(own);
+    bind_buffers(device, layout, label, &all)
+}
+
+/// One dispatch of `x` workgroups (at least one) with the shared group and the pass's own.
+fn dispatch(
+    pass: &mut wgpu::ComputePass<'_>,
+    pipeline: &wgpu::ComputePipeline,
+    shared: &wgpu::BindGroup,
+    own: Option<&wgpu::BindGroup>,
+    x: u32,
+) {
+    pass.set_pipeline(pipeline);
+    pass.set_bind_group(0, shared, &[]);
+    if let Some(own) = own {
+        pass.set_bind_group(1, own, &[]);
+    }
+    pass.dispatch_workgroups(x.max(1), 1, 1);
+}
+
+/// The GPU SPH solver. Same API shape as [`crate::CpuSolver`].
+pub struct GpuSolver {
+    ctx: GpuContext,
+    params: SphParams,
+    tank: Tank,
+    n: u32,
+    nb: u32,
+    cells: u32,
+    buffers: Buffers,
+    /// The fluid's shared group (0).
+    shared: wgpu::BindGroup,
+    plan: PlanPass,
+    sort: SortPass,
+    density: DensityPass,
+    forces: ForcesPass,
+    dfsph: DfsphPass,
+    density_error: DensityErrorPass,
+    derived: DerivedPass,
+    param_data: Params,
+    /// Which set holds the latest state.
+    current: usize,
+    readbacks: Readbacks,
+    report: StepReport,
+    dt_estimate: f32,
+    iterations_estimate: u32,
+    inputs: Vec<GpuVelocityInput>,
+    derived_shear: bool,
+    derived_speed: bool,
+    time: f64,
+    bodies: Option<Bodies>,
+}
+
+impl GpuSolver {
+    pub fn new(
+        ctx: &GpuContext,
+        params: SphParams,
+        tank: Tank,
+        positions: &[Vec3],
+        velocities: &[Vec3],
+    ) -> Result<Self, String> {
+        // The same validation and initial state as the CPU backend.
+        let cpu = crate::CpuSolver::new(params, tank, positions, velocities)?;
+        Self::from_cpu(ctx, &cpu)
+    }
+
+    /// A GPU solver that starts from a freshly built CPU solver's state, its rigid bodies
+    /// ([`crate::CpuSolver::add_body`]) included: the CPU backend is the set-up path.
+    pub fn from_cpu(ctx: &GpuContext, cpu: &crate::CpuSolver) -> Result<Self, String> {
+        ctx.validated("GPU water solver", || Self::build(ctx, cpu))?
+    }
+
+    fn build(ctx: &GpuContext, cpu: &crate::CpuSolver) -> Result<Self, String> {
+        let params = cpu.params().clone();
+        let device = &ctx.device;
+        let n = cpu.len() as u32;
+        let boundary = cpu.boundary();
+        let nb = boundary.len() as u32;
+        let limits = device.limits();
+        let biggest = (n.max(nb) as u64) * 16;
+        if biggest > limits.max_storage_buffer_binding_size as u64 {
+            return Err(format!(
+                "{n} particles need {biggest} bytes per buffer; the GPU allows {}",
+                limits.max_storage_buffer_binding_size
+            ));
+        }
+        let p = Params::new(cpu);
+        let (initial, dt0) = plan::initial_state(cpu);
+        let buffers = Buffers::new(device, cpu, &p, &initial);
+        let shared_layout = shared_layout(device);
+        let shared = shared_group(
+            device,
+            &shared_layout,
+            "sph shared",
+            &buffers.params,
+            &buffers.step,
+        );
+        let solver = match params.solver {
+            SolverKind::Mueller2003 => 0.0,
+            SolverKind::Wcsph => 1.0,
+            SolverKind::Dfsph => 2.0,
+        };
+        let sort = SortPass::new(device, &shared_layout, &buffers);
+        let bodies = boundary
+            .is_dynamic()
+            .then(|| Bodies::new(device, &shared_layout, &buffers, &sort, boundary, &p));
+        Ok(GpuSolver {
+            plan: PlanPass::new(device, &shared_layout, solver),
+            density: DensityPass::new(device, &shared_layout, &buffers, solver),
+            forces: ForcesPass::new(device, &shared_layout, &buffers, solver),
+            dfsph: DfsphPass::new(device, &shared_layout, &buffers, solver),
+            density_error: DensityErrorPass::new(device, &shared_layout, &buffers, solver),
+            derived: DerivedPass::new(device, &shared_layout, &buffers, solver),
+            sort,
+            bodies,
+            ctx: ctx.clone(),
+            tank: *cpu.tank(),
+            iterations_estimate: plan::initial_iterations(&params),
+            params,
+            n,
+            nb,
+            cells: p.grid.cells,
+            buffers,
+            shared,
+            param_data: p,
+            current: 0,
+            readbacks: Readbacks::new(device),
+            report: StepReport::default(),
+            dt_estimate: dt0,
+            inputs: Vec::with_capacity(16),
+            derived_shear: false,
+            derived_speed: false,
+            time: 0.0,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.n as usize
+    }
+
+    pub fn context(&self) -> &GpuContext {
+        &self.ctx
+    }
+
+    pub fn tank(&self) -> &Tank {
+        &self.tank
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    pub fn params(&self) -> &SphParams {
+        &self.params
+    }
+
+    /// The buffer (`array<vec4<f32>>`) holding the latest positions.
+    pub fn positions_buffer(&self) -> &wgpu::Buffer {
+        &self.buffers.pos[self.current]
+    }
+
+    /// `array<u32>`: the original particle index of each slot, current arrangement.
+    pub fn ids_buffer(&self) -> &wgpu::Buffer {
+        &self.buffers.id[self.current]
+    }
+
+    pub fn velocities_buffer(&self) -> &wgpu::Buffer {
+        &self.buffers.vel[self.current]
+    }
+
+    /// Per-particle `vec4(ρ, p, p/ρ², α)`.
+    pub fn scalars_buffer(&self) -> &wgpu::Buffer {
+        &self.buffers.scal
+    }
+
+    /// Per-particle `vec4(neighbours, error, speed, shear rate)`; speed and shear rate are
+    /// filled only when requested with [`GpuSolver::set_derived`].
+    pub fn aux_buffer(&self) -> &wgpu::Buffer {
+        &self.buffers.aux
+    }
+
+    /// Replace the velocity inputs (applied every substep until replaced).
+    pub fn set_velocity_inputs(&mut self, inputs: &[VelocityInput]) {
+        self.inputs.clear();
+        self.inputs
+            .extend(inputs.iter().take(MAX_INPUTS).map(GpuVelocityInput::new));
+        if inputs.len() > MAX_INPUTS {
+            tracing::warn!(
+                "{} velocity inputs; the GPU backend takes the first {MAX_INPUTS}",
+                inputs.len()
+            );
+        }
+    }
+
+    /// Derived fields for consumers (speed, shear rate), computed at the end of each frame.
+    pub fn set_derived(&mut self, derived: crate::DerivedFields) {
+        self.derived_speed = derived.speed;
+        self.derived_shear = derived.shear_rate;
+    }
+
+    /// One substep of exactly `dt` (as [`crate::CpuSolver::step`]).
+    pub fn step(&mut self, dt: f32) {
+        self.record_frame(dt, 1, Some(dt));
+        self.advance_body_clocks(dt);
+    }
+
+    /// Advances by `frame_dt` in adaptive substeps. Returns the report of the last frame
+    /// whose readback has arrived (usually the previous one); [`GpuSolver::sync`] waits.
+    pub fn advance(&mut self, frame_dt: f32) -> StepReport {
+        self.poll_reports();
+        let owed = frame_dt + self.report_remaining();
+        let k = plan::substeps_for(owed, self.dt_estimate, &self.params);
+        self.record_frame(frame_dt, k, None);
+        self.advance_body_clocks(frame_dt);
+        self.time += frame_dt as f64;
+        self.report
+    }
+
+    fn report_remaining(&self) -> f32 {
+        (self.report.requested_time - self.report.simulated_time).max(0.0)
+    }
+
+    /// Waits for the GPU and returns the report of the last submitted frame.
+    pub fn sync(&mut self) -> StepReport {
+        // The map callback of the last readback may run in a later poll than the one that
+        // saw the submission finish (seen on a loaded CI machine: a frame-0 report of
+        // zeros); poll until no readback is pending, boundedly.
+        for _ in 0..1000 {
+            let _ = self.ctx.device.poll(wgpu::PollType::wait_indefinitely());
+            self.poll_reports();
+            if !self.readbacks.any_pending() {
+                break;
+            }
+            std::thread::yield_now();
+        }
+        self.report
+    }
+
+    /// Records and submits one frame of `substeps` planned substeps.
+    fn record_frame(&mut self, frame_dt: f32, substeps: u32, fixed_dt: Option<f32>) {
+        if self.n == 0 {
+            return;
+        }
+        let queue = &self.ctx.queue;
+        let b = &self.buffers;
+        // Step fields the CPU owns: frame_dt (offset 0) and fixed_dt.
+        queue.write_buffer(&b.step, 0, bytemuck::bytes_of(&frame_dt));
+        let fixed_off = std::mem::offset_of!(StepState, fixed_dt) as u64;
+        queue.write_buffer(
+            &b.step,
+            fixed_off,
+            bytemuck::bytes_of(&fixed_dt.unwrap_or(0.0)),
+        );
+        if self.param_data.counts.inputs != self.inputs.len() as u32 || !self.inputs.is_empty() {
+            self.param_data.counts.inputs = self.inputs.len() as u32;
+            queue.write_buffer(&b.params, 0, bytemuck::bytes_of(&self.param_data));
+            if !self.inputs.is_empty() {
+                queue.write_buffer(&b.inputs, 0, bytemuck::cast_slice(&self.inputs));
+            }
+        }
+        let ctx = self.ctx.clone();
+        let mut profiler = ctx.profiler.lock().expect("profiler");
+        let mut enc = ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("sph frame"),
+            });
+        if let Some(b) = &self.bodies {
+            // Impulses cover one frame (or one `step`): body_forces() is their mean.
+            enc.clear_buffer(&b.buffers.impulse, 0, None);
+            enc.clear_buffer(&b.buffers.angular, 0, None);
+        }
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("sph"),
+                timestamp_writes: profiler.compute_pass("water.sph"),
+            });
+            self.current = self.record_passes(&mut pass, substeps);
+        }
+        // Report: copy the step state, map it when the GPU gets there; read next frame.
+        let copied = self.readbacks.record(&mut enc, &self.buffers.step);
+        drop(profiler);
+        ctx.queue.submit([enc.finish()]);
+        if let Some(k) = copied {
+            self.readbacks.map(k);
+        }
+    }
+
+    /// Records the frame's dispatches; returns the set that then holds the latest state.
+    fn record_passes(&self, pass: &mut wgpu::ComputePass<'_>, substeps: u32) -> usize {
+        let sh = &self.shared;
+        let n = self.n.div_ceil(WG);
+        let nb = self.nb.div_ceil(WG);
+        let mut c = self.current;
+        dispatch(pass, &self.plan.begin_frame, sh, None, 1);
+        for _ in 0..substeps {
+            dispatch(pass, &self.plan.plan, sh, None, 1);
+            if let Some(b) = &self.bodies {
+                b.record_move(pass, sh, &self.sort);
+            }
+            c = self.record_sort(pass, c, false);
+            let density = Some(&self.density.groups[c]);
+            let forces = Some(&self.forces.groups[c]);
+            let dfsph = Some(&self.dfsph.groups[c]);
+            dispatch(pass, &self.density.density, sh, density, n);
+            match self.params.solver {
+                SolverKind::Mueller2003 | SolverKind::Wcsph => {
+                    dispatch(pass, &self.density_error.mode_report, sh, None, 1);
+                    self.density_error.record(pass, sh, self.n);
+                    dispatch(pass, &self.forces.explicit_forces, sh, forces, n);
+                    dispatch(pass, &self.forces.integrate, sh, forces, n);
+                }
+                SolverKind::Dfsph => {
+                    dispatch(pass, &self.dfsph.begin_substep, sh, dfsph, n);
+                    self.record_solve(pass, c, &self.dfsph.kappa_divergence);
+                    dispatch(pass, &self.forces.nonpressure_accel, sh, forces, n);
+                    dispatch(pass, &self.forces.integrate, sh, forces, n);
+                    self.record_solve(pass, c, &self.dfsph.kappa_density);
+                    dispatch(pass, &self.dfsph.pressure, sh, dfsph, n);
+                }
+            }
+            dispatch(pass, &self.forces.advect, sh, forces, n);
+            if (self.params.compute_boundary_forces || self.bodies.is_some()) && self.nb > 0 {
+                dispatch(pass, &self.forces.boundary_forces, sh, forces, nb);
+            }
+            if let Some(b) = &self.bodies {
+                b.record_accumulate(pass, sh);
+            }
+        }
+        if self.derived_speed || self.derived_shear {
+            c = self.record_sort(pass, c, true);
+            let density = Some(&self.density.groups[c]);
+            dispatch(pass, &self.density.density_for_derived, sh, density, n);
+            let derived = if self.derived_shear {
+                &self.derived.shear
+            } else {
+                &self.derived.speed
+            };
+            dispatch(pass, derived, sh, Some(&self.derived.groups[c]), n);
+        }
+        c
+    }
+
+    /// The fluid's counting sort from set `c`; `always` sorts even after a plan with no time
+    /// left. Returns the set it wrote.
+    fn record_sort(&self, pass: &mut wgpu::ComputePass<'_>, c: usize, always: bool) -> usize {
+        let group = &self.sort.fluid[c];
+        self.sort
+            .record(pass, &self.shared, group, self.n, self.cells, always);
+        1 - c
+    }
+
+    /// A DFSPH solve with `kappa` (divergence or density): the dispatched iterations, then a
+    /// fresh convergence flag for the next.
+    fn record_solve(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        c: usize,
+        kappa: &wgpu::ComputePipeline,
+    ) {
+        let sh = &self.shared;
+        let n = self.n.div_ceil(WG);
+        let dfsph = Some(&self.dfsph.groups[c]);
+        for _ in 0..=self.iterations_estimate {
+            dispatch(pass, kappa, sh, dfsph, n);
+            self.density_error.record(pass, sh, self.n);
+            dispatch(pass, &self.dfsph.update_velocity, sh, dfsph, n);
+        }
+        dispatch(pass, &self.density_error.reset_solve, sh, None, 1);
+    }
+
+    /// Simulated seconds requested so far.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Bytes of GPU memory per fluid particle (fluid buffers only; the grid and the
+    /// boundary are reported separately by [`GpuSolver::memory_bytes`]).
+    pub fn bytes_per_particle() -> usize {
+        // pos×2, vel×2, scal, accel, aux (vec4) + id×2, cell_of, rank (u32) + partials share
+        7 * 16 + 4 * 4
+    }
+
+    /// Total bytes of GPU buffers.
+    pub fn memory_bytes(&self) -> u64 {
+        let n = self.n as u64;
+        let nb = self.nb as u64;
+        let cells = self.cells as u64;
+        n * Self::bytes_per_particle() as u64 + nb * 16 * 3 + cells * 4 * 3
+    }
+}

@@ -1,0 +1,98 @@
+//! Frame and substep plan (`shaders/sph/plan.wgsl`): `begin_frame` starts the frame's
+//! bookkeeping, `plan` chooses each substep's dt on the GPU from the previous substep's
+//! maximum speed and acceleration (timestep.rs conditions). The CPU's side: the first dt,
+//! and how many substeps and DFSPH iterations to record, from the reports that came back.
+
+use super::shader;
+use super::uniforms::StepState;
+use crate::cpu::StepReport;
+use crate::params::{SolverKind, SphParams};
+use noctiluca_engine::wgpu;
+
+const SOURCE: &str = include_str!("../../../../shaders/sph/plan.wgsl");
+
+pub fn source() -> String {
+    shader::compose(&[SOURCE])
+}
+
+/// `begin_frame` and `plan`: only the shared group.
+pub struct PlanPass {
+    pub begin_frame: wgpu::ComputePipeline,
+    pub plan: wgpu::ComputePipeline,
+}
+
+impl PlanPass {
+    pub fn new(device: &wgpu::Device, shared: &wgpu::BindGroupLayout, solver: f64) -> Self {
+        let module = shader::module(device, "sph/plan.wgsl", &source());
+        let layout = shader::pipeline_layout(device, "sph plan", &[shared]);
+        PlanPass {
+            begin_frame: shader::pipeline(device, &module, &layout, "begin_frame", &[]),
+            plan: shader::pipeline(device, &module, &layout, "plan", &[("SOLVER", solver)]),
+        }
+    }
+}
+
+/// The step state before the first frame, and the first substep's dt.
+pub fn initial_state(cpu: &crate::CpuSolver) -> (StepState, f32) {
+    let params = cpu.params();
+    let h = params.support_radius();
+    let v_max = cpu
+        .velocities()
+        .iter()
+        .map(|v| v.truncate().length())
+        .fold(0.0f32, f32::max);
+    // The first substep's dt as the CPU's (`CpuSolver::dt_limit` after `new`): its force
+    // condition uses the initial accelerations (huge for overlapping starts), its Tait sound
+    // speed the initial ρ_max. The CPU's a_max is private; the acceleration for which the
+    // force condition equals the CPU's limit gives `plan` the same first dt (every other
+    // condition is at least that limit).
+    let dt0 = cpu.dt_limit();
+    let a0 = h * (params.force_dt_factor / dt0).powi(2);
+    let a0 = if a0.is_finite() && a0 > 0.0 {
+        a0
+    } else {
+        params.gravity.length()
+    };
+    let rho_max0 = cpu.densities().iter().copied().fold(0.0f32, f32::max);
+    let initial = StepState {
+        v_max_bits: v_max.to_bits(),
+        a_max_bits: a0.to_bits(),
+        rho_max_bits: rho_max0.to_bits(),
+        ..Default::default()
+    };
+    (initial, dt0)
+}
+
+/// Substeps to record for a frame that owes `owed` seconds: K comes from the last report's
+/// smallest dt, with a margin (substeps planned after the frame's time is covered do nothing).
+pub fn substeps_for(owed: f32, dt_estimate: f32, params: &SphParams) -> u32 {
+    let k = ((owed / dt_estimate.max(1e-7)) * 1.1).ceil() as u32 + 1;
+    k.clamp(1, params.max_substeps_per_frame.max(1))
+}
+
+/// DFSPH iterations to dispatch per solve before the first report.
+pub fn initial_iterations(params: &SphParams) -> u32 {
+    params.max_iterations.min(10).max(params.min_iterations + 1)
+}
+
+/// The estimates after a report: the smallest dt, and for DFSPH a little more than the
+/// hardest solve needed (double when it ran out).
+pub fn update_estimates(
+    rep: &StepReport,
+    params: &SphParams,
+    dt_estimate: &mut f32,
+    iterations_estimate: &mut u32,
+) {
+    if rep.substeps > 0 {
+        *dt_estimate = rep.dt_min;
+    }
+    if params.solver == SolverKind::Dfsph {
+        // Dispatch a little more than the hardest solve needed; double when it ran out.
+        let want = if rep.max_iterations_in_substep + 1 >= *iterations_estimate {
+            *iterations_estimate * 2
+        } else {
+            rep.max_iterations_in_substep + 2
+        };
+        *iterations_estimate = want.clamp(params.min_iterations + 1, params.max_iterations);
+    }
+}

@@ -1,0 +1,288 @@
+//! The Rust mirrors of the WGSL structs the CPU writes or reads (`shaders/sph/common.wgsl`,
+//! `forces.wgsl`, `bodies.wgsl`): `#[repr(C)]`, Pod, no implicit padding (explicit pad
+//! fields where WGSL's layout rules put a gap). Each has the same name and members as its
+//! WGSL struct.
+
+use super::shader::SCAN_BLOCK;
+use crate::kernels::KernelConstants;
+use bytemuck::{Pod, Zeroable};
+use glam::{UVec3, Vec3};
+
+/// A uniform grid (grid.rs [`crate::grid::UniformGrid`]).
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default)]
+pub(crate) struct GridUniform {
+    pub origin: Vec3,
+    /// 1/cell size.
+    pub inv_cell_size: f32,
+    /// Cells per axis.
+    pub dims: UVec3,
+    /// Total cells.
+    pub cells: u32,
+}
+
+impl GridUniform {
+    fn new(grid: &crate::grid::UniformGrid) -> Self {
+        GridUniform {
+            origin: grid.origin,
+            inv_cell_size: grid.inv_cell_size,
+            dims: grid.dims,
+            cells: grid.cell_count_total() as u32,
+        }
+    }
+}
+
+/// The tank less a safety margin (cpu.rs advect).
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default)]
+pub(crate) struct TankUniform {
+    pub lo: Vec3,
+    pub _pad0: f32,
+    pub hi: Vec3,
+    pub _pad1: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default)]
+pub(crate) struct FluidUniform {
+    /// g (m/s²).
+    pub gravity: Vec3,
+    /// Particle mass m (kg).
+    pub mass: f32,
+    /// ρ0.
+    pub rest_density: f32,
+    /// k (mueller2003).
+    pub stiffness: f32,
+    /// Tait B = ρ0 c² / γ.
+    pub tait_b: f32,
+    /// Tait γ.
+    pub tait_gamma: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default)]
+pub(crate) struct ViscosityUniform {
+    /// ν.
+    pub kinematic: f32,
+    /// ν_b.
+    pub boundary: f32,
+    pub _pad0: f32,
+    pub _pad1: f32,
+}
+
+/// The time-step conditions (timestep.rs) and what `plan` needs besides.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default)]
+pub(crate) struct DtConditions {
+    /// CFL λ.
+    pub cfl: f32,
+    pub viscous: f32,
+    pub force: f32,
+    pub dt_max: f32,
+    /// c0.
+    pub sound_speed: f32,
+    /// Remaining time below this counts as none.
+    pub time_epsilon: f32,
+    /// Per frame.
+    pub max_substeps: u32,
+    pub _pad0: u32,
+}
+
+/// The pressure solve: equation of state options, walls, the DFSPH iteration.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default)]
+pub(crate) struct SolveUniform {
+    pub density_tolerance: f32,
+    /// DFSPH: below this α = 0 (cpu.rs density_pass).
+    pub alpha_threshold: f32,
+    pub min_iterations: u32,
+    pub max_iterations: u32,
+    /// mueller2003: 0/1.
+    pub clamp_negative_pressure: u32,
+    /// The fluid–boundary pressure factor ([`crate::cpu::mirror`]).
+    pub wall_mirror: f32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default)]
+pub(crate) struct CountsUniform {
+    /// Fluid particles n (boundary particles, in the boundary sort's copy).
+    pub fluid: u32,
+    pub boundary: u32,
+    /// Velocity inputs.
+    pub inputs: u32,
+    /// Blocks of `SCAN_BLOCK` cells.
+    pub scan_blocks: u32,
+}
+
+/// The uniform of every pass (`struct Params` in common.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+pub(crate) struct Params {
+    /// The fluid grid.
+    pub grid: GridUniform,
+    /// The boundary's own grid (boundary.rs).
+    pub boundary_grid: GridUniform,
+    pub tank: TankUniform,
+    pub kernel: KernelConstants,
+    pub fluid: FluidUniform,
+    pub viscosity: ViscosityUniform,
+    pub dt_conditions: DtConditions,
+    pub solve: SolveUniform,
+    pub counts: CountsUniform,
+}
+
+impl Params {
+    /// The constants of a freshly built CPU solver, as the CPU backend uses them.
+    pub fn new(cpu: &crate::CpuSolver) -> Self {
+        let params = cpu.params();
+        let tank = cpu.tank();
+        let h = params.support_radius();
+        let kc = KernelConstants::new(h);
+        let sound_speed = cpu.sound_speed();
+        let grid = GridUniform::new(&crate::grid::UniformGrid::new(tank.min, tank.max, h, 0));
+        let boundary = cpu.boundary();
+        let margin = 1e-3 * params.spacing;
+        let gamma = params.tait_gamma;
+        let rho0 = params.rest_density;
+        Params {
+            grid,
+            boundary_grid: GridUniform::new(&boundary.grid),
+            tank: TankUniform {
+                lo: tank.min + Vec3::splat(margin),
+                hi: tank.max - Vec3::splat(margin),
+                ..Default::default()
+            },
+            kernel: kc,
+            fluid: FluidUniform {
+                gravity: params.gravity,
+                mass: params.particle_mass(),
+                rest_density: rho0,
+                stiffness: params.stiffness,
+                tait_b: rho0 * sound_speed * sound_speed / gamma,
+                tait_gamma: gamma,
+            },
+            viscosity: ViscosityUniform {
+                kinematic: params.kinematic_viscosity,
+                boundary: params.boundary_viscosity,
+                ..Default::default()
+            },
+            dt_conditions: DtConditions {
+                cfl: params.cfl_factor,
+                viscous: params.viscous_dt_factor,
+                force: params.force_dt_factor,
+                dt_max: params.dt_max,
+                sound_speed,
+                time_epsilon: 0.0,
+                max_substeps: params.max_substeps_per_frame,
+                _pad0: 0,
+            },
+            solve: SolveUniform {
+                density_tolerance: params.density_tolerance,
+                // cpu.rs density_pass: below this α = 0.
+                alpha_threshold: 1e-6 * (params.particle_mass() * kc.cubic_l * kc.inv_h).powi(2),
+                min_iterations: params.min_iterations,
+                max_iterations: params.max_iterations,
+                clamp_negative_pressure: params.clamp_negative_pressure as u32,
+                wall_mirror: crate::cpu::mirror(params.solver),
+                ..Default::default()
+            },
+            counts: CountsUniform {
+                fluid: cpu.len() as u32,
+                boundary: boundary.len() as u32,
+                inputs: 0,
+                scan_blocks: grid.cells.div_ceil(SCAN_BLOCK),
+            },
+        }
+    }
+
+    /// The copy the boundary sort of moving bodies reads: its grid and its count are the
+    /// boundary's.
+    pub fn for_boundary_sort(&self) -> Self {
+        let nb = self.counts.boundary;
+        Params {
+            grid: self.boundary_grid,
+            counts: CountsUniform {
+                fluid: nb,
+                boundary: nb,
+                inputs: 0,
+                scan_blocks: self.boundary_grid.cells.div_ceil(SCAN_BLOCK),
+            },
+            ..*self
+        }
+    }
+}
+
+/// GPU-side step bookkeeping (`struct StepState` in common.wgsl, whose comments say what
+/// each field holds); the CPU reads it back asynchronously for the report.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default, Debug)]
+pub(crate) struct StepState {
+    pub frame_dt: f32,
+    pub remaining: f32,
+    pub dt: f32,
+    pub simulated: f32,
+    pub dt_min: f32,
+    pub dt_max: f32,
+    pub max_density_error: f32,
+    pub last_error: f32,
+    pub substeps: u32,
+    pub iterations: u32,
+    pub max_it_substep: u32,
+    pub it: u32,
+    pub converged: u32,
+    pub solve_mode: u32,
+    pub v_max_bits: u32,
+    pub a_max_bits: u32,
+    pub clamped: u32,
+    pub grid_clamped: u32,
+    pub v_max_prev: f32,
+    pub a_max_prev: f32,
+    pub fixed_dt: f32,
+    pub rho_max_bits: u32,
+}
+
+/// A velocity input (`struct GpuVelocityInput` in forces.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+pub(crate) struct GpuVelocityInput {
+    /// xyz centre, w radius.
+    pub center_radius: [f32; 4],
+    /// xyz velocity, w strength per substep.
+    pub velocity_strength: [f32; 4],
+}
+
+impl GpuVelocityInput {
+    pub fn new(i: &crate::VelocityInput) -> Self {
+        GpuVelocityInput {
+            center_radius: i.center.extend(i.radius).to_array(),
+            velocity_strength: i.velocity.extend(i.strength).to_array(),
+        }
+    }
+}
+
+/// A rigid body's motion (`struct BodyGpu` in bodies.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default)]
+pub(crate) struct BodyGpu {
+    pub position: [f32; 4],
+    /// Quaternion xyzw.
+    pub rotation: [f32; 4],
+    pub linear: [f32; 4],
+    /// xyz ω, w seconds since the motion was set, at the frame start.
+    pub angular: [f32; 4],
+}
+
+impl BodyGpu {
+    /// `m`, set `t` seconds before the frame start.
+    pub fn new(m: crate::BodyMotion, t: f32) -> Self {
+        BodyGpu {
+            position: m.position.extend(0.0).to_array(),
+            rotation: m.rotation.to_array(),
+            linear: m.linear_velocity.extend(0.0).to_array(),
+            angular: m.angular_velocity.extend(t).to_array(),
+        }
+    }
+}
