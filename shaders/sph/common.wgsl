@@ -19,8 +19,9 @@
 //     neighbours.wgsl for the passes that search neighbours,
 //     the pass's own file (plan.wgsl, sort.wgsl, density.wgsl, ...).
 // So this file does not parse alone. Bind group 0 (declared here) is the shared group of
-// every pass; group 1 holds the pass's own bindings, declared in its file. The structs
-// the CPU writes or reads have Rust mirrors of the same names in gpu/uniforms.rs.
+// every pass; group 1 holds the pass's own bindings, declared in its file. Every struct
+// here with a Rust mirror (gpu/uniforms.rs) is checked member by member against it by
+// plugins/sph/tests/gpu_layouts.rs.
 //
 // WG: workgroup size of the particle passes; SCAN_WG: of the scan and reductions;
 // SCAN_BLOCK: cells per scan block (4 per thread).

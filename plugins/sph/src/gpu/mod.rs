@@ -41,6 +41,7 @@ mod sort;
 mod uniforms;
 
 pub use buffers::MAX_INPUTS;
+pub use uniforms::{MirroredMember, MirroredStruct, mirrored_structs};
 
 use crate::cpu::{StepReport, VelocityInput};
 use crate::params::{SolverKind, SphParams, Tank};
@@ -59,6 +60,20 @@ use readback::Readbacks;
 use shader::WG;
 use sort::SortPass;
 use uniforms::{GpuVelocityInput, Params, StepState};
+
+/// Each pass's composed WGSL module, by pass name (for the layout test and tools).
+pub fn shader_sources() -> Vec<(&'static str, String)> {
+    vec![
+        ("plan", plan::source()),
+        ("sort", sort::source()),
+        ("density", density::source()),
+        ("forces", forces::source()),
+        ("dfsph", dfsph::source()),
+        ("density_error", density_error::source()),
+        ("derived", derived::source()),
+        ("bodies", bodies::source()),
+    ]
+}
 
 /// The shared group (0) of every pass: the params uniform and the step state.
 fn shared_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {

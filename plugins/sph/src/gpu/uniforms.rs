@@ -1,7 +1,7 @@
 //! The Rust mirrors of the WGSL structs the CPU writes or reads (`shaders/sph/common.wgsl`,
 //! `forces.wgsl`, `bodies.wgsl`): `#[repr(C)]`, Pod, no implicit padding (explicit pad
 //! fields where WGSL's layout rules put a gap). Each has the same name and members as its
-//! WGSL struct.
+//! WGSL struct; `tests/gpu_layouts.rs` checks sizes and offsets against naga's layout.
 
 use super::shader::SCAN_BLOCK;
 use crate::kernels::KernelConstants;
@@ -285,4 +285,101 @@ impl BodyGpu {
             angular: m.angular_velocity.extend(t).to_array(),
         }
     }
+}
+
+/// A Rust struct that mirrors a WGSL struct, as the layout test compares them.
+#[derive(Clone, Debug)]
+pub struct MirroredStruct {
+    /// The name of both the Rust and the WGSL struct.
+    pub name: &'static str,
+    pub size: usize,
+    pub members: Vec<MirroredMember>,
+}
+
+#[derive(Clone, Debug)]
+pub struct MirroredMember {
+    pub name: &'static str,
+    pub offset: usize,
+    pub size: usize,
+    /// The member's WGSL type (`f32`, `vec3<u32>`, a struct name; `u32` also for `atomic<u32>`).
+    pub wgsl_type: &'static str,
+}
+
+/// The WGSL type a Rust member type stands for. A member type without one does not compile
+/// in [`mirrored_structs`]. `u32` also stands for `atomic<u32>` (the CPU sees the bits).
+pub(crate) trait WgslType {
+    const WGSL: &'static str;
+}
+
+impl WgslType for f32 {
+    const WGSL: &'static str = "f32";
+}
+impl WgslType for u32 {
+    const WGSL: &'static str = "u32";
+}
+impl WgslType for Vec3 {
+    const WGSL: &'static str = "vec3<f32>";
+}
+impl WgslType for UVec3 {
+    const WGSL: &'static str = "vec3<u32>";
+}
+impl WgslType for [f32; 4] {
+    const WGSL: &'static str = "vec4<f32>";
+}
+
+fn member<S, F: WgslType>(name: &'static str, offset: usize, _: fn(&S) -> &F) -> MirroredMember {
+    MirroredMember {
+        name,
+        offset,
+        size: std::mem::size_of::<F>(),
+        wgsl_type: F::WGSL,
+    }
+}
+
+/// The WGSL spelling of each struct, and [`mirrored_structs`] listing them.
+macro_rules! mirrored {
+    ($($ty:ident { $($field:ident),* $(,)? }),* $(,)?) => {
+        $(impl WgslType for $ty {
+            const WGSL: &'static str = stringify!($ty);
+        })*
+
+        /// Every struct with a WGSL twin: size, and each member's name, offset, size and type.
+        pub fn mirrored_structs() -> Vec<MirroredStruct> {
+            vec![$({
+                // Exhaustive: a field of the Rust struct not listed here does not compile.
+                let $ty { $($field: _),* } = <$ty as Zeroable>::zeroed();
+                MirroredStruct {
+                    name: stringify!($ty),
+                    size: std::mem::size_of::<$ty>(),
+                    members: vec![$(member(
+                        stringify!($field),
+                        std::mem::offset_of!($ty, $field),
+                        |s: &$ty| &s.$field,
+                    )),*],
+                }
+            }),*]
+        }
+    };
+}
+
+mirrored! {
+    GridUniform { origin, inv_cell_size, dims, cells },
+    TankUniform { lo, _pad0, hi, _pad1 },
+    KernelConstants { h, h2, inv_h, poly6, spiky, visc_lap, cubic_k, cubic_l },
+    FluidUniform { gravity, mass, rest_density, stiffness, tait_b, tait_gamma },
+    ViscosityUniform { kinematic, boundary, _pad0, _pad1 },
+    DtConditions { cfl, viscous, force, dt_max, sound_speed, time_epsilon, max_substeps, _pad0 },
+    SolveUniform {
+        density_tolerance, alpha_threshold, min_iterations, max_iterations,
+        clamp_negative_pressure, wall_mirror, _pad0, _pad1,
+    },
+    CountsUniform { fluid, boundary, inputs, scan_blocks },
+    Params { grid, boundary_grid, tank, kernel, fluid, viscosity, dt_conditions, solve, counts },
+    StepState {
+        frame_dt, remaining, dt, simulated, dt_min, dt_max, max_density_error, last_error,
+        substeps, iterations, max_it_substep, it, converged, solve_mode, v_max_bits, a_max_bits,
+        clamped, grid_clamped, v_max_prev, a_max_prev, fixed_dt, rho_max_bits,
+    },
+    GpuVelocityInput { center_radius, velocity_strength },
+    BodyGpu { position, rotation, linear, angular },
 }
