@@ -9,7 +9,7 @@
 //! - [`setup`]     initial particle lattices (blocks, the reference dam break)
 //! - [`backend`]   the [`SphBackend`] trait both backends implement, and [`new_backend`]
 //! - [`cpu`]       the CPU reference backend (rayon)
-//! - [`gpu`]       the GPU backend (wgpu compute, `shaders/sph.wgsl`)
+//! - [`gpu`]       the GPU backend (wgpu compute, one pass per `shaders/sph/*.wgsl`)
 //! - [`plugin`]    the `water` effect: scene section, [`Water`] resource, systems
 
 pub mod backend;
