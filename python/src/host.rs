@@ -234,10 +234,11 @@ fn start_interpreter() {
         ffi::PyConfig_InitPythonConfig(config.as_mut_ptr());
         let mut config = config.assume_init();
         config.install_signal_handlers = 0;
-        if std::env::var_os("PYTHONHOME").is_none() && !home.is_empty() {
-            if let Ok(h) = std::ffi::CString::new(home) {
-                let _ = ffi::PyConfig_SetBytesString(&mut config, &mut config.home, h.as_ptr());
-            }
+        if std::env::var_os("PYTHONHOME").is_none()
+            && !home.is_empty()
+            && let Ok(h) = std::ffi::CString::new(home)
+        {
+            let _ = ffi::PyConfig_SetBytesString(&mut config, &mut config.home, h.as_ptr());
         }
         let status = ffi::Py_InitializeFromConfig(&config);
         ffi::PyConfig_Clear(&mut config);
@@ -338,33 +339,32 @@ impl PatternHost {
         self.time = time;
         let mut events = Vec::new();
         self.drain(&mut events, None);
-        if let Some((_, started, _)) = self.loading {
-            if started.elapsed() > self.config.load_budget && !self.stuck {
-                self.interrupt();
-            }
+        if let Some((_, started, _)) = self.loading
+            && started.elapsed() > self.config.load_budget
+            && !self.stuck
+        {
+            self.interrupt();
         }
         if self.loading.is_none() && self.last_check.elapsed() >= self.config.reload_interval {
             self.last_check = Instant::now();
-            if let Some((path, seen)) = &self.watched {
-                if let Ok(now) = std::fs::read_to_string(path) {
-                    if &now != seen {
-                        let path = path.clone();
-                        self.request_load(&path, now);
-                    }
-                }
+            if let Some((path, seen)) = &self.watched
+                && let Ok(now) = std::fs::read_to_string(path)
+                && &now != seen
+            {
+                let path = path.clone();
+                self.request_load(&path, now);
             }
         }
-        if self.loading.is_none() && !self.stuck {
-            if let Some(a) = &self.active {
-                if let Some((after, blend)) = a.spec.next {
-                    if time - a.since >= after as f64 {
-                        let from = a.key;
-                        let key = self.key();
-                        self.loading = Some((key, Instant::now(), Some(blend)));
-                        let _ = self.tx.send(Request::Next { from, key });
-                    }
-                }
-            }
+        if self.loading.is_none()
+            && !self.stuck
+            && let Some(a) = &self.active
+            && let Some((after, blend)) = a.spec.next
+            && time - a.since >= after as f64
+        {
+            let from = a.key;
+            let key = self.key();
+            self.loading = Some((key, Instant::now(), Some(blend)));
+            let _ = self.tx.send(Request::Next { from, key });
         }
         events
     }
@@ -504,21 +504,21 @@ impl PatternHost {
         match reply {
             Reply::Loaded { key, result } => {
                 let mut blend = None;
-                if let Some((k, _, b)) = self.loading {
-                    if k == key {
-                        self.loading = None;
-                        blend = b;
-                    }
+                if let Some((k, _, b)) = self.loading
+                    && k == key
+                {
+                    self.loading = None;
+                    blend = b;
                 }
                 self.stuck = false;
                 match result {
                     Ok(spec) => {
                         // A transition blends from what runs now; a reload switches at once.
                         self.blend = blend.map(|b| (self.params(), self.time, b));
-                        if self.watched.as_ref().is_none_or(|w| w.0 != spec.path) {
-                            if let Ok(src) = std::fs::read_to_string(&spec.path) {
-                                self.watched = Some((spec.path.clone(), src));
-                            }
+                        if self.watched.as_ref().is_none_or(|w| w.0 != spec.path)
+                            && let Ok(src) = std::fs::read_to_string(&spec.path)
+                        {
+                            self.watched = Some((spec.path.clone(), src));
                         }
                         if let Some(old) = self.last_good.take() {
                             let _ = self.tx.send(Request::Forget { key: old.key });
@@ -537,10 +537,10 @@ impl PatternHost {
                         tracing::error!("pattern: {e}\n(keeping {kept})");
                         events.push(HostEvent::Fault { error: e, kept });
                         // A failed transition is not retried until the file changes.
-                        if blend.is_some() {
-                            if let Some(a) = &mut self.active {
-                                a.spec.next = None;
-                            }
+                        if blend.is_some()
+                            && let Some(a) = &mut self.active
+                        {
+                            a.spec.next = None;
                         }
                     }
                 }
@@ -653,10 +653,10 @@ fn worker(rx: Receiver<Request>, tx: Sender<Reply>, watch: Arc<Watch>) {
             }
             reply
         });
-        if let Some(r) = reply {
-            if tx.send(r).is_err() {
-                break;
-            }
+        if let Some(r) = reply
+            && tx.send(r).is_err()
+        {
+            break;
         }
     }
 }

@@ -386,15 +386,14 @@ impl GpuProfiler {
             .chunks_exact(8)
             .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
             .collect();
-        let out = self
-            .labels
+
+        self.labels
             .drain(..)
             .enumerate()
             .filter_map(|(i, l)| {
                 let (a, b) = (*ticks.get(2 * i)?, *ticks.get(2 * i + 1)?);
                 Some((l, b.saturating_sub(a) as f64 * self.period_ns as f64 * 1e-9))
             })
-            .collect();
-        out
+            .collect()
     }
 }

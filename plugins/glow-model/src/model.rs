@@ -100,7 +100,7 @@ impl GlowUniform {
         for (o, (_, c)) in r.iter_mut().zip(ramp.stops()) {
             *o = Vec4::new(c[0], c[1], c[2], 0.0);
         }
-        let flags = (p.shear as u32) * FLAG_SHEAR | (p.touch as u32) * FLAG_TOUCH;
+        let flags = ((p.shear as u32) * FLAG_SHEAR) | ((p.touch as u32) * FLAG_TOUCH);
         GlowUniform {
             stim: Vec4::new(
                 p.viscosity / p.threshold,

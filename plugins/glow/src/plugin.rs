@@ -606,7 +606,6 @@ fn prepare_glow(mut glow: ResMut<Glow>, mut water: ResMut<Water>, clock: Res<Sim
     glow.prepare(&mut water, clock.sim_time);
 }
 
-#[allow(clippy::too_many_arguments)]
 fn update_glow(
     mut glow: ResMut<Glow>,
     water: Res<Water>,

@@ -305,7 +305,6 @@ impl Plugin for PropsPlugin {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 fn step_props(
     mut props: ResMut<Props>,
     mut water: ResMut<Water>,

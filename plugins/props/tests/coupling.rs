@@ -128,12 +128,6 @@ fn paddle(duration: f32, distance: f32, x0: f32) -> PropSpec {
     .with_kind(PropKind::Kinematic(path))
 }
 
-/// Mean fluid velocity (m/s).
-fn mean_velocity(w: &mut World) -> Vec3 {
-    let (_, v) = w.fluid();
-    v.iter().sum::<Vec3>() / v.len() as f32
-}
-
 fn max_speed(w: &mut World) -> f32 {
     let (_, v) = w.fluid();
     v.iter().map(|v| v.length()).fold(0.0, f32::max)

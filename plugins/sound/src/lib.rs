@@ -337,11 +337,11 @@ impl Sound {
                 Err(e) => tracing::error!("sound: cannot encode the OSC bundle: {e}"),
             }
         }
-        if let Some(w) = &mut self.recorder {
-            if let Err(e) = writeln!(w, "{}", self.smoothed.json()).and_then(|_| w.flush()) {
-                tracing::error!("sound: recording stopped: {e}");
-                self.recorder = None;
-            }
+        if let Some(w) = &mut self.recorder
+            && let Err(e) = writeln!(w, "{}", self.smoothed.json()).and_then(|_| w.flush())
+        {
+            tracing::error!("sound: recording stopped: {e}");
+            self.recorder = None;
         }
     }
 }
@@ -479,7 +479,6 @@ fn ask_for_light(sound: Res<Sound>, clock: Res<SimClock>, mut light: ResMut<Part
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 fn send_sound(
     mut sound: ResMut<Sound>,
     water: Res<Water>,

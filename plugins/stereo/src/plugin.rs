@@ -466,7 +466,6 @@ impl Plugin for StereoPlugin {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 fn ingest_stereo(
     mut stereo: ResMut<Stereo>,
     mut inputs: MessageWriter<VelocityInput>,

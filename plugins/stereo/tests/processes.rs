@@ -182,7 +182,7 @@ fn kill_9_fades_the_hand_and_a_restarted_capture_is_picked_up() {
     let cap = Capture::start(&svc, &["--script", "swipe", "--points", "2000"]);
     let (seen, normal) = run_until(&mut app, Duration::from_secs(30), |a| regions(a) > 0);
     assert!(seen);
-    assert!(!app.world().resource::<Water>().cpu().is_none());
+    assert!(app.world().resource::<Water>().cpu().is_some());
     cap.kill9();
     // The hand's influence fades within the 0.4 s fade time; frames keep coming.
     let (gone, worst) = run_until(&mut app, Duration::from_secs(10), |a| {

@@ -201,7 +201,7 @@ impl GpuSolver {
         let nb = boundary.len() as u32;
         let limits = device.limits();
         let biggest = (n.max(nb) as u64) * 16;
-        if biggest > limits.max_storage_buffer_binding_size as u64 {
+        if biggest > limits.max_storage_buffer_binding_size {
             return Err(format!(
                 "{n} particles need {biggest} bytes per buffer; the GPU allows {}",
                 limits.max_storage_buffer_binding_size
