@@ -219,10 +219,7 @@ impl Glow {
     /// in the order they were written.
     pub fn update(&mut self, water: &Water, touches: &[Touch], time: f64, dt: f32) {
         debug_assert_eq!(water.len(), self.n, "the glow is built for this water");
-        self.touches.clear();
-        self.touches.extend_from_slice(touches);
-        self.touches.sort_by_key(|t| t.source.priority());
-        self.touches.truncate(MAX_TOUCHES);
+        select_touches(touches, &mut self.touches);
         self.spheres.clear();
         self.spheres
             .extend(self.touches.iter().map(|t| TouchSphere {
@@ -648,10 +645,53 @@ fn update_glow(
     }
 }
 
+/// The touches the glow evaluates: at most [`MAX_TOUCHES`] (its GPU array), by source
+/// priority, each source's in the order they were written (a stable sort).
+fn select_touches(all: &[Touch], out: &mut Vec<Touch>) {
+    out.clear();
+    out.extend_from_slice(all);
+    out.sort_by_key(|t| t.source.priority());
+    out.truncate(MAX_TOUCHES);
+}
+
 fn f64_of(x: f32) -> f64 {
     x.to_string().parse().unwrap_or(x as f64)
 }
 
 fn first_line(e: &PatternError) -> String {
     e.to_string().lines().next().unwrap_or_default().to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use noctiluca_signals::TouchSource;
+
+    fn touch(x: f32, source: TouchSource) -> Touch {
+        Touch {
+            center: Vec3::new(x, 0.0, 0.0),
+            radius: 0.1,
+            strength: 1.0,
+            source,
+        }
+    }
+
+    #[test]
+    fn a_hand_is_kept_when_props_fill_the_touch_limit() {
+        let mut all: Vec<Touch> = (0..MAX_TOUCHES + 10)
+            .map(|i| touch(i as f32, TouchSource::Prop))
+            .collect();
+        all.push(touch(-1.0, TouchSource::Camera));
+        let mut out = Vec::new();
+        select_touches(&all, &mut out);
+        assert_eq!(out.len(), MAX_TOUCHES);
+        assert_eq!(out[0], touch(-1.0, TouchSource::Camera));
+        // The props that fit keep the order they were written in.
+        assert!(
+            out[1..]
+                .iter()
+                .enumerate()
+                .all(|(i, t)| t.center.x == i as f32)
+        );
+    }
 }
