@@ -10,6 +10,7 @@
 //! - [`backend`]   the [`SphBackend`] trait both backends implement, and [`new_backend`]
 //! - [`cpu`]       the CPU reference backend (rayon)
 //! - [`gpu`]       the GPU backend (wgpu compute, `shaders/sph.wgsl`)
+//! - [`validation`] cases with known answers and their error measures (accuracy report, tests)
 //! - [`plugin`]    the `water` effect: scene section, [`Water`] resource, systems
 
 pub mod backend;
@@ -22,6 +23,7 @@ pub mod params;
 pub mod plugin;
 pub mod setup;
 pub mod timestep;
+pub mod validation;
 
 pub use backend::{Backend, NewBody, ParticleData, Snapshot, SphBackend, new_backend};
 pub use boundary::{BodyForce, BodyHandle, BodyMotion};

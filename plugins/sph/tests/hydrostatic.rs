@@ -1,25 +1,22 @@
-//! A column of water at rest in a closed tank must stay at rest (docs/validation.md: p = ρ g h).
+//! A column of water at rest in a closed tank must stay at rest (docs/validation.md: p = ρ g h):
+//! the hydrostatic case of `noctiluca_sph::validation`, with the test's own frames.
 mod common;
 use common::*;
-use glam::Vec3;
 use noctiluca_sph::params::SolverKind;
-use noctiluca_sph::setup::Scenario;
+use noctiluca_sph::validation::{Observer, hydrostatic_column};
 
 /// 10×10×10 particles (s = 2 cm) filling a 0.2 m cube at the bottom of a 0.2×0.3×0.2 tank,
 /// 1 s simulated (about 5 acoustic crossings for WCSPH, so waves from the start have decayed).
+/// Pressures are fitted 5 cm from the side walls and the surface.
 fn settle(solver: SolverKind, backend: Backend) {
-    let sc = Scenario::new(tank(0.2, 0.3, 0.2), params(solver, 0.02)).block(
-        Vec3::ZERO,
-        Vec3::new(0.2, 0.2, 0.2),
-        Vec3::ZERO,
-    );
+    let (case, mut column) = hydrostatic_column(solver, 0.2, 0.2, 0.02, 0.05, 1.0);
+    let sc = case.scenario;
     let n0 = sc.positions.len();
     let mut s = build_sim(&sc, backend);
     let mut snap = s.snapshot();
     let e0 = total_energy(&snap);
     let weight = n0 as f64 * s.particle_mass() as f64 * 9.81;
-    let (mut force, mut max_err) = (0.0f64, 0.0f32);
-    let mut samples = Vec::new();
+    let (mut force, mut max_err) = (0.0f64, 0.0f64);
     let mut e_max = e0;
     let name = format!("{solver}/{}", backend.as_str());
     let frame_dt = 1.0 / 60.0;
@@ -34,7 +31,7 @@ fn settle(solver: SolverKind, backend: Backend) {
         // GPU: carried time instead of the cap (see `FrameClock`).
         clock.check(backend, &r, &name);
         dt = dt.min(r.dt_min);
-        max_err = max_err.max(r.max_density_error);
+        max_err = max_err.max(r.max_density_error as f64);
         snap = s.snapshot();
         assert_sane(&snap, n0, &name);
         e_max = e_max.max(total_energy(&snap));
@@ -46,7 +43,7 @@ fn settle(solver: SolverKind, backend: Backend) {
     let substeps = (frame_dt / dt).ceil() as u32;
     let dt = frame_dt / substeps as f32;
     let mut steps = 0u32;
-    for _ in 0..30 {
+    for k in 1..=30u32 {
         for _ in 0..substeps {
             s.step(dt);
             force += s.boundary_force().y as f64;
@@ -55,20 +52,11 @@ fn settle(solver: SolverKind, backend: Backend) {
         snap = s.snapshot();
         assert_sane(&snap, n0, &name);
         e_max = e_max.max(total_energy(&snap));
-        // The solvers' own measure: mean compression (ρ − ρ0)⁺ / ρ0.
-        let rho0 = s.params().rest_density;
-        let compression: f32 = snap.densities.iter().map(|d| (d - rho0).max(0.0)).sum();
-        max_err = max_err.max(compression / rho0 / snap.len() as f32);
-        // Pressure against height in the interior column (away from walls and surface).
-        for (x, p) in snap.positions.iter().zip(&snap.pressures) {
-            // The two layers nearest the floor (y < 2s) are left out: with Akinci's wall force
-            // (factor 1, `cpu::mirror`) the first crowds the wall and carries extra pressure,
-            // the second correspondingly less.
-            if x.x > 0.05 && x.x < 0.15 && x.z > 0.05 && x.z < 0.15 && x.y > 0.04 && x.y < 0.15 {
-                samples.push((x.y, *p));
-            }
-        }
+        // The case's measures: mean compression (ρ − ρ0)⁺ / ρ0 (the solvers' own measure), and
+        // pressure against height in the interior column (away from walls and surface).
+        column.frame((30 + k) as f32 * frame_dt, &snap.state());
     }
+    max_err = column.compression().iter().fold(max_err, |a, &c| a.max(c));
     clock.finish(backend, &name);
     // Mean compression: WCSPH with c0 = 10 √(2gH) compresses by gH/c0² = 0.5 % at the bottom
     // (0.25 % on average); DFSPH is held to its 0.1 % tolerance. 1 % (the target) is a bound
@@ -85,15 +73,10 @@ fn settle(solver: SolverKind, backend: Backend) {
     // the fit over ~30 frames × 200 particles is not: 15 % (a wrong mirror factor, kernel or
     // mass gives 50–100 %). Fitting the slope ignores mueller2003's constant offset from the
     // poly6 lattice sum (1.0098 ρ0, i.e. k·10 Pa).
-    let g = slope(&samples);
-    // Müller's symmetrisation −Σ V_j (p_i + p_j)/2 ∇W_ij estimates ½∇p (Σ V_j ∇W_ij ≈ 0,
-    // Σ V_j p_j ∇W_ij ≈ ∇p), so its EOS pressure settles at twice the physical one.
-    let paper_factor = if solver == SolverKind::Mueller2003 {
-        2.0
-    } else {
-        1.0
-    };
-    let expect = -1000.0 * 9.81 * paper_factor;
+    let g = column.pressure_gradient().unwrap_or(f64::NAN);
+    // Müller's symmetrisation estimates ½∇p, so its EOS pressure settles at twice the
+    // physical one: the expected gradient is −2ρ0 g there (`Hydrostatic::expected_gradient`).
+    let expect = column.expected_gradient();
     // mueller2003 gets 20 %: its poly6 density and spiky force do not match (measured 1.06–1.18
     // depending on the fit window).
     let tol = if solver == SolverKind::Mueller2003 {

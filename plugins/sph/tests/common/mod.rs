@@ -111,6 +111,17 @@ impl Snapshot {
     pub fn len(&self) -> usize {
         self.positions.len()
     }
+
+    /// The per-particle arrays as the backends copy them out (what a validation case reads).
+    pub fn state(&self) -> noctiluca_sph::Snapshot {
+        noctiluca_sph::Snapshot {
+            positions: self.positions.clone(),
+            velocities: self.velocities.clone(),
+            densities: self.densities.clone(),
+            pressures: self.pressures.clone(),
+            ids: self.ids.clone(),
+        }
+    }
 }
 
 /// Anything the measurements below can read: a [`Snapshot`], a [`Sim`] (takes one), or a
@@ -478,18 +489,4 @@ pub fn total_energy(s: &impl State) -> f64 {
     let s = &*s.view();
     let (k, p) = energy(s);
     k + p + internal_energy(s)
-}
-
-/// Least-squares slope of y ↦ value.
-pub fn slope(samples: &[(f32, f32)]) -> f32 {
-    let n = samples.len() as f64;
-    let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
-    for &(x, y) in samples {
-        let (x, y) = (x as f64, y as f64);
-        sx += x;
-        sy += y;
-        sxx += x * x;
-        sxy += x * y;
-    }
-    ((n * sxy - sx * sy) / (n * sxx - sx * sx)) as f32
 }
