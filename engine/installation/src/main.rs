@@ -4,9 +4,6 @@
 //! 1 runtime failure (no GPU, an output that cannot be written), 2 bad input
 //! (invalid scene, bad arguments).
 
-mod accuracy;
-mod bench;
-
 use clap::{Parser, Subcommand};
 use noctiluca::registry;
 use noctiluca_engine::app::{EngineOptions, RunLimits, run_headless};
@@ -58,7 +55,7 @@ enum Command {
         out: PathBuf,
     },
     /// Benchmarks (see `noctiluca bench --help`).
-    Bench(bench::BenchArgs),
+    Bench(noctiluca_bench::BenchArgs),
 }
 
 #[derive(clap::Args)]
@@ -105,7 +102,7 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
-        Command::Bench(args) => bench::run(args),
+        Command::Bench(args) => noctiluca_bench::run(args),
         Command::Calibrate {
             scene,
             seconds,
