@@ -72,7 +72,11 @@ pub fn substeps_for(owed: f32, dt_estimate: f32, params: &SphParams) -> u32 {
 
 /// DFSPH iterations to dispatch per solve before the first report.
 pub fn initial_iterations(params: &SphParams) -> u32 {
-    params.max_iterations.min(10).max(params.min_iterations + 1)
+    params
+        .max_iterations
+        .min(10)
+        .max(params.min_iterations + 1)
+        .min(params.max_iterations)
 }
 
 /// The estimates after a report: the smallest dt, and for DFSPH a little more than the
@@ -93,6 +97,38 @@ pub fn update_estimates(
         } else {
             rep.max_iterations_in_substep + 2
         };
-        *iterations_estimate = want.clamp(params.min_iterations + 1, params.max_iterations);
+        // (min_iterations may equal max_iterations: the lower bound never passes the upper.)
+        let lo = (params.min_iterations + 1).min(params.max_iterations);
+        *iterations_estimate = want.clamp(lo, params.max_iterations);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A scene may ask for exactly as many DFSPH iterations as it allows (the scene reader
+    /// accepts min_iterations = max_iterations); the estimate then stays at that count.
+    #[test]
+    fn the_iteration_estimate_holds_when_min_equals_max_iterations() {
+        let params = SphParams {
+            solver: SolverKind::Dfsph,
+            min_iterations: 2,
+            max_iterations: 2,
+            ..Default::default()
+        };
+        let mut it = initial_iterations(&params);
+        assert_eq!(it, 2);
+        let mut dt = 1e-3;
+        for hardest in [0, 2, 5] {
+            let rep = StepReport {
+                substeps: 1,
+                dt_min: 1e-3,
+                max_iterations_in_substep: hardest,
+                ..Default::default()
+            };
+            update_estimates(&rep, &params, &mut dt, &mut it);
+            assert_eq!(it, 2, "after a solve of {hardest} iterations");
+        }
     }
 }
