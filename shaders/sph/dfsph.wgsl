@@ -10,10 +10,14 @@
 @group(1) @binding(7) var<storage, read_write> accel: array<vec4<f32>>;
 // x neighbour count, y per-particle error, z speed, w shear rate
 @group(1) @binding(8) var<storage, read_write> aux: array<vec4<f32>>;
+// the particle id of each slot
+@group(1) @binding(9) var<storage, read> ids: array<u32>;
+// by particle id: x κ·dt of its last divergence solve, y κ·dt² of its last density solve
+@group(1) @binding(10) var<storage, read_write> warm: array<vec2<f32>>;
 
-// (a): density change predicted from the current velocities → κ_i and the per-particle
-// error (cpu.rs dfsph_solve).
-fn dfsph_kappa(i: u32, divergence: bool) {
+// (a): density change predicted from the current velocities → the error e_i (kg/m³ per
+// step; cpu.rs dfsph_solve).
+fn dfsph_error(i: u32, divergence: bool) -> f32 {
     let xi = pos[i].xyz;
     let vi = vel[i].xyz;
     let m = params.fluid.mass;
@@ -38,20 +42,34 @@ fn dfsph_kappa(i: u32, divergence: bool) {
             if r2 < h2 { drho += bpos[k].w * dot(vi - bvel[k].xyz, cubic_grad(x, sqrt(r2))); }
         }
     }
-    let rho0 = params.fluid.rest_density;
-    let alpha = scal[i].w;
-    var e: f32;
     if divergence {
         // Only compression, and not at a sparse free surface (< 20 neighbours in 3D).
         var d = max(drho, 0.0);
         if aux[i].x < 20.0 { d = 0.0; }
-        scal[i].z = d / dt * alpha;
-        e = d * dt;
-    } else {
-        e = max(scal[i].x + dt * drho - rho0, 0.0);
-        scal[i].z = e / (dt * dt) * alpha;
+        return d * dt;
     }
-    aux[i].y = e / rho0;
+    return max(scal[i].x + dt * drho - params.fluid.rest_density, 0.0);
+}
+
+// (a) κ_i = e_i/dt² · α_i (both solves: the divergence error is Dρ·dt) and the error.
+fn dfsph_kappa(i: u32, divergence: bool) {
+    let e = dfsph_error(i, divergence);
+    let dt = step.dt;
+    scal[i].z = e / (dt * dt) * scal[i].w;
+    aux[i].y = e / params.fluid.rest_density;
+}
+
+// The warm start (cpu.rs dfsph_solve): κ_i is half the particle's last sum where its
+// error is positive; the velocity update (b) then applies it.
+fn dfsph_warm(i: u32, divergence: bool) {
+    let e = dfsph_error(i, divergence);
+    let dt = step.dt;
+    let w = warm[ids[i]];
+    var k = 0.0;
+    if e > 0.0 {
+        if divergence { k = 0.5 * w.x / dt; } else { k = 0.5 * w.y / (dt * dt); }
+    }
+    scal[i].z = k;
 }
 
 fn solving() -> bool {
@@ -70,6 +88,37 @@ fn dfsph_kappa_density(@builtin(global_invocation_id) gid: vec3<u32>) {
     if gid.x == 0u { step.solve_mode = 2u; }
     if !live(gid.x) || step.converged != 0u { return; }
     dfsph_kappa(gid.x, false);
+}
+
+@compute @workgroup_size(WG)
+fn dfsph_warm_divergence(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if !live(gid.x) { return; }
+    dfsph_warm(gid.x, true);
+}
+
+@compute @workgroup_size(WG)
+fn dfsph_warm_density(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if !live(gid.x) { return; }
+    dfsph_warm(gid.x, false);
+}
+
+// After a solve: its κ sum for the next warm start. The sum (accel.w) restarts at each
+// substep and the divergence solve runs first, so the density solve's own sum is the
+// total less the divergence solve's.
+@compute @workgroup_size(WG)
+fn dfsph_store_divergence(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if !live(i) { return; }
+    warm[ids[i]].x = accel[i].w * step.dt;
+}
+
+@compute @workgroup_size(WG)
+fn dfsph_store_density(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if !live(i) { return; }
+    let dt = step.dt;
+    let id = ids[i];
+    warm[id].y = (accel[i].w - warm[id].x / dt) * dt * dt;
 }
 
 // (b) v_i −= dt (Σ_j m (κ_i + κ_j)∇W_ij + Σ_b ψ_b · mirror · κ_i ∇W_ib); κ sums for output.

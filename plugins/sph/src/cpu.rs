@@ -17,7 +17,8 @@
 //! the symmetric pressure acceleration and the Monaghan viscosity in 4.
 //!
 //! `dfsph` (Bender & Koschier 2015/2017, Alg. 1; cubic spline):
-//! 3. **density + α**: ρ_i, α_i = 1/(|Σ_j m∇W_ij + Σ_b ψ_b∇W_ib|² + Σ_j |m∇W_ij|²), neighbour count.
+//! 3. **density + α**: ρ_i, α_i = 1/(|Σ_j m∇W_ij + Σ_b ψ_b∇W_ib|² + Σ_j |m∇W_ij|²), neighbour count;
+//!    then the neighbour lists with ∇W_ij that the solves' iterations read (`neighbours.rs`).
 //! 4. **divergence solve**, repeated: (a) Dρ_i = Σ_j m v_ij·∇W_ij + Σ_b ψ_b v_ib·∇W_ib,
 //!    κ_i = max(Dρ_i, 0)/dt · α_i (0 with < 20 neighbours), mean error; stop if below tolerance;
 //!    (b) v_i −= dt (Σ_j m (κ_i + κ_j)∇W_ij + Σ_b ψ_b κ_i ∇W_ib).
@@ -27,6 +28,10 @@
 //!    tolerance; (b) the same velocity update as 4(b).
 //! 8. **advect**: x += dt v; clamp into the tank.
 //!
+//! With `SphParams::warm_start` each DFSPH solve (4 and 7) begins with a warm pass: κ_i is
+//! half the particle's κ sum from its previous solve of that kind where its error is
+//! positive, and (b) applies it (`dfsph_solve`).
+//!
 //! Last, when `SphParams::compute_boundary_forces` is set: **boundary forces**, a pass over
 //! boundary particles gathering from fluid neighbours the opposite of the force each boundary
 //! particle exerted (Akinci eq. 11).
@@ -34,6 +39,7 @@
 use crate::boundary::{BodyForce, BodyHandle, BodyMotion, BoundarySet};
 use crate::grid::{UniformGrid, permute};
 use crate::kernels::KernelConstants;
+use crate::neighbours::NeighbourLists;
 use crate::params::{SolverKind, SphParams, Tank};
 use crate::setup::fluid_height;
 use crate::timestep::{adaptive_dt, substeps_for_frame};
@@ -215,6 +221,12 @@ pub struct CpuSolver {
     alpha: Vec<f32>,
     neighbours: Vec<u32>,
     kappa_sum: Vec<f32>,
+    /// By particle id: the κ sums of the particle's last divergence and density solves,
+    /// times dt and dt² (so they do not depend on the step), for the warm start.
+    warm_divergence: Vec<f32>,
+    warm_density: Vec<f32>,
+    /// The substep's neighbours and kernel gradients, for the DFSPH solves.
+    lists: NeighbourLists,
     // Ping-pong scratch for the reorder.
     tmp4: Vec<Vec4>,
     tmp_u32: Vec<u32>,
@@ -286,6 +298,9 @@ impl CpuSolver {
             alpha: vec![0.0; n],
             neighbours: vec![0; n],
             kappa_sum: vec![0.0; n],
+            warm_divergence: vec![0.0; n],
+            warm_density: vec![0.0; n],
+            lists: NeighbourLists::default(),
             tmp4: vec![Vec4::ZERO; n],
             tmp_u32: vec![0; n],
             inputs: Vec::with_capacity(16),
@@ -495,6 +510,9 @@ impl CpuSolver {
             + b(&self.alpha)
             + b(&self.neighbours)
             + b(&self.kappa_sum)
+            + b(&self.warm_divergence)
+            + b(&self.warm_density)
+            + self.lists.bytes()
             + b(&self.tmp4)
             + b(&self.tmp_u32)
             + b(&self.speed)
@@ -530,6 +548,15 @@ impl CpuSolver {
     pub fn speed(&self) -> &[f32] {
         &self.speed
     }
+    /// By particle id: `[κ·dt, κ·dt²]` of its last DFSPH divergence and density solves.
+    pub(crate) fn warm_start_sums(&self) -> Vec<[f32; 2]> {
+        self.warm_divergence
+            .iter()
+            .zip(&self.warm_density)
+            .map(|(&v, &d)| [v, d])
+            .collect()
+    }
+
     /// Shear rate (1/s) per particle, if requested (else empty).
     pub fn shear_rate(&self) -> &[f32] {
         &self.shear
@@ -682,6 +709,8 @@ impl CpuSolver {
                 self.integrate_velocity(dt);
             }
             SolverKind::Dfsph => {
+                self.lists
+                    .build(&self.pos, &self.grid, &self.boundary, &self.kc);
                 self.kappa_sum.fill(0.0);
                 let (div_it, _) = self.dfsph_solve(dt, true);
                 self.nonpressure_accel();
@@ -889,6 +918,14 @@ impl CpuSolver {
 
     /// DFSPH divergence (`divergence = true`) or constant-density solve (Bender & Koschier
     /// 2017, Alg. 2 and 3), Jacobi-style with the κ of one iteration in `p_rho2`.
+    ///
+    /// With [`SphParams::warm_start`], the solve first applies, to each particle whose
+    /// predicted error is positive, half the κ sum of its previous solve of the same kind
+    /// (Bender & Koschier 2017 §4.4; the factor ½ and the "only where compressed" rule are
+    /// SPlisHSPlasH's `warmstartDivergenceSolve`/`warmstartPressureSolve`). The sums are kept
+    /// by particle id as κ·dt (divergence) and κ·dt² (density), which do not depend on dt.
+    /// The warm start is one (a)+(b) pass and is not counted as an iteration.
+    ///
     /// Returns (iterations, final mean relative density error per step).
     fn dfsph_solve(&mut self, dt: f32, divergence: bool) -> (u32, f32) {
         let rho0 = self.params.rest_density;
@@ -898,10 +935,14 @@ impl CpuSolver {
         } else {
             (self.params.min_iterations, self.params.max_iterations)
         };
+        // κ·dt^p does not depend on dt: p = 1 for the divergence solve, 2 for the density.
+        let dt_p = if divergence { dt } else { dt * dt };
         let n = self.len().max(1) as f64;
+        let mut warm = self.params.warm_start;
         let mut it = 0;
-        loop {
-            // (a) density change predicted from the current velocities → κ_i and the error.
+        let result = loop {
+            // (a) density change predicted from the current velocities → κ_i and the error
+            // (on the warm start: κ_i from the last solve where the error is positive).
             let err = {
                 let c = Ctx {
                     kc: self.kc,
@@ -910,23 +951,36 @@ impl CpuSolver {
                     grid: &self.grid,
                     b: &self.boundary,
                 };
-                let (vel, rho, alpha, nb) =
-                    (&self.vel, &self.density, &self.alpha, &self.neighbours);
+                let (vel, rho, alpha, nb, ids) = (
+                    &self.vel,
+                    &self.density,
+                    &self.alpha,
+                    &self.neighbours,
+                    &self.id,
+                );
+                let stored = if divergence {
+                    &self.warm_divergence
+                } else {
+                    &self.warm_density
+                };
+                let lists = &self.lists;
                 let sum: f64 = self
                     .p_rho2
                     .par_iter_mut()
                     .enumerate()
                     .map(|(i, k)| {
-                        let xi = c.pos[i].truncate();
                         let vi = vel[i].truncate();
                         let mut drho = 0.0;
-                        c.fluid(xi, |j, x, r| {
-                            drho += c.m * (vi - vel[j].truncate()).dot(c.kc.cubic_grad(x, r));
-                        });
-                        c.boundary(xi, |b, x, r| {
+                        let (js, gs) = lists.fluid.row(i);
+                        for (&j, g) in js.iter().zip(gs) {
+                            drho += c.m * (vi - vel[j as usize].truncate()).dot(*g);
+                        }
+                        let (bs, gs) = lists.boundary.row(i);
+                        for (&b, g) in bs.iter().zip(gs) {
+                            let b = b as usize;
                             let vib = vi - c.b.velocities[b].truncate();
-                            drho += c.b.psi[b] * vib.dot(c.kc.cubic_grad(x, r));
-                        });
+                            drho += c.b.psi[b] * vib.dot(*g);
+                        }
                         let e = if divergence {
                             // Only compression is corrected, and not at a sparse free surface
                             // (SPlisHSPlasH: fewer than 20 neighbours in 3D).
@@ -938,13 +992,20 @@ impl CpuSolver {
                             *k = e / (dt * dt) * alpha[i];
                             e
                         };
+                        if warm {
+                            *k = if e > 0.0 {
+                                0.5 * stored[ids[i] as usize] / dt_p
+                            } else {
+                                0.0
+                            };
+                        }
                         (e / rho0) as f64
                     })
                     .sum();
                 (sum / n) as f32
             };
-            if (it >= min_it && err <= tol) || it >= max_it {
-                return (it, err);
+            if !warm && ((it >= min_it && err <= tol) || it >= max_it) {
+                break (it, err);
             }
             // (b) velocity update from the κ of all neighbours.
             {
@@ -956,29 +1017,48 @@ impl CpuSolver {
                     b: &self.boundary,
                 };
                 let kap = &self.p_rho2;
+                let lists = &self.lists;
                 let mir = mirror(SolverKind::Dfsph);
                 self.vel
                     .par_iter_mut()
                     .zip(self.kappa_sum.par_iter_mut())
                     .enumerate()
                     .for_each(|(i, (v, ks))| {
-                        let xi = c.pos[i].truncate();
                         let ki = kap[i];
                         let mut dv = Vec3::ZERO;
-                        c.fluid(xi, |j, x, r| {
-                            dv += c.kc.cubic_grad(x, r) * (c.m * (ki + kap[j]))
-                        });
+                        let (js, gs) = lists.fluid.row(i);
+                        for (&j, g) in js.iter().zip(gs) {
+                            dv += *g * (c.m * (ki + kap[j as usize]));
+                        }
                         if ki != 0.0 {
-                            c.boundary(xi, |b, x, r| {
-                                dv += c.kc.cubic_grad(x, r) * (c.b.psi[b] * mir * ki)
-                            });
+                            let (bs, gs) = lists.boundary.row(i);
+                            for (&b, g) in bs.iter().zip(gs) {
+                                dv += *g * (c.b.psi[b as usize] * mir * ki);
+                            }
                         }
                         *v -= (dv * dt).extend(0.0);
                         *ks += ki;
                     });
             }
-            it += 1;
+            if warm {
+                warm = false;
+            } else {
+                it += 1;
+            }
+        };
+        // This solve's κ sum for the next warm start. `kappa_sum` restarts at each substep and
+        // the divergence solve runs first, so the density solve's own sum is the total less
+        // the divergence solve's (as the GPU's `dfsph_store_density`).
+        for (i, &pid) in self.id.iter().enumerate() {
+            let pid = pid as usize;
+            let ks = self.kappa_sum[i];
+            if divergence {
+                self.warm_divergence[pid] = ks * dt_p;
+            } else {
+                self.warm_density[pid] = (ks - self.warm_divergence[pid] / dt) * dt_p;
+            }
         }
+        result
     }
 
     /// Pass over boundary particles: F_b = −Σ_i m a_{i←b} (Akinci eq. 11), gathering from the

@@ -8,7 +8,7 @@
 //! - [`timestep`]  adaptive time step (CFL, viscous, force conditions)
 //! - [`setup`]     initial particle lattices (blocks, the reference dam break)
 //! - [`backend`]   the [`SphBackend`] trait both backends implement, and [`new_backend`]
-//! - [`cpu`]       the CPU reference backend (rayon)
+//! - [`cpu`]       the CPU reference backend (rayon); `neighbours`: its DFSPH neighbour lists
 //! - [`gpu`]       the GPU backend (wgpu compute, one pass per `shaders/sph/*.wgsl`)
 //! - [`validation`] cases with known answers and their error measures (accuracy report, tests)
 //! - [`plugin`]    the `water` effect: scene section, [`Water`] resource, systems
@@ -19,6 +19,7 @@ pub mod cpu;
 pub mod gpu;
 pub mod grid;
 pub mod kernels;
+mod neighbours;
 pub mod params;
 pub mod plugin;
 pub mod setup;

@@ -101,6 +101,12 @@ pub struct SphParams {
     pub max_iterations: u32,
     /// DFSPH: minimum iterations of the density solve.
     pub min_iterations: u32,
+    /// DFSPH: start each solve from half the stiffness κ the particle's previous solve
+    /// accumulated (Bender & Koschier 2017 §4.4; SPlisHSPlasH's `TimeStepDFSPH` warm start).
+    /// Off by default: it saves iterations, but at the default tolerance (0.1 %) the
+    /// pressure field it settles to is under-converged (a resting column's dp/dy 26 % too
+    /// steep, against 9 % cold; docs/sph.md); at 0.01 % it agrees with the cold start.
+    pub warm_start: bool,
     /// `mueller2003` only: clamp p = k(ρ − ρ0) at 0. At a free surface the neighbourhood is
     /// incomplete (ρ ≈ ρ0/2), so the paper's unclamped p ≈ −kρ0/2 is hundreds of times the
     /// hydrostatic pressure for a water-like k and the surface collapses violently (energy
@@ -133,6 +139,7 @@ impl Default for SphParams {
             density_tolerance: 0.001,
             max_iterations: 100,
             min_iterations: 2,
+            warm_start: false,
             clamp_negative_pressure: true,
             boundary_viscosity: 0.0,
             compute_boundary_forces: true,

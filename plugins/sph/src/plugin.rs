@@ -284,6 +284,7 @@ const KEYS: &[Key<WaterConfig>] = &[
     key!(f32 "density_tolerance" => params.density_tolerance, Bounds::above_to(0.0, 0.5), "", "dfsph: mean relative density error per solve"),
     key!(u32 "max_iterations" => params.max_iterations, 1..=10_000, "", "dfsph: iterations per solve at most"),
     key!(u32 "min_iterations" => params.min_iterations, 0..=10_000, "", "dfsph: iterations of the density solve at least"),
+    key!(bool "warm_start" => params.warm_start, "", "dfsph: start each solve from half the previous substep's stiffness"),
 ];
 
 impl Effect for SphPlugin {

@@ -23,6 +23,9 @@ fn scene(solver: SolverKind) -> (SphParams, Tank, Vec<Vec3>) {
         // then the per-pass arithmetic is what is compared.
         max_iterations: 8,
         density_tolerance: 1e-9,
+        // The warm start switches on the sign of each particle's error, which rounding flips
+        // for a particle at exactly ρ0: `gpu_warm_start_matches_cpu` holds it apart.
+        warm_start: false,
         ..Default::default()
     };
     let tank = Tank::new(Vec3::ZERO, Vec3::new(0.3, 0.3, 0.12));
@@ -42,11 +45,23 @@ fn by_id(pos: &[Vec4], vel: &[Vec4], ids: &[u32]) -> (Vec<Vec3>, Vec<Vec3>) {
 }
 
 fn compare(solver: SolverKind, steps: usize, dt: f32) -> (f32, f32, f32) {
-    let ctx = gpu();
     let (params, tank, pts) = scene(solver);
+    compare_with(params, tank, &pts, steps, dt)
+}
+
+/// Max |Δx|, max |Δv| between the backends after `steps` substeps of `dt`, and how far the
+/// CPU's particles moved.
+fn compare_with(
+    params: SphParams,
+    tank: Tank,
+    pts: &[Vec3],
+    steps: usize,
+    dt: f32,
+) -> (f32, f32, f32) {
+    let ctx = gpu();
     let vel = vec![Vec3::ZERO; pts.len()];
-    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
-    let mut gpu = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
+    let mut cpu = CpuSolver::new(params.clone(), tank, pts, &vel).unwrap();
+    let mut gpu = GpuSolver::new(&ctx, params, tank, pts, &vel).unwrap();
     for _ in 0..steps {
         cpu.step(dt);
         gpu.step(dt);
@@ -104,6 +119,55 @@ fn gpu_matches_cpu_for_every_solver() {
         assert!(dx < 1e-3 * s, "{solver:?}: positions differ by {dx} m");
         assert!(dv < 1e-3 * g_t, "{solver:?}: velocities differ by {dv} m/s");
     }
+}
+
+/// DFSPH's warm start on both backends. Its rule is a switch (a particle starts from half its
+/// last κ sum only where its predicted error is positive), and rounding flips it for a
+/// particle at ρ0, so the backends part after a few substeps (measured: |Δv| 3e-5 m/s after
+/// 2 substeps, 3e-4 after 3). Two substeps store the sums once and start from them once.
+/// With two iterations per solve the warm start is a large part of each solve: a warm start
+/// left out, or its sums stored at another power of dt, moves velocities by far more.
+#[test]
+fn gpu_warm_start_matches_cpu() {
+    let (params, tank, pts) = scene(SolverKind::Dfsph);
+    let params = SphParams {
+        max_iterations: 2,
+        min_iterations: 2,
+        ..params
+    };
+    let warm = SphParams {
+        warm_start: true,
+        ..params.clone()
+    };
+    let (dx, dv, _) = compare_with(warm.clone(), tank, &pts, 2, 5e-4);
+    // What the warm start changes, on the CPU alone.
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut with = CpuSolver::new(warm, tank, &pts, &vel).unwrap();
+    let mut without = CpuSolver::new(params, tank, &pts, &vel).unwrap();
+    for _ in 0..2 {
+        with.step(5e-4);
+        without.step(5e-4);
+    }
+    let (_, v1) = by_id(with.positions(), with.velocities(), with.particle_ids());
+    let (_, v0) = by_id(
+        without.positions(),
+        without.velocities(),
+        without.particle_ids(),
+    );
+    let effect = v1
+        .iter()
+        .zip(&v0)
+        .map(|(a, b)| a.distance(*b))
+        .fold(0.0f32, f32::max);
+    eprintln!(
+        "warm start: GPU−CPU |Δx| {dx:.3e} m, |Δv| {dv:.3e} m/s; its effect {effect:.3e} m/s"
+    );
+    assert!(dv < 1e-4, "velocities differ by {dv} m/s");
+    assert!(dx < 1e-6, "positions differ by {dx} m");
+    assert!(
+        effect > 10.0 * dv,
+        "the warm start changes velocities by {effect} m/s only"
+    );
 }
 
 #[test]

@@ -2,15 +2,20 @@
 //! the hydrostatic case of `noctiluca_sph::validation`, with the test's own frames.
 mod common;
 use common::*;
-use noctiluca_sph::params::SolverKind;
+use noctiluca_sph::params::{SolverKind, SphParams};
 use noctiluca_sph::validation::{Observer, hydrostatic_column};
 
 /// 10×10×10 particles (s = 2 cm) filling a 0.2 m cube at the bottom of a 0.2×0.3×0.2 tank,
 /// 1 s simulated (about 5 acoustic crossings for WCSPH, so waves from the start have decayed).
 /// Pressures are fitted 5 cm from the side walls and the surface.
 fn settle(solver: SolverKind, backend: Backend) {
+    settle_with(solver, backend, |_| {});
+}
+
+fn settle_with(solver: SolverKind, backend: Backend, adjust: impl Fn(&mut SphParams)) {
     let (case, mut column) = hydrostatic_column(solver, 0.2, 0.2, 0.02, 0.05, 1.0);
-    let sc = case.scenario;
+    let mut sc = case.scenario;
+    adjust(&mut sc.params);
     let n0 = sc.positions.len();
     let mut s = build_sim(&sc, backend);
     let mut snap = s.snapshot();
@@ -113,6 +118,17 @@ fn hydrostatic_wcsph_cpu() {
 #[test]
 fn hydrostatic_dfsph_cpu() {
     settle(SolverKind::Dfsph, Backend::Cpu);
+}
+
+/// DFSPH's warm start settles to the hydrostatic pressure when its solves converge tightly.
+/// (At the default 0.1 % it does not: the resting column's dp/dy comes out 26 % too steep,
+/// the cold start's 9 %; docs/sph.md.)
+#[test]
+fn hydrostatic_dfsph_warm_start_at_a_tight_tolerance_cpu() {
+    settle_with(SolverKind::Dfsph, Backend::Cpu, |p| {
+        p.warm_start = true;
+        p.density_tolerance = 1e-4;
+    });
 }
 
 #[test]

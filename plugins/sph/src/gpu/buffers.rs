@@ -67,6 +67,9 @@ pub struct Buffers {
     pub accel: wgpu::Buffer,
     /// Per particle `vec4(neighbours, error, speed, shear rate)`.
     pub aux: wgpu::Buffer,
+    /// By particle id: `vec2(κ·dt, κ·dt²)`, the κ sums of its last divergence and density
+    /// solves, for the DFSPH warm start.
+    pub warm: wgpu::Buffer,
     /// Per-workgroup sums of the error.
     pub partials: wgpu::Buffer,
     pub cell_of: wgpu::Buffer,
@@ -119,6 +122,10 @@ impl Buffers {
             scal: zeroed("sph scalars", n as u64 * 16),
             accel: zeroed("sph accel", n as u64 * 16),
             aux: zeroed("sph aux", n as u64 * 16),
+            warm: init(
+                "sph dfsph warm start",
+                bytemuck::cast_slice(&cpu.warm_start_sums()),
+            ),
             partials: zeroed("sph partials", n.div_ceil(SCAN_WG) as u64 * 4),
             cell_of: zeroed("sph cell_of", n as u64 * 4),
             rank: zeroed("sph rank", n as u64 * 4),

@@ -1,7 +1,9 @@
 //! DFSPH (Bender & Koschier 2015/2017; `shaders/sph/dfsph.wgsl`; cpu.rs dfsph_solve): the
 //! divergence and density solves, each a dispatched number of iterations of (a) κ and the
 //! per-particle error, the mean error and convergence test (density_error.rs), (b) the
-//! velocity update; iterations after convergence do no work.
+//! velocity update; iterations after convergence do no work. With the warm start, each
+//! solve begins with a warm pass (κ from the particle's last solve) and its velocity update,
+//! and ends by storing the solve's κ sum by particle id.
 
 use super::buffers::Buffers;
 use super::shader::{self, NEIGHBOURS};
@@ -21,6 +23,12 @@ pub struct DfsphPass {
     pub kappa_divergence: wgpu::ComputePipeline,
     pub kappa_density: wgpu::ComputePipeline,
     pub update_velocity: wgpu::ComputePipeline,
+    /// The warm start's κ, for the divergence and the density solve.
+    pub warm_divergence: wgpu::ComputePipeline,
+    pub warm_density: wgpu::ComputePipeline,
+    /// A solve's κ sum, kept by particle id for the next warm start.
+    pub store_divergence: wgpu::ComputePipeline,
+    pub store_density: wgpu::ComputePipeline,
     /// The equivalent pressure κ·ρ² for output and boundary forces.
     pub pressure: wgpu::ComputePipeline,
     /// Group 1 by the current buffer set.
@@ -39,11 +47,13 @@ impl DfsphPass {
             device,
             label,
             &[
-                compute_storage(4, true),  // pos
-                compute_storage(5, false), // vel
-                compute_storage(6, false), // scal
-                compute_storage(7, false), // accel
-                compute_storage(8, false), // aux
+                compute_storage(4, true),   // pos
+                compute_storage(5, false),  // vel
+                compute_storage(6, false),  // scal
+                compute_storage(7, false),  // accel
+                compute_storage(8, false),  // aux
+                compute_storage(9, true),   // ids
+                compute_storage(10, false), // warm
             ],
         );
         let groups = [0usize, 1].map(|s| {
@@ -52,7 +62,9 @@ impl DfsphPass {
                 &layout,
                 label,
                 b,
-                &[&b.pos[s], &b.vel[s], &b.scal, &b.accel, &b.aux],
+                &[
+                    &b.pos[s], &b.vel[s], &b.scal, &b.accel, &b.aux, &b.id[s], &b.warm,
+                ],
             )
         });
         let module = shader::module(device, "sph/dfsph.wgsl", &source());
@@ -63,6 +75,10 @@ impl DfsphPass {
             kappa_divergence: make("dfsph_kappa_divergence"),
             kappa_density: make("dfsph_kappa_density"),
             update_velocity: make("dfsph_update_velocity"),
+            warm_divergence: make("dfsph_warm_divergence"),
+            warm_density: make("dfsph_warm_density"),
+            store_divergence: make("dfsph_store_divergence"),
+            store_density: make("dfsph_store_density"),
             pressure: make("dfsph_pressure"),
             groups,
         }

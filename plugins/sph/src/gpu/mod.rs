@@ -435,10 +435,16 @@ impl GpuSolver {
                 }
                 SolverKind::Dfsph => {
                     dispatch(pass, &self.dfsph.begin_substep, sh, dfsph, n);
-                    self.record_solve(pass, c, &self.dfsph.kappa_divergence);
+                    let d = &self.dfsph;
+                    let divergence = [&d.warm_divergence, &d.kappa_divergence, &d.store_divergence];
+                    self.record_solve(pass, c, divergence);
                     dispatch(pass, &self.forces.nonpressure_accel, sh, forces, n);
                     dispatch(pass, &self.forces.integrate, sh, forces, n);
-                    self.record_solve(pass, c, &self.dfsph.kappa_density);
+                    self.record_solve(
+                        pass,
+                        c,
+                        [&d.warm_density, &d.kappa_density, &d.store_density],
+                    );
                     dispatch(pass, &self.dfsph.pressure, sh, dfsph, n);
                 }
             }
@@ -473,21 +479,30 @@ impl GpuSolver {
         1 - c
     }
 
-    /// A DFSPH solve with `kappa` (divergence or density): the dispatched iterations, then a
-    /// fresh convergence flag for the next.
+    /// A DFSPH solve (divergence or density) with its `[warm, kappa, store]` pipelines: the
+    /// warm start, the dispatched iterations, the κ sum kept for the next warm start, then a
+    /// fresh convergence flag for the next solve.
     fn record_solve(
         &self,
         pass: &mut wgpu::ComputePass<'_>,
         c: usize,
-        kappa: &wgpu::ComputePipeline,
+        [warm, kappa, store]: [&wgpu::ComputePipeline; 3],
     ) {
         let sh = &self.shared;
         let n = self.n.div_ceil(WG);
         let dfsph = Some(&self.dfsph.groups[c]);
+        let warm_start = self.params.warm_start;
+        if warm_start {
+            dispatch(pass, warm, sh, dfsph, n);
+            dispatch(pass, &self.dfsph.update_velocity, sh, dfsph, n);
+        }
         for _ in 0..=self.iterations_estimate {
             dispatch(pass, kappa, sh, dfsph, n);
             self.density_error.record(pass, sh, self.n);
             dispatch(pass, &self.dfsph.update_velocity, sh, dfsph, n);
+        }
+        if warm_start {
+            dispatch(pass, store, sh, dfsph, n);
         }
         dispatch(pass, &self.density_error.reset_solve, sh, None, 1);
     }
@@ -500,8 +515,9 @@ impl GpuSolver {
     /// Bytes of GPU memory per fluid particle (fluid buffers only; the grid and the
     /// boundary are reported separately by [`GpuSolver::memory_bytes`]).
     pub fn bytes_per_particle() -> usize {
-        // pos×2, vel×2, scal, accel, aux (vec4) + id×2, cell_of, rank (u32) + partials share
-        7 * 16 + 4 * 4
+        // pos×2, vel×2, scal, accel, aux (vec4) + warm (vec2) + id×2, cell_of, rank (u32)
+        // + partials share
+        7 * 16 + 8 + 4 * 4
     }
 
     /// Total bytes of GPU buffers.

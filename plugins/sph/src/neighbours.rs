@@ -1,0 +1,156 @@
+//! Per-substep neighbour lists for the DFSPH solves (CPU backend).
+//!
+//! The solves iterate: every iteration walks each particle's neighbourhood twice, (a) and
+//! (b) in `cpu.rs`. Through the grid that walk visits the 27 cells around the particle,
+//! about 6 candidates for every neighbour within the support radius, and evaluates the
+//! kernel gradient afresh. Positions do not move during the solves (only velocities do), so
+//! the neighbours and their kernel gradients ∇W_ij hold for all of a substep's iterations:
+//! they are found once after the density pass and kept here, in compressed rows (the row
+//! of particle i is `start[i]..start[i + 1]`), in the order the grid walk visits them, so
+//! sums over a row add in the same order as sums over the walk.
+//!
+//! Memory: 16 bytes per neighbour pair (index and gradient), about 600 bytes per fluid
+//! particle at rest density (~33 fluid neighbours and, near walls, boundary neighbours).
+//! The buffers grow when a substep has more pairs than any before and never shrink.
+
+use crate::boundary::BoundarySet;
+use crate::grid::UniformGrid;
+use crate::kernels::KernelConstants;
+use glam::{Vec3, Vec4};
+use rayon::prelude::*;
+
+/// One set of rows: the neighbours of each particle in one particle set (fluid or
+/// boundary) and ∇W_ij for each.
+#[derive(Default)]
+pub(crate) struct Rows {
+    /// n + 1 offsets.
+    start: Vec<u32>,
+    index: Vec<u32>,
+    grad: Vec<Vec3>,
+}
+
+impl Rows {
+    /// Particle i's neighbours (slots in their set) and gradients ∇W(x_i − x_j).
+    #[inline]
+    pub(crate) fn row(&self, i: usize) -> (&[u32], &[Vec3]) {
+        let r = self.start[i] as usize..self.start[i + 1] as usize;
+        (&self.index[r.clone()], &self.grad[r])
+    }
+
+    pub(crate) fn bytes(&self) -> usize {
+        self.start.capacity() * 4 + self.index.capacity() * 4 + self.grad.capacity() * 12
+    }
+
+    /// Finds the rows of the `n` particles at `pos` (slot order) among `set` through its
+    /// `grid`: a counting walk, a prefix sum, and a filling walk.
+    fn build(&mut self, pos: &[Vec4], grid: &UniformGrid, set: &[Vec4], kc: &KernelConstants) {
+        let n = pos.len();
+        let h = kc.h;
+        self.start.resize(n + 1, 0);
+        self.start[0] = 0;
+        self.start[1..]
+            .par_iter_mut()
+            .zip(pos.par_iter())
+            .for_each(|(count, x)| {
+                let mut c = 0u32;
+                grid.for_each_neighbor(x.truncate(), set, h, |_, _, _| c += 1);
+                *count = c;
+            });
+        for i in 0..n {
+            self.start[i + 1] += self.start[i];
+        }
+        let pairs = self.start[n] as usize;
+        if self.index.len() < pairs {
+            // Amortised growth: the water rarely holds more pairs than it did before.
+            let want = pairs + pairs / 4;
+            self.index.resize(want, 0);
+            self.grad.resize(want, Vec3::ZERO);
+        }
+        let rows = RowWriter::new(&mut self.index, &mut self.grad);
+        let start = &self.start;
+        pos.par_iter().enumerate().for_each(|(i, x)| {
+            let (lo, hi) = (start[i] as usize, start[i + 1] as usize);
+            // SAFETY: row i is `start[i]..start[i + 1]`; the rows of a prefix sum are
+            // disjoint and lie inside the buffers (resized above to at least start[n]), and
+            // each row is written by its own particle's task only.
+            let (index, grad) = unsafe { rows.row(lo..hi) };
+            let mut k = 0;
+            grid.for_each_neighbor(x.truncate(), set, h, |j, d, r| {
+                // The same walk as the count above, so exactly `hi − lo` entries.
+                if k < index.len() {
+                    index[k] = j as u32;
+                    grad[k] = kc.cubic_grad(d, r);
+                }
+                k += 1;
+            });
+            debug_assert_eq!(k, hi - lo);
+        });
+    }
+}
+
+/// The fluid and boundary neighbours of every fluid particle for the current substep.
+#[derive(Default)]
+pub(crate) struct NeighbourLists {
+    pub fluid: Rows,
+    pub boundary: Rows,
+}
+
+impl NeighbourLists {
+    /// The rows of the fluid particles at `pos` (slot order of `grid`), against the fluid
+    /// and against the walls and bodies of `b`.
+    pub(crate) fn build(
+        &mut self,
+        pos: &[Vec4],
+        grid: &UniformGrid,
+        b: &BoundarySet,
+        kc: &KernelConstants,
+    ) {
+        self.fluid.build(pos, grid, pos, kc);
+        self.boundary.build(pos, &b.grid, &b.positions, kc);
+    }
+
+    pub(crate) fn bytes(&self) -> usize {
+        self.fluid.bytes() + self.boundary.bytes()
+    }
+}
+
+/// Disjoint rows of the two buffers of a [`Rows`], written in parallel.
+struct RowWriter {
+    index: *mut u32,
+    grad: *mut Vec3,
+    len: usize,
+}
+
+// SAFETY: the writer only hands out rows that its callers keep disjoint (see `row`); the
+// buffers outlive it (it is built from `&mut` borrows that last for the filling walk).
+unsafe impl Send for RowWriter {}
+unsafe impl Sync for RowWriter {}
+
+impl RowWriter {
+    fn new(index: &mut [u32], grad: &mut [Vec3]) -> Self {
+        assert_eq!(index.len(), grad.len());
+        Self {
+            index: index.as_mut_ptr(),
+            grad: grad.as_mut_ptr(),
+            len: index.len(),
+        }
+    }
+
+    /// # Safety
+    /// `r` lies inside the buffers and no other live row overlaps it.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn row(&self, r: std::ops::Range<usize>) -> (&mut [u32], &mut [Vec3]) {
+        assert!(
+            r.start <= r.end && r.end <= self.len,
+            "row {r:?} of {}",
+            self.len
+        );
+        // SAFETY: in bounds (checked above) and, by the caller's promise, not aliased.
+        unsafe {
+            (
+                std::slice::from_raw_parts_mut(self.index.add(r.start), r.len()),
+                std::slice::from_raw_parts_mut(self.grad.add(r.start), r.len()),
+            )
+        }
+    }
+}
