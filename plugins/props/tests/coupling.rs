@@ -1,5 +1,7 @@
-//! Props in water with physical meaning, on both SPH backends: Archimedes (floating and
-//! sinking), a paddle stroke, a drop without leaks, and a thin wall that holds water back.
+//! Props in water with physical meaning: Archimedes (floating and sinking), a paddle
+//! stroke, a drop without leaks, and a thin wall that holds water back. Each runs its whole
+//! course on the CPU; the GPU follows the CPU through each one's first frames, where the
+//! props couple to the water (`common::gpu_follows_cpu`).
 //!
 //! Resolution: spacing s = 2 cm, balls of radius 3 s, so a case is a few thousand
 //! particles. At this resolution the water's pressure on a body is too high by a third
@@ -16,22 +18,41 @@ use glam::{Quat, Vec3};
 use noctiluca_engine::scene::Tank;
 use noctiluca_props::path::{Interpolation, Keyframe, KeyframePath, Repeat};
 use noctiluca_props::prelude::*;
-use noctiluca_sph::Backend;
+use noctiluca_sph::{Backend, SphParams};
 
 const S: f32 = 0.02;
 
-fn floating_and_sinking(backend: Backend) {
+/// How far apart the GPU and the CPU may take a prop (m), and the water (the RMS velocity
+/// difference by particle over the RMS speed), over a scenario's first frames
+/// (`common::gpu_follows_cpu`). Measured: props ≤ 2.1e-4 m (floating), water ≤ 0.20
+/// (floating: nearly still water, where rounding differences weigh most), 0.10 (paddle),
+/// 0.07 (drop). The water's share starts at 3e-4 after one frame and grows by rounding
+/// amplified in the flow, not from a first-frame offset; a coupling term missing on one
+/// backend (a paddle that does not push, a body that feels no water) gives ~1 and moves
+/// the dynamic props by centimetres.
+const GPU_PROP_TOLERANCE: f32 = 1e-3;
+const GPU_WATER_TOLERANCE: f32 = 0.4;
+
+const FLOAT_LEVEL: f32 = 0.2;
+const FLOAT_R: f32 = 0.06;
+const CUBE_HALF: f32 = 0.05;
+
+/// Two balls and two cubes of 0.25–2 ρ0 let go at the surface of still water.
+fn floating_world(backend: Backend, params: SphParams) -> World {
     let tank = Tank::new(Vec3::ZERO, Vec3::new(0.6, 0.4, 0.4));
-    let level = 0.2;
-    let r = 0.06;
-    let h = 0.05; // cube half size
+    let (level, r, h) = (FLOAT_LEVEL, FLOAT_R, CUBE_HALF);
     let props = vec![
         ball("float", r, 0.5 * RHO0, Vec3::new(0.13, level + 0.01, 0.12)),
         ball("sink", r, 2.0 * RHO0, Vec3::new(0.13, level, 0.28)),
         cube("light", h, 0.25 * RHO0, Vec3::new(0.45, level + 0.02, 0.12)),
         cube("heavier", h, 0.75 * RHO0, Vec3::new(0.45, level, 0.28)),
     ];
-    let mut w = World::new(backend, params(S), tank, level, props);
+    World::new(backend, params, tank, level, props)
+}
+
+fn floating_and_sinking(backend: Backend) {
+    let (r, h) = (FLOAT_R, CUBE_HALF);
+    let mut w = floating_world(backend, params(S));
     let mut sub = Vec::new();
     let mut y_float = Vec::new();
     for f in 0..150 {
@@ -100,9 +121,16 @@ fn floating_and_sinking_cpu() {
     floating_and_sinking(Backend::Cpu);
 }
 
+/// The first third of a second, while the props settle into the water, on both backends.
 #[test]
-fn floating_and_sinking_gpu() {
-    floating_and_sinking(Backend::Gpu);
+fn floating_and_sinking_gpu_follows_cpu() {
+    let (dx, dv) = gpu_follows_cpu(floating_world, params(S), 20, 5);
+    eprintln!("floating: GPU−CPU props {dx:.2e} m, water {dv:.2e} of its RMS speed");
+    assert!(dx < GPU_PROP_TOLERANCE, "the props part by {dx} m");
+    assert!(
+        dv < GPU_WATER_TOLERANCE,
+        "the water parts by {dv} of its RMS speed"
+    );
 }
 
 fn paddle(duration: f32, distance: f32, x0: f32) -> PropSpec {
@@ -137,9 +165,13 @@ fn max_speed(w: &mut World) -> f32 {
 /// stops, the water comes back to rest. (In a closed tank the mean velocity would be
 /// zero for a body filling a cross-section; this paddle fills a third of it and sits in
 /// the lower half, so the water ahead of it moves with it and the mean flow follows.)
-fn paddle_stroke(backend: Backend) {
+fn paddle_world(backend: Backend, params: SphParams) -> World {
     let tank = Tank::new(Vec3::ZERO, Vec3::new(0.6, 0.3, 0.4));
-    let mut w = World::new(backend, params(S), tank, 0.24, vec![paddle(0.5, 0.2, 0.15)]);
+    World::new(backend, params, tank, 0.24, vec![paddle(0.5, 0.2, 0.15)])
+}
+
+fn paddle_stroke(backend: Backend) {
+    let mut w = paddle_world(backend, params(S));
     w.run(15);
     // Half-way through: the water in front of the paddle moves in +x.
     let (x, _) = w.pose("paddle");
@@ -182,17 +214,28 @@ fn paddle_stroke_cpu() {
     paddle_stroke(Backend::Cpu);
 }
 
+/// The stroke's first 0.4 s on both backends: the paddle is kinematic, so the water it
+/// pushes is what must follow.
 #[test]
-fn paddle_stroke_gpu() {
-    paddle_stroke(Backend::Gpu);
+fn paddle_stroke_gpu_follows_cpu() {
+    let (dx, dv) = gpu_follows_cpu(paddle_world, params(S), 24, 6);
+    eprintln!("paddle: GPU−CPU props {dx:.2e} m, water {dv:.2e} of its RMS speed");
+    assert!(dx < 1e-5, "the kinematic paddle parts by {dx} m");
+    assert!(
+        dv < GPU_WATER_TOLERANCE,
+        "the water parts by {dv} of its RMS speed"
+    );
 }
 
 /// A ball of 2 ρ0 dropped from 0.2 m above the surface splashes (water rises well above
 /// the surface) and no fluid particle ends up inside it; a thin wall (one spacing thick)
 /// swinging back and forth keeps the water on its side.
-fn no_leaks(backend: Backend) {
+const LEAK_LEVEL: f32 = 0.16;
+
+/// A ball above water kept left of a swinging thin wall.
+fn leak_world(backend: Backend, params: SphParams) -> World {
     let tank = Tank::new(Vec3::ZERO, Vec3::new(0.5, 0.5, 0.3));
-    let level = 0.16;
+    let level = LEAK_LEVEL;
     let r = 0.05;
     let key = |t: f32, x: f32| Keyframe {
         time: t,
@@ -215,14 +258,19 @@ fn no_leaks(backend: Backend) {
     )
     .with_kind(PropKind::Kinematic(wall_path));
     // Water only left of the wall.
-    let water = water_block(backend, params(S), tank, Vec3::new(0.28, level, tank.max.z));
+    let water = water_block(backend, params, tank, Vec3::new(0.28, level, tank.max.z));
     let drop = ball(
         "drop",
         r,
         2.0 * RHO0,
         Vec3::new(0.13, level + 0.2 + r, 0.15),
     );
-    let mut w = World::with_water(water, tank, vec![drop, wall]);
+    World::with_water(water, tank, vec![drop, wall])
+}
+
+fn no_leaks(backend: Backend) {
+    let level = LEAK_LEVEL;
+    let mut w = leak_world(backend, params(S));
     let mut splash = 0.0f32;
     let mut deepest_inside = 0;
     let mut leaked = 0;
@@ -259,7 +307,16 @@ fn no_leaks_cpu() {
     no_leaks(Backend::Cpu);
 }
 
+/// The fall and the entry into the water (after ~0.2 s) on both backends. (Not the impact
+/// on the floor at ~0.28 s: with the solves capped at `lockstep`'s iterations it throws a
+/// jet whose details no two summation orders share.)
 #[test]
-fn no_leaks_gpu() {
-    no_leaks(Backend::Gpu);
+fn no_leaks_gpu_follows_cpu() {
+    let (dx, dv) = gpu_follows_cpu(leak_world, params(S), 15, 5);
+    eprintln!("drop: GPU−CPU props {dx:.2e} m, water {dv:.2e} of its RMS speed");
+    assert!(dx < GPU_PROP_TOLERANCE, "the props part by {dx} m");
+    assert!(
+        dv < GPU_WATER_TOLERANCE,
+        "the water parts by {dv} of its RMS speed"
+    );
 }

@@ -109,6 +109,22 @@ impl World {
         )
     }
 
+    /// Fluid velocities indexed by particle id (host copies).
+    pub fn velocities_by_id(&mut self) -> Vec<Vec3> {
+        let (v, ids) = match self.water.gpu() {
+            Some(g) => (g.read_velocities(), g.read_ids()),
+            None => {
+                let c = self.water.cpu().unwrap();
+                (c.velocities().to_vec(), c.particle_ids().to_vec())
+            }
+        };
+        let mut out = vec![Vec3::ZERO; v.len()];
+        for (slot, &id) in ids.iter().enumerate() {
+            out[id as usize] = v[slot].truncate();
+        }
+        out
+    }
+
     pub fn pose(&self, name: &str) -> (Vec3, Quat) {
         self.props.pose(self.props.find(name).unwrap())
     }
@@ -144,6 +160,69 @@ impl World {
             })
             .count()
     }
+}
+
+/// Parameters under which the two backends do the same arithmetic, to rounding: every DFSPH
+/// solve runs exactly `max_iterations` (a tolerance none reaches), and the warm start, a
+/// switch on the sign of each particle's error, is off. At a reachable tolerance the
+/// backends stop a solve one iteration apart now and then (the CPU sums the error in f64,
+/// the GPU in f32 partials), and the water they compute parts within a few frames.
+pub fn lockstep(p: SphParams) -> SphParams {
+    SphParams {
+        density_tolerance: 1e-9,
+        max_iterations: 10,
+        min_iterations: 0,
+        warm_start: false,
+        ..p
+    }
+}
+
+/// The GPU backend held to the CPU on one scenario (built by `make` with `params` made
+/// [`lockstep`]): both run `frames` frames side by side from the same start. Returns the
+/// largest distance between a prop's positions on the two backends (m), and the largest
+/// RMS difference between each particle's velocities on the two, relative to the RMS speed
+/// of the water, seen at every `every`-th frame.
+///
+/// The physical meaning of each scenario is tested on the CPU over its whole course; on
+/// lavapipe a GPU frame costs 10–50 CPU frames, so the GPU runs the scenario's first frames,
+/// which are what couples the props to the water (body motion into the boundary sort,
+/// impulses back), and must follow the CPU there. The backends differ by summation order
+/// only, so they part slowly; a wrong or missing coupling term parts them at once.
+pub fn gpu_follows_cpu(
+    make: impl Fn(Backend, SphParams) -> World,
+    params: SphParams,
+    frames: usize,
+    every: usize,
+) -> (f32, f32) {
+    let mut cpu = make(Backend::Cpu, lockstep(params.clone()));
+    let mut gpu = make(Backend::Gpu, lockstep(params));
+    let (mut dx, mut dv) = (0.0f32, 0.0f32);
+    for f in 0..frames {
+        cpu.frame();
+        gpu.frame();
+        if f % every == every - 1 || f + 1 == frames {
+            for i in 0..cpu.props.props().len() {
+                let (a, _) = cpu.props.pose(i);
+                let (b, _) = gpu.props.pose(i);
+                dx = dx.max(a.distance(b));
+            }
+            let (vc, vg) = (cpu.velocities_by_id(), gpu.velocities_by_id());
+            let n = vc.len().max(1) as f32;
+            let diff = vc
+                .iter()
+                .zip(&vg)
+                .map(|(a, b)| a.distance_squared(*b))
+                .sum::<f32>();
+            let speed = vc.iter().map(|a| a.length_squared()).sum::<f32>();
+            let rel = (diff / n).sqrt() / (speed / n).sqrt().max(1e-6);
+            eprintln!(
+                "frame {}: props {dx:.2e} m, water {rel:.2e} of its RMS speed",
+                f + 1
+            );
+            dv = dv.max(rel);
+        }
+    }
+    (dx, dv)
 }
 
 pub fn ball(name: &str, radius: f32, density: f32, at: Vec3) -> PropSpec {
