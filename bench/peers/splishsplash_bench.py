@@ -114,16 +114,17 @@ def make_scene(args, tank_obj):
     # The script checks the generated positions against the reference lattice.
     block_start = [r, r, r]
     block_end = [BLOCK[0] - r, BLOCK[1] - r, BLOCK[2] - r]
+    adaptive = args.sim_time is not None
     cfg = {
         "particleRadius": r,
         "numberOfStepsPerRenderUpdate": 1,
         "simulationMethod": SIM_METHOD[args.solver],
         "gravitation": [0, -9.81, 0],
         "timeStepSize": dt,
-        "cflMethod": 0,
-        "cflFactor": 1,
-        "cflMinTimeStepSize": dt,
-        "cflMaxTimeStepSize": dt,
+        "cflMethod": 1 if adaptive else 0,
+        "cflFactor": args.cfl if adaptive else 1,
+        "cflMinTimeStepSize": args.dt_min if adaptive else dt,
+        "cflMaxTimeStepSize": args.dt_max if adaptive else dt,
         "boundaryHandlingMethod": BOUNDARY_METHOD[args.boundary],
         "enableZSort": True,
         "enablePartioExport": False,
@@ -247,23 +248,41 @@ def child(args):
     import pysplishsplash as sph
     import pysplishsplash.Exec as sphexec
 
-    total = args.warmup + args.steps
+    adaptive = args.sim_time is not None
+    total = 0 if adaptive else args.warmup + args.steps
     # SimulatorBase.timeStepNoGUI() returns without stepping once stopAt < t; with t = k*dt
     # after k substeps this stops after exactly `total` substeps.
     # (The Python binding passes stopAt on through a command line with 6 decimals, so it must
     # not be tiny: the cold run, total = 0, stops after one substep at 0.5*dt.)
-    stop_at = (max(total, 1) - 0.5) * args.dt
+    stop_at = args.sim_time if adaptive else (max(total, 1) - 0.5) * args.dt
 
     marks = []  # (wall clock, simulated time) after every substep
 
     checks = {}
 
+    def adaptive_result():
+        (w0, s0), (w1, s1) = marks[0], marks[-1]
+        out = {
+            "substeps": len(marks) - 1,
+            "wall_s": w1 - w0,
+            "sim_time_start_s": s0,
+            "sim_time_end_s": s1,
+            "dt": (s1 - s0) / (len(marks) - 1),
+            "substeps_total": len(marks),
+        }
+        out.update(state_summary(sph))
+        return out
+
     def on_substep():
         marks.append((time.perf_counter(), sph.TimeManager.getCurrent().getTime()))
         k = len(marks)
+        # With adaptive steps the simulator segfaults at cleanup after its last one
+        # (pysplishsplash 2.19 here), so the result is printed from the last substep.
+        if adaptive and k >= 2 and marks[-1][1] >= stop_at:
+            print("@@RESULT@@ " + json.dumps(adaptive_result()), flush=True)
         if k == 1 and total == 0:
             checks.update(check_lattice(sph, args.n))
-        if k == total:
+        if k == total and not adaptive:
             checks.update(state_summary(sph))
 
     t_init0 = time.perf_counter()
@@ -316,10 +335,12 @@ def child(args):
 # Parent
 
 
-def run_child(args, scene, outdir, warmup, steps, log):
+def run_child(args, scene, outdir, warmup, steps, log, sim_time=None):
     cmd = [sys.executable, os.path.abspath(__file__), "--child", "--scene", scene, "--outdir", outdir,
            "--n", str(args.n), "--solver", args.solver, "--warmup", str(warmup), "--steps", str(steps),
            "--dt", repr(args.dt)]
+    if sim_time is not None:
+        cmd += ["--sim-time", repr(sim_time)]
     env = dict(os.environ)
     env["OMP_NUM_THREADS"] = str(args.threads)
     t0 = time.perf_counter()
@@ -359,6 +380,11 @@ def main():
     ap.add_argument("--solver", choices=["wcsph", "dfsph"], default="dfsph")
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="OMP_NUM_THREADS")
     ap.add_argument("--dt", type=float, default=None, help="fixed substep (default 0.5 ms * 19/(n+2))")
+    ap.add_argument("--sim-time", type=float, default=None,
+                    help="adaptive steps (SPlisHSPlasH's CFL) over this many simulated seconds")
+    ap.add_argument("--cfl", type=float, default=0.5, help="CFL factor with --sim-time")
+    ap.add_argument("--dt-min", type=float, default=0.0001, help="smallest step with --sim-time")
+    ap.add_argument("--dt-max", type=float, default=0.005, help="largest step with --sim-time")
     ap.add_argument("--boundary", choices=list(BOUNDARY_METHOD), default="bender2019",
                     help="boundary handling (default: Bender 2019 volume maps)")
     ap.add_argument("--map-resolution", type=int, nargs=3, default=[40, 30, 10])
@@ -405,6 +431,40 @@ def main():
                          f"lattice_matches_reference={cold.get('lattice_matches_reference')}\n")
         if not cold.get("lattice_matches_reference", False):
             sys.stderr.write(f"warning: fluid lattice differs from the reference: {cold}\n")
+    if args.sim_time is not None:
+        sys.stderr.write(f"[splishsplash] run 2 (timed: adaptive steps over {args.sim_time} s)\n")
+        res, _ = run_child(args, scene, outdir, 0, 0, log, sim_time=args.sim_time)
+        if "wall_s" not in res:
+            raise SystemExit(f"timed run did not complete: {res}; log in {log}")
+        sim = res["sim_time_end_s"] - res["sim_time_start_s"]
+        out = {
+            "peer": "splishsplash",
+            "version": pysplishsplash_version(),
+            "solver": args.solver.upper(),
+            "boundary": args.boundary,
+            "n": args.n,
+            "particles": res["particles"],
+            "threads": args.threads,
+            "precision": "f64",
+            "adaptive": True,
+            "cfl": args.cfl,
+            "max_error_percent": args.max_error,
+            "substeps": res["substeps"],
+            "mean_dt": round(res["dt"], 9),
+            "wall_s": round(res["wall_s"], 6),
+            "sim_time_s": round(sim, 6),
+            "wall_s_per_sim_s": round(res["wall_s"] / sim, 4),
+            "max_speed": round(res["max_speed"], 4),
+            "finite": res["finite"],
+            "outside_tank": res["outside_tank"],
+        }
+        total = res.get("substeps_total", res["substeps"])
+        if "dfsph_iterations_total" in res:
+            out["mean_pressure_iterations"] = round(res["dfsph_iterations_total"] / total, 2)
+        if "dfsph_iterationsV_total" in res:
+            out["mean_divergence_iterations"] = round(res["dfsph_iterationsV_total"] / total, 2)
+        print(json.dumps(out), flush=True)
+        return
     sys.stderr.write(f"[splishsplash] run 2 (timed: {args.warmup} warm-up + {args.steps} substeps)\n")
     res, _ = run_child(args, scene, outdir, args.warmup, args.steps, log)
     if "wall_s" not in res:

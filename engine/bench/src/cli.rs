@@ -3,6 +3,7 @@
 use crate::accuracy::AccuracyBench;
 use crate::glow::GlowBench;
 use crate::props::PropsBench;
+use crate::realtime::RealtimeBench;
 use crate::render::RenderBench;
 use crate::sph::SphBench;
 use crate::stereo::StereoBench;
@@ -21,6 +22,9 @@ pub(crate) enum Which {
     /// SPH throughput: particle-steps per second and time per substep on the reference
     /// dam break (docs/validation.md) for several particle counts, per backend and solver.
     Sph(SphBench),
+    /// Wall seconds per simulated second on the reference dam break, each solver with its
+    /// own adaptive step (frames of 1/60 s), beside SPlisHSPlasH's DFSPH with `--peers`.
+    Realtime(RealtimeBench),
     /// Render cost per frame: splats + tone map into the offscreen target, for several
     /// particle counts (a still block of water; the GPU is waited for each frame).
     Render(RenderBench),

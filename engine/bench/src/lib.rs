@@ -14,6 +14,7 @@ mod args;
 mod cli;
 mod glow;
 mod props;
+mod realtime;
 mod render;
 mod report;
 mod sph;
@@ -28,6 +29,7 @@ pub use cli::BenchArgs;
 pub fn run(args: BenchArgs) -> ExitCode {
     match args.which {
         Which::Sph(a) => sph::run(a),
+        Which::Realtime(a) => realtime::run(a),
         Which::Render(a) => render::run(a),
         Which::Glow(a) => glow::run(a),
         Which::Props(a) => props::run(a),

@@ -491,3 +491,55 @@ fn bench_accuracy_writes_a_report_from_real_runs() {
     let last = front.last().unwrap()[1].as_f64().unwrap();
     assert!(last > 3.0, "front at z/a = {last}");
 }
+
+#[test]
+fn bench_realtime_reports_wall_seconds_per_simulated_second() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("realtime.json");
+    let out = noctiluca()
+        .args([
+            "bench",
+            "realtime",
+            "--n",
+            "4",
+            "--solver",
+            "wcsph,dfsph",
+            "--warm-start",
+            "false,true",
+            "--sim-time",
+            "0.05",
+            "--json",
+        ])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("wall/sim"), "{stdout}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    // wcsph once, dfsph cold and warm.
+    assert_eq!(rows.len(), 3, "{v}");
+    for r in rows {
+        // Three frames of 1/60 s, each covered by the solver's own substeps.
+        let sim = r["sim_s"].as_f64().unwrap();
+        assert!((sim - 0.05).abs() < 1e-3, "{r}");
+        assert!(r["wall_s_per_sim_s"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["substeps"].as_u64().unwrap() >= 3, "{r}");
+        assert_eq!(r["finite"], true, "{r}");
+    }
+    let dfsph: Vec<_> = rows.iter().filter(|r| r["solver"] == "dfsph").collect();
+    assert!(
+        dfsph
+            .iter()
+            .all(|r| r["iterations_per_substep"].as_f64().unwrap() > 0.0),
+        "{v}"
+    );
+    assert_eq!(dfsph[0]["warm_start"], false);
+    assert_eq!(dfsph[1]["warm_start"], true);
+}

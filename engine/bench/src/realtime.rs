@@ -1,0 +1,369 @@
+//! `noctiluca bench realtime`: wall seconds per simulated second on the reference dam break,
+//! each simulator with its own adaptive step, beside SPlisHSPlasH run in the same command.
+//!
+//! A substep is not a unit anyone watches: a solver with cheap substeps that needs many of
+//! them, or many iterations each, is slower where it matters. This benchmark runs the first
+//! `--sim-time` simulated seconds as the installation does (frames of 1/60 s, each split into
+//! the solver's adaptive substeps) and reports wall seconds per simulated second — below 1 is
+//! real time — with the substeps and DFSPH iterations that explain it.
+
+use crate::args::{BackendArg, SolverArg, gpu_if};
+use crate::report::write_json;
+use clap::Args;
+use noctiluca_sph::setup::Scenario;
+use noctiluca_sph::{Backend, SolverKind, new_backend};
+use serde_json::{Value, json};
+use std::path::PathBuf;
+use std::process::{Command, ExitCode};
+use std::time::Instant;
+
+const FRAME: f32 = 1.0 / 60.0;
+
+#[derive(Args)]
+pub(crate) struct RealtimeBench {
+    /// Lattice parameter n of the reference dam break (17 → 10,404 particles).
+    #[arg(long, default_value_t = 17)]
+    n: u32,
+    #[arg(long, value_delimiter = ',', value_enum, default_values_t = [BackendArg::Cpu])]
+    backend: Vec<BackendArg>,
+    #[arg(long, value_delimiter = ',', value_enum, default_values_t = [SolverArg::Wcsph, SolverArg::Dfsph])]
+    solver: Vec<SolverArg>,
+    /// Simulated seconds from the release of the column.
+    #[arg(long, default_value_t = 1.0)]
+    sim_time: f32,
+    /// DFSPH mean density error per solve, one case each (0.001 = 0.1 %).
+    #[arg(long, value_delimiter = ',', default_values_t = [0.001])]
+    tolerance: Vec<f32>,
+    /// DFSPH warm start on, off, or both (one case each).
+    #[arg(long, value_delimiter = ',', default_values_t = [true])]
+    warm_start: Vec<bool>,
+    /// Also run SPlisHSPlasH's DFSPH (bench/peers/splishsplash_bench.py, PyPI
+    /// pysplishsplash) with its own adaptive step, at each tolerance.
+    #[arg(long)]
+    peers: bool,
+    /// CPU threads of the peer (OMP_NUM_THREADS; default: this process's rayon threads).
+    #[arg(long)]
+    peer_threads: Option<usize>,
+    /// Write the figures as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+/// One simulator's run over the simulated time.
+struct Row {
+    simulator: String,
+    backend: String,
+    solver: String,
+    tolerance: Option<f32>,
+    warm_start: Option<bool>,
+    particles: usize,
+    wall_s: f64,
+    sim_s: f64,
+    substeps: u64,
+    /// DFSPH: mean iterations per substep (both solves; the peer: pressure + divergence).
+    iterations: Option<f64>,
+    /// DFSPH: the largest density-solve iteration count of one substep.
+    max_iterations: Option<u32>,
+    finite: bool,
+}
+
+impl Row {
+    fn wall_per_sim(&self) -> f64 {
+        self.wall_s / self.sim_s.max(1e-12)
+    }
+
+    fn json(&self) -> Value {
+        json!({
+            "simulator": self.simulator,
+            "backend": self.backend,
+            "solver": self.solver,
+            "density_tolerance": self.tolerance,
+            "warm_start": self.warm_start,
+            "particles": self.particles,
+            "wall_s": self.wall_s,
+            "sim_s": self.sim_s,
+            "wall_s_per_sim_s": self.wall_per_sim(),
+            "substeps": self.substeps,
+            "mean_dt_s": self.sim_s / self.substeps.max(1) as f64,
+            "iterations_per_substep": self.iterations,
+            "max_density_iterations": self.max_iterations,
+            "finite": self.finite,
+        })
+    }
+}
+
+pub(crate) fn run(a: RealtimeBench) -> ExitCode {
+    let gpu = match gpu_if(a.backend.contains(&BackendArg::Gpu)) {
+        Ok(g) => g,
+        Err(code) => return code,
+    };
+    if !(a.sim_time > 0.0 && a.sim_time.is_finite()) {
+        eprintln!("error: --sim-time must be a positive number of seconds");
+        return ExitCode::from(2);
+    }
+    let threads = rayon::current_num_threads();
+    println!(
+        "Real-time benchmark: reference dam break (docs/validation.md, n = {}), the first {} s, frames of 1/60 s in each solver's adaptive substeps; CPU {threads} threads{}",
+        a.n,
+        a.sim_time,
+        gpu.as_ref()
+            .map(|g| format!(
+                ", GPU {} ({:?}; waited for each frame)",
+                g.info.name, g.info.device_type
+            ))
+            .unwrap_or_default()
+    );
+    let mut rows = Vec::new();
+    for &solver in &a.solver {
+        let dfsph = solver.kind() == SolverKind::Dfsph;
+        let tolerances: Vec<Option<f32>> = if dfsph {
+            a.tolerance.iter().map(|&t| Some(t)).collect()
+        } else {
+            vec![None]
+        };
+        let warm: Vec<Option<bool>> = if dfsph {
+            a.warm_start.iter().map(|&w| Some(w)).collect()
+        } else {
+            vec![None]
+        };
+        for &tolerance in &tolerances {
+            for &warm_start in &warm {
+                for &backend in &a.backend {
+                    let mut sc = Scenario::dam_break(a.n, solver.kind());
+                    if let Some(t) = tolerance {
+                        sc.params.density_tolerance = t;
+                    }
+                    if let Some(w) = warm_start {
+                        sc.params.warm_start = w;
+                    }
+                    match run_case(&sc, backend.kind(), gpu.as_ref(), a.sim_time) {
+                        Ok(mut row) => {
+                            row.tolerance = tolerance;
+                            row.warm_start = warm_start;
+                            eprintln!(
+                                "  {} {}{}: {:.2} wall s per simulated s",
+                                row.backend,
+                                row.solver,
+                                describe(tolerance, warm_start),
+                                row.wall_per_sim()
+                            );
+                            rows.push(row);
+                        }
+                        Err(e) => {
+                            eprintln!("error: {e}");
+                            return ExitCode::from(1);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    if a.peers {
+        let peer_threads = a.peer_threads.unwrap_or(threads);
+        for &t in &a.tolerance {
+            match splishsplash(a.n, a.sim_time, t, peer_threads) {
+                Ok(row) => {
+                    eprintln!(
+                        "  SPlisHSPlasH dfsph{}: {:.2} wall s per simulated s",
+                        describe(Some(t), None),
+                        row.wall_per_sim()
+                    );
+                    rows.push(row);
+                }
+                Err(e) => eprintln!("warning: SPlisHSPlasH not run: {e}"),
+            }
+        }
+    }
+    print_table(&rows);
+    if let Some(path) = &a.json {
+        let out = json!({
+            "benchmark": "realtime",
+            "scene": "reference dam break, docs/validation.md",
+            "lattice_n": a.n,
+            "sim_time_s": a.sim_time,
+            "cpu_threads": threads,
+            "gpu_adapter": gpu.as_ref().map(|g| g.info.name.clone()),
+            "rows": rows.iter().map(Row::json).collect::<Vec<_>>(),
+        });
+        return write_json(path, &out);
+    }
+    ExitCode::SUCCESS
+}
+
+fn describe(tolerance: Option<f32>, warm_start: Option<bool>) -> String {
+    let mut s = String::new();
+    if let Some(t) = tolerance {
+        s += &format!(" tol {}%", t * 100.0);
+    }
+    match warm_start {
+        Some(true) => s += " warm",
+        Some(false) => s += " cold",
+        None => {}
+    }
+    s
+}
+
+/// Frames of 1/60 s until `sim_time`; the GPU is waited for after each, so that every
+/// frame's report is counted and the wall time covers the work.
+fn run_case(
+    sc: &Scenario,
+    backend: Backend,
+    gpu: Option<&noctiluca_engine::gpu::GpuContext>,
+    sim_time: f32,
+) -> Result<Row, String> {
+    let mut s = new_backend(
+        backend,
+        gpu,
+        sc.params.clone(),
+        sc.tank,
+        &sc.positions,
+        &sc.velocities,
+        &[],
+    )?;
+    s.sync();
+    let frames = (sim_time / FRAME).round().max(1.0) as u32;
+    let (mut substeps, mut iterations, mut max_it, mut sim) = (0u64, 0u64, 0u32, 0.0f64);
+    let t0 = Instant::now();
+    for _ in 0..frames {
+        s.advance(FRAME);
+        let rep = s.sync();
+        substeps += rep.substeps as u64;
+        iterations += rep.iterations as u64;
+        max_it = max_it.max(rep.max_iterations_in_substep);
+        sim += rep.simulated_time as f64;
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    let finite = s.snapshot().velocities.iter().all(|v| v.is_finite());
+    let dfsph = sc.params.solver == SolverKind::Dfsph;
+    Ok(Row {
+        simulator: "noctiluca".into(),
+        backend: backend.as_str().into(),
+        solver: sc.params.solver.as_str().into(),
+        tolerance: None,
+        warm_start: None,
+        particles: sc.positions.len(),
+        wall_s,
+        sim_s: sim,
+        substeps,
+        iterations: dfsph.then(|| iterations as f64 / substeps.max(1) as f64),
+        max_iterations: dfsph.then_some(max_it),
+        finite,
+    })
+}
+
+/// SPlisHSPlasH's DFSPH over the same simulated time, with its own adaptive step (CFL 0.5,
+/// 0.1–5 ms), through the peer script.
+fn splishsplash(n: u32, sim_time: f32, tolerance: f32, threads: usize) -> Result<Row, String> {
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../bench/peers/splishsplash_bench.py"
+    );
+    let python = std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = Command::new(&python)
+        .arg(script)
+        .args(["--n", &n.to_string(), "--solver", "dfsph"])
+        .args(["--threads", &threads.to_string()])
+        .args(["--sim-time", &sim_time.to_string()])
+        .args(["--max-error", &(tolerance * 100.0).to_string()])
+        .args(["--max-error-v", &(tolerance * 100.0).to_string()])
+        .output()
+        .map_err(|e| format!("cannot run {python} {script}: {e}"))?;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout
+        .lines()
+        .rev()
+        .find(|l| l.starts_with('{'))
+        .ok_or_else(|| {
+            let err = String::from_utf8_lossy(&out.stderr);
+            let tail: String = err.lines().rev().take(3).collect::<Vec<_>>().join(" | ");
+            format!("{script} printed no result ({})", tail)
+        })?;
+    let v: Value =
+        serde_json::from_str(line).map_err(|e| format!("{script}: unreadable result: {e}"))?;
+    let num = |k: &str| v.get(k).and_then(Value::as_f64);
+    let substeps = num("substeps").unwrap_or(0.0) as u64;
+    let iterations = match (
+        num("mean_pressure_iterations"),
+        num("mean_divergence_iterations"),
+    ) {
+        (Some(p), Some(d)) => Some(p + d),
+        _ => None,
+    };
+    Ok(Row {
+        simulator: format!(
+            "SPlisHSPlasH {}",
+            v.get("version").and_then(Value::as_str).unwrap_or("?")
+        ),
+        backend: format!("cpu ×{threads}"),
+        solver: "dfsph".into(),
+        tolerance: Some(tolerance),
+        warm_start: Some(true),
+        particles: num("particles").unwrap_or(0.0) as usize,
+        wall_s: num("wall_s").unwrap_or(f64::NAN),
+        sim_s: num("sim_time_s").unwrap_or(f64::NAN),
+        substeps,
+        iterations,
+        max_iterations: None,
+        finite: v.get("finite").and_then(Value::as_bool).unwrap_or(false),
+    })
+}
+
+fn print_table(rows: &[Row]) {
+    println!(
+        "{:<20} {:<8} {:<7} {:>6} {:>5} {:>9} {:>8} {:>10} {:>9} {:>8} {:>8}",
+        "simulator",
+        "backend",
+        "solver",
+        "tol %",
+        "warm",
+        "particles",
+        "substeps",
+        "mean dt ms",
+        "it/step",
+        "max it",
+        "wall/sim"
+    );
+    for r in rows {
+        let opt = |v: Option<String>| v.unwrap_or_else(|| "—".into());
+        println!(
+            "{:<20} {:<8} {:<7} {:>6} {:>5} {:>9} {:>8} {:>10.3} {:>9} {:>8} {:>8.2}",
+            r.simulator,
+            r.backend,
+            r.solver,
+            opt(r.tolerance.map(|t| format!("{}", t * 100.0))),
+            opt(r
+                .warm_start
+                .map(|w| if w { "on" } else { "off" }.to_string())),
+            r.particles,
+            r.substeps,
+            1e3 * r.sim_s / r.substeps.max(1) as f64,
+            opt(r.iterations.map(|i| format!("{i:.1}"))),
+            opt(r.max_iterations.map(|i| i.to_string())),
+            r.wall_per_sim()
+        );
+    }
+    // Each of ours beside the peer at its tolerance (DFSPH), or the peer's first run.
+    let peers: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.simulator.starts_with("SPlisHSPlasH"))
+        .collect();
+    for r in rows.iter().filter(|r| r.simulator == "noctiluca") {
+        let peer = peers
+            .iter()
+            .find(|p| r.tolerance.is_some() && p.tolerance == r.tolerance)
+            .or(peers.first());
+        if let Some(peer) = peer {
+            println!(
+                "{} {}{}: {:.2}× SPlisHSPlasH's DFSPH{} per simulated second",
+                r.backend,
+                r.solver,
+                describe(r.tolerance, r.warm_start),
+                r.wall_per_sim() / peer.wall_per_sim(),
+                describe(peer.tolerance, None)
+            );
+        }
+    }
+    if rows.iter().any(|r| !r.finite) {
+        println!("warning: a run ended with non-finite velocities");
+    }
+}
