@@ -15,6 +15,10 @@ fn begin_frame() {
     atomicStore(&step.grid_clamped, 0u);
 }
 
+// timestep.rs LIMIT_SLACK: how far a substep may exceed its limit rather than add one (set
+// from Rust by gpu/plan.rs).
+override LIMIT_SLACK: f32 = 0.0;
+
 // timestep.rs adaptive_dt + substeps_for_frame, one substep at a time.
 @compute @workgroup_size(1)
 fn plan() {
@@ -55,7 +59,7 @@ fn plan() {
     let nu = max(params.viscosity.kinematic, params.viscosity.boundary);
     if nu > 0.0 { let c = cond.viscous * 0.125 * h * h / nu; if c > 0.0 && c < dt { dt = c; } }
     if a_max > 0.0 { let c = cond.force * sqrt(h / a_max); if c > 0.0 && c < dt { dt = c; } }
-    let n = max(ceil(step.remaining / dt), 1.0);
+    let n = max(ceil(step.remaining / dt * (1.0 - LIMIT_SLACK)), 1.0);
     if n <= f32(left) {
         dt = step.remaining / n;
     }

@@ -17,8 +17,9 @@
 //! the symmetric pressure acceleration and the Monaghan viscosity in 4.
 //!
 //! `dfsph` (Bender & Koschier 2015/2017, Alg. 1; cubic spline):
-//! 3. **density + α**: ρ_i, α_i = 1/(|Σ_j m∇W_ij + Σ_b ψ_b∇W_ib|² + Σ_j |m∇W_ij|²), neighbour count;
-//!    then the neighbour lists with ∇W_ij that the solves' iterations read (`neighbours.rs`).
+//! 3. **density + α**: the substep's neighbour lists with ∇W_ij (`neighbours.rs`), then over
+//!    them ρ_i, α_i = 1/(|Σ_j m∇W_ij + Σ_b ψ_b∇W_ib|² + Σ_j |m∇W_ij|²) and the neighbour
+//!    count; every later pass of the substep reads the lists instead of the grid.
 //! 4. **divergence solve**, repeated: (a) Dρ_i = Σ_j m v_ij·∇W_ij + Σ_b ψ_b v_ib·∇W_ib,
 //!    κ_i = max(Dρ_i, 0)/dt · α_i (0 with < 20 neighbours), mean error; stop if below tolerance;
 //!    (b) v_i −= dt (Σ_j m (κ_i + κ_j)∇W_ij + Σ_b ψ_b κ_i ∇W_ib).
@@ -607,12 +608,19 @@ impl CpuSolver {
         std::mem::swap(&mut self.vel, &mut self.tmp4);
         permute(sorted, &self.id, &mut self.tmp_u32);
         std::mem::swap(&mut self.id, &mut self.tmp_u32);
-        self.density_pass();
+        if self.params.solver == SolverKind::Dfsph {
+            self.lists
+                .build(&self.pos, &self.grid, &self.boundary, &self.kc);
+            self.dfsph_density_pass();
+        } else {
+            self.density_pass();
+        }
         self.rho_max = self.density.par_iter().copied().reduce(|| 0.0, f32::max);
     }
 
     /// ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib (seed eq. 5 corrected; Akinci eq. 6), the equation of
-    /// state, and for DFSPH the factor α_i and the neighbour count.
+    /// state, and the neighbour count, for the explicit solvers (DFSPH:
+    /// [`Self::dfsph_density_pass`]).
     fn density_pass(&mut self) {
         let c = Ctx {
             kc: self.kc,
@@ -629,39 +637,23 @@ impl CpuSolver {
         let tait_b = rho0 * self.sound_speed * self.sound_speed / gamma;
         let k = p.stiffness;
         let clamp_neg = p.clamp_negative_pressure;
-        // Below this, α_i = 0: a particle with no neighbours cannot be corrected.
-        let alpha_eps = 1e-6 * (c.m * c.kc.cubic_l * c.kc.inv_h).powi(2);
         self.density
             .par_iter_mut()
             .zip(self.pressure.par_iter_mut())
             .zip(self.p_rho2.par_iter_mut())
-            .zip(
-                self.alpha
-                    .par_iter_mut()
-                    .zip(self.neighbours.par_iter_mut()),
-            )
+            .zip(self.neighbours.par_iter_mut())
             .enumerate()
-            .for_each(|(i, (((rho, pr), prr), (alpha, nb)))| {
+            .for_each(|(i, (((rho, pr), prr), nb))| {
                 let xi = c.pos[i].truncate();
                 let mut d = 0.0;
                 let mut count = 0u32;
-                let mut g_sum = Vec3::ZERO;
-                let mut g2 = 0.0;
-                c.fluid(xi, |_, x, r| {
+                c.fluid(xi, |_, _, r| {
                     d += c.m * c.w(solver, r);
                     count += 1;
-                    if solver == SolverKind::Dfsph {
-                        let g = c.kc.cubic_grad(x, r) * c.m;
-                        g_sum += g;
-                        g2 += g.length_squared();
-                    }
                 });
-                c.boundary(xi, |b, x, r| {
+                c.boundary(xi, |b, _, r| {
                     d += c.b.psi[b] * c.w(solver, r);
                     count += 1;
-                    if solver == SolverKind::Dfsph {
-                        g_sum += c.kc.cubic_grad(x, r) * c.b.psi[b];
-                    }
                 });
                 *rho = d;
                 *nb = count;
@@ -683,11 +675,44 @@ impl CpuSolver {
                         *pr = (tait_b * ((d / rho0).powf(gamma) - 1.0)).max(0.0);
                         *prr = *pr / (d * d);
                     }
-                    SolverKind::Dfsph => {
-                        let denom = g_sum.length_squared() + g2;
-                        *alpha = if denom > alpha_eps { 1.0 / denom } else { 0.0 };
-                    }
+                    // Its density and α come from the neighbour lists.
+                    SolverKind::Dfsph => {}
                 }
+            });
+    }
+
+    /// The density pass of DFSPH over the substep's neighbour lists (just built, in the grid
+    /// walk's order): ρ_i as [`Self::density_pass`], the factor α_i and the neighbour count.
+    fn dfsph_density_pass(&mut self) {
+        let (kc, m) = (self.kc, self.mass);
+        // Below this, α_i = 0: a particle with no neighbours cannot be corrected.
+        let alpha_eps = 1e-6 * (m * kc.cubic_l * kc.inv_h).powi(2);
+        let (pos, b, lists) = (&self.pos, &self.boundary, &self.lists);
+        self.density
+            .par_iter_mut()
+            .zip(self.alpha.par_iter_mut())
+            .zip(self.neighbours.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, ((rho, alpha), nb))| {
+                let xi = pos[i].truncate();
+                let (mut d, mut g_sum, mut g2) = (0.0, Vec3::ZERO, 0.0);
+                let (js, gs) = lists.fluid.row(i);
+                for (&j, g) in js.iter().zip(gs) {
+                    d += m * kc.cubic((xi - pos[j as usize].truncate()).length());
+                    let g = *g * m;
+                    g_sum += g;
+                    g2 += g.length_squared();
+                }
+                let (bs, gs) = lists.boundary.row(i);
+                for (&k, g) in bs.iter().zip(gs) {
+                    let k = k as usize;
+                    d += b.psi[k] * kc.cubic((xi - b.positions[k].truncate()).length());
+                    g_sum += *g * b.psi[k];
+                }
+                *rho = d;
+                *nb = (js.len() + bs.len()) as u32;
+                let denom = g_sum.length_squared() + g2;
+                *alpha = if denom > alpha_eps { 1.0 / denom } else { 0.0 };
             });
     }
 
@@ -709,8 +734,6 @@ impl CpuSolver {
                 self.integrate_velocity(dt);
             }
             SolverKind::Dfsph => {
-                self.lists
-                    .build(&self.pos, &self.grid, &self.boundary, &self.kc);
                 self.kappa_sum.fill(0.0);
                 let (div_it, _) = self.dfsph_solve(dt, true);
                 self.nonpressure_accel();
@@ -816,7 +839,8 @@ impl CpuSolver {
             .reduce(|| 0.0, f32::max);
     }
 
-    /// DFSPH pass "non-pressure accel": gravity and viscosity (Monaghan 2005 form).
+    /// DFSPH pass "non-pressure accel": gravity and viscosity (Monaghan 2005 form), over the
+    /// substep's neighbour lists.
     fn nonpressure_accel(&mut self) {
         let c = Ctx {
             kc: self.kc,
@@ -833,7 +857,7 @@ impl CpuSolver {
             p.boundary_viscosity,
             p.rest_density,
         );
-        let (vel, rho) = (&self.vel, &self.density);
+        let (vel, rho, lists) = (&self.vel, &self.density, &self.lists);
         self.a_max = self
             .accel
             .par_iter_mut()
@@ -842,27 +866,43 @@ impl CpuSolver {
                 let xi = c.pos[i].truncate();
                 let vi = vel[i].truncate();
                 let mut a = g;
+                // The substep's neighbour lists (built before the divergence solve; the
+                // positions have not moved since), in the grid walk's order.
                 if nu > 0.0 {
-                    c.fluid(xi, |j, x, r| {
-                        let grad = c.kc.cubic_grad(x, r);
+                    let (js, gs) = lists.fluid.row(i);
+                    for (&j, grad) in js.iter().zip(gs) {
+                        let j = j as usize;
+                        let x = xi - c.pos[j].truncate();
                         a += visc_monaghan(
                             nu,
                             c.m / rho[j],
                             vi - vel[j].truncate(),
                             x,
-                            r,
+                            x.length(),
                             c.kc.h2,
-                            grad,
+                            *grad,
                         );
-                    });
+                    }
                 }
                 if nu_b > 0.0 {
-                    c.boundary(xi, |b, x, r| {
+                    let (bs, _) = lists.boundary.row(i);
+                    for &b in bs {
+                        let b = b as usize;
+                        let x = xi - c.b.positions[b].truncate();
                         let vib = vi - c.b.velocities[b].truncate();
                         a += boundary_accel(
-                            &c.kc, solver, nu_b, rho0, x, r, c.b.psi[b], vib, rho[i], 0.0,
+                            &c.kc,
+                            solver,
+                            nu_b,
+                            rho0,
+                            x,
+                            x.length(),
+                            c.b.psi[b],
+                            vib,
+                            rho[i],
+                            0.0,
                         );
-                    });
+                    }
                 }
                 *out = a.extend(0.0);
                 a.length()

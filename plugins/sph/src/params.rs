@@ -114,7 +114,10 @@ pub struct SphParams {
     pub clamp_negative_pressure: bool,
     /// Kinematic viscosity against the walls (m²/s). 0 = free slip (walls push, no friction).
     pub boundary_viscosity: f32,
-    /// Fill `BoundarySet::forces` every substep (fluid → boundary force, for props).
+    /// Fill `BoundarySet::forces` every substep (the fluid's force on each wall particle,
+    /// `SphBackend::boundary_force`). Off by default: it is a pass over every wall particle
+    /// that nothing in a running scene reads; the forces on props (moving bodies) are
+    /// computed whenever there are props, whatever this says.
     pub compute_boundary_forces: bool,
 }
 
@@ -142,7 +145,7 @@ impl Default for SphParams {
             warm_start: false,
             clamp_negative_pressure: true,
             boundary_viscosity: 0.0,
-            compute_boundary_forces: true,
+            compute_boundary_forces: false,
         }
     }
 }

@@ -45,15 +45,21 @@ pub fn adaptive_dt(params: &SphParams, h: f32, c: f32, v_max: f32, a_max: f32) -
     best
 }
 
-/// Split `frame_dt` into `n` equal substeps no longer than `dt_limit`, with n ≤ `max_substeps`.
-/// Returns (n, dt) with n·dt = frame_dt, unless the cap binds: then (max_substeps, dt_limit),
-/// and the frame simulates only n·dt_limit < frame_dt ("a huge requested frame dt: substepping
-/// caps it"). `frame_dt` ≤ 0 gives (0, 0).
+/// How far a substep may exceed its limit rather than add a substep: the limits are
+/// stability bounds with factors of order one, not to 1e-4. Without it a clock of 0.0166667 s
+/// against `dt_max` = 1/240 s (4 × 1/240 = 0.01666667) took 5 substeps a frame, not 4: a
+/// quarter more work for 8e-7 s.
+pub const LIMIT_SLACK: f32 = 1e-4;
+
+/// Split `frame_dt` into `n` equal substeps no longer than `dt_limit` (to [`LIMIT_SLACK`]),
+/// with n ≤ `max_substeps`. Returns (n, dt) with n·dt = frame_dt, unless the cap binds: then
+/// (max_substeps, dt_limit), and the frame simulates only n·dt_limit < frame_dt ("a huge
+/// requested frame dt: substepping caps it"). `frame_dt` ≤ 0 gives (0, 0).
 pub fn substeps_for_frame(frame_dt: f32, dt_limit: f32, max_substeps: u32) -> (u32, f32) {
     if !(frame_dt > 0.0) || !(dt_limit > 0.0) || max_substeps == 0 {
         return (0, 0.0);
     }
-    let n = (frame_dt / dt_limit).ceil();
+    let n = (frame_dt / dt_limit * (1.0 - LIMIT_SLACK)).ceil();
     // Guard against n·dt drifting above the limit through rounding of the division.
     let n = if n.is_finite() { n.max(1.0) } else { f32::MAX };
     if n > max_substeps as f32 {
@@ -108,10 +114,11 @@ mod tests {
             (1.0 / 60.0, 1.0),
             (0.01, 0.01),
             (0.02, 0.003),
+            (0.0166667, 1.0 / 240.0),
         ] {
             let (n, dt) = substeps_for_frame(frame, lim, 1000);
             assert!(
-                n >= 1 && dt <= lim * (1.0 + 1e-6),
+                n >= 1 && dt <= lim * (1.0 + LIMIT_SLACK),
                 "{frame} {lim}: {n} {dt}"
             );
             assert!((n as f32 * dt - frame).abs() < 1e-6 * frame);
@@ -119,6 +126,8 @@ mod tests {
             assert!(n == 1 || frame / (n - 1) as f32 > lim);
         }
         assert_eq!(substeps_for_frame(0.0, 1e-3, 10), (0, 0.0));
+        // A frame a hair longer than four limits takes four substeps.
+        assert_eq!(substeps_for_frame(0.0166667, 1.0 / 240.0, 1000).0, 4);
     }
 
     #[test]

@@ -138,7 +138,8 @@ fn derived_fields_only_when_asked_and_shear_of_simple_shear() {
 fn reference_dam_break_builds_and_steps() {
     // docs/validation.md, n = 17: 10,404 particles. On the lattice the interior density is ρ0 to the
     // kernel's lattice sum (cubic: 1 ± 1e-3), which checks mass, spacing and support together.
-    let sc = Scenario::dam_break(17, SolverKind::Wcsph);
+    let mut sc = Scenario::dam_break(17, SolverKind::Wcsph);
+    sc.params.compute_boundary_forces = true;
     let mut s = build(&sc);
     assert_eq!(s.len(), 10_404);
     let r = 0.25 / 19.0;
@@ -157,15 +158,15 @@ fn reference_dam_break_builds_and_steps() {
     assert_sane(&s, 10_404, "dam break");
     // Walls carry at most the weight (the block starts at rest, 3r off the floor).
     let w = 10_404.0 * s.particle_mass() * 9.81;
-    assert!(s.boundary().total_force().y.abs() < 2.0 * w);
+    let fy = s.boundary().total_force().y;
+    assert!(fy.abs() < 2.0 * w, "wall force {fy} N, weight {w} N");
 }
 
+/// The walls' forces are a pass nothing in a running scene reads: off unless asked for.
 #[test]
-fn boundary_forces_can_be_skipped() {
-    let prm = SphParams {
-        compute_boundary_forces: false,
-        ..params(SolverKind::Wcsph, 0.025)
-    };
+fn boundary_forces_are_skipped_by_default() {
+    let prm = params(SolverKind::Wcsph, 0.025);
+    assert!(!prm.compute_boundary_forces);
     let sc = Scenario::new(tank(0.2, 0.2, 0.1), prm).block(
         Vec3::ZERO,
         Vec3::new(0.1, 0.1, 0.1),

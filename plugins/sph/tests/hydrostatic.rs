@@ -15,6 +15,8 @@ fn settle(solver: SolverKind, backend: Backend) {
 fn settle_with(solver: SolverKind, backend: Backend, adjust: impl Fn(&mut SphParams)) {
     let (case, mut column) = hydrostatic_column(solver, 0.2, 0.2, 0.02, 0.05, 1.0);
     let mut sc = case.scenario;
+    // The walls' force is measured below.
+    sc.params.compute_boundary_forces = true;
     adjust(&mut sc.params);
     let n0 = sc.positions.len();
     let mut s = build_sim(&sc, backend);

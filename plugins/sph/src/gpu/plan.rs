@@ -27,7 +27,16 @@ impl PlanPass {
         let layout = shader::pipeline_layout(device, "sph plan", &[shared]);
         PlanPass {
             begin_frame: shader::pipeline(device, &module, &layout, "begin_frame", &[]),
-            plan: shader::pipeline(device, &module, &layout, "plan", &[("SOLVER", solver)]),
+            plan: shader::pipeline(
+                device,
+                &module,
+                &layout,
+                "plan",
+                &[
+                    ("SOLVER", solver),
+                    ("LIMIT_SLACK", crate::timestep::LIMIT_SLACK as f64),
+                ],
+            ),
         }
     }
 }
