@@ -60,8 +60,8 @@ fn hard_world(backend: Backend, params: SphParams) -> World {
 
 /// Runs `frames` frames, checking every third that the water and the props are finite and
 /// in the tank, and that the water stays below 4× the stick's speed (the stick rams water
-/// into the tank's end, which jets up the walls: measured 6.3 m/s on both backends, 16.5
-/// m/s before the warm start; an unstable coupling ran away to 74 m/s here before the fix in
+/// into the tank's end, which jets up the walls: measured 6.3 m/s on the CPU, 6.8 on the
+/// GPU; an unstable coupling ran away to 74 m/s here before the fix in
 /// `coupling` and kept the tank boiling), as does the light cube (0.02 ρ0, 7 g, less than
 /// one water particle, tossed about by the sloshing). Returns the water's top speed.
 fn stays_bounded(w: &mut World, backend: Backend, frames: usize) -> f32 {
