@@ -64,12 +64,18 @@ struct Row {
     iterations: Option<f64>,
     /// DFSPH: the largest density-solve iteration count of one substep.
     max_iterations: Option<u32>,
+    /// The fastest particle at the end of the run (m/s), as the peer reports it.
+    v_max: f64,
     finite: bool,
 }
 
 impl Row {
     fn wall_per_sim(&self) -> f64 {
         self.wall_s / self.sim_s.max(1e-12)
+    }
+
+    fn particle_steps_per_s(&self) -> f64 {
+        self.particles as f64 * self.substeps as f64 / self.wall_s.max(1e-12)
     }
 
     fn json(&self) -> Value {
@@ -87,6 +93,8 @@ impl Row {
             "mean_dt_s": self.sim_s / self.substeps.max(1) as f64,
             "iterations_per_substep": self.iterations,
             "max_density_iterations": self.max_iterations,
+            "max_speed_m_per_s": self.v_max,
+            "particle_steps_per_s": self.particle_steps_per_s(),
             "finite": self.finite,
         })
     }
@@ -233,7 +241,12 @@ fn run_case(
         sim += rep.simulated_time as f64;
     }
     let wall_s = t0.elapsed().as_secs_f64();
-    let finite = s.snapshot().velocities.iter().all(|v| v.is_finite());
+    let end = s.snapshot().velocities;
+    let finite = end.iter().all(|v| v.is_finite());
+    let v_max = end
+        .iter()
+        .map(|v| v.truncate().length() as f64)
+        .fold(0.0, f64::max);
     let dfsph = sc.params.solver == SolverKind::Dfsph;
     Ok(Row {
         simulator: "noctiluca".into(),
@@ -247,6 +260,7 @@ fn run_case(
         substeps,
         iterations: dfsph.then(|| iterations as f64 / substeps.max(1) as f64),
         max_iterations: dfsph.then_some(max_it),
+        v_max,
         finite,
     })
 }
@@ -304,13 +318,14 @@ fn splishsplash(n: u32, sim_time: f32, tolerance: f32, threads: usize) -> Result
         substeps,
         iterations,
         max_iterations: None,
+        v_max: num("max_speed").unwrap_or(f64::NAN),
         finite: v.get("finite").and_then(Value::as_bool).unwrap_or(false),
     })
 }
 
 fn print_table(rows: &[Row]) {
     println!(
-        "{:<20} {:<8} {:<7} {:>6} {:>5} {:>9} {:>8} {:>10} {:>9} {:>8} {:>8}",
+        "{:<20} {:<8} {:<7} {:>6} {:>5} {:>9} {:>8} {:>10} {:>9} {:>8} {:>9} {:>12} {:>8}",
         "simulator",
         "backend",
         "solver",
@@ -321,12 +336,14 @@ fn print_table(rows: &[Row]) {
         "mean dt ms",
         "it/step",
         "max it",
+        "v_max end",
+        "p-steps/s",
         "wall/sim"
     );
     for r in rows {
         let opt = |v: Option<String>| v.unwrap_or_else(|| "—".into());
         println!(
-            "{:<20} {:<8} {:<7} {:>6} {:>5} {:>9} {:>8} {:>10.3} {:>9} {:>8} {:>8.2}",
+            "{:<20} {:<8} {:<7} {:>6} {:>5} {:>9} {:>8} {:>10.3} {:>9} {:>8} {:>9.2} {:>12.3e} {:>8.2}",
             r.simulator,
             r.backend,
             r.solver,
@@ -339,6 +356,8 @@ fn print_table(rows: &[Row]) {
             1e3 * r.sim_s / r.substeps.max(1) as f64,
             opt(r.iterations.map(|i| format!("{i:.1}"))),
             opt(r.max_iterations.map(|i| i.to_string())),
+            r.v_max,
+            r.particle_steps_per_s(),
             r.wall_per_sim()
         );
     }

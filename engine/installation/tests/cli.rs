@@ -531,6 +531,10 @@ fn bench_realtime_reports_wall_seconds_per_simulated_second() {
         assert!((sim - 0.05).abs() < 1e-3, "{r}");
         assert!(r["wall_s_per_sim_s"].as_f64().unwrap() > 0.0, "{r}");
         assert!(r["substeps"].as_u64().unwrap() >= 3, "{r}");
+        assert!(r["particle_steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
+        // The column starts at rest and falls: after 0.05 s at most a few times g t.
+        let v = r["max_speed_m_per_s"].as_f64().unwrap();
+        assert!(v > 0.0 && v < 5.0 * 9.81 * 0.05, "{r}");
         assert_eq!(r["finite"], true, "{r}");
     }
     let dfsph: Vec<_> = rows.iter().filter(|r| r["solver"] == "dfsph").collect();
