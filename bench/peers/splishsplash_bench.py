@@ -372,6 +372,20 @@ def pysplishsplash_version():
         return "unknown"
 
 
+def result_header(args, res):
+    """The fields every result line starts with: which simulator, scene and threads."""
+    return {
+        "peer": "splishsplash",
+        "version": pysplishsplash_version(),
+        "solver": args.solver.upper(),
+        "boundary": args.boundary,
+        "n": args.n,
+        "particles": res["particles"],
+        "threads": args.threads,
+        "precision": "f64",
+    }
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=17, help="lattice parameter (17 -> 10,404 particles)")
@@ -438,14 +452,7 @@ def main():
             raise SystemExit(f"timed run did not complete: {res}; log in {log}")
         sim = res["sim_time_end_s"] - res["sim_time_start_s"]
         out = {
-            "peer": "splishsplash",
-            "version": pysplishsplash_version(),
-            "solver": args.solver.upper(),
-            "boundary": args.boundary,
-            "n": args.n,
-            "particles": res["particles"],
-            "threads": args.threads,
-            "precision": "f64",
+            **result_header(args, res),
             "adaptive": True,
             "cfl": args.cfl,
             "max_error_percent": args.max_error,
@@ -472,17 +479,10 @@ def main():
 
     pps = res["particles"] * res["substeps"] / res["wall_s"]
     out = {
-        "peer": "splishsplash",
-        "version": pysplishsplash_version(),
-        "solver": args.solver.upper(),
-        "boundary": args.boundary,
-        "n": args.n,
-        "particles": res["particles"],
+        **result_header(args, res),
         "substeps": res["substeps"],
         "dt": round(res["dt"], 9),
-        "threads": args.threads,
         "parallel": args.threads > 1,
-        "precision": "f64",
         "wall_s": round(res["wall_s"], 6),
         "particle_steps_per_s": round(pps, 1),
         "s_per_substep": round(res["wall_s"] / res["substeps"], 6),

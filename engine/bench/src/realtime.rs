@@ -11,7 +11,7 @@ use crate::args::{BackendArg, SolverArg, gpu_if};
 use crate::report::write_json;
 use clap::Args;
 use noctiluca_sph::setup::Scenario;
-use noctiluca_sph::{Backend, SolverKind, new_backend};
+use noctiluca_sph::{Backend, SolverKind};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 use std::process::{Command, ExitCode};
@@ -219,15 +219,7 @@ fn run_case(
     gpu: Option<&noctiluca_engine::gpu::GpuContext>,
     sim_time: f32,
 ) -> Result<Row, String> {
-    let mut s = new_backend(
-        backend,
-        gpu,
-        sc.params.clone(),
-        sc.tank,
-        &sc.positions,
-        &sc.velocities,
-        &[],
-    )?;
+    let mut s = sc.backend(backend, gpu)?;
     s.sync();
     let frames = (sim_time / FRAME).round().max(1.0) as u32;
     let (mut substeps, mut iterations, mut max_it, mut sim) = (0u64, 0u64, 0u32, 0.0f64);

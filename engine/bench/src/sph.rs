@@ -5,7 +5,7 @@ use crate::report::write_json;
 use clap::Args;
 use noctiluca_sph::setup::Scenario;
 use noctiluca_sph::validation::fit_slope;
-use noctiluca_sph::{Backend, CpuSolver, GpuSolver, SolverKind, SphBackend, new_backend};
+use noctiluca_sph::{Backend, CpuSolver, GpuSolver, SolverKind, SphBackend};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -88,17 +88,7 @@ pub(crate) fn run(a: SphBench) -> ExitCode {
                 let substeps = a
                     .steps
                     .unwrap_or((a.work / particles.max(1) as u64).max(3) as u32);
-                let water = |kind: Backend| {
-                    new_backend(
-                        kind,
-                        gpu.as_ref(),
-                        sc.params.clone(),
-                        sc.tank,
-                        &sc.positions,
-                        &sc.velocities,
-                        &[],
-                    )
-                };
+                let water = |kind: Backend| sc.backend(kind, gpu.as_ref());
                 let mut s = match water(backend.kind()) {
                     Ok(s) => s,
                     Err(e) => {

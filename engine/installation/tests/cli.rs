@@ -451,12 +451,7 @@ fn bench_accuracy_writes_a_report_from_real_runs() {
         .arg(dir.path())
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", show(&out));
     let md = std::fs::read_to_string(dir.path().join("accuracy.md")).unwrap();
     for case in [
         "hydrostatic",
@@ -513,12 +508,8 @@ fn bench_realtime_reports_wall_seconds_per_simulated_second() {
         .arg(&json)
         .output()
         .unwrap();
+    assert!(out.status.success(), "{}", show(&out));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     assert!(stdout.contains("wall/sim"), "{stdout}");
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();

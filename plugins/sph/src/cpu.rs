@@ -1089,6 +1089,9 @@ impl CpuSolver {
         // This solve's κ sum for the next warm start. `kappa_sum` restarts at each substep and
         // the divergence solve runs first, so the density solve's own sum is the total less
         // the divergence solve's (as the GPU's `dfsph_store_density`).
+        if !self.params.warm_start {
+            return result;
+        }
         for (i, &pid) in self.id.iter().enumerate() {
             let pid = pid as usize;
             let ks = self.kappa_sum[i];

@@ -43,6 +43,24 @@ pub struct Scenario {
 }
 
 impl Scenario {
+    /// A water backend of `kind` starting from this scenario (no bodies); `gpu` is needed
+    /// for [`Backend::Gpu`].
+    pub fn backend(
+        &self,
+        kind: crate::Backend,
+        gpu: Option<&noctiluca_engine::gpu::GpuContext>,
+    ) -> Result<Box<dyn crate::SphBackend>, String> {
+        crate::new_backend(
+            kind,
+            gpu,
+            self.params.clone(),
+            self.tank,
+            &self.positions,
+            &self.velocities,
+            &[],
+        )
+    }
+
     /// An empty tank with these parameters.
     pub fn new(tank: Tank, params: SphParams) -> Self {
         Self {

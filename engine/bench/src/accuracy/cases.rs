@@ -2,7 +2,7 @@
 
 use noctiluca_engine::gpu::GpuContext;
 use noctiluca_sph::validation::{self, Case, Observer};
-use noctiluca_sph::{Backend, SolverKind, new_backend};
+use noctiluca_sph::{Backend, SolverKind};
 use serde_json::json;
 use std::time::Instant;
 
@@ -43,15 +43,7 @@ fn simulate(
     obs: &mut dyn Observer,
 ) -> Result<Simulated, String> {
     let sc = &case.scenario;
-    let mut water = new_backend(
-        backend,
-        gpu,
-        sc.params.clone(),
-        sc.tank,
-        &sc.positions,
-        &sc.velocities,
-        &[],
-    )?;
+    let mut water = sc.backend(backend, gpu)?;
     let particles = water.len();
     let frames = (case.duration / case.frame).round() as u32;
     let mut wall_s = 0.0;
