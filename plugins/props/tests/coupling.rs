@@ -24,8 +24,8 @@ const S: f32 = 0.02;
 
 /// How far apart the GPU and the CPU may take a prop (m), and the water (the RMS velocity
 /// difference by particle over the RMS speed), over a scenario's first frames
-/// (`common::gpu_follows_cpu`). Measured: props ≤ 2.1e-4 m (floating), water 0.10 (paddle),
-/// 0.07 (drop). The water's share starts at 3e-4 after one frame and grows by rounding
+/// (`common::gpu_follows_cpu`). Measured: props ≤ 2.1e-4 m (floating; the drop has its own
+/// bound), water 0.10 (paddle), 0.11 (drop). The water's share starts at 3e-4 after one frame and grows by rounding
 /// amplified in the flow, not from a first-frame offset; a coupling term missing on one
 /// backend (a paddle that does not push, a body that feels no water) gives ~1 and moves
 /// the dynamic props by centimetres.
@@ -127,8 +127,8 @@ fn floating_and_sinking_cpu() {
 /// the drop is compared below.)
 #[test]
 fn floating_and_sinking_gpu_follows_cpu() {
-    let (dx, dv) = gpu_follows_cpu(floating_world, params(S), 20, 5);
-    eprintln!("floating: GPU−CPU props {dx:.2e} m, water {dv:.2e} of its RMS speed");
+    let Lockstep { props: dx, .. } = gpu_follows_cpu(floating_world, params(S), 20, 5);
+    eprintln!("floating: GPU−CPU props {dx:.2e} m");
     assert!(dx < GPU_PROP_TOLERANCE, "the props part by {dx} m");
 }
 
@@ -217,7 +217,11 @@ fn paddle_stroke_cpu() {
 /// pushes is what must follow.
 #[test]
 fn paddle_stroke_gpu_follows_cpu() {
-    let (dx, dv) = gpu_follows_cpu(paddle_world, params(S), 24, 6);
+    let Lockstep {
+        props: dx,
+        water: dv,
+        ..
+    } = gpu_follows_cpu(paddle_world, params(S), 24, 6);
     eprintln!("paddle: GPU−CPU props {dx:.2e} m, water {dv:.2e} of its RMS speed");
     assert!(dx < 1e-5, "the kinematic paddle parts by {dx} m");
     assert!(
@@ -309,11 +313,35 @@ fn no_leaks_cpu() {
 /// The fall and the entry into the water (after ~0.2 s) on both backends. (Not the impact
 /// on the floor at ~0.28 s: with the solves capped at `lockstep`'s iterations it throws a
 /// jet whose details no two summation orders share.)
+///
+/// The ball enters at 2 m/s (33 mm a frame) into water the two backends part in, so its
+/// poses can part more than the floating props': 1.5e-6 to 1.012 mm in four runs (the
+/// CI's 1.012 mm failed the old 1 mm bound). The bound is
+/// a tenth of a spacing, and the test checks that it is small beside what the water did to
+/// the ball: the velocity the water took from it on the CPU (against free fall, which
+/// rapier's symplectic Euler integrates exactly in velocity) would move a ball that felt no
+/// water by several times the bound in one frame.
 #[test]
 fn no_leaks_gpu_follows_cpu() {
-    let (dx, dv) = gpu_follows_cpu(leak_world, params(S), 15, 5);
-    eprintln!("drop: GPU−CPU props {dx:.2e} m, water {dv:.2e} of its RMS speed");
-    assert!(dx < GPU_PROP_TOLERANCE, "the props part by {dx} m");
+    const FRAMES: usize = 15;
+    const BOUND: f32 = 0.1 * S;
+    let Lockstep {
+        props: dx,
+        water: dv,
+        cpu,
+    } = gpu_follows_cpu(leak_world, params(S), FRAMES, 5);
+    let (v, _) = cpu.props.velocity(cpu.props.find("drop").unwrap());
+    let free_fall = params(S).gravity * (FRAMES as f32 * FRAME);
+    let taken = (v - free_fall).length();
+    eprintln!(
+        "drop: GPU−CPU props {dx:.2e} m, water {dv:.2e} of its RMS speed; \
+         the water took {taken:.3} m/s from the ball"
+    );
+    assert!(
+        taken * FRAME > 3.0 * BOUND,
+        "the water barely touched the ball ({taken} m/s): the comparison shows nothing"
+    );
+    assert!(dx < BOUND, "the props part by {dx} m");
     assert!(
         dv < GPU_WATER_TOLERANCE,
         "the water parts by {dv} of its RMS speed"

@@ -178,10 +178,8 @@ pub fn lockstep(p: SphParams) -> SphParams {
 }
 
 /// The GPU backend held to the CPU on one scenario (built by `make` with `params` made
-/// [`lockstep`]): both run `frames` frames side by side from the same start. Returns the
-/// largest distance between a prop's positions on the two backends (m), and the largest
-/// RMS difference between each particle's velocities on the two, relative to the RMS speed
-/// of the water, seen at every `every`-th frame.
+/// [`lockstep`]): both run `frames` frames side by side from the same start, compared at
+/// every `every`-th frame ([`Lockstep`]).
 ///
 /// The physical meaning of each scenario is tested on the CPU over its whole course; on
 /// lavapipe a GPU frame costs 10–50 CPU frames, so the GPU runs the scenario's first frames,
@@ -193,7 +191,7 @@ pub fn gpu_follows_cpu(
     params: SphParams,
     frames: usize,
     every: usize,
-) -> (f32, f32) {
+) -> Lockstep {
     let mut cpu = make(Backend::Cpu, lockstep(params.clone()));
     let mut gpu = make(Backend::Gpu, lockstep(params));
     let (mut dx, mut dv) = (0.0f32, 0.0f32);
@@ -222,7 +220,22 @@ pub fn gpu_follows_cpu(
             dv = dv.max(rel);
         }
     }
-    (dx, dv)
+    Lockstep {
+        props: dx,
+        water: dv,
+        cpu,
+    }
+}
+
+/// What [`gpu_follows_cpu`] found.
+pub struct Lockstep {
+    /// The largest distance between a prop's positions on the two backends (m).
+    pub props: f32,
+    /// The largest RMS difference between each particle's velocities on the two backends,
+    /// relative to the RMS speed of the water.
+    pub water: f32,
+    /// The CPU's world at the end.
+    pub cpu: World,
 }
 
 pub fn ball(name: &str, radius: f32, density: f32, at: Vec3) -> PropSpec {
