@@ -30,6 +30,7 @@ pub enum SolverArg {
     Mueller2003,
     Wcsph,
     Dfsph,
+    Pbf,
 }
 
 impl SolverArg {
@@ -38,6 +39,7 @@ impl SolverArg {
             SolverArg::Mueller2003 => SolverKind::Mueller2003,
             SolverArg::Wcsph => SolverKind::Wcsph,
             SolverArg::Dfsph => SolverKind::Dfsph,
+            SolverArg::Pbf => SolverKind::Pbf,
         }
     }
 }

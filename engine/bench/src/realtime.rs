@@ -26,7 +26,7 @@ pub(crate) struct RealtimeBench {
     n: u32,
     #[arg(long, value_delimiter = ',', value_enum, default_values_t = [BackendArg::Cpu])]
     backend: Vec<BackendArg>,
-    #[arg(long, value_delimiter = ',', value_enum, default_values_t = [SolverArg::Wcsph, SolverArg::Dfsph])]
+    #[arg(long, value_delimiter = ',', value_enum, default_values_t = [SolverArg::Wcsph, SolverArg::Dfsph, SolverArg::Pbf])]
     solver: Vec<SolverArg>,
     /// Simulated seconds from the release of the column.
     #[arg(long, default_value_t = 1.0)]
@@ -239,7 +239,7 @@ fn run_case(
         .iter()
         .map(|v| v.truncate().length() as f64)
         .fold(0.0, f64::max);
-    let dfsph = sc.params.solver == SolverKind::Dfsph;
+    let iterative = matches!(sc.params.solver, SolverKind::Dfsph | SolverKind::Pbf);
     Ok(Row {
         simulator: "noctiluca".into(),
         backend: backend.as_str().into(),
@@ -250,8 +250,8 @@ fn run_case(
         wall_s,
         sim_s: sim,
         substeps,
-        iterations: dfsph.then(|| iterations as f64 / substeps.max(1) as f64),
-        max_iterations: dfsph.then_some(max_it),
+        iterations: iterative.then(|| iterations as f64 / substeps.max(1) as f64),
+        max_iterations: iterative.then_some(max_it),
         v_max,
         finite,
     })

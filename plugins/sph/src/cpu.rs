@@ -33,6 +33,9 @@
 //! half the particle's κ sum from its previous solve of that kind where its error is
 //! positive, and (b) applies it (`dfsph_solve`).
 //!
+//! `pbf` (Macklin & Müller 2013): predict, then the grid and lists on the predicted positions,
+//! then a few Jacobi projections of the density constraint (`cpu/pbf.rs`).
+//!
 //! Last, when `SphParams::compute_boundary_forces` is set: **boundary forces**, a pass over
 //! boundary particles gathering from fluid neighbours the opposite of the force each boundary
 //! particle exerted (Akinci eq. 11).
@@ -46,6 +49,8 @@ use crate::setup::fluid_height;
 use crate::timestep::{adaptive_dt, substeps_for_frame};
 use glam::{Mat3, Vec3, Vec4};
 use rayon::prelude::*;
+
+mod pbf;
 
 /// Forcing of the water (the hand, a stirrer): a contract type, written by other plugins.
 pub use noctiluca_signals::VelocityInput;
@@ -157,12 +162,31 @@ fn visc_monaghan(nu: f32, vol: f32, vij: Vec3, xij: Vec3, r: f32, h2: f32, grad:
 ///   column without crowding the wall (dp/dy 1.5×); DFSPH stores no elastic energy, so the
 ///   energy pump above does not arise (the inviscid case holds 15 %). α keeps the standard
 ///   diagonal (a step size only: the fixed point ρ* = ρ0 does not depend on it).
+/// - pbf: 1, the projection of its constraint: a wall particle adds ψ_b∇W_ib/ρ0 to ∇_i C_i
+///   and has no constraint of its own (`cpu/pbf.rs`). With 2 the Jacobi projection
+///   overshoots at the walls and a resting column jitters (mean speed 0.19 m/s against 0.04).
 #[inline]
 pub(crate) fn mirror(solver: SolverKind) -> f32 {
     match solver {
         SolverKind::Dfsph => 2.0,
         _ => 1.0,
     }
+}
+
+/// The safety net of every position update: x = `to` clamped into [lo, hi], and where a face
+/// was hit the velocity component pointing out through it dropped. Returns whether it
+/// clamped.
+#[inline]
+fn clamp_into(lo: Vec3, hi: Vec3, x: &mut Vec4, v: &mut Vec3, to: Vec3) -> bool {
+    let xc = to.clamp(lo, hi);
+    let hit = xc != to;
+    if hit {
+        let out_lo = to.cmplt(lo) & v.cmplt(Vec3::ZERO);
+        let out_hi = to.cmpgt(hi) & v.cmpgt(Vec3::ZERO);
+        *v = Vec3::select(out_lo | out_hi, Vec3::ZERO, *v);
+    }
+    *x = xc.extend(0.0);
+    hit
 }
 
 /// Acceleration of fluid particle i by boundary particle b: pressure (Akinci 2012 eq. 10 with
@@ -226,8 +250,9 @@ pub struct CpuSolver {
     /// times dt and dt² (so they do not depend on the step), for the warm start.
     warm_divergence: Vec<f32>,
     warm_density: Vec<f32>,
-    /// The substep's neighbours and kernel gradients, for the DFSPH solves.
+    /// The substep's neighbours and kernel gradients, for the DFSPH solves and PBF.
     lists: NeighbourLists,
+    pbf: pbf::PbfConstants,
     // Ping-pong scratch for the reorder.
     tmp4: Vec<Vec4>,
     tmp_u32: Vec<u32>,
@@ -302,6 +327,12 @@ impl CpuSolver {
             warm_divergence: vec![0.0; n],
             warm_density: vec![0.0; n],
             lists: NeighbourLists::default(),
+            pbf: pbf::PbfConstants::new(
+                &kc,
+                params.spacing,
+                params.pbf_relaxation,
+                params.pbf_tensile,
+            ),
             tmp4: vec![Vec4::ZERO; n],
             tmp_u32: vec![0; n],
             inputs: Vec::with_capacity(16),
@@ -320,7 +351,7 @@ impl CpuSolver {
         s.sort_and_density();
         // The first step's force condition needs the initial accelerations (overlapping
         // starts have huge ones).
-        if s.params.solver != SolverKind::Dfsph {
+        if matches!(s.params.solver, SolverKind::Mueller2003 | SolverKind::Wcsph) {
             s.explicit_forces();
         }
         Ok(s)
@@ -608,12 +639,17 @@ impl CpuSolver {
         std::mem::swap(&mut self.vel, &mut self.tmp4);
         permute(sorted, &self.id, &mut self.tmp_u32);
         std::mem::swap(&mut self.id, &mut self.tmp_u32);
-        if self.params.solver == SolverKind::Dfsph {
-            self.lists
-                .build(&self.pos, &self.grid, &self.boundary, &self.kc);
-            self.dfsph_density_pass();
-        } else {
-            self.density_pass();
+        match self.params.solver {
+            SolverKind::Dfsph => {
+                self.lists
+                    .build(&self.pos, &self.grid, &self.boundary, &self.kc);
+                self.dfsph_density_pass();
+            }
+            // Its densities come with the first constraint pass.
+            SolverKind::Pbf => self
+                .lists
+                .build(&self.pos, &self.grid, &self.boundary, &self.kc),
+            _ => self.density_pass(),
         }
         self.rho_max = self.density.par_iter().copied().reduce(|| 0.0, f32::max);
     }
@@ -675,8 +711,8 @@ impl CpuSolver {
                         *pr = (tait_b * ((d / rho0).powf(gamma) - 1.0)).max(0.0);
                         *prr = *pr / (d * d);
                     }
-                    // Its density and α come from the neighbour lists.
-                    SolverKind::Dfsph => {}
+                    // Their densities come from the neighbour lists.
+                    SolverKind::Dfsph | SolverKind::Pbf => {}
                 }
             });
     }
@@ -723,6 +759,22 @@ impl CpuSolver {
         }
         // Rigid bodies (props) where their motions put them at this substep's start.
         self.boundary.place_bodies();
+        let st = if self.params.solver == SolverKind::Pbf {
+            self.pbf_substep(dt)
+        } else {
+            self.sph_substep(dt)
+        };
+        if self.params.compute_boundary_forces || self.boundary.is_dynamic() {
+            self.boundary_forces();
+        }
+        self.boundary.accumulate_impulses(dt);
+        self.boundary.advance_clocks(dt);
+        self.time += dt as f64;
+        st
+    }
+
+    /// The substep of the SPH solvers (mueller2003, wcsph, dfsph) up to the boundary forces.
+    fn sph_substep(&mut self, dt: f32) -> SubstepStats {
         self.sort_and_density();
         let mut st = SubstepStats {
             density_error: self.mean_compression(),
@@ -733,6 +785,7 @@ impl CpuSolver {
                 self.explicit_forces();
                 self.integrate_velocity(dt);
             }
+            SolverKind::Pbf => unreachable!("pbf has its own substep"),
             SolverKind::Dfsph => {
                 self.kappa_sum.fill(0.0);
                 let (div_it, _) = self.dfsph_solve(dt, true);
@@ -756,12 +809,6 @@ impl CpuSolver {
             }
         }
         st.clamped = self.advect(dt);
-        if self.params.compute_boundary_forces || self.boundary.is_dynamic() {
-            self.boundary_forces();
-        }
-        self.boundary.accumulate_impulses(dt);
-        self.boundary.advance_clocks(dt);
-        self.time += dt as f64;
         st
     }
 
@@ -929,31 +976,32 @@ impl CpuSolver {
     /// the tank (a tiny margin inside) and drop the outward normal velocity. Returns how many
     /// particles were clamped; updates v_max.
     fn advect(&mut self, dt: f32) -> u32 {
-        let margin = 1e-3 * self.params.spacing;
-        let lo = self.tank.min + Vec3::splat(margin);
-        let hi = self.tank.max - Vec3::splat(margin);
+        let (lo, hi) = self.tank_interior();
         let (clamped, vmax) = self
             .pos
             .par_iter_mut()
             .zip(self.vel.par_iter_mut())
             .map(|(x, v)| {
                 let mut vi = v.truncate();
-                let xn = x.truncate() + vi * dt;
-                let xc = xn.clamp(lo, hi);
-                let hit = xc != xn;
+                let to = x.truncate() + vi * dt;
+                let hit = clamp_into(lo, hi, x, &mut vi, to);
                 if hit {
-                    // Remove the velocity component that points out through the face hit.
-                    let out_lo = xn.cmplt(lo) & vi.cmplt(Vec3::ZERO);
-                    let out_hi = xn.cmpgt(hi) & vi.cmpgt(Vec3::ZERO);
-                    vi = Vec3::select(out_lo | out_hi, Vec3::ZERO, vi);
                     *v = vi.extend(0.0);
                 }
-                *x = xc.extend(0.0);
                 (hit as u32, vi.length())
             })
             .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)));
         self.v_max = vmax;
         clamped
+    }
+
+    /// The box particles are clamped into: the tank, a tiny margin inside.
+    fn tank_interior(&self) -> (Vec3, Vec3) {
+        let margin = 1e-3 * self.params.spacing;
+        (
+            self.tank.min + Vec3::splat(margin),
+            self.tank.max - Vec3::splat(margin),
+        )
     }
 
     /// DFSPH divergence (`divergence = true`) or constant-density solve (Bender & Koschier
@@ -1108,7 +1156,12 @@ impl CpuSolver {
     /// fluid neighbours the same pair term the fluid pass used.
     fn boundary_forces(&mut self) {
         let solver = self.params.solver;
-        let nu_b = self.params.boundary_viscosity;
+        // PBF has no wall viscosity.
+        let nu_b = if solver == SolverKind::Pbf {
+            0.0
+        } else {
+            self.params.boundary_viscosity
+        };
         let rho0 = self.params.rest_density;
         // Gather only needs the fluid grid and fluid arrays; the boundary set is split so its
         // forces can be written while its positions are read.

@@ -9,9 +9,14 @@
 //! of particle i is `start[i]..start[i + 1]`), in the order the grid walk visits them, so
 //! sums over a row add in the same order as sums over the walk.
 //!
-//! Memory: 16 bytes per neighbour pair (index and gradient), about 600 bytes per fluid
-//! particle at rest density (~33 fluid neighbours and, near walls, boundary neighbours).
-//! The buffers grow when a substep has more pairs than any before and never shrink.
+//! PBF (`cpu/pbf.rs`) keeps the rows of the predicted positions for all its iterations, but
+//! its positions move between them: [`NeighbourLists::refresh`] re-evaluates ∇W_ij and
+//! W_ij of every pair at the new positions, once per iteration, for both of its passes.
+//!
+//! Memory: 20 bytes per neighbour pair (index, gradient and kernel value), about 750 bytes
+//! per fluid particle at rest density (~33 fluid neighbours and, near walls, boundary
+//! neighbours). The buffers grow when a substep has more pairs than any before and never
+//! shrink.
 
 use crate::boundary::BoundarySet;
 use crate::grid::UniformGrid;
@@ -20,13 +25,14 @@ use glam::{Vec3, Vec4};
 use rayon::prelude::*;
 
 /// One set of rows: the neighbours of each particle in one particle set (fluid or
-/// boundary) and ∇W_ij for each.
+/// boundary) and ∇W_ij and W_ij (cubic spline) for each.
 #[derive(Default)]
 pub(crate) struct Rows {
     /// n + 1 offsets.
     start: Vec<u32>,
     index: Vec<u32>,
     grad: Vec<Vec3>,
+    value: Vec<f32>,
 }
 
 impl Rows {
@@ -37,8 +43,41 @@ impl Rows {
         (&self.index[r.clone()], &self.grad[r])
     }
 
+    /// The row of particle i with the kernel values: (neighbours, ∇W_ij, W_ij).
+    #[inline]
+    pub(crate) fn row_with_values(&self, i: usize) -> (&[u32], &[Vec3], &[f32]) {
+        let r = self.start[i] as usize..self.start[i + 1] as usize;
+        (
+            &self.index[r.clone()],
+            &self.grad[r.clone()],
+            &self.value[r],
+        )
+    }
+
     pub(crate) fn bytes(&self) -> usize {
-        self.start.capacity() * 4 + self.index.capacity() * 4 + self.grad.capacity() * 12
+        self.start.capacity() * 4
+            + self.index.capacity() * 4
+            + self.grad.capacity() * 12
+            + self.value.capacity() * 4
+    }
+
+    /// ∇W_ij and W_ij of every pair again, for particles at `pos` and neighbours at `set`.
+    fn refresh(&mut self, pos: &[Vec4], set: &[Vec4], kc: &KernelConstants) {
+        let rows = RowWriter::new(&mut self.index, &mut self.grad, &mut self.value);
+        let start = &self.start;
+        pos.par_iter().enumerate().for_each(|(i, x)| {
+            let (lo, hi) = (start[i] as usize, start[i + 1] as usize);
+            // SAFETY: rows of distinct particles are disjoint ranges of the buffers (the
+            // offsets increase), and each particle's row is taken once.
+            let (index, grad, value) = unsafe { rows.row(lo..hi) };
+            let xi = x.truncate();
+            for k in 0..index.len() {
+                let d = xi - set[index[k] as usize].truncate();
+                let r = d.length();
+                grad[k] = kc.cubic_grad(d, r);
+                value[k] = kc.cubic(r);
+            }
+        });
     }
 
     /// Finds the rows of the `n` particles at `pos` (slot order) among `set` through its
@@ -65,21 +104,23 @@ impl Rows {
             let want = pairs + pairs / 4;
             self.index.resize(want, 0);
             self.grad.resize(want, Vec3::ZERO);
+            self.value.resize(want, 0.0);
         }
-        let rows = RowWriter::new(&mut self.index, &mut self.grad);
+        let rows = RowWriter::new(&mut self.index, &mut self.grad, &mut self.value);
         let start = &self.start;
         pos.par_iter().enumerate().for_each(|(i, x)| {
             let (lo, hi) = (start[i] as usize, start[i + 1] as usize);
             // SAFETY: row i is `start[i]..start[i + 1]`; the rows of a prefix sum are
             // disjoint and lie inside the buffers (resized above to at least start[n]), and
             // each row is written by its own particle's task only.
-            let (index, grad) = unsafe { rows.row(lo..hi) };
+            let (index, grad, value) = unsafe { rows.row(lo..hi) };
             let mut k = 0;
             grid.for_each_neighbor(x.truncate(), set, h, |j, d, r| {
                 // The same walk as the count above, so exactly `hi − lo` entries.
                 if k < index.len() {
                     index[k] = j as u32;
                     grad[k] = kc.cubic_grad(d, r);
+                    value[k] = kc.cubic(r);
                 }
                 k += 1;
             });
@@ -109,6 +150,12 @@ impl NeighbourLists {
         self.boundary.build(pos, &b.grid, &b.positions, kc);
     }
 
+    /// The kernel at the particles' new positions `pos` (same rows; PBF's iterations).
+    pub(crate) fn refresh(&mut self, pos: &[Vec4], b: &BoundarySet, kc: &KernelConstants) {
+        self.fluid.refresh(pos, pos, kc);
+        self.boundary.refresh(pos, &b.positions, kc);
+    }
+
     pub(crate) fn bytes(&self) -> usize {
         self.fluid.bytes() + self.boundary.bytes()
     }
@@ -118,6 +165,7 @@ impl NeighbourLists {
 struct RowWriter {
     index: *mut u32,
     grad: *mut Vec3,
+    value: *mut f32,
     len: usize,
 }
 
@@ -127,11 +175,12 @@ unsafe impl Send for RowWriter {}
 unsafe impl Sync for RowWriter {}
 
 impl RowWriter {
-    fn new(index: &mut [u32], grad: &mut [Vec3]) -> Self {
-        assert_eq!(index.len(), grad.len());
+    fn new(index: &mut [u32], grad: &mut [Vec3], value: &mut [f32]) -> Self {
+        assert!(index.len() == grad.len() && index.len() == value.len());
         Self {
             index: index.as_mut_ptr(),
             grad: grad.as_mut_ptr(),
+            value: value.as_mut_ptr(),
             len: index.len(),
         }
     }
@@ -139,7 +188,7 @@ impl RowWriter {
     /// # Safety
     /// `r` lies inside the buffers and no other live row overlaps it.
     #[allow(clippy::mut_from_ref)]
-    unsafe fn row(&self, r: std::ops::Range<usize>) -> (&mut [u32], &mut [Vec3]) {
+    unsafe fn row(&self, r: std::ops::Range<usize>) -> (&mut [u32], &mut [Vec3], &mut [f32]) {
         assert!(
             r.start <= r.end && r.end <= self.len,
             "row {r:?} of {}",
@@ -150,6 +199,7 @@ impl RowWriter {
             (
                 std::slice::from_raw_parts_mut(self.index.add(r.start), r.len()),
                 std::slice::from_raw_parts_mut(self.grad.add(r.start), r.len()),
+                std::slice::from_raw_parts_mut(self.value.add(r.start), r.len()),
             )
         }
     }

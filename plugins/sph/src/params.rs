@@ -15,14 +15,18 @@ pub enum SolverKind {
     Wcsph,
     /// Divergence-free SPH (Bender & Koschier 2015): incompressible, iterative.
     Dfsph,
+    /// Position-based fluids (Macklin & Müller 2013): a density constraint projected on the
+    /// positions a few times per substep; stable at large steps, for real time.
+    Pbf,
 }
 
 impl SolverKind {
     /// All kinds, in a fixed order.
-    pub const ALL: [SolverKind; 3] = [
+    pub const ALL: [SolverKind; 4] = [
         SolverKind::Mueller2003,
         SolverKind::Wcsph,
         SolverKind::Dfsph,
+        SolverKind::Pbf,
     ];
 
     /// The scene-file name: "mueller2003", "wcsph" or "dfsph".
@@ -31,6 +35,7 @@ impl SolverKind {
             SolverKind::Mueller2003 => "mueller2003",
             SolverKind::Wcsph => "wcsph",
             SolverKind::Dfsph => "dfsph",
+            SolverKind::Pbf => "pbf",
         }
     }
 
@@ -44,7 +49,7 @@ impl std::str::FromStr for SolverKind {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         Self::parse(s).ok_or_else(|| {
-            format!("unknown solver '{s}' (expected one of: mueller2003, wcsph, dfsph)")
+            format!("unknown solver '{s}' (expected one of: mueller2003, wcsph, dfsph, pbf)")
         })
     }
 }
@@ -74,6 +79,7 @@ pub struct SphParams {
     /// Rest density ρ0 (kg/m³).
     pub rest_density: f32,
     /// Kinematic viscosity ν (m²/s). docs/validation.md uses 0.01 (an artificial, numerical value).
+    /// `pbf` has no explicit viscosity: it smooths velocities with [`SphParams::xsph`].
     pub kinematic_viscosity: f32,
     /// Gravity (m/s²).
     pub gravity: Vec3,
@@ -107,6 +113,22 @@ pub struct SphParams {
     /// pressure field it settles to is under-converged (a resting column's dp/dy 26 % too
     /// steep, against 9 % cold; docs/sph.md); at 0.01 % it agrees with the cold start.
     pub warm_start: bool,
+    /// PBF: constraint iterations per substep (Macklin & Müller 2013 use 2–4).
+    pub pbf_iterations: u32,
+    /// PBF: the constraint-force mixing ε of λ_i = −C_i/(Σ_k |∇_k C_i|² + ε) (Macklin &
+    /// Müller 2013 eq. 11), as a fraction of Σ_k |∇_k C_i|² in a full neighbourhood (our
+    /// units; the paper gives an absolute ε in its own). Softens the constraint.
+    pub pbf_relaxation: f32,
+    /// PBF: the artificial pressure s_corr = −k (W(r)/W(Δq))⁴ with Δq = 0.2 h (Macklin &
+    /// Müller 2013 eq. 13), k in units of the λ of a fully compressed particle (k = 0.001:
+    /// the push of 0.1 % compression at r = Δq). Keeps particles from clumping.
+    pub pbf_tensile: f32,
+    /// PBF: XSPH viscosity c in v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (Schechter & Bridson
+    /// 2012; Macklin & Müller 2013 eq. 17), per substep.
+    pub xsph: f32,
+    /// PBF: vorticity confinement ε (m/s) in Δv_i = dt ε (N × ω_i), N = ∇|ω|/|∇|ω||
+    /// (Fedkiw et al. 2001; Macklin & Müller 2013 eq. 16). 0 = off.
+    pub vorticity: f32,
     /// `mueller2003` only: clamp p = k(ρ − ρ0) at 0. At a free surface the neighbourhood is
     /// incomplete (ρ ≈ ρ0/2), so the paper's unclamped p ≈ −kρ0/2 is hundreds of times the
     /// hydrostatic pressure for a water-like k and the surface collapses violently (energy
@@ -143,6 +165,11 @@ impl Default for SphParams {
             max_iterations: 100,
             min_iterations: 2,
             warm_start: false,
+            pbf_iterations: 4,
+            pbf_relaxation: 0.01,
+            pbf_tensile: 0.001,
+            xsph: 0.01,
+            vorticity: 0.0,
             clamp_negative_pressure: true,
             boundary_viscosity: 0.0,
             compute_boundary_forces: false,
@@ -150,7 +177,32 @@ impl Default for SphParams {
     }
 }
 
+/// PBF's dt cap when none is given: two substeps per 60 Hz frame, its real-time setting
+/// (Macklin & Müller 2013 run 2–4 substeps per frame). The SPH solvers keep `dt_max` 1/240 s.
+pub const PBF_DT_MAX: f32 = 1.0 / 120.0;
+
+/// PBF's CFL number when none is given: a particle may cross the support radius in a
+/// substep (its neighbour rows are found at the predicted positions), the largest
+/// [`SphParams::max_stable_cfl`] allows.
+pub const PBF_CFL: f32 = 1.0;
+
 impl SphParams {
+    /// The defaults for `solver`: [`SphParams::default`] with that solver, and for pbf
+    /// [`PBF_DT_MAX`] and [`PBF_CFL`].
+    pub fn for_solver(solver: SolverKind) -> Self {
+        let d = Self::default();
+        if solver == SolverKind::Pbf {
+            Self {
+                solver,
+                dt_max: PBF_DT_MAX,
+                cfl_factor: PBF_CFL,
+                ..d
+            }
+        } else {
+            Self { solver, ..d }
+        }
+    }
+
     /// Support radius h = 2·spacing (docs/validation.md: support 4r with spacing 2r).
     pub fn support_radius(&self) -> f32 {
         2.0 * self.spacing
@@ -179,7 +231,7 @@ impl SphParams {
                     self.sound_speed_for_height(fluid_height)
                 }
             }
-            SolverKind::Dfsph => 0.0,
+            SolverKind::Dfsph | SolverKind::Pbf => 0.0,
         }
     }
 
@@ -190,6 +242,7 @@ impl SphParams {
         match solver {
             SolverKind::Mueller2003 | SolverKind::Wcsph => 0.5,
             SolverKind::Dfsph => 0.6,
+            SolverKind::Pbf => 1.0,
         }
     }
 
@@ -210,7 +263,7 @@ impl SphParams {
             ));
         }
         // The explicit visc-Laplacian update is stable for dt < h²/(15ν) (see Default).
-        if self.viscous_dt_factor > 0.53 {
+        if self.viscous_dt_factor > 0.53 && self.solver != SolverKind::Pbf {
             w.push((
                 "viscous_dt_factor",
                 format!(
@@ -311,6 +364,16 @@ impl SphParams {
         if self.max_iterations == 0 {
             return Err("max_iterations must be >= 1".into());
         }
+        if self.pbf_iterations == 0 {
+            return Err("pbf_iterations must be >= 1".into());
+        }
+        nonneg("pbf_relaxation", self.pbf_relaxation)?;
+        nonneg("pbf_tensile", self.pbf_tensile)?;
+        nonneg("xsph", self.xsph)?;
+        if self.xsph > 1.0 {
+            return Err(format!("xsph must be <= 1 (got {})", self.xsph));
+        }
+        nonneg("vorticity", self.vorticity)?;
         if self.min_iterations > self.max_iterations {
             return Err(format!(
                 "min_iterations ({}) > max_iterations ({})",

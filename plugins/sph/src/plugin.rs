@@ -257,6 +257,7 @@ const SOLVERS: &[(&str, SolverKind)] = &[
     ("mueller2003", SolverKind::Mueller2003),
     ("wcsph", SolverKind::Wcsph),
     ("dfsph", SolverKind::Dfsph),
+    ("pbf", SolverKind::Pbf),
 ];
 
 const BACKENDS: &[(&str, Backend)] = &[("cpu", Backend::Cpu), ("gpu", Backend::Gpu)];
@@ -276,15 +277,20 @@ const KEYS: &[Key<WaterConfig>] = &[
     key!(f32 "stiffness" => params.stiffness, Bounds::above_to(0.0, 1e9), "m²/s²", "mueller2003: gas constant k in p = k(ρ − ρ0)"),
     key!(f32 "tait_gamma" => params.tait_gamma, Bounds::between(1.0, 10.0), "", "wcsph: Tait exponent γ"),
     key!(f32 "speed_of_sound" => params.speed_of_sound, Bounds::between(0.0, 1e5), "m/s", "wcsph: speed of sound c0 (0: 10·√(2gH) from the fluid height)"),
-    key!(f32 "cfl" => params.cfl_factor, Bounds::above_to(0.0, 1.0), "", "CFL number λ: dt ≤ λ h / (c + v_max)"),
+    key!(f32 "cfl" => params.cfl_factor, Bounds::above_to(0.0, 1.0), "", "CFL number λ: dt ≤ λ h / (c + v_max) (pbf: 1 unless given)"),
     key!(f32 "viscous_dt_factor" => params.viscous_dt_factor, Bounds::above_to(0.0, 1.0), "", "viscous condition dt ≤ factor · 0.125 h²/ν"),
     key!(f32 "force_dt_factor" => params.force_dt_factor, Bounds::above_to(0.0, 1.0), "", "force condition dt ≤ factor · √(h / a_max)"),
-    key!(f32 "dt_max" => params.dt_max, Bounds::above_to(0.0, 1.0), "s", "largest substep"),
+    key!(f32 "dt_max" => params.dt_max, Bounds::above_to(0.0, 1.0), "s", "largest substep (pbf: 1/120 s unless given)"),
     key!(u32 "max_substeps" => params.max_substeps_per_frame, 1..=100_000, "", "substeps per frame at most (beyond: the frame simulates less time)"),
     key!(f32 "density_tolerance" => params.density_tolerance, Bounds::above_to(0.0, 0.5), "", "dfsph: mean relative density error per solve"),
     key!(u32 "max_iterations" => params.max_iterations, 1..=10_000, "", "dfsph: iterations per solve at most"),
     key!(u32 "min_iterations" => params.min_iterations, 0..=10_000, "", "dfsph: iterations of the density solve at least"),
     key!(bool "warm_start" => params.warm_start, "", "dfsph: start each solve from half the previous substep's stiffness"),
+    key!(u32 "pbf_iterations" => params.pbf_iterations, 1..=100, "", "pbf: constraint iterations per substep"),
+    key!(f32 "pbf_relaxation" => params.pbf_relaxation, Bounds::between(0.0, 10.0), "", "pbf: constraint softening ε, a fraction of a full neighbourhood's Σ|∇C|²"),
+    key!(f32 "pbf_tensile" => params.pbf_tensile, Bounds::between(0.0, 0.1), "", "pbf: artificial pressure k of s_corr, in the λ of full compression"),
+    key!(f32 "xsph" => params.xsph, Bounds::between(0.0, 1.0), "", "pbf: XSPH velocity smoothing c per substep"),
+    key!(f32 "vorticity" => params.vorticity, Bounds::between(0.0, 100.0), "m/s", "pbf: vorticity confinement ε (0: off)"),
 ];
 
 impl Effect for SphPlugin {
@@ -304,6 +310,15 @@ impl Effect for SphPlugin {
     fn from_scene(scene: &SceneCommon, r: &SectionReader) -> Self {
         let mut config = WaterConfig::default();
         r.read_keys(KEYS, &mut config);
+        // PBF's own step defaults (`SphParams::for_solver`) where the scene gives none.
+        if config.params.solver == SolverKind::Pbf {
+            if !r.contains("dt_max") {
+                config.params.dt_max = crate::params::PBF_DT_MAX;
+            }
+            if !r.contains("cfl") {
+                config.params.cfl_factor = crate::params::PBF_CFL;
+            }
+        }
         let tank = scene.tank;
         let mut blocks = Vec::new();
         for b in r.tables("block") {

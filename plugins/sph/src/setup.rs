@@ -101,12 +101,11 @@ impl Scenario {
     pub fn dam_break(n: u32, solver: SolverKind) -> Self {
         let r = 0.25 / (n as f32 + 2.0);
         let params = SphParams {
-            solver,
             spacing: 2.0 * r,
             kinematic_viscosity: 0.01,
             rest_density: 1000.0,
             gravity: Vec3::new(0.0, -9.81, 0.0),
-            ..Default::default()
+            ..SphParams::for_solver(solver)
         };
         let positions = lattice_block(Vec3::ZERO, Vec3::new(0.5, 1.0, 0.5), 2.0 * r, 3.0 * r);
         let velocities = vec![Vec3::ZERO; positions.len()];

@@ -3,11 +3,12 @@
 //! dt = min of
 //! - CFL (Monaghan 1992; Becker & Teschner 2007 §5): λ h / (c + v_max), c the sound speed
 //!   (0 for the incompressible DFSPH, where the condition is the particle-motion one λ h / v_max);
-//! - viscous (Monaghan 1992, Morris et al. 1997): factor · 0.125 h² / ν;
+//! - viscous (Monaghan 1992, Morris et al. 1997): factor · 0.125 h² / ν (not for `pbf`, whose
+//!   XSPH smoothing is a blend, not an explicit diffusion step);
 //! - force (Monaghan 1992): factor · √(h / a_max);
 //! - `dt_max`.
 
-use crate::params::SphParams;
+use crate::params::{SolverKind, SphParams};
 
 /// Which condition set the step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -33,7 +34,7 @@ pub fn adaptive_dt(params: &SphParams, h: f32, c: f32, v_max: f32, a_max: f32) -
         consider(params.cfl_factor * h / speed, DtLimit::Cfl);
     }
     let nu = params.kinematic_viscosity.max(params.boundary_viscosity);
-    if nu > 0.0 {
+    if nu > 0.0 && params.solver != SolverKind::Pbf {
         consider(
             params.viscous_dt_factor * 0.125 * h * h / nu,
             DtLimit::Viscous,

@@ -51,9 +51,10 @@ pub trait Observer {
 
 /// The parameters every case starts from: ν = 0.01 m²/s, and `dt_factor` times the
 /// default CFL number (at most 1) and dt cap. The factor scales every bound on dt that is
-/// not a stability limit of its own.
+/// not a stability limit of its own. (pbf's cap and CFL number are its own,
+/// [`SphParams::for_solver`]: PBF is placed beside the others at its real-time step.)
 pub fn case_params(solver: SolverKind, spacing: f32, dt_factor: f32) -> SphParams {
-    let d = SphParams::default();
+    let d = SphParams::for_solver(solver);
     SphParams {
         solver,
         spacing,

@@ -12,7 +12,7 @@ fn settle(solver: SolverKind, backend: Backend) {
     settle_with(solver, backend, |_| {});
 }
 
-fn settle_with(solver: SolverKind, backend: Backend, adjust: impl Fn(&mut SphParams)) {
+fn settle_with(solver: SolverKind, backend: Backend, adjust: impl Fn(&mut SphParams)) -> f64 {
     let (case, mut column) = hydrostatic_column(solver, 0.2, 0.2, 0.02, 0.05, 1.0);
     let mut sc = case.scenario;
     // The walls' force is measured below.
@@ -68,7 +68,15 @@ fn settle_with(solver: SolverKind, backend: Backend, adjust: impl Fn(&mut SphPar
     // Mean compression: WCSPH with c0 = 10 √(2gH) compresses by gH/c0² = 0.5 % at the bottom
     // (0.25 % on average); DFSPH is held to its 0.1 % tolerance. 1 % (the target) is a bound
     // both must meet with room; mueller2003 (√k = 31.6 m/s) compresses similarly.
-    assert!(max_err < 0.01, "{name}: mean density error {max_err}");
+    // PBF projects its constraint a fixed number of times: with 2 substeps of 4 iterations a
+    // frame, this 10-particle column stays 2.9 % compressed (8 iterations: 1.2 %; 4 substeps
+    // of 4: 0.8 %); see `more_pbf_iterations_compress_the_column_less`.
+    let bound = if solver == SolverKind::Pbf {
+        0.04
+    } else {
+        0.01
+    };
+    assert!(max_err < bound, "{name}: mean density error {max_err}");
     // Momentum balance: the walls carry the weight. The time average over 0.5 s of a fluid
     // at rest must match within 2 % (measured 0.2–0.7 %: residual sloshing).
     let ratio = -force / steps as f64 / weight;
@@ -105,6 +113,7 @@ fn settle_with(solver: SolverKind, backend: Backend, adjust: impl Fn(&mut SphPar
         "{name}: err {max_err:.4} F/W {ratio:.4} dp/dy {g:.0} v {v:.4} Emax/E0 {:.4}",
         e_max / e0
     );
+    max_err
 }
 
 #[test]
@@ -131,6 +140,25 @@ fn hydrostatic_dfsph_warm_start_at_a_tight_tolerance_cpu() {
         p.warm_start = true;
         p.density_tolerance = 1e-4;
     });
+}
+
+/// PBF at its real-time step: two substeps per 60 Hz frame, four iterations each.
+#[test]
+fn hydrostatic_pbf_cpu() {
+    settle_with(SolverKind::Pbf, Backend::Cpu, |p| p.dt_max = 1.0 / 120.0);
+}
+
+/// What PBF's accuracy costs: twice the iterations, less than half the compression.
+#[test]
+fn more_pbf_iterations_compress_the_column_less() {
+    let at = |iterations| {
+        settle_with(SolverKind::Pbf, Backend::Cpu, |p| {
+            p.dt_max = 1.0 / 120.0;
+            p.pbf_iterations = iterations;
+        })
+    };
+    let (four, eight) = (at(4), at(8));
+    assert!(eight < 0.5 * four, "4 iterations: {four}, 8: {eight}");
 }
 
 #[test]

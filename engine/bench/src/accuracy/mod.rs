@@ -25,7 +25,7 @@ use std::process::ExitCode;
 
 #[derive(Args)]
 pub(crate) struct AccuracyBench {
-    #[arg(long, value_delimiter = ',', value_enum, default_values_t = [SolverArg::Mueller2003, SolverArg::Wcsph, SolverArg::Dfsph])]
+    #[arg(long, value_delimiter = ',', value_enum, default_values_t = [SolverArg::Mueller2003, SolverArg::Wcsph, SolverArg::Dfsph, SolverArg::Pbf])]
     solver: Vec<SolverArg>,
     /// Resolution levels: 1 is coarse (about 10 particles across the case's length), each
     /// level one and a half times finer.

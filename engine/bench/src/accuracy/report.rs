@@ -46,11 +46,7 @@ pub(super) fn markdown(runs: &[Run], backend: &str) -> String {
             .min_by(f64::total_cmp)
         {
             s += &format!("\nCheapest within twice the best error ({best:.3e}):");
-            for solver in [
-                SolverKind::Mueller2003,
-                SolverKind::Wcsph,
-                SolverKind::Dfsph,
-            ] {
+            for solver in SolverKind::ALL {
                 if let Some(r) = runs
                     .iter()
                     .filter(|r| {
@@ -110,6 +106,7 @@ pub(super) fn plot(runs: &[Run], path: &std::path::Path, backend: &str) -> Resul
         SolverKind::Mueller2003 => RGBColor(200, 80, 40),
         SolverKind::Wcsph => RGBColor(40, 110, 200),
         SolverKind::Dfsph => RGBColor(40, 160, 80),
+        SolverKind::Pbf => RGBColor(150, 60, 170),
     };
     for (panel, case) in panels.iter().zip(CASES) {
         let pts: Vec<&Run> = runs
@@ -156,11 +153,7 @@ pub(super) fn plot(runs: &[Run], path: &std::path::Path, backend: &str) -> Resul
             };
             drawn.map_err(|e| e.to_string())?;
         }
-        for s in [
-            SolverKind::Mueller2003,
-            SolverKind::Wcsph,
-            SolverKind::Dfsph,
-        ] {
+        for s in SolverKind::ALL {
             chart
                 .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
                 .map_err(|e| e.to_string())?

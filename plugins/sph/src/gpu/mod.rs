@@ -222,6 +222,12 @@ impl GpuSolver {
             SolverKind::Mueller2003 => 0.0,
             SolverKind::Wcsph => 1.0,
             SolverKind::Dfsph => 2.0,
+            SolverKind::Pbf => {
+                return Err(
+                    "solver \"pbf\" runs on the CPU backend only so far: set backend = \"cpu\""
+                        .into(),
+                );
+            }
         };
         let sort = SortPass::new(device, &shared_layout, &buffers);
         let bodies = boundary
@@ -447,6 +453,7 @@ impl GpuSolver {
                     );
                     dispatch(pass, &self.dfsph.pressure, sh, dfsph, n);
                 }
+                SolverKind::Pbf => unreachable!("`build` refuses pbf"),
             }
             dispatch(pass, &self.forces.advect, sh, forces, n);
             if (self.params.compute_boundary_forces || self.bodies.is_some()) && self.nb > 0 {

@@ -395,7 +395,8 @@ pub fn tank(x: f32, y: f32, z: f32) -> Tank {
 /// Σ m e(ρ_i): the elastic energy the equation of state stores in compressed particles (J),
 /// e(ρ) = ∫_{ρ0}^{ρ} p(ρ')/ρ'² dρ' (the SPH Lagrangian's internal energy; Monaghan 2005 §3).
 /// Tait: e = (B/ρ0)[(x^{γ−1} − 1)/(γ−1) + 1/x − 1]; mueller2003 (clamped): e = k[ln x + 1/x − 1];
-/// x = ρ/ρ0 > 1, 0 otherwise (pressures clamped at 0). DFSPH is incompressible: 0.
+/// x = ρ/ρ0 > 1, 0 otherwise (pressures clamped at 0). DFSPH and PBF are incompressible
+/// (constraints, no equation of state): 0.
 pub fn internal_energy(s: &impl State) -> f64 {
     let s = &*s.view();
     let p = &s.params;
@@ -413,7 +414,7 @@ pub fn internal_energy(s: &impl State) -> f64 {
                 b / rho0 * ((x.powf(g - 1.0) - 1.0) / (g - 1.0) + 1.0 / x - 1.0)
             }
             SolverKind::Mueller2003 => p.stiffness as f64 * (x.ln() + 1.0 / x - 1.0),
-            SolverKind::Dfsph => 0.0,
+            SolverKind::Dfsph | SolverKind::Pbf => 0.0,
         }
     };
     s.densities.iter().map(|&d| m * e(d as f64 / rho0)).sum()

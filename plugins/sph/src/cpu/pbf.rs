@@ -1,0 +1,289 @@
+//! Position-based fluids (Macklin & Müller 2013, "Position Based Fluids", ACM TOG 32(4),
+//! Algorithm 1), on the CPU. docs/sph.md gives the derivation in our notation.
+//!
+//! One substep of length dt:
+//! 1. **predict**: v_i += dt g, the velocity inputs; x*_i = x_i + dt v_i (clamped into the tank).
+//! 2. **grid + lists** on x*: the neighbour rows (fluid and walls) stay fixed for the
+//!    iterations; W_ij and ∇W_ij are re-evaluated at the moving positions once per iteration
+//!    (`NeighbourLists::refresh`), for both of its passes.
+//! 3. **iterate** `pbf_iterations` times (Jacobi):
+//!    (a) ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib, C_i = max(ρ_i/ρ0 − 1, 0) (eq. 1; only compression
+//!    is corrected, as SPlisHSPlasH's `TimeStepPBF`: a free surface's sparse neighbourhood
+//!    must not pull particles together),
+//!    λ_i = −C_i / (|∇_i C_i|² + Σ_j |∇_j C_i|² + ε) with ∇_i C_i = (Σ_j m∇W_ij + Σ_b ψ_b∇W_ib)/ρ0,
+//!    ∇_j C_i = −m∇W_ij/ρ0 (eqs. 8–11; walls do not move, so they add to ∇_i C_i only);
+//!    (b) Δx_i = (Σ_j m (λ_i + λ_j + s_corr,ij) ∇W_ij + Σ_b ψ_b λ_i ∇W_ib)/ρ0 (eq. 14 with
+//!    the particle masses; a wall particle has no constraint of its own, so only λ_i moves i
+//!    from it: [`super::mirror`]), s_corr,ij = −k λ_ref (W_ij/W(Δq))⁴, Δq = 0.2h (eq. 13);
+//!    (c) x*_i += Δx_i, v_i += Δx_i/dt (so that v_i = (x*_i − x_i)/dt at the end, line 21
+//!    of Algorithm 1, without keeping x_i), clamped into the tank.
+//! 4. **XSPH**: v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (eq. 17).
+//! 5. **vorticity confinement** (`vorticity` > 0): ω_i = Σ_j (m/ρ_j)(v_j − v_i) × (−∇W_ij),
+//!    η_i = Σ_j (m/ρ_j)(|ω_j| − |ω_i|)∇W_ij, v_i += dt ε (η_i/|η_i| × ω_i) (eqs. 15–16).
+//!
+//! The paper writes ρ0 λ with unit masses; with masses m = ρ0·spacing³, ∇_j C_i carries m/ρ0
+//! and so does Δx_i. Its ε and k are absolute values in its scene's units; ours are
+//! relative to D0 = Σ_j |m∇W_ij/ρ0|² of a particle in a full lattice neighbourhood
+//! (ε = `pbf_relaxation`·D0, λ_ref = 1/D0, the λ of a fully compressed particle).
+//!
+//! The equivalent pressure, for output and for the forces on walls and props, follows from
+//! comparing (b) with a pressure step Δx_i = −dt² Σ_j m (p_i/ρ_i² + p_j/ρ_j²)∇W_ij:
+//! p_i/ρ_i² = −Σ_iterations λ_i /(ρ0 dt²) (DFSPH's κ).
+
+use super::{CpuSolver, SubstepStats, mirror};
+use crate::kernels::KernelConstants;
+use crate::params::SolverKind;
+use glam::Vec3;
+use rayon::prelude::*;
+
+/// Δq of the artificial pressure, as a fraction of the support radius (Macklin & Müller 2013
+/// §4: 0.1–0.3 h).
+const TENSILE_DQ: f32 = 0.2;
+
+/// D0 = Σ_j |m∇W_ij/ρ0|² = spacing⁶ Σ_j |∇W_ij|² over a cubic lattice of `spacing` in the
+/// support h = 2·spacing: Σ_k |∇_k C_i|² of a particle in a full neighbourhood.
+pub(crate) fn full_neighbourhood_gradient_sum(kc: &KernelConstants, spacing: f32) -> f32 {
+    let mut sum = 0.0f64;
+    for i in -2i32..=2 {
+        for j in -2i32..=2 {
+            for k in -2i32..=2 {
+                let x = Vec3::new(i as f32, j as f32, k as f32) * spacing;
+                let r = x.length();
+                if r > 0.0 && r < kc.h {
+                    sum += (kc.cubic_grad(x, r) * spacing.powi(3)).length_squared() as f64;
+                }
+            }
+        }
+    }
+    sum as f32
+}
+
+/// The absolute constants of a PBF solve.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct PbfConstants {
+    /// ε of λ (1/m², the units of Σ|∇C|²).
+    pub eps: f32,
+    /// k·λ_ref of s_corr.
+    pub tensile: f32,
+    /// 1/W(Δq).
+    pub inv_w_dq: f32,
+}
+
+impl PbfConstants {
+    pub(crate) fn new(kc: &KernelConstants, spacing: f32, relaxation: f32, k: f32) -> Self {
+        let d0 = full_neighbourhood_gradient_sum(kc, spacing);
+        Self {
+            eps: relaxation * d0,
+            tensile: k / d0,
+            inv_w_dq: 1.0 / kc.cubic(TENSILE_DQ * kc.h),
+        }
+    }
+}
+
+impl CpuSolver {
+    /// One PBF substep (module docs). Bodies are already placed.
+    pub(super) fn pbf_substep(&mut self, dt: f32) -> SubstepStats {
+        // 1. Predict: the gravity (the only external force) and the velocity inputs, then
+        // x* = x + dt v.
+        let g = self.params.gravity.extend(0.0);
+        self.accel.par_iter_mut().for_each(|a| *a = g);
+        self.a_max = self.params.gravity.length();
+        self.integrate_velocity(dt);
+        let mut clamped = self.advect(dt);
+        // 2. Neighbours of the predicted positions.
+        self.sort_and_density();
+        self.kappa_sum.fill(0.0);
+        let mut err = 0.0;
+        for it in 0..self.params.pbf_iterations {
+            if it > 0 {
+                self.lists.refresh(&self.pos, &self.boundary, &self.kc);
+            }
+            err = self.pbf_lambda();
+            clamped += self.pbf_correct(dt);
+        }
+        if self.params.xsph > 0.0 || self.params.vorticity > 0.0 {
+            self.lists.refresh(&self.pos, &self.boundary, &self.kc);
+        }
+        if self.params.xsph > 0.0 {
+            self.xsph();
+        }
+        if self.params.vorticity > 0.0 {
+            self.vorticity_confinement(dt);
+        }
+        // The equivalent pressure (module docs): κ = −Σλ/(ρ0 dt²).
+        let scale = -1.0 / (self.params.rest_density * dt * dt);
+        let ks = &self.kappa_sum;
+        self.pressure
+            .par_iter_mut()
+            .zip(self.p_rho2.par_iter_mut())
+            .zip(self.density.par_iter())
+            .enumerate()
+            .for_each(|(i, ((p, prr), rho))| {
+                *prr = ks[i] * scale;
+                *p = *prr * rho * rho;
+            });
+        self.v_max = self.max_speed();
+        SubstepStats {
+            density_error: err,
+            iterations: self.params.pbf_iterations,
+            density_iterations: self.params.pbf_iterations,
+            clamped,
+        }
+    }
+
+    /// 3(a): densities, constraints and λ_i (into `p_rho2`) at the current positions; adds λ_i
+    /// to `kappa_sum`. Returns the mean C_i.
+    fn pbf_lambda(&mut self) -> f32 {
+        let m = self.mass;
+        let rho0 = self.params.rest_density;
+        let eps = self.pbf.eps;
+        let (b, lists) = (&self.boundary, &self.lists);
+        let sum: f64 = self
+            .density
+            .par_iter_mut()
+            .zip(self.p_rho2.par_iter_mut())
+            .zip(self.kappa_sum.par_iter_mut())
+            .enumerate()
+            .map(|(i, ((rho, lambda), lsum))| {
+                let (mut d, mut grad_i, mut g2) = (0.0, Vec3::ZERO, 0.0);
+                let (_, gs, ws) = lists.fluid.row_with_values(i);
+                for (g, w) in gs.iter().zip(ws) {
+                    d += m * w;
+                    let g = *g * m;
+                    grad_i += g;
+                    g2 += g.length_squared();
+                }
+                let (ks, gs, ws) = lists.boundary.row_with_values(i);
+                for ((&k, g), w) in ks.iter().zip(gs).zip(ws) {
+                    let psi = b.psi[k as usize];
+                    d += psi * w;
+                    grad_i += *g * psi;
+                }
+                *rho = d;
+                let c = (d / rho0 - 1.0).max(0.0);
+                let denom = (grad_i.length_squared() + g2) / (rho0 * rho0) + eps;
+                *lambda = if denom > 0.0 { -c / denom } else { 0.0 };
+                *lsum += *lambda;
+                c as f64
+            })
+            .sum();
+        (sum / self.len().max(1) as f64) as f32
+    }
+
+    /// 3(b)–(c): Δx_i from the λ of the particle and its neighbours, applied to x* and v.
+    /// Returns how many particles were clamped back into the tank.
+    fn pbf_correct(&mut self, dt: f32) -> u32 {
+        let m = self.mass;
+        let inv_rho0 = 1.0 / self.params.rest_density;
+        let pc = self.pbf;
+        let mir = mirror(SolverKind::Pbf);
+        {
+            let (b, lists, lam) = (&self.boundary, &self.lists, &self.p_rho2);
+            self.accel.par_iter_mut().enumerate().for_each(|(i, out)| {
+                let li = lam[i];
+                let mut dx = Vec3::ZERO;
+                let (js, gs, ws) = lists.fluid.row_with_values(i);
+                for ((&j, g), w) in js.iter().zip(gs).zip(ws) {
+                    let w = w * pc.inv_w_dq;
+                    let s_corr = -pc.tensile * (w * w) * (w * w);
+                    dx += *g * (m * (li + lam[j as usize] + s_corr));
+                }
+                if li != 0.0 {
+                    let (ks, gs) = lists.boundary.row(i);
+                    for (&k, g) in ks.iter().zip(gs) {
+                        dx += *g * (b.psi[k as usize] * mir * li);
+                    }
+                }
+                *out = (dx * inv_rho0).extend(0.0);
+            });
+        }
+        let (lo, hi) = self.tank_interior();
+        let inv_dt = 1.0 / dt;
+        let dxs = &self.accel;
+        self.pos
+            .par_iter_mut()
+            .zip(self.vel.par_iter_mut())
+            .zip(dxs.par_iter())
+            .map(|((x, v), dx)| {
+                let mut vi = v.truncate() + dx.truncate() * inv_dt;
+                let to = x.truncate() + dx.truncate();
+                let hit = super::clamp_into(lo, hi, x, &mut vi, to);
+                *v = vi.extend(0.0);
+                hit as u32
+            })
+            .sum()
+    }
+
+    /// 4: XSPH, v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij, Jacobi (the blend into `accel`).
+    fn xsph(&mut self) {
+        let (m, c) = (self.mass, self.params.xsph);
+        let (vel, rho, lists) = (&self.vel, &self.density, &self.lists);
+        self.accel.par_iter_mut().enumerate().for_each(|(i, out)| {
+            let vi = vel[i].truncate();
+            let mut dv = Vec3::ZERO;
+            let (js, _, ws) = lists.fluid.row_with_values(i);
+            for (&j, w) in js.iter().zip(ws) {
+                let j = j as usize;
+                dv += (vel[j].truncate() - vi) * (m / rho[j] * w);
+            }
+            *out = (vi + dv * c).extend(0.0);
+        });
+        std::mem::swap(&mut self.vel, &mut self.accel);
+    }
+
+    /// 5: vorticity confinement (module docs); ω into `tmp4`, the new velocities into `accel`.
+    fn vorticity_confinement(&mut self, dt: f32) {
+        let (m, eps) = (self.mass, self.params.vorticity);
+        {
+            let (vel, rho, lists) = (&self.vel, &self.density, &self.lists);
+            self.tmp4.par_iter_mut().enumerate().for_each(|(i, out)| {
+                let vi = vel[i].truncate();
+                let mut w = Vec3::ZERO;
+                let (js, gs) = lists.fluid.row(i);
+                for (&j, g) in js.iter().zip(gs) {
+                    let j = j as usize;
+                    w += (vel[j].truncate() - vi).cross(-*g) * (m / rho[j]);
+                }
+                *out = w.extend(0.0);
+            });
+        }
+        let (vel, rho, lists, omega) = (&self.vel, &self.density, &self.lists, &self.tmp4);
+        self.accel.par_iter_mut().enumerate().for_each(|(i, out)| {
+            let wi = omega[i].truncate();
+            let wl = wi.length();
+            let mut eta = Vec3::ZERO;
+            let (js, gs) = lists.fluid.row(i);
+            for (&j, g) in js.iter().zip(gs) {
+                let j = j as usize;
+                eta += *g * ((omega[j].truncate().length() - wl) * m / rho[j]);
+            }
+            let n = eta.normalize_or_zero();
+            *out = (vel[i].truncate() + n.cross(wi) * (eps * dt)).extend(0.0);
+        });
+        std::mem::swap(&mut self.vel, &mut self.accel);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_full_neighbourhood_sum_scales_as_one_over_spacing_squared() {
+        let a = full_neighbourhood_gradient_sum(&KernelConstants::new(0.05), 0.025);
+        let b = full_neighbourhood_gradient_sum(&KernelConstants::new(0.1), 0.05);
+        assert!(a > 0.0 && b > 0.0);
+        assert!((a / b - 4.0).abs() < 1e-3, "{a} {b}");
+    }
+
+    #[test]
+    fn the_artificial_pressure_is_k_at_dq() {
+        let kc = KernelConstants::new(0.05);
+        let pc = PbfConstants::new(&kc, 0.025, 0.01, 0.001);
+        let w = kc.cubic(TENSILE_DQ * kc.h) * pc.inv_w_dq;
+        assert!((w - 1.0).abs() < 1e-6);
+        let d0 = full_neighbourhood_gradient_sum(&kc, 0.025);
+        assert!((pc.tensile * d0 - 0.001).abs() < 1e-9);
+        assert!((pc.eps / d0 - 0.01).abs() < 1e-6);
+    }
+}
