@@ -498,7 +498,7 @@ fn bench_realtime_reports_wall_seconds_per_simulated_second() {
             "--n",
             "4",
             "--solver",
-            "wcsph,dfsph",
+            "wcsph,dfsph,pbf",
             "--warm-start",
             "false,true",
             "--sim-time",
@@ -514,8 +514,8 @@ fn bench_realtime_reports_wall_seconds_per_simulated_second() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = v["rows"].as_array().unwrap();
-    // wcsph once, dfsph cold and warm.
-    assert_eq!(rows.len(), 3, "{v}");
+    // wcsph once, dfsph cold and warm, pbf once.
+    assert_eq!(rows.len(), 4, "{v}");
     for r in rows {
         // Three frames of 1/60 s, each covered by the solver's own substeps.
         let sim = r["sim_s"].as_f64().unwrap();
@@ -537,4 +537,12 @@ fn bench_realtime_reports_wall_seconds_per_simulated_second() {
     );
     assert_eq!(dfsph[0]["warm_start"], false);
     assert_eq!(dfsph[1]["warm_start"], true);
+    // PBF: its fixed iterations, in two substeps a frame.
+    let pbf = rows.iter().find(|r| r["solver"] == "pbf").unwrap();
+    assert_eq!(
+        pbf["iterations_per_substep"].as_f64().unwrap(),
+        4.0,
+        "{pbf}"
+    );
+    assert_eq!(pbf["substeps"].as_u64().unwrap(), 6, "{pbf}");
 }

@@ -485,7 +485,8 @@ impl CpuSolver {
         };
         let solver = self.params.solver;
         let rho0 = self.params.rest_density;
-        let (vel, rho) = (&self.vel, &self.density);
+        let (vel, rho, lists) = (&self.vel, &self.density, &self.lists);
+        let with_lists = matches!(solver, SolverKind::Dfsph | SolverKind::Pbf);
         if self.derived.speed {
             self.speed
                 .par_iter_mut()
@@ -503,16 +504,30 @@ impl CpuSolver {
                 let mut add = |dv: Vec3, g: Vec3, vol: f32| {
                     l += Mat3::from_cols(dv * g.x, dv * g.y, dv * g.z) * vol;
                 };
-                c.fluid(xi, |j, x, r| {
-                    add(vel[j].truncate() - vi, c.grad(solver, x, r), c.m / rho[j])
-                });
-                c.boundary(xi, |b, x, r| {
-                    add(
-                        c.b.velocities[b].truncate() - vi,
-                        c.grad(solver, x, r),
-                        c.b.psi[b] / rho0,
-                    )
-                });
+                if with_lists {
+                    // DFSPH and PBF: the rows `sort_and_density` just built, in the walk's order.
+                    let (js, gs) = lists.fluid.row(i);
+                    for (&j, g) in js.iter().zip(gs) {
+                        let j = j as usize;
+                        add(vel[j].truncate() - vi, *g, c.m / rho[j]);
+                    }
+                    let (bs, gs) = lists.boundary.row(i);
+                    for (&b, g) in bs.iter().zip(gs) {
+                        let b = b as usize;
+                        add(c.b.velocities[b].truncate() - vi, *g, c.b.psi[b] / rho0);
+                    }
+                } else {
+                    c.fluid(xi, |j, x, r| {
+                        add(vel[j].truncate() - vi, c.grad(solver, x, r), c.m / rho[j])
+                    });
+                    c.boundary(xi, |b, x, r| {
+                        add(
+                            c.b.velocities[b].truncate() - vi,
+                            c.grad(solver, x, r),
+                            c.b.psi[b] / rho0,
+                        )
+                    });
+                }
                 let d = (l + l.transpose()) * 0.5;
                 let dd = d.x_axis.length_squared()
                     + d.y_axis.length_squared()
@@ -645,10 +660,11 @@ impl CpuSolver {
                     .build(&self.pos, &self.grid, &self.boundary, &self.kc);
                 self.dfsph_density_pass();
             }
-            // Its densities come with the first constraint pass.
-            SolverKind::Pbf => self
-                .lists
-                .build(&self.pos, &self.grid, &self.boundary, &self.kc),
+            SolverKind::Pbf => {
+                self.lists
+                    .build(&self.pos, &self.grid, &self.boundary, &self.kc);
+                self.pbf_density_pass();
+            }
             _ => self.density_pass(),
         }
         self.rho_max = self.density.par_iter().copied().reduce(|| 0.0, f32::max);

@@ -12,7 +12,7 @@ fn settle(solver: SolverKind, backend: Backend) {
     settle_with(solver, backend, |_| {});
 }
 
-fn settle_with(solver: SolverKind, backend: Backend, adjust: impl Fn(&mut SphParams)) -> f64 {
+fn settle_with(solver: SolverKind, backend: Backend, adjust: impl Fn(&mut SphParams)) {
     let (case, mut column) = hydrostatic_column(solver, 0.2, 0.2, 0.02, 0.05, 1.0);
     let mut sc = case.scenario;
     // The walls' force is measured below.
@@ -70,7 +70,7 @@ fn settle_with(solver: SolverKind, backend: Backend, adjust: impl Fn(&mut SphPar
     // both must meet with room; mueller2003 (√k = 31.6 m/s) compresses similarly.
     // PBF projects its constraint a fixed number of times: with 2 substeps of 4 iterations a
     // frame, this 10-particle column stays 2.9 % compressed (8 iterations: 1.2 %; 4 substeps
-    // of 4: 0.8 %); see `more_pbf_iterations_compress_the_column_less`.
+    // of 4: 0.8 %); tests/pbf.rs checks that the iterations buy that.
     let bound = if solver == SolverKind::Pbf {
         0.04
     } else {
@@ -113,7 +113,6 @@ fn settle_with(solver: SolverKind, backend: Backend, adjust: impl Fn(&mut SphPar
         "{name}: err {max_err:.4} F/W {ratio:.4} dp/dy {g:.0} v {v:.4} Emax/E0 {:.4}",
         e_max / e0
     );
-    max_err
 }
 
 #[test]
@@ -146,19 +145,6 @@ fn hydrostatic_dfsph_warm_start_at_a_tight_tolerance_cpu() {
 #[test]
 fn hydrostatic_pbf_cpu() {
     settle_with(SolverKind::Pbf, Backend::Cpu, |p| p.dt_max = 1.0 / 120.0);
-}
-
-/// What PBF's accuracy costs: twice the iterations, less than half the compression.
-#[test]
-fn more_pbf_iterations_compress_the_column_less() {
-    let at = |iterations| {
-        settle_with(SolverKind::Pbf, Backend::Cpu, |p| {
-            p.dt_max = 1.0 / 120.0;
-            p.pbf_iterations = iterations;
-        })
-    };
-    let (four, eight) = (at(4), at(8));
-    assert!(eight < 0.5 * four, "4 iterations: {four}, 8: {eight}");
 }
 
 #[test]

@@ -131,6 +131,28 @@ impl CpuSolver {
         }
     }
 
+    /// ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib over the rows just built (in slot order, for the
+    /// report, the derived fields and the first iteration's check) and the neighbour count.
+    pub(super) fn pbf_density_pass(&mut self) {
+        let m = self.mass;
+        let (b, lists) = (&self.boundary, &self.lists);
+        self.density
+            .par_iter_mut()
+            .zip(self.neighbours.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (rho, nb))| {
+                let (_, _, ws) = lists.fluid.row_with_values(i);
+                let (ks, _, wb) = lists.boundary.row_with_values(i);
+                let d: f32 = ws.iter().sum::<f32>() * m
+                    + ks.iter()
+                        .zip(wb)
+                        .map(|(&k, w)| b.psi[k as usize] * w)
+                        .sum::<f32>();
+                *rho = d;
+                *nb = (ws.len() + wb.len()) as u32;
+            });
+    }
+
     /// 3(a): densities, constraints and λ_i (into `p_rho2`) at the current positions; adds λ_i
     /// to `kappa_sum`. Returns the mean C_i.
     fn pbf_lambda(&mut self) -> f32 {

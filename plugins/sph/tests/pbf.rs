@@ -1,0 +1,94 @@
+//! Position-based fluids (`cpu/pbf.rs`): what its state reports after a frame, and what its
+//! iterations buy.
+
+use glam::Vec3;
+use noctiluca_sph::kernels::KernelConstants;
+use noctiluca_sph::params::SolverKind;
+use noctiluca_sph::setup::Scenario;
+use noctiluca_sph::{CpuSolver, DerivedFields, StepReport};
+
+/// The reference dam break at n = 6 (700 particles), with `iterations` per substep.
+fn dam_break(iterations: u32) -> CpuSolver {
+    let mut sc = Scenario::dam_break(6, SolverKind::Pbf);
+    sc.params.pbf_iterations = iterations;
+    CpuSolver::new(sc.params.clone(), sc.tank, &sc.positions, &sc.velocities).unwrap()
+}
+
+/// ρ_i by brute force over every fluid and wall particle (Akinci eq. 6 with the cubic spline).
+fn density_at(s: &CpuSolver, x: Vec3) -> f32 {
+    let kc = KernelConstants::new(s.params().support_radius());
+    let fluid: f32 = s
+        .positions()
+        .iter()
+        .map(|p| s.particle_mass() * kc.cubic((x - p.truncate()).length()))
+        .sum();
+    let b = s.boundary();
+    let walls: f32 = b
+        .positions
+        .iter()
+        .zip(&b.psi)
+        .map(|(p, psi)| psi * kc.cubic((x - p.truncate()).length()))
+        .sum();
+    fluid + walls
+}
+
+/// The densities a frame leaves (read by the glow's derived fields and the report) are
+/// those of the particles in the same slots, at their positions at the end of the frame.
+#[test]
+fn densities_after_a_frame_belong_to_the_particles_in_their_slots() {
+    for solver in [SolverKind::Pbf, SolverKind::Dfsph] {
+        let sc = Scenario::dam_break(6, solver);
+        let mut s =
+            CpuSolver::new(sc.params.clone(), sc.tank, &sc.positions, &sc.velocities).unwrap();
+        s.set_derived(DerivedFields {
+            speed: true,
+            shear_rate: true,
+        });
+        for _ in 0..6 {
+            s.advance(1.0 / 60.0);
+        }
+        let worst = s
+            .positions()
+            .iter()
+            .zip(s.densities())
+            .map(|(p, &rho)| (density_at(&s, p.truncate()) - rho).abs() / rho)
+            .fold(0.0f32, f32::max);
+        eprintln!("{solver}: densities within {worst:.1e} of their particles'");
+        // Rounding (summation order) is ~2e-7; PBF's densities from before its last
+        // correction were 9e-6 off.
+        assert!(
+            worst < 2e-6,
+            "{solver}: a density {worst} off its particle's"
+        );
+    }
+}
+
+/// What PBF's accuracy costs: the same 0.2 s of a dam break with 2 and with 8 iterations per
+/// substep; the mean compression left after each substep falls with the iterations.
+#[test]
+fn more_iterations_leave_the_water_less_compressed() {
+    let run = |iterations| {
+        let mut s = dam_break(iterations);
+        let mut worst = StepReport::default();
+        for _ in 0..12 {
+            let r = s.advance(1.0 / 60.0);
+            worst.max_density_error = worst.max_density_error.max(r.max_density_error);
+            worst.iterations += r.iterations;
+            worst.substeps += r.substeps;
+        }
+        worst
+    };
+    let (two, eight) = (run(2), run(8));
+    eprintln!(
+        "2 iterations: error {:.4}; 8: {:.4}",
+        two.max_density_error, eight.max_density_error
+    );
+    assert_eq!(two.iterations, 2 * two.substeps);
+    assert_eq!(eight.iterations, 8 * eight.substeps);
+    assert!(
+        eight.max_density_error < 0.5 * two.max_density_error,
+        "2 iterations: {}, 8: {}",
+        two.max_density_error,
+        eight.max_density_error
+    );
+}
