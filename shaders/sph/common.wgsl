@@ -26,10 +26,11 @@
 // WG: workgroup size of the particle passes; SCAN_WG: of the scan and reductions;
 // SCAN_BLOCK: cells per scan block (4 per thread).
 
-override SOLVER: u32 = 1u;        // 0 mueller2003, 1 wcsph, 2 dfsph (params.rs SolverKind)
+override SOLVER: u32 = 1u;        // 0 mueller2003, 1 wcsph, 2 dfsph, 3 pbf (params.rs SolverKind)
 const MUELLER: u32 = 0u;
 const WCSPH: u32 = 1u;
 const DFSPH: u32 = 2u;
+const PBF: u32 = 3u;
 
 // A uniform grid (grid.rs UniformGrid).
 struct GridUniform {
@@ -99,6 +100,18 @@ struct SolveUniform {
     _pad1: u32,
 };
 
+// PBF's constants (cpu/pbf.rs PbfConstants, SphParams).
+struct PbfUniform {
+    iterations: u32,         // constraint iterations per substep
+    relaxation: f32,         // ε of λ (absolute, 1/m²)
+    tensile: f32,            // k·λ_ref of s_corr
+    inv_w_dq: f32,           // 1/W(Δq)
+    xsph: f32,               // XSPH c
+    vorticity: f32,          // vorticity confinement ε (m/s)
+    _pad0: u32,
+    _pad1: u32,
+};
+
 struct CountsUniform {
     fluid: u32,              // fluid particles n (boundary particles, for the boundary sort)
     boundary: u32,           // boundary particles
@@ -115,6 +128,7 @@ struct Params {
     viscosity: ViscosityUniform,
     dt_conditions: DtConditions,
     solve: SolveUniform,
+    pbf: PbfUniform,
     counts: CountsUniform,
 };
 

@@ -73,7 +73,7 @@ fn density_at(i: u32) {
         let p = max(params.fluid.tait_b * (tait_power(d / rho0) - 1.0), 0.0);
         s.y = p;
         s.z = p / (d * d);
-    } else {
+    } else if SOLVER == DFSPH {
         let denom = dot(g_sum, g_sum) + g2;
         s.w = select(0.0, 1.0 / denom, denom > params.solve.alpha_threshold);
     }

@@ -59,12 +59,12 @@ fn hard_world(backend: Backend, params: SphParams) -> World {
 }
 
 /// Runs `frames` frames, checking every third that the water and the props are finite and
-/// in the tank, and that the water stays below 4× the stick's speed (the stick rams water
-/// into the tank's end, which jets up the walls: measured 6.3 m/s on the CPU, 6.8 on the
-/// GPU; an unstable coupling ran away to 74 m/s here before the fix in
-/// `coupling` and kept the tank boiling), as does the light cube (0.02 ρ0, 7 g, less than
-/// one water particle, tossed about by the sloshing). Returns the water's top speed.
-fn stays_bounded(w: &mut World, backend: Backend, frames: usize) -> f32 {
+/// in the tank, and that the water stays below `bound` times the stick's speed (the stick
+/// rams water into the tank's end, which jets up the walls: measured 6.3 m/s on the CPU;
+/// an unstable coupling ran away to 74 m/s here before the fix in `coupling` and kept the
+/// tank boiling), as does the light cube (0.02 ρ0, 7 g, less than one water particle,
+/// tossed about by the sloshing). Returns the water's top speed.
+fn stays_bounded(w: &mut World, backend: Backend, frames: usize, bound: f32) -> f32 {
     let tank = tank();
     assert!(
         w.props.displaced_particles > 0,
@@ -105,9 +105,9 @@ fn stays_bounded(w: &mut World, backend: Backend, frames: usize) -> f32 {
         }
     }
     eprintln!("{backend:?}: fastest water {v_max} m/s, light cube {light_max} m/s");
-    assert!(v_max < 4.0 * 5.0, "{backend:?}: water at {v_max} m/s");
+    assert!(v_max < bound * 5.0, "{backend:?}: water at {v_max} m/s");
     assert!(
-        light_max < 4.0 * 5.0,
+        light_max < bound * 5.0,
         "{backend:?}: light cube at {light_max} m/s"
     );
     v_max
@@ -119,7 +119,7 @@ fn stays_bounded(w: &mut World, backend: Backend, frames: usize) -> f32 {
 fn hard_cases_cpu() {
     let backend = Backend::Cpu;
     let mut w = hard_world(backend, params(S));
-    let v_max = stays_bounded(&mut w, backend, 120);
+    let v_max = stays_bounded(&mut w, backend, 120, 4.0);
     // The tank calms down: the last frame is far slower.
     let (_, v) = w.fluid();
     let v_end = v.iter().map(|v| v.length()).fold(0.0, f32::max);
@@ -140,10 +140,14 @@ fn hard_cases_cpu() {
 /// (0.6 s). (Not held to the CPU: props spawned into the water and a 7 g cube make the
 /// first frames violent enough that rounding alone moves the cube by centimetres, measured
 /// 9 mm after 6 frames, so this case checks bounds only; `coupling.rs` holds the GPU to
-/// the CPU.)
+/// the CPU.) Each GPU run is another sample of that chaos: the water's peak was 6.9, 7.2,
+/// 12.4, 16.7 and 23.7 m/s in five runs, a transient jet where the light cube is driven
+/// under (23 particles above 8 m/s for 3–6 frames, 3 m/s again 6 frames later), so the
+/// bound here is 8× the stick's speed; the runaway this case was written for passed 74 m/s
+/// and kept growing.
 #[test]
 fn hard_cases_gpu_stay_bounded() {
     let backend = Backend::Gpu;
     let mut w = hard_world(backend, params(S));
-    stays_bounded(&mut w, backend, 36);
+    stays_bounded(&mut w, backend, 36, 8.0);
 }

@@ -50,7 +50,7 @@ use crate::timestep::{adaptive_dt, substeps_for_frame};
 use glam::{Mat3, Vec3, Vec4};
 use rayon::prelude::*;
 
-mod pbf;
+pub(crate) mod pbf;
 
 /// Forcing of the water (the hand, a stirrer): a contract type, written by other plugins.
 pub use noctiluca_signals::VelocityInput;
@@ -628,6 +628,10 @@ impl CpuSolver {
     /// Simulated time (s).
     pub fn time(&self) -> f64 {
         self.time
+    }
+    /// PBF's absolute constants (the GPU backend uploads them).
+    pub(crate) fn pbf_constants(&self) -> pbf::PbfConstants {
+        self.pbf
     }
     /// Particles the neighbour grid had to clamp at the last sort (0 while all are in the tank).
     pub fn grid_clamped(&self) -> u32 {

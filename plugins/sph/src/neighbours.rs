@@ -15,8 +15,8 @@
 //!
 //! Memory: 20 bytes per neighbour pair (index, gradient and kernel value), about 750 bytes
 //! per fluid particle at rest density (~33 fluid neighbours and, near walls, boundary
-//! neighbours). The buffers grow when a substep has more pairs than any before and never
-//! shrink.
+//! neighbours), half as much again as headroom. The buffers grow when a substep has more
+//! pairs than they hold and never shrink.
 
 use crate::boundary::BoundarySet;
 use crate::grid::UniformGrid;
@@ -101,7 +101,14 @@ impl Rows {
         let pairs = self.start[n] as usize;
         if self.index.len() < pairs {
             // Amortised growth: the water rarely holds more pairs than it did before.
-            let want = pairs + pairs / 4;
+            // Half as much again at the first build (the water at rest): a falling column
+            // packs its neighbourhoods closer at the floor, and the growth allocates; a
+            // quarter more at every later growth.
+            let want = if self.index.is_empty() {
+                pairs + pairs / 2
+            } else {
+                pairs + pairs / 4
+            };
             self.index.resize(want, 0);
             self.grad.resize(want, Vec3::ZERO);
             self.value.resize(want, 0.0);

@@ -170,6 +170,57 @@ fn gpu_warm_start_matches_cpu() {
     );
 }
 
+/// PBF on both backends at its real-time step (1/120 s), through the first 0.1 s of the
+/// column's fall and first contact with the floor. The CPU projects over the rows of the
+/// predicted positions, the GPU walks the grid at the current positions (shaders/sph/pbf.wgsl),
+/// so a pair entering the support during the iterations counts on the GPU only, with a
+/// kernel value near zero. Bounds: a hundredth of a spacing and of g t; a missing term
+/// (the walls' share of Δx, the s_corr term, XSPH) moves particles by a tenth of a spacing
+/// within these substeps.
+#[test]
+fn gpu_pbf_follows_cpu() {
+    let (params, tank, pts) = scene(SolverKind::Pbf);
+    let s = params.spacing;
+    let (steps, dt) = (12, 1.0 / 120.0);
+    let (dx, dv, moved) = compare_with(params.clone(), tank, &pts, steps, dt);
+    // What one of the terms does, on the CPU alone: XSPH off.
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut with = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
+    let mut without = CpuSolver::new(
+        SphParams {
+            xsph: 0.0,
+            ..params
+        },
+        tank,
+        &pts,
+        &vel,
+    )
+    .unwrap();
+    for _ in 0..steps {
+        with.step(dt);
+        without.step(dt);
+    }
+    let (p1, _) = by_id(with.positions(), with.velocities(), with.particle_ids());
+    let (p0, _) = by_id(
+        without.positions(),
+        without.velocities(),
+        without.particle_ids(),
+    );
+    let effect = p1
+        .iter()
+        .zip(&p0)
+        .map(|(a, b)| a.distance(*b))
+        .fold(0.0f32, f32::max);
+    let g_t = 9.81 * steps as f32 * dt;
+    eprintln!(
+        "pbf: GPU−CPU max |Δx| {dx:.3e} m, |Δv| {dv:.3e} m/s, moved {moved:.3e} m; XSPH moves {effect:.3e} m"
+    );
+    assert!(moved > s, "the column did not move ({moved})");
+    assert!(dx < 1e-2 * s, "positions differ by {dx} m");
+    assert!(dv < 1e-2 * g_t, "velocities differ by {dv} m/s");
+    assert!(effect > 3.0 * dx, "XSPH moves particles by {effect} m only");
+}
+
 #[test]
 fn gpu_densities_agree_with_cpu() {
     let ctx = gpu();

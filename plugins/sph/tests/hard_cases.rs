@@ -1,4 +1,4 @@
-//! Hard cases, each for every solver (pbf on the CPU only so far): no NaN/inf, every particle in the tank,
+//! Hard cases, each for every solver on both backends: no NaN/inf, every particle in the tank,
 //! particle count conserved, bounded density error and speed, and — without input — no energy growth.
 mod common;
 use common::*;
@@ -105,14 +105,6 @@ on_both_backends!(
     huge_requested_frame_dt_is_capped,
 );
 
-/// The solvers a backend has: pbf is on the CPU backend only so far.
-fn solvers(backend: Backend) -> Vec<SolverKind> {
-    SolverKind::ALL
-        .into_iter()
-        .filter(|&s| backend == Backend::Cpu || s != SolverKind::Pbf)
-        .collect()
-}
-
 /// pbf runs at its real-time step, two substeps per 60 Hz frame; the others at the default
 /// dt cap (1/240 s) under their own conditions.
 fn p(solver: SolverKind) -> SphParams {
@@ -149,7 +141,7 @@ fn energy_growth(solver: SolverKind) -> Option<f64> {
 }
 
 fn dam_break_slams_into_wall(backend: Backend) {
-    for solver in solvers(backend) {
+    for solver in SolverKind::ALL {
         // 8×12×6 = 576 particles; front reaches the far wall (0.4 m away) after ≈ 0.25 s.
         let sc = Scenario::new(tank(0.6, 0.4, 0.15), p(solver)).block(
             Vec3::ZERO,
@@ -167,7 +159,7 @@ fn dam_break_slams_into_wall(backend: Backend) {
 }
 
 fn column_released_into_corner(backend: Backend) {
-    for solver in solvers(backend) {
+    for solver in SolverKind::ALL {
         // A column off the floor thrown at 1 m/s towards the x = 0, z = 0 edge.
         let sc = Scenario::new(tank(0.3, 0.5, 0.3), p(solver)).block(
             Vec3::new(0.1, 0.1, 0.1),
@@ -185,7 +177,7 @@ fn column_released_into_corner(backend: Backend) {
 }
 
 fn very_stiff_equation_of_state(backend: Backend) {
-    for solver in solvers(backend) {
+    for solver in SolverKind::ALL {
         // Ten times the default stiffness: c0 = 100·√(2gH) for WCSPH, k = 100× for mueller2003
         // (√k = 316 m/s), a 10× tighter tolerance and more iterations for DFSPH.
         let mut prm = p(solver);
@@ -210,7 +202,7 @@ fn very_stiff_equation_of_state(backend: Backend) {
 }
 
 fn near_zero_viscosity(backend: Backend) {
-    for solver in solvers(backend) {
+    for solver in SolverKind::ALL {
         let prm = SphParams {
             kinematic_viscosity: 1e-6,
             ..p(solver)
@@ -254,7 +246,7 @@ fn near_zero_viscosity(backend: Backend) {
 }
 
 fn particles_that_start_overlapping(backend: Backend) {
-    for solver in solvers(backend) {
+    for solver in SolverKind::ALL {
         let prm = p(solver);
         let s = prm.spacing;
         // A block packed at 0.9 spacing (density ≈ 1.37 ρ0) with a deterministic jitter of
@@ -290,7 +282,7 @@ fn particles_that_start_overlapping(backend: Backend) {
 }
 
 fn fast_stir(backend: Backend) {
-    for solver in solvers(backend) {
+    for solver in SolverKind::ALL {
         let sc = Scenario::new(tank(0.3, 0.2, 0.2), p(solver)).block(
             Vec3::ZERO,
             Vec3::new(0.3, 0.1, 0.2),
@@ -320,7 +312,7 @@ fn fast_stir(backend: Backend) {
 }
 
 fn tiny_counts(backend: Backend) {
-    for solver in solvers(backend) {
+    for solver in SolverKind::ALL {
         for n in [1usize, 2, 8] {
             // Particles dropped from 0.2 m (a 2×2×2 cube for 8, side by side for 2).
             let pts: Vec<Vec3> = (0..n)
@@ -357,7 +349,7 @@ fn tiny_counts(backend: Backend) {
 }
 
 fn huge_requested_frame_dt_is_capped(backend: Backend) {
-    for solver in solvers(backend) {
+    for solver in SolverKind::ALL {
         let prm = SphParams {
             max_substeps_per_frame: 40,
             ..p(solver)
@@ -401,7 +393,7 @@ fn huge_requested_frame_dt_is_capped(backend: Backend) {
 /// (`SphParams::max_stable_cfl`, beyond which a scene gets a warning), with a large dt
 /// cap so the CFL condition is what limits the step. Finite, bounded, no energy growth.
 fn long_run_at_the_largest_stable_cfl(backend: Backend) {
-    for solver in solvers(backend) {
+    for solver in SolverKind::ALL {
         let params = SphParams {
             cfl_factor: SphParams::max_stable_cfl(solver),
             dt_max: 0.01,

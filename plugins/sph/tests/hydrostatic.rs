@@ -161,3 +161,8 @@ fn hydrostatic_wcsph_gpu() {
 fn hydrostatic_dfsph_gpu() {
     settle(SolverKind::Dfsph, Backend::Gpu);
 }
+
+#[test]
+fn hydrostatic_pbf_gpu() {
+    settle_with(SolverKind::Pbf, Backend::Gpu, |p| p.dt_max = 1.0 / 120.0);
+}

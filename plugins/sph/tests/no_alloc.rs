@@ -40,22 +40,24 @@ fn stepping_does_not_allocate() {
             .num_threads(2)
             .build()
             .unwrap();
-        let n = pool.install(|| {
+        let (n, substeps) = pool.install(|| {
             // Warm up: thread-locals and deques are created on first use.
             s.advance(1.0 / 60.0);
             let before = ALLOCS.allocations();
+            let mut substeps = 0;
             for _ in 0..5 {
-                s.advance(1.0 / 60.0);
+                substeps += s.advance(1.0 / 60.0).substeps;
             }
-            ALLOCS.allocations() - before
+            (ALLOCS.allocations() - before, substeps)
         });
         // rayon's worker deques still grow now and then when the scheduling differs (seen: 2
         // allocations in 1 run of 12, with another build competing for the 2 cores). A single
-        // per-substep allocation in the solver would show up as ≥ 1 per substep: > 100 here.
-        let substeps = 5 * 10;
+        // per-substep allocation in the solver would show up as ≥ 1 per substep (≥ 20 here).
+        // The neighbour rows (dfsph, pbf) are sized with headroom at construction, so the
+        // column packing closer at the floor does not grow them (it did by 3 Vecs).
         assert!(
-            n <= 4,
-            "{solver}: {n} allocations in 5 frames (≥ {substeps} substeps)"
+            n <= 4 && substeps >= 20,
+            "{solver}: {n} allocations in 5 frames ({substeps} substeps)"
         );
     }
 }

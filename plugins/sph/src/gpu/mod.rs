@@ -16,7 +16,7 @@
 //! One module per pass, each owning its pipelines, its group-1 layout and bind groups,
 //! and one shader file per pass (`shaders/sph/<pass>.wgsl`, composed with `common.wgsl`
 //! by `shader`): `plan` (`begin_frame`, `plan`), `sort`, `density`, `forces` (explicit
-//! forces, non-pressure forces, integrate, advect, boundary forces), `dfsph`,
+//! forces, non-pressure forces, integrate, advect, boundary forces), `dfsph`, `pbf`,
 //! `density_error` (the mean error, DFSPH convergence), `derived`, `bodies`. Buffers are
 //! apart from the pipelines (`buffers`); `uniforms` mirrors the WGSL structs; `readback`
 //! reads the reports and buffers back.
@@ -34,6 +34,7 @@ mod density_error;
 mod derived;
 mod dfsph;
 mod forces;
+mod pbf;
 mod plan;
 mod readback;
 mod shader;
@@ -55,6 +56,7 @@ use forces::ForcesPass;
 use glam::Vec3;
 use noctiluca_engine::gpu::{GpuContext, bind_buffers, buffer_entry, compute_storage};
 use noctiluca_engine::wgpu;
+use pbf::PbfPass;
 use plan::PlanPass;
 use readback::Readbacks;
 use shader::WG;
@@ -69,6 +71,7 @@ pub fn shader_sources() -> Vec<(&'static str, String)> {
         ("density", density::source()),
         ("forces", forces::source()),
         ("dfsph", dfsph::source()),
+        ("pbf", pbf::source()),
         ("density_error", density_error::source()),
         ("derived", derived::source()),
         ("bodies", bodies::source()),
@@ -158,6 +161,8 @@ pub struct GpuSolver {
     density: DensityPass,
     forces: ForcesPass,
     dfsph: DfsphPass,
+    /// Built for the pbf solver only.
+    pbf: Option<PbfPass>,
     density_error: DensityErrorPass,
     derived: DerivedPass,
     param_data: Params,
@@ -222,12 +227,7 @@ impl GpuSolver {
             SolverKind::Mueller2003 => 0.0,
             SolverKind::Wcsph => 1.0,
             SolverKind::Dfsph => 2.0,
-            SolverKind::Pbf => {
-                return Err(
-                    "solver \"pbf\" runs on the CPU backend only so far: set backend = \"cpu\""
-                        .into(),
-                );
-            }
+            SolverKind::Pbf => 3.0,
         };
         let sort = SortPass::new(device, &shared_layout, &buffers);
         let bodies = boundary
@@ -238,6 +238,8 @@ impl GpuSolver {
             density: DensityPass::new(device, &shared_layout, &buffers, solver),
             forces: ForcesPass::new(device, &shared_layout, &buffers, solver),
             dfsph: DfsphPass::new(device, &shared_layout, &buffers, solver),
+            pbf: (params.solver == SolverKind::Pbf)
+                .then(|| PbfPass::new(device, &shared_layout, &buffers, solver)),
             density_error: DensityErrorPass::new(device, &shared_layout, &buffers, solver),
             derived: DerivedPass::new(device, &shared_layout, &buffers, solver),
             sort,
@@ -427,35 +429,13 @@ impl GpuSolver {
             if let Some(b) = &self.bodies {
                 b.record_move(pass, sh, &self.sort);
             }
-            c = self.record_sort(pass, c, false);
-            let density = Some(&self.density.groups[c]);
-            let forces = Some(&self.forces.groups[c]);
-            let dfsph = Some(&self.dfsph.groups[c]);
-            dispatch(pass, &self.density.density, sh, density, n);
-            match self.params.solver {
-                SolverKind::Mueller2003 | SolverKind::Wcsph => {
-                    dispatch(pass, &self.density_error.mode_report, sh, None, 1);
-                    self.density_error.record(pass, sh, self.n);
-                    dispatch(pass, &self.forces.explicit_forces, sh, forces, n);
-                    dispatch(pass, &self.forces.integrate, sh, forces, n);
-                }
-                SolverKind::Dfsph => {
-                    dispatch(pass, &self.dfsph.begin_substep, sh, dfsph, n);
-                    let d = &self.dfsph;
-                    let divergence = [&d.warm_divergence, &d.kappa_divergence, &d.store_divergence];
-                    self.record_solve(pass, c, divergence);
-                    dispatch(pass, &self.forces.nonpressure_accel, sh, forces, n);
-                    dispatch(pass, &self.forces.integrate, sh, forces, n);
-                    self.record_solve(
-                        pass,
-                        c,
-                        [&d.warm_density, &d.kappa_density, &d.store_density],
-                    );
-                    dispatch(pass, &self.dfsph.pressure, sh, dfsph, n);
-                }
-                SolverKind::Pbf => unreachable!("`build` refuses pbf"),
+            if let Some(p) = &self.pbf {
+                c = self.record_pbf(pass, p, c);
+            } else {
+                c = self.record_sort(pass, c, false);
+                self.record_sph(pass, c);
             }
-            dispatch(pass, &self.forces.advect, sh, forces, n);
+            let forces = Some(&self.forces.groups[c]);
             if (self.params.compute_boundary_forces || self.bodies.is_some()) && self.nb > 0 {
                 dispatch(pass, &self.forces.boundary_forces, sh, forces, nb);
             }
@@ -474,6 +454,71 @@ impl GpuSolver {
             };
             dispatch(pass, derived, sh, Some(&self.derived.groups[c]), n);
         }
+        c
+    }
+
+    /// The substep of the SPH solvers on set `c` (just sorted), up to the boundary forces.
+    fn record_sph(&self, pass: &mut wgpu::ComputePass<'_>, c: usize) {
+        let sh = &self.shared;
+        let n = self.n.div_ceil(WG);
+        let density = Some(&self.density.groups[c]);
+        let forces = Some(&self.forces.groups[c]);
+        let dfsph = Some(&self.dfsph.groups[c]);
+        dispatch(pass, &self.density.density, sh, density, n);
+        match self.params.solver {
+            SolverKind::Mueller2003 | SolverKind::Wcsph => {
+                dispatch(pass, &self.density_error.mode_report, sh, None, 1);
+                self.density_error.record(pass, sh, self.n);
+                dispatch(pass, &self.forces.explicit_forces, sh, forces, n);
+                dispatch(pass, &self.forces.integrate, sh, forces, n);
+            }
+            SolverKind::Dfsph => {
+                dispatch(pass, &self.dfsph.begin_substep, sh, dfsph, n);
+                let d = &self.dfsph;
+                let divergence = [&d.warm_divergence, &d.kappa_divergence, &d.store_divergence];
+                self.record_solve(pass, c, divergence);
+                dispatch(pass, &self.forces.nonpressure_accel, sh, forces, n);
+                dispatch(pass, &self.forces.integrate, sh, forces, n);
+                self.record_solve(
+                    pass,
+                    c,
+                    [&d.warm_density, &d.kappa_density, &d.store_density],
+                );
+                dispatch(pass, &self.dfsph.pressure, sh, dfsph, n);
+            }
+            SolverKind::Pbf => unreachable!("pbf records its own substep"),
+        }
+        dispatch(pass, &self.forces.advect, sh, forces, n);
+    }
+
+    /// A PBF substep from set `c` (cpu/pbf.rs): predict, sort, the iterations, XSPH,
+    /// vorticity confinement, the end. Returns the set it leaves the state in.
+    fn record_pbf(&self, pass: &mut wgpu::ComputePass<'_>, p: &PbfPass, c: usize) -> usize {
+        let sh = &self.shared;
+        let n = self.n.div_ceil(WG);
+        dispatch(pass, &p.predict, sh, Some(&p.groups[c]), n);
+        let c = self.record_sort(pass, c, false);
+        let g = Some(&p.groups[c]);
+        let iterations = self.params.pbf_iterations;
+        for it in 0..iterations {
+            dispatch(pass, &p.lambda, sh, g, n);
+            if it + 1 == iterations {
+                // The report's density error: the mean C_i the last iteration corrects.
+                dispatch(pass, &self.density_error.mode_report, sh, None, 1);
+                self.density_error.record(pass, sh, self.n);
+            }
+            dispatch(pass, &p.delta, sh, g, n);
+            dispatch(pass, &p.apply, sh, g, n);
+        }
+        if self.params.xsph > 0.0 {
+            dispatch(pass, &p.xsph, sh, g, n);
+            dispatch(pass, &p.take_velocity, sh, g, n);
+        }
+        if self.params.vorticity > 0.0 {
+            dispatch(pass, &p.vorticity, sh, g, n);
+            dispatch(pass, &p.confine, sh, g, n);
+        }
+        dispatch(pass, &p.finish, sh, g, n);
         c
     }
 

@@ -5,6 +5,7 @@
 
 use super::shader::SCAN_BLOCK;
 use crate::kernels::KernelConstants;
+use crate::params::SolverKind;
 use bytemuck::{Pod, Zeroable};
 use glam::{UVec3, Vec3};
 
@@ -105,6 +106,26 @@ pub(crate) struct SolveUniform {
     pub _pad1: u32,
 }
 
+/// PBF's constants (cpu/pbf.rs `PbfConstants`, [`crate::SphParams`]).
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default)]
+pub(crate) struct PbfUniform {
+    /// Constraint iterations per substep.
+    pub iterations: u32,
+    /// ε of λ (absolute, 1/m²).
+    pub relaxation: f32,
+    /// k·λ_ref of s_corr.
+    pub tensile: f32,
+    /// 1/W(Δq).
+    pub inv_w_dq: f32,
+    /// XSPH c.
+    pub xsph: f32,
+    /// Vorticity confinement ε (m/s).
+    pub vorticity: f32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable, Default)]
 pub(crate) struct CountsUniform {
@@ -131,6 +152,7 @@ pub(crate) struct Params {
     pub viscosity: ViscosityUniform,
     pub dt_conditions: DtConditions,
     pub solve: SolveUniform,
+    pub pbf: PbfUniform,
     pub counts: CountsUniform,
 }
 
@@ -164,10 +186,16 @@ impl Params {
                 tait_b: rho0 * sound_speed * sound_speed / gamma,
                 tait_gamma: gamma,
             },
-            viscosity: ViscosityUniform {
-                kinematic: params.kinematic_viscosity,
-                boundary: params.boundary_viscosity,
-                ..Default::default()
+            // PBF has no explicit viscosity (XSPH instead), so neither its viscous dt
+            // condition nor wall viscosity (timestep.rs, cpu.rs boundary_forces).
+            viscosity: if params.solver == SolverKind::Pbf {
+                ViscosityUniform::default()
+            } else {
+                ViscosityUniform {
+                    kinematic: params.kinematic_viscosity,
+                    boundary: params.boundary_viscosity,
+                    ..Default::default()
+                }
             },
             dt_conditions: DtConditions {
                 cfl: params.cfl_factor,
@@ -188,6 +216,18 @@ impl Params {
                 clamp_negative_pressure: params.clamp_negative_pressure as u32,
                 wall_mirror: crate::cpu::mirror(params.solver),
                 ..Default::default()
+            },
+            pbf: {
+                let c = cpu.pbf_constants();
+                PbfUniform {
+                    iterations: params.pbf_iterations,
+                    relaxation: c.eps,
+                    tensile: c.tensile,
+                    inv_w_dq: c.inv_w_dq,
+                    xsph: params.xsph,
+                    vorticity: params.vorticity,
+                    ..Default::default()
+                }
             },
             counts: CountsUniform {
                 fluid: cpu.len() as u32,
@@ -373,8 +413,9 @@ mirrored! {
         density_tolerance, alpha_threshold, min_iterations, max_iterations,
         clamp_negative_pressure, wall_mirror, _pad0, _pad1,
     },
+    PbfUniform { iterations, relaxation, tensile, inv_w_dq, xsph, vorticity, _pad0, _pad1 },
     CountsUniform { fluid, boundary, inputs, scan_blocks },
-    Params { grid, boundary_grid, tank, kernel, fluid, viscosity, dt_conditions, solve, counts },
+    Params { grid, boundary_grid, tank, kernel, fluid, viscosity, dt_conditions, solve, pbf, counts },
     StepState {
         frame_dt, remaining, dt, simulated, dt_min, dt_max, max_density_error, last_error,
         substeps, iterations, max_it_substep, it, converged, solve_mode, v_max_bits, a_max_bits,
