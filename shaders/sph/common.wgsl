@@ -274,6 +274,12 @@ fn live(i: u32) -> bool {
     return i < params.counts.fluid && step.dt > 0.0;
 }
 
+// The fraction 1 − e^(−rate·dt) of the difference to a velocity input's velocity closed in a
+// substep (signals VelocityInput::blend); rate·dt is capped where e^(−x) is 0 in f32.
+fn input_blend(rate: f32, dt: f32) -> f32 {
+    return 1.0 - exp(-min(max(rate, 0.0) * dt, 80.0));
+}
+
 // Non-negative IEEE floats order like their bit patterns, so atomicMax on the bits
 // is a float maximum (NaN is left out).
 fn float_bits(x: f32) -> u32 {

@@ -4,7 +4,7 @@
 
 struct GpuVelocityInput {
     center_radius: vec4<f32>,     // xyz centre, w radius
-    velocity_strength: vec4<f32>, // xyz velocity, w strength per substep
+    velocity_rate: vec4<f32>,     // xyz velocity, w rate (1/s)
 };
 
 @group(1) @binding(4) var<storage, read_write> pos: array<vec4<f32>>;
@@ -144,7 +144,7 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
         let inp = inputs[k];
         let d = xi - inp.center_radius.xyz;
         if dot(d, d) < inp.center_radius.w * inp.center_radius.w {
-            vi += (inp.velocity_strength.xyz - vi) * clamp(inp.velocity_strength.w, 0.0, 1.0);
+            vi += (inp.velocity_rate.xyz - vi) * input_blend(inp.velocity_rate.w, dt);
         }
     }
     vel[i] = vec4<f32>(vi, 0.0);

@@ -116,7 +116,7 @@ fn touch_lights(scene: &str, name: &str) {
         center: Vec3::new(0.1, 0.05, 0.1),
         radius: 0.08,
         velocity: Vec3::new(0.0, 0.0, 1.5),
-        strength: 0.3,
+        rate: 100.0,
     };
     for _ in 0..4 {
         app.world_mut().write_message(touch);

@@ -123,7 +123,7 @@ fn parameters_rise_with_a_stir_and_fall_after_it() {
             center: c,
             radius: 0.08,
             velocity: Vec3::new(1.0, 0.0, 0.0),
-            strength: 0.2,
+            rate: 60.0,
         });
         app.world_mut().write_message(Touch {
             center: c,

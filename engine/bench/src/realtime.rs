@@ -66,6 +66,9 @@ struct Row {
     max_iterations: Option<u32>,
     /// The fastest particle at the end of the run (m/s), as the peer reports it.
     v_max: f64,
+    /// Ours: the mean compression ⟨max(ρ − ρ0, 0)⟩/ρ0 of each frame's worst substep
+    /// (`StepReport::max_density_error`), averaged over the frames and at its largest.
+    density_error: Option<(f64, f64)>,
     finite: bool,
 }
 
@@ -94,6 +97,8 @@ impl Row {
             "iterations_per_substep": self.iterations,
             "max_density_iterations": self.max_iterations,
             "max_speed_m_per_s": self.v_max,
+            "density_error_mean": self.density_error.map(|d| d.0),
+            "density_error_max": self.density_error.map(|d| d.1),
             "particle_steps_per_s": self.particle_steps_per_s(),
             "finite": self.finite,
         })
@@ -223,6 +228,7 @@ fn run_case(
     s.sync();
     let frames = (sim_time / FRAME).round().max(1.0) as u32;
     let (mut substeps, mut iterations, mut max_it, mut sim) = (0u64, 0u64, 0u32, 0.0f64);
+    let (mut err_sum, mut err_max) = (0.0f64, 0.0f64);
     let t0 = Instant::now();
     for _ in 0..frames {
         s.advance(FRAME);
@@ -231,6 +237,8 @@ fn run_case(
         iterations += rep.iterations as u64;
         max_it = max_it.max(rep.max_iterations_in_substep);
         sim += rep.simulated_time as f64;
+        err_sum += rep.max_density_error as f64;
+        err_max = err_max.max(rep.max_density_error as f64);
     }
     let wall_s = t0.elapsed().as_secs_f64();
     let end = s.snapshot().velocities;
@@ -253,6 +261,7 @@ fn run_case(
         iterations: iterative.then(|| iterations as f64 / substeps.max(1) as f64),
         max_iterations: iterative.then_some(max_it),
         v_max,
+        density_error: Some((err_sum / frames as f64, err_max)),
         finite,
     })
 }
@@ -311,13 +320,14 @@ fn splishsplash(n: u32, sim_time: f32, tolerance: f32, threads: usize) -> Result
         iterations,
         max_iterations: None,
         v_max: num("max_speed").unwrap_or(f64::NAN),
+        density_error: None,
         finite: v.get("finite").and_then(Value::as_bool).unwrap_or(false),
     })
 }
 
 fn print_table(rows: &[Row]) {
     println!(
-        "{:<20} {:<8} {:<7} {:>6} {:>5} {:>9} {:>8} {:>10} {:>9} {:>8} {:>9} {:>12} {:>8}",
+        "{:<20} {:<8} {:<7} {:>6} {:>5} {:>9} {:>8} {:>10} {:>9} {:>8} {:>9} {:>13} {:>12} {:>8}",
         "simulator",
         "backend",
         "solver",
@@ -329,13 +339,14 @@ fn print_table(rows: &[Row]) {
         "it/step",
         "max it",
         "v_max end",
+        "err % mean/max",
         "p-steps/s",
         "wall/sim"
     );
     for r in rows {
         let opt = |v: Option<String>| v.unwrap_or_else(|| "—".into());
         println!(
-            "{:<20} {:<8} {:<7} {:>6} {:>5} {:>9} {:>8} {:>10.3} {:>9} {:>8} {:>9.2} {:>12.3e} {:>8.2}",
+            "{:<20} {:<8} {:<7} {:>6} {:>5} {:>9} {:>8} {:>10.3} {:>9} {:>8} {:>9.2} {:>13} {:>12.3e} {:>8.2}",
             r.simulator,
             r.backend,
             r.solver,
@@ -349,6 +360,9 @@ fn print_table(rows: &[Row]) {
             opt(r.iterations.map(|i| format!("{i:.1}"))),
             opt(r.max_iterations.map(|i| i.to_string())),
             r.v_max,
+            opt(r
+                .density_error
+                .map(|(m, x)| format!("{:.2}/{:.2}", 100.0 * m, 100.0 * x))),
             r.particle_steps_per_s(),
             r.wall_per_sim()
         );

@@ -985,7 +985,7 @@ impl CpuSolver {
             let xi = pos[i].truncate();
             for inp in inputs {
                 if (xi - inp.center).length_squared() < inp.radius * inp.radius {
-                    vi += (inp.velocity - vi) * inp.strength.clamp(0.0, 1.0);
+                    vi += (inp.velocity - vi) * inp.blend(dt);
                 }
             }
             *v = vi.extend(0.0);

@@ -59,7 +59,7 @@ fn ids_follow_particles_across_reorders() {
 }
 
 #[test]
-fn velocity_input_with_full_strength_sets_the_velocity() {
+fn a_velocity_input_at_an_infinite_rate_sets_the_velocity() {
     for solver in [SolverKind::Mueller2003, SolverKind::Wcsph] {
         let sc = Scenario::new(tank(0.3, 0.3, 0.1), params(solver, 0.025)).block(
             Vec3::ZERO,
@@ -71,7 +71,7 @@ fn velocity_input_with_full_strength_sets_the_velocity() {
             center: Vec3::new(0.15, 0.05, 0.05),
             radius: 0.04,
             velocity: Vec3::new(0.0, 0.0, 0.5),
-            strength: 1.0,
+            rate: f32::INFINITY,
         };
         s.set_velocity_inputs(&[inp]);
         let inside: Vec<bool> = s

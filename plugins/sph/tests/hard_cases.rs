@@ -294,7 +294,7 @@ fn fast_stir(backend: Backend) {
             center: Vec3::new(0.15, 0.05, 0.1),
             radius: 0.05,
             velocity: Vec3::new(3.0, 0.0, 0.0),
-            strength: 0.5,
+            rate: 150.0,
         };
         let lim = Limits {
             v_max: 8.0,

@@ -34,7 +34,7 @@ fn stepping_does_not_allocate() {
             center: Vec3::splat(0.05),
             radius: 0.05,
             velocity: Vec3::X,
-            strength: 0.2,
+            rate: 50.0,
         }]);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(2)

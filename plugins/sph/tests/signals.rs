@@ -38,7 +38,7 @@ fn two_producers_inputs_both_stir_the_water_and_end_with_the_frame() {
         center,
         radius: 0.06,
         velocity: Vec3::new(0.0, 0.0, 1.0),
-        strength: 0.5,
+        rate: 150.0,
     };
     for _ in 0..5 {
         // Two producers in one frame, as stereo and a second camera or a script would.

@@ -27,7 +27,7 @@ pub struct StereoConfig {
     pub sensors: Vec<(u32, Calibration)>,
     /// Seconds over which a hand's influence fades after its camera's last frame.
     pub fade: f32,
-    /// Per-substep strength of the velocity input on touched water (0…1).
+    /// How fast touched water takes on the hand's velocity (1/s; `VelocityInput::rate`).
     pub coupling: f32,
     /// Stimulus of a still touch, in multiples of the glow threshold.
     pub touch_strength: f32,
@@ -48,7 +48,7 @@ impl Default for StereoConfig {
             calibration: Calibration::default(),
             sensors: Vec::new(),
             fade: 0.5,
-            coupling: 0.15,
+            coupling: 60.0,
             touch_strength: 2.0,
             speed_for_double: 0.5,
         }
@@ -314,7 +314,7 @@ impl Stereo {
                         center: c.centroid,
                         radius: r,
                         velocity: region.velocity,
-                        strength: self.config.coupling * fade,
+                        rate: self.config.coupling * fade,
                     });
                 }
             }
@@ -400,7 +400,7 @@ const KEYS: &[Key<StereoConfig>] = &[
     key!(f32 "smoothing" => touch.smoothing, Bounds::above_to(0.0, 1.0), "", "weight α of a new velocity in the smoothed one"),
     key!(f32 "max_speed" => touch.max_speed, Bounds::above_to(0.0, 100.0), "m/s", "region velocities are clamped to this"),
     key!(f32 "fade" => fade, Bounds::above_to(0.0, 60.0), "s", "a hand's influence fades over this after its camera's last frame"),
-    key!(f32 "coupling" => coupling, Bounds::between(0.0, 1.0), "", "per-substep strength of the hand's velocity on touched water"),
+    key!(f32 "coupling" => coupling, Bounds::between(0.0, 10_000.0), "1/s", "how fast touched water takes on the hand's velocity (60: 63 % of the difference in a 60 Hz frame)"),
     key!(f32 "touch_strength" => touch_strength, Bounds::between(0.0, 1e4), "× threshold", "light stimulus of a still hand"),
     key!(f32 "speed_for_double" => speed_for_double, Bounds::above_to(0.0, 100.0), "m/s", "hand speed at which the stimulus has doubled"),
 ];

@@ -291,14 +291,22 @@ pub(crate) struct GpuVelocityInput {
     /// xyz centre, w radius.
     pub center_radius: [f32; 4],
     /// xyz velocity, w strength per substep.
-    pub velocity_strength: [f32; 4],
+    pub velocity_rate: [f32; 4],
 }
 
 impl GpuVelocityInput {
     pub fn new(i: &crate::VelocityInput) -> Self {
         GpuVelocityInput {
             center_radius: i.center.extend(i.radius).to_array(),
-            velocity_strength: i.velocity.extend(i.strength).to_array(),
+            // The shader takes 1 − e^(−rate·dt) with rate·dt capped; ∞ and NaN become finite.
+            velocity_rate: i
+                .velocity
+                .extend(if i.rate.is_nan() {
+                    0.0
+                } else {
+                    i.rate.clamp(0.0, f32::MAX)
+                })
+                .to_array(),
         }
     }
 }
@@ -421,6 +429,6 @@ mirrored! {
         substeps, iterations, max_it_substep, it, converged, solve_mode, v_max_bits, a_max_bits,
         clamped, grid_clamped, v_max_prev, a_max_prev, fixed_dt, rho_max_bits,
     },
-    GpuVelocityInput { center_radius, velocity_strength },
+    GpuVelocityInput { center_radius, velocity_rate },
     BodyGpu { position, rotation, linear, angular },
 }
