@@ -37,6 +37,9 @@ pub(crate) struct RealtimeBench {
     /// DFSPH warm start on, off, or both (one case each).
     #[arg(long, value_delimiter = ',', default_values_t = [true])]
     warm_start: Vec<bool>,
+    /// PBF constraint iterations per substep, one case each.
+    #[arg(long, value_delimiter = ',', default_values_t = [4])]
+    pbf_iterations: Vec<u32>,
     /// Also run SPlisHSPlasH's DFSPH (bench/peers/splishsplash_bench.py, PyPI
     /// pysplishsplash) with its own adaptive step, at each tolerance.
     #[arg(long)]
@@ -139,33 +142,47 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
         } else {
             vec![None]
         };
+        let pbf_iterations: Vec<Option<u32>> = if solver.kind() == SolverKind::Pbf {
+            a.pbf_iterations.iter().map(|&i| Some(i)).collect()
+        } else {
+            vec![None]
+        };
+        let mut variants = Vec::new();
         for &tolerance in &tolerances {
             for &warm_start in &warm {
-                for &backend in &a.backend {
-                    let mut sc = Scenario::dam_break(a.n, solver.kind());
-                    if let Some(t) = tolerance {
-                        sc.params.density_tolerance = t;
+                for &iterations in &pbf_iterations {
+                    variants.push((tolerance, warm_start, iterations));
+                }
+            }
+        }
+        for (tolerance, warm_start, iterations) in variants {
+            for &backend in &a.backend {
+                let mut sc = Scenario::dam_break(a.n, solver.kind());
+                if let Some(t) = tolerance {
+                    sc.params.density_tolerance = t;
+                }
+                if let Some(w) = warm_start {
+                    sc.params.warm_start = w;
+                }
+                if let Some(i) = iterations {
+                    sc.params.pbf_iterations = i;
+                }
+                match run_case(&sc, backend.kind(), gpu.as_ref(), a.sim_time) {
+                    Ok(mut row) => {
+                        row.tolerance = tolerance;
+                        row.warm_start = warm_start;
+                        eprintln!(
+                            "  {} {}{}: {:.2} wall s per simulated s",
+                            row.backend,
+                            row.solver,
+                            describe(tolerance, warm_start),
+                            row.wall_per_sim()
+                        );
+                        rows.push(row);
                     }
-                    if let Some(w) = warm_start {
-                        sc.params.warm_start = w;
-                    }
-                    match run_case(&sc, backend.kind(), gpu.as_ref(), a.sim_time) {
-                        Ok(mut row) => {
-                            row.tolerance = tolerance;
-                            row.warm_start = warm_start;
-                            eprintln!(
-                                "  {} {}{}: {:.2} wall s per simulated s",
-                                row.backend,
-                                row.solver,
-                                describe(tolerance, warm_start),
-                                row.wall_per_sim()
-                            );
-                            rows.push(row);
-                        }
-                        Err(e) => {
-                            eprintln!("error: {e}");
-                            return ExitCode::from(1);
-                        }
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return ExitCode::from(1);
                     }
                 }
             }
