@@ -76,6 +76,7 @@ pub(crate) fn run(a: GlowBench) -> ExitCode {
                     max: Vec3::new(2.0, 0.5, 0.5),
                     velocity: Vec3::new(0.5, 0.0, 0.0),
                 }],
+                ..Default::default()
             };
             let mut water = match Water::new(config, &tank, gpu.as_ref()) {
                 Ok(w) => w,

@@ -65,6 +65,7 @@ pub(crate) fn run(a: PropsBench) -> ExitCode {
                         max: Vec3::new(1.0, level, 0.5),
                         velocity: Vec3::ZERO,
                     }],
+                    ..Default::default()
                 };
                 let mut builder = WaterBuilder::new(config);
                 // Floating balls on a grid over the surface.

@@ -63,6 +63,7 @@ pub(crate) fn run(a: RenderBench) -> ExitCode {
                 max: Vec3::new(2.0, 0.5, 0.5),
                 velocity: Vec3::new(0.5, 0.0, 0.0),
             }],
+            ..Default::default()
         };
         let water = match Water::new(config, &tank, None) {
             Ok(w) => w,

@@ -72,7 +72,10 @@ struct RunArgs {
     /// Stop after N frames.
     #[arg(long)]
     frames: Option<u64>,
-    /// Stop after S seconds of simulated time.
+    /// Stop after S seconds of simulated time. In a window or with --realtime the clock
+    /// runs on wall time, so that is about S wall seconds while the water keeps pace (its
+    /// frame budget, `[water] realtime_share`, gives up accuracy to keep it); headless
+    /// without --realtime every frame is one fixed step, however long it takes.
     #[arg(long)]
     seconds: Option<f64>,
     /// Write PNG frames to DIR (headless default: out/<scene name>).

@@ -31,6 +31,7 @@ fn water(backend: Backend, block_max: Vec3) -> (Water, Tank) {
             max: block_max,
             velocity: Vec3::ZERO,
         }],
+        ..Default::default()
     };
     let ctx = (backend == Backend::Gpu).then(|| GpuContext::new().expect("GPU (lavapipe)"));
     (

@@ -59,18 +59,22 @@ fn hard_world(backend: Backend, params: SphParams) -> World {
 }
 
 /// Runs `frames` frames, checking every third that the water and the props are finite and
-/// in the tank, and that the water stays below `bound` times the stick's speed (the stick
-/// rams water into the tank's end, which jets up the walls: measured 6.3 m/s on the CPU;
-/// an unstable coupling ran away to 74 m/s here before the fix in `coupling` and kept the
-/// tank boiling), as does the light cube (0.02 ρ0, 7 g, less than one water particle,
-/// tossed about by the sloshing). Returns the water's top speed.
-fn stays_bounded(w: &mut World, backend: Backend, frames: usize, bound: f32) -> f32 {
+/// in the tank, and that the tank does not boil: the water's RMS speed stays under half the
+/// stick's 5 m/s. An unstable coupling ran away here before the fix in `coupling`, with the
+/// whole tank boiling (74 m/s and growing). The stick rams water into the tank's end and
+/// drives the light cube (0.02 ρ0, 7 g, less than one water particle) about; the jets that
+/// throws are chaotic: over 40 CPU starts with the cube moved by 0.1 mm steps the fastest
+/// particle reached 6.3–7.3 m/s in 38, 11.7 and 25.5 m/s in two (RMS 0.80–0.83, and 1.17
+/// and 1.37). So single particles and the cube are held only to 20× the stick's speed.
+/// Returns the water's top speed.
+fn stays_bounded(w: &mut World, backend: Backend, frames: usize) -> f32 {
     let tank = tank();
     assert!(
         w.props.displaced_particles > 0,
         "the props were spawned into the water"
     );
     let mut v_max = 0.0f32;
+    let mut rms_max = 0.0f32;
     let mut light_max = 0.0f32;
     for f in 0..frames {
         w.frame();
@@ -90,6 +94,8 @@ fn stays_bounded(w: &mut World, backend: Backend, frames: usize, bound: f32) -> 
             );
             let vm = v.iter().map(|v| v.length()).fold(0.0, f32::max);
             v_max = v_max.max(vm);
+            let rms = (v.iter().map(|v| v.length_squared()).sum::<f32>() / v.len() as f32).sqrt();
+            rms_max = rms_max.max(rms);
             for i in 0..w.props.props().len() {
                 let (x, q) = w.props.pose(i);
                 let (lv, av) = w.props.velocity(i);
@@ -104,10 +110,16 @@ fn stays_bounded(w: &mut World, backend: Backend, frames: usize, bound: f32) -> 
             }
         }
     }
-    eprintln!("{backend:?}: fastest water {v_max} m/s, light cube {light_max} m/s");
-    assert!(v_max < bound * 5.0, "{backend:?}: water at {v_max} m/s");
+    eprintln!(
+        "{backend:?}: fastest water {v_max} m/s, RMS up to {rms_max} m/s, light cube {light_max} m/s"
+    );
     assert!(
-        light_max < bound * 5.0,
+        rms_max < 0.5 * 5.0,
+        "{backend:?}: the tank boils: RMS {rms_max} m/s"
+    );
+    assert!(v_max < 20.0 * 5.0, "{backend:?}: water at {v_max} m/s");
+    assert!(
+        light_max < 20.0 * 5.0,
         "{backend:?}: light cube at {light_max} m/s"
     );
     v_max
@@ -119,7 +131,7 @@ fn stays_bounded(w: &mut World, backend: Backend, frames: usize, bound: f32) -> 
 fn hard_cases_cpu() {
     let backend = Backend::Cpu;
     let mut w = hard_world(backend, params(S));
-    let v_max = stays_bounded(&mut w, backend, 120, 4.0);
+    let v_max = stays_bounded(&mut w, backend, 120);
     // The tank calms down: the last frame is far slower.
     let (_, v) = w.fluid();
     let v_end = v.iter().map(|v| v.length()).fold(0.0, f32::max);
@@ -140,14 +152,18 @@ fn hard_cases_cpu() {
 /// (0.6 s). (Not held to the CPU: props spawned into the water and a 7 g cube make the
 /// first frames violent enough that rounding alone moves the cube by centimetres, measured
 /// 9 mm after 6 frames, so this case checks bounds only; `coupling.rs` holds the GPU to
-/// the CPU.) Each GPU run is another sample of that chaos: the water's peak was 6.9, 7.2,
-/// 12.4, 16.7 and 23.7 m/s in five runs, a transient jet where the light cube is driven
-/// under (23 particles above 8 m/s for 3–6 frames, 3 m/s again 6 frames later), so the
-/// bound here is 8× the stick's speed; the runaway this case was written for passed 74 m/s
-/// and kept growing.
+/// the CPU.)
+///
+/// The solves run a fixed 10 iterations (`lockstep`). At the default tolerance the GPU
+/// dispatches as many iterations as the last frames needed plus a margin (gpu/plan.rs
+/// `update_estimates`), so in the stroke's first violent frames its solves stop short and
+/// the water gains energy the CPU's does not: RMS speed 1.62, 2.83 and 1.62 m/s in three
+/// runs (fastest particle up to 80 m/s) against the CPU's 0.80–1.37; with the iterations
+/// fixed, 0.78 m/s (fastest 5.8) in two identical runs. That lag is an open issue of the
+/// GPU backend, not of the coupling.
 #[test]
 fn hard_cases_gpu_stay_bounded() {
     let backend = Backend::Gpu;
-    let mut w = hard_world(backend, params(S));
-    stays_bounded(&mut w, backend, 36, 8.0);
+    let mut w = hard_world(backend, lockstep(params(S)));
+    stays_bounded(&mut w, backend, 36);
 }

@@ -6,6 +6,7 @@
 //! is written once and holds on both backends.
 
 use crate::boundary::{BodyForce, BodyHandle, BodyMotion};
+use crate::budget::Accuracy;
 use crate::cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
 use crate::gpu::GpuSolver;
 use crate::params::{SphParams, Tank};
@@ -109,6 +110,9 @@ pub trait SphBackend: Send + Sync + 'static {
     fn set_velocity_inputs(&mut self, inputs: &[VelocityInput]);
     /// Derived fields to compute at the end of each frame (none unless asked for).
     fn set_derived(&mut self, derived: DerivedFields);
+    /// The accuracy the frame budget affords (CFL number, PBF iterations, DFSPH tolerance),
+    /// from the next frame on (budget.rs).
+    fn set_accuracy(&mut self, accuracy: Accuracy);
     /// A body's motion over the coming frame (pose now, constant velocities).
     fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion);
     /// The fluid's mean force and torque on each body over the last frame (index = handle;
@@ -201,6 +205,9 @@ impl SphBackend for CpuSolver {
     fn set_derived(&mut self, derived: DerivedFields) {
         CpuSolver::set_derived(self, derived)
     }
+    fn set_accuracy(&mut self, accuracy: Accuracy) {
+        CpuSolver::set_accuracy(self, accuracy)
+    }
     fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
         CpuSolver::set_body_motion(self, body, motion)
     }
@@ -263,6 +270,9 @@ impl SphBackend for GpuSolver {
     }
     fn set_derived(&mut self, derived: DerivedFields) {
         GpuSolver::set_derived(self, derived)
+    }
+    fn set_accuracy(&mut self, accuracy: Accuracy) {
+        GpuSolver::set_accuracy(self, accuracy)
     }
     fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
         GpuSolver::set_body_motion(self, body, motion)

@@ -455,6 +455,12 @@ impl CpuSolver {
         self.inputs.extend_from_slice(inputs);
     }
 
+    /// The accuracy the frame budget affords (`budget.rs`): the CFL number, PBF's
+    /// iterations, DFSPH's tolerance. Allocates nothing.
+    pub fn set_accuracy(&mut self, accuracy: crate::budget::Accuracy) {
+        accuracy.apply(&mut self.params);
+    }
+
     /// Choose the derived fields computed at the end of each `advance` (buffers are allocated
     /// here, not per step).
     pub fn set_derived(&mut self, derived: DerivedFields) {

@@ -15,6 +15,7 @@
 
 pub mod backend;
 pub mod boundary;
+pub mod budget;
 pub mod cpu;
 pub mod gpu;
 pub mod grid;

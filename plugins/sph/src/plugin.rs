@@ -7,6 +7,7 @@
 
 use crate::backend::{Backend, NewBody, ParticleData, Snapshot, SphBackend, new_backend};
 use crate::boundary::{BodyForce, BodyHandle, BodyMotion};
+use crate::budget::{Change, FrameBudget};
 use crate::cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
 use crate::gpu::GpuSolver;
 use crate::params::{SolverKind, SphParams};
@@ -29,6 +30,9 @@ pub struct WaterConfig {
     pub backend: Backend,
     pub params: SphParams,
     pub blocks: Vec<FluidBlock>,
+    /// The share of the wall time the water may take in a window or with `--realtime`
+    /// before it gives up accuracy within the stable limits (budget.rs); 0 = never.
+    pub realtime_share: f32,
 }
 
 impl Default for WaterConfig {
@@ -38,6 +42,7 @@ impl Default for WaterConfig {
             backend: Backend::Cpu,
             params: SphParams::default(),
             blocks: Vec::new(),
+            realtime_share: 0.6,
         }
     }
 }
@@ -219,6 +224,11 @@ impl Water {
         self.backend.set_derived(derived);
     }
 
+    /// The accuracy the frame budget affords, from the next frame on (budget.rs).
+    pub fn set_accuracy(&mut self, accuracy: crate::budget::Accuracy) {
+        self.backend.set_accuracy(accuracy);
+    }
+
     /// Advances by `frame_dt` simulated seconds in adaptive substeps.
     pub fn advance(&mut self, frame_dt: f32) -> StepReport {
         let report = self.backend.advance(frame_dt);
@@ -286,6 +296,7 @@ const KEYS: &[Key<WaterConfig>] = &[
     key!(u32 "max_iterations" => params.max_iterations, 1..=10_000, "", "dfsph: iterations per solve at most"),
     key!(u32 "min_iterations" => params.min_iterations, 0..=10_000, "", "dfsph: iterations of the density solve at least"),
     key!(bool "warm_start" => params.warm_start, "", "dfsph: start each solve from half the previous substep's stiffness"),
+    key!(f32 "realtime_share" => realtime_share, Bounds::between(0.0, 1.0), "", "share of wall time the water may take in a window or with --realtime before it gives up accuracy within the stable limits (0: never)"),
     key!(u32 "pbf_iterations" => params.pbf_iterations, 1..=100, "", "pbf: constraint iterations per substep"),
     key!(f32 "pbf_relaxation" => params.pbf_relaxation, Bounds::between(0.0, 10.0), "", "pbf: constraint softening ε, a fraction of a full neighbourhood's Σ|∇C|²"),
     key!(f32 "pbf_tensile" => params.pbf_tensile, Bounds::between(0.0, 0.1), "", "pbf: artificial pressure k of s_corr, in the λ of full compression"),
@@ -418,6 +429,10 @@ impl Plugin for SphPlugin {
                 if removed > 0 {
                     tracing::info!("water: {removed} particles displaced by bodies at set-up");
                 }
+                app.insert_resource(WaterBudget(FrameBudget::new(
+                    water.solver().params(),
+                    water.config.realtime_share,
+                )));
                 app.insert_resource(water);
             }
             Err(e) => startup_error(app, format!("water: {e}")),
@@ -425,8 +440,13 @@ impl Plugin for SphPlugin {
     }
 }
 
+/// The water's frame budget (budget.rs), beside the water.
+#[derive(Resource)]
+pub struct WaterBudget(pub FrameBudget);
+
 fn step_water(
     mut water: ResMut<Water>,
+    mut budget: ResMut<WaterBudget>,
     mut inputs: MessageReader<VelocityInput>,
     mut scratch: Local<Vec<VelocityInput>>,
     clock: Res<SimClock>,
@@ -440,7 +460,31 @@ fn step_water(
     if frame_dt <= 0.0 {
         return;
     }
+    let t0 = std::time::Instant::now();
     let r = water.advance(frame_dt);
+    let wall = t0.elapsed().as_secs_f32();
+    if clock.mode == ClockMode::Realtime && water.config.realtime_share > 0.0 {
+        let b = &mut budget.0;
+        match b.observe(wall, frame_dt) {
+            Some(Change::Rung(a)) => {
+                water.set_accuracy(a);
+                tracing::info!("water: frame budget: {}", b.describe());
+            }
+            Some(Change::CannotKeepUp(why)) => tracing::warn!("water: {why}"),
+            None => {}
+        }
+        diag.record("water.budget_rung", b.rung() as f64);
+        diag.record("water.cost_s_per_sim_s", b.cost() as f64);
+        diag.set_status(
+            "water budget",
+            format!(
+                "{} ({:.2} s per simulated s, share {:.2})",
+                b.describe(),
+                b.cost(),
+                water.config.realtime_share
+            ),
+        );
+    }
     diag.record("water.substeps", r.substeps as f64);
     diag.record("water.dt_min_s", r.dt_min as f64);
     diag.record("water.dt_max_s", r.dt_max as f64);

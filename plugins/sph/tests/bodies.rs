@@ -247,6 +247,7 @@ fn water_resource_bodies_on_both_backends() {
             max: Vec3::new(0.3, 0.05, 0.3),
             velocity: Vec3::ZERO,
         }],
+        ..Default::default()
     };
     let tank = EngineTank {
         min: Vec3::ZERO,

@@ -47,6 +47,7 @@ pub fn water_block(backend: Backend, params: SphParams, tank: Tank, max: Vec3) -
             max,
             velocity: Vec3::ZERO,
         }],
+        ..Default::default()
     };
     WaterBuilder::new(config)
 }

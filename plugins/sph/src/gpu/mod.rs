@@ -166,6 +166,8 @@ pub struct GpuSolver {
     density_error: DensityErrorPass,
     derived: DerivedPass,
     param_data: Params,
+    /// `param_data` changed since the last upload.
+    params_dirty: bool,
     /// Which set holds the latest state.
     current: usize,
     readbacks: Readbacks,
@@ -254,6 +256,7 @@ impl GpuSolver {
             buffers,
             shared,
             param_data: p,
+            params_dirty: false,
             current: 0,
             readbacks: Readbacks::new(device),
             report: StepReport::default(),
@@ -329,6 +332,15 @@ impl GpuSolver {
         self.derived_shear = derived.shear_rate;
     }
 
+    /// The accuracy the frame budget affords (`budget.rs`), uploaded with the next frame.
+    pub fn set_accuracy(&mut self, accuracy: crate::budget::Accuracy) {
+        accuracy.apply(&mut self.params);
+        self.param_data.dt_conditions.cfl = accuracy.cfl;
+        self.param_data.solve.density_tolerance = accuracy.density_tolerance;
+        self.param_data.pbf.iterations = accuracy.pbf_iterations;
+        self.params_dirty = true;
+    }
+
     /// One substep of exactly `dt` (as [`crate::CpuSolver::step`]).
     pub fn step(&mut self, dt: f32) {
         self.record_frame(dt, 1, Some(dt));
@@ -382,7 +394,11 @@ impl GpuSolver {
             fixed_off,
             bytemuck::bytes_of(&fixed_dt.unwrap_or(0.0)),
         );
-        if self.param_data.counts.inputs != self.inputs.len() as u32 || !self.inputs.is_empty() {
+        if self.param_data.counts.inputs != self.inputs.len() as u32
+            || !self.inputs.is_empty()
+            || self.params_dirty
+        {
+            self.params_dirty = false;
             self.param_data.counts.inputs = self.inputs.len() as u32;
             queue.write_buffer(&b.params, 0, bytemuck::bytes_of(&self.param_data));
             if !self.inputs.is_empty() {

@@ -1,0 +1,292 @@
+//! The frame budget: the water keeps simulated time with the clock.
+//!
+//! In a window and with `--realtime` the engine's clock asks the water for the simulated
+//! time that passed on the wall clock. A water that costs more wall time than that falls
+//! behind, and the visitor's hand stirs water moving in slow motion. So the water watches
+//! its own cost, wall seconds per simulated second, smoothed over frames, against its
+//! share of the frame (`[water] realtime_share`, 0.6: the rest is for the glow, the sound
+//! and the renderer). While the cost is over the share it gives up accuracy one rung at a
+//! time on a ladder that never leaves the solver's stable limits:
+//!
+//! 1. the CFL number, halfway and then all the way to [`SphParams::max_stable_cfl`] (fewer
+//!    substeps where the CFL condition sets the step);
+//! 2. then PBF's iterations, one at a time down to [`MIN_PBF_ITERATIONS`], or DFSPH's
+//!    tolerance, doubled up to [`MAX_TOLERANCE`] (1 %, beyond which the water bounces).
+//!
+//! `dt_max` and the viscous and force conditions stay as they are. When the cost has been
+//! under half the share for [`RECOVER_FRAMES`] frames it climbs back one rung. At the last
+//! rung and still over the share it warns once; simulated time then falls behind (the
+//! clock drops what it cannot cover). The rung and what it gave up go to the HUD and
+//! `--stats` (plugin.rs `step_water`).
+//!
+//! The cost is the wall time of the water's own step. On the GPU backend that call only
+//! records and submits, so the budget sees almost nothing of the GPU's cost there.
+
+use crate::params::{SolverKind, SphParams};
+
+/// PBF keeps at least this many iterations. The default scene over 3 s (180 frames):
+/// with 4 iterations the fastest particle reached 5.1 m/s and the worst mean compression
+/// 2.6 %; with 3, 6.8 m/s and 3.9 %; with 2, jets of 37 m/s and 7 %.
+pub const MIN_PBF_ITERATIONS: u32 = 3;
+/// DFSPH's loosest tolerance (`SphParams::stability_warnings` warns beyond it).
+pub const MAX_TOLERANCE: f32 = 0.01;
+/// Frames over the share before giving up a rung.
+pub const OVER_FRAMES: u32 = 3;
+/// Frames under half the share before taking a rung back.
+pub const RECOVER_FRAMES: u32 = 120;
+
+/// What the budget trades.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Accuracy {
+    pub cfl: f32,
+    pub pbf_iterations: u32,
+    pub density_tolerance: f32,
+}
+
+impl Accuracy {
+    pub fn of(p: &SphParams) -> Self {
+        Accuracy {
+            cfl: p.cfl_factor,
+            pbf_iterations: p.pbf_iterations,
+            density_tolerance: p.density_tolerance,
+        }
+    }
+
+    /// `p` with this accuracy.
+    pub fn apply(&self, p: &mut SphParams) {
+        p.cfl_factor = self.cfl;
+        p.pbf_iterations = self.pbf_iterations;
+        p.density_tolerance = self.density_tolerance;
+    }
+}
+
+/// The rungs from the scene's own settings (first) to the cheapest stable ones (last).
+pub fn ladder(p: &SphParams) -> Vec<Accuracy> {
+    let mut rungs = vec![Accuracy::of(p)];
+    let mut a = rungs[0];
+    let max_cfl = SphParams::max_stable_cfl(p.solver);
+    if a.cfl < max_cfl {
+        a.cfl = 0.5 * (a.cfl + max_cfl);
+        rungs.push(a);
+        a.cfl = max_cfl;
+        rungs.push(a);
+    }
+    match p.solver {
+        SolverKind::Pbf => {
+            while a.pbf_iterations > MIN_PBF_ITERATIONS {
+                a.pbf_iterations -= 1;
+                rungs.push(a);
+            }
+        }
+        SolverKind::Dfsph => {
+            while a.density_tolerance < MAX_TOLERANCE {
+                a.density_tolerance = (2.0 * a.density_tolerance).min(MAX_TOLERANCE);
+                rungs.push(a);
+            }
+        }
+        SolverKind::Mueller2003 | SolverKind::Wcsph => {}
+    }
+    rungs
+}
+
+/// The budget's state over the frames.
+#[derive(Clone, Debug)]
+pub struct FrameBudget {
+    share: f32,
+    rungs: Vec<Accuracy>,
+    rung: usize,
+    /// Smoothed wall seconds per simulated second of the water.
+    cost: f32,
+    over: u32,
+    under: u32,
+    warned: bool,
+}
+
+/// What one frame's observation changed.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Change {
+    /// Step with this accuracy from now on.
+    Rung(Accuracy),
+    /// The last rung is not cheap enough (said once).
+    CannotKeepUp(String),
+}
+
+impl FrameBudget {
+    /// A budget for water with `params` that may take `share` (0–1) of the wall time.
+    pub fn new(params: &SphParams, share: f32) -> Self {
+        FrameBudget {
+            share,
+            rungs: ladder(params),
+            rung: 0,
+            cost: 0.0,
+            over: 0,
+            under: 0,
+            warned: false,
+        }
+    }
+
+    /// The water took `wall` seconds for `sim` simulated seconds this frame.
+    pub fn observe(&mut self, wall: f32, sim: f32) -> Option<Change> {
+        if !(sim > 0.0 && wall >= 0.0 && wall.is_finite()) {
+            return None;
+        }
+        let c = wall / sim;
+        self.cost = if self.cost == 0.0 {
+            c
+        } else {
+            0.7 * self.cost + 0.3 * c
+        };
+        if self.cost > self.share {
+            self.under = 0;
+            self.over += 1;
+            if self.over < OVER_FRAMES {
+                return None;
+            }
+            self.over = 0;
+            if self.rung + 1 < self.rungs.len() {
+                self.rung += 1;
+                return Some(Change::Rung(self.rungs[self.rung]));
+            }
+            if !self.warned {
+                self.warned = true;
+                return Some(Change::CannotKeepUp(format!(
+                    "the water cannot keep up with the clock: at its cheapest stable settings ({}) it takes {:.2} s per simulated second, over its share of {:.2}; simulated time falls behind (fewer particles, a larger spacing or the GPU backend keep up)",
+                    self.describe(),
+                    self.cost,
+                    self.share
+                )));
+            }
+        } else if self.cost < 0.5 * self.share && self.rung > 0 {
+            self.over = 0;
+            self.under += 1;
+            if self.under >= RECOVER_FRAMES {
+                self.under = 0;
+                self.rung -= 1;
+                return Some(Change::Rung(self.rungs[self.rung]));
+            }
+        } else {
+            self.over = 0;
+            self.under = 0;
+        }
+        None
+    }
+
+    /// 0 = the scene's settings.
+    pub fn rung(&self) -> usize {
+        self.rung
+    }
+
+    pub fn rungs(&self) -> &[Accuracy] {
+        &self.rungs
+    }
+
+    /// Smoothed wall seconds per simulated second.
+    pub fn cost(&self) -> f32 {
+        self.cost
+    }
+
+    /// What the current rung gave up against the scene's settings, for the HUD.
+    pub fn describe(&self) -> String {
+        let (asked, now) = (self.rungs[0], self.rungs[self.rung]);
+        let mut parts = Vec::new();
+        if now.cfl != asked.cfl {
+            parts.push(format!("CFL {:.2} (asked {:.2})", now.cfl, asked.cfl));
+        }
+        if now.pbf_iterations != asked.pbf_iterations {
+            parts.push(format!(
+                "{} iterations (asked {})",
+                now.pbf_iterations, asked.pbf_iterations
+            ));
+        }
+        if now.density_tolerance != asked.density_tolerance {
+            parts.push(format!(
+                "tolerance {:.2} % (asked {:.2} %)",
+                100.0 * now.density_tolerance,
+                100.0 * asked.density_tolerance
+            ));
+        }
+        if parts.is_empty() {
+            "the scene's settings".into()
+        } else {
+            parts.join(", ")
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params(solver: SolverKind) -> SphParams {
+        SphParams::for_solver(solver)
+    }
+
+    #[test]
+    fn every_rung_is_cheaper_and_within_the_stable_limits() {
+        for solver in SolverKind::ALL {
+            let p = params(solver);
+            let rungs = ladder(&p);
+            assert_eq!(rungs[0], Accuracy::of(&p));
+            for w in rungs.windows(2) {
+                let (a, b) = (w[0], w[1]);
+                assert!(b.cfl >= a.cfl && b.pbf_iterations <= a.pbf_iterations);
+                assert!(b.density_tolerance >= a.density_tolerance);
+                assert_ne!(a, b, "{solver}: a rung that gives up nothing");
+            }
+            for r in &rungs {
+                assert!(
+                    r.cfl <= SphParams::max_stable_cfl(solver),
+                    "{solver}: {r:?}"
+                );
+                assert!(r.pbf_iterations >= MIN_PBF_ITERATIONS.min(p.pbf_iterations));
+                assert!(r.density_tolerance <= MAX_TOLERANCE.max(p.density_tolerance));
+            }
+        }
+        // pbf (CFL 1, 4 iterations): 4 → 3; dfsph: CFL 0.4 → 0.5 → 0.6, then 0.1 % → 0.2 →
+        // 0.4 → 0.8 → 1 %.
+        assert_eq!(ladder(&params(SolverKind::Pbf)).len(), 2);
+        assert_eq!(ladder(&params(SolverKind::Dfsph)).len(), 7);
+    }
+
+    #[test]
+    fn an_expensive_water_climbs_down_the_ladder_then_warns_once() {
+        let p = params(SolverKind::Dfsph);
+        let mut b = FrameBudget::new(&p, 0.6);
+        let mut changes = Vec::new();
+        for _ in 0..100 {
+            // 50 ms of water per 16.7 ms frame: 3 s per simulated second.
+            if let Some(c) = b.observe(0.05, 1.0 / 60.0) {
+                changes.push(c);
+            }
+        }
+        let rungs = b.rungs().len();
+        assert_eq!(b.rung(), rungs - 1);
+        assert_eq!(changes.len(), rungs, "{changes:?}");
+        assert!(matches!(changes.last(), Some(Change::CannotKeepUp(_))));
+        assert!(
+            b.describe().contains("CFL 0.60 (asked 0.40)"),
+            "{}",
+            b.describe()
+        );
+    }
+
+    #[test]
+    fn a_cheap_water_keeps_the_scene_settings_and_recovers_after_a_hitch() {
+        let p = params(SolverKind::Pbf);
+        let mut b = FrameBudget::new(&p, 0.6);
+        for _ in 0..200 {
+            assert_eq!(b.observe(0.002, 1.0 / 60.0), None);
+        }
+        assert_eq!(b.rung(), 0);
+        // A second of slow frames (a splash), then cheap again.
+        for _ in 0..OVER_FRAMES * 3 {
+            b.observe(0.05, 1.0 / 60.0);
+        }
+        assert!(b.rung() > 0);
+        for _ in 0..RECOVER_FRAMES * 3 {
+            b.observe(0.002, 1.0 / 60.0);
+        }
+        assert_eq!(b.rung(), 0, "it climbs back");
+        assert_eq!(b.describe(), "the scene's settings");
+    }
+}
