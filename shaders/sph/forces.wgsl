@@ -2,11 +2,6 @@
 // (gpu/forces.rs; cpu.rs explicit_forces, nonpressure_accel, integrate_velocity, advect).
 // Composed after common.wgsl and neighbours.wgsl (group 1 bindings 0–3).
 
-struct GpuVelocityInput {
-    center_radius: vec4<f32>,     // xyz centre, w radius
-    velocity_rate: vec4<f32>,     // xyz velocity, w rate (1/s)
-};
-
 @group(1) @binding(4) var<storage, read_write> pos: array<vec4<f32>>;
 @group(1) @binding(5) var<storage, read_write> vel: array<vec4<f32>>;
 // x ρ, y p, z p/ρ² (mueller2003: p⁺/ρ²; dfsph: κ), w α (dfsph)
@@ -138,15 +133,7 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if !live(i) { return; }
     let dt = step.dt;
-    var vi = vel[i].xyz + accel[i].xyz * dt;
-    let xi = pos[i].xyz;
-    for (var k = 0u; k < params.counts.inputs; k++) {
-        let inp = inputs[k];
-        let d = xi - inp.center_radius.xyz;
-        if dot(d, d) < inp.center_radius.w * inp.center_radius.w {
-            vi += (inp.velocity_rate.xyz - vi) * input_blend(inp.velocity_rate.w, dt);
-        }
-    }
+    let vi = apply_velocity_inputs(pos[i].xyz, vel[i].xyz + accel[i].xyz * dt, dt);
     vel[i] = vec4<f32>(vi, 0.0);
 }
 

@@ -8,11 +8,6 @@
 // iterations therefore counts here and not on the CPU: its kernel is near zero there, so
 // the backends part by far less than a particle's correction, not by rounding alone.
 
-struct GpuVelocityInput {
-    center_radius: vec4<f32>,     // xyz centre, w radius
-    velocity_rate: vec4<f32>,     // xyz velocity, w rate (1/s)
-};
-
 @group(1) @binding(4) var<storage, read_write> pos: array<vec4<f32>>;
 @group(1) @binding(5) var<storage, read_write> vel: array<vec4<f32>>;
 // x ρ, y p (equivalent), z λ of the current iteration (then κ = p/ρ²), w unused
@@ -47,14 +42,7 @@ fn pbf_predict(@builtin(global_invocation_id) gid: vec3<u32>) {
     if !live(i) { return; }
     let dt = step.dt;
     let xi = pos[i].xyz;
-    var vi = vel[i].xyz + params.fluid.gravity * dt;
-    for (var k = 0u; k < params.counts.inputs; k++) {
-        let inp = inputs[k];
-        let d = xi - inp.center_radius.xyz;
-        if dot(d, d) < inp.center_radius.w * inp.center_radius.w {
-            vi += (inp.velocity_rate.xyz - vi) * input_blend(inp.velocity_rate.w, dt);
-        }
-    }
+    var vi = apply_velocity_inputs(xi, vel[i].xyz + params.fluid.gravity * dt, dt);
     vi = clamp_into_tank(i, xi + vi * dt, vi);
     vel[i] = vec4<f32>(vi, 0.0);
     accel[i] = vec4<f32>(0.0);

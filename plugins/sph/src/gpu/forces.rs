@@ -3,7 +3,7 @@
 //! each boundary particle (Akinci 2012 eq. 11).
 
 use super::buffers::Buffers;
-use super::shader::{self, NEIGHBOURS};
+use super::shader::{self, INPUTS, NEIGHBOURS};
 use super::{neighbour_group, neighbour_layout};
 use noctiluca_engine::gpu::compute_storage;
 use noctiluca_engine::wgpu;
@@ -11,7 +11,7 @@ use noctiluca_engine::wgpu;
 const SOURCE: &str = include_str!("../../../../shaders/sph/forces.wgsl");
 
 pub fn source() -> String {
-    shader::compose(&[NEIGHBOURS, SOURCE])
+    shader::compose(&[NEIGHBOURS, INPUTS, SOURCE])
 }
 
 pub struct ForcesPass {

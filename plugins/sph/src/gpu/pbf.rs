@@ -4,7 +4,7 @@
 //! fastest particle, iteration count).
 
 use super::buffers::Buffers;
-use super::shader::{self, NEIGHBOURS};
+use super::shader::{self, INPUTS, NEIGHBOURS};
 use super::{neighbour_group, neighbour_layout};
 use noctiluca_engine::gpu::compute_storage;
 use noctiluca_engine::wgpu;
@@ -12,7 +12,7 @@ use noctiluca_engine::wgpu;
 const SOURCE: &str = include_str!("../../../../shaders/sph/pbf.wgsl");
 
 pub fn source() -> String {
-    shader::compose(&[NEIGHBOURS, SOURCE])
+    shader::compose(&[NEIGHBOURS, INPUTS, SOURCE])
 }
 
 pub struct PbfPass {

@@ -19,6 +19,8 @@ const _: () = assert!(SCAN_WG.is_power_of_two() && SCAN_BLOCK == 4 * SCAN_WG);
 const COMMON: &str = include_str!("../../../../shaders/sph/common.wgsl");
 /// Group 1 bindings 0–3 and the neighbour-row helpers of the passes that search neighbours.
 pub const NEIGHBOURS: &str = include_str!("../../../../shaders/sph/neighbours.wgsl");
+/// The velocity inputs' struct and their application, for the passes that apply them.
+pub const INPUTS: &str = include_str!("../../../../shaders/sph/inputs.wgsl");
 
 /// A pass's module source: the workgroup sizes, `common.wgsl`, then `parts` in order.
 pub fn compose(parts: &[&str]) -> String {

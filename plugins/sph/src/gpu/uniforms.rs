@@ -1,5 +1,5 @@
 //! The Rust mirrors of the WGSL structs the CPU writes or reads (`shaders/sph/common.wgsl`,
-//! `forces.wgsl`, `bodies.wgsl`): `#[repr(C)]`, Pod, no implicit padding (explicit pad
+//! `inputs.wgsl`, `bodies.wgsl`): `#[repr(C)]`, Pod, no implicit padding (explicit pad
 //! fields where WGSL's layout rules put a gap). Each has the same name and members as its
 //! WGSL struct; `tests/gpu_layouts.rs` checks sizes and offsets against naga's layout.
 
@@ -284,7 +284,7 @@ pub(crate) struct StepState {
     pub rho_max_bits: u32,
 }
 
-/// A velocity input (`struct GpuVelocityInput` in forces.wgsl).
+/// A velocity input (`struct GpuVelocityInput` in inputs.wgsl).
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 pub(crate) struct GpuVelocityInput {
