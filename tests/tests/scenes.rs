@@ -114,6 +114,48 @@ t = 0.5
 }
 
 #[test]
+fn nested_tables_are_read_by_their_schemas_and_keys_of_another_shape_or_sensor_are_errors() {
+    use noctiluca_engine::scene::SourceFile;
+    let text = r#"
+effects = ["water", "stereo", "props"]
+[water]
+[[water.block]]
+min = [0.0, 0.0, 0.0]
+max = [0.5, 0.2, 0.5]
+velocity = [0.0, 200.0, 0.0]
+[stereo.calibration]
+scale = 0.0
+[[stereo.sensor]]
+id = 3
+[[stereo.sensor]]
+id = 3
+[[props.prop]]
+shape = "ball"
+half_extents = [0.1, 0.1, 0.1]
+[[props.prop]]
+shape = "capsule"
+radius = 11.0
+"#;
+    let e = ScenePlan::parse(SourceFile::new("nested.toml", text), &noctiluca::registry())
+        .unwrap_err()
+        .to_string();
+    let line = |n: usize, what: &str| {
+        assert!(
+            e.lines()
+                .any(|l| l.contains(&format!("nested.toml:{n}:")) && l.contains(what)),
+            "no error at line {n} about {what:?}:\n{e}"
+        )
+    };
+    line(7, "velocity");
+    line(9, "scale");
+    line(13, "a second sensor with id 3");
+    line(16, "half_extents");
+    line(19, "(0, 10]");
+    let errors = e.lines().filter(|l| l.starts_with("error:")).count();
+    assert_eq!(errors, 5, "{e}");
+}
+
+#[test]
 fn a_scene_asking_for_an_unstable_setting_loads_with_a_warning_that_says_why() {
     use noctiluca_engine::scene::SourceFile;
     let text = "effects = [\"water\"]\n[water]\nsolver = \"wcsph\"\ncfl = 0.9\n";

@@ -7,7 +7,7 @@
 //! [`ClockMode::Lockstep`] every frame is exactly one step (headless runs are
 //! reproducible and do not depend on how fast the machine renders).
 
-use crate::scene::{Bounds, SectionReader};
+use crate::scene::{Bounds, Key, SectionReader};
 use bevy_ecs::prelude::*;
 use std::time::Instant;
 
@@ -29,13 +29,16 @@ impl Default for ClockSettings {
     }
 }
 
+/// The `[clock]` section's keys.
+pub const CLOCK_KEYS: &[Key<ClockSettings>] = &[
+    crate::key!(f64 "fixed_dt" => fixed_dt, Bounds::above_to(0.0, 1.0), "s", "simulated seconds per fixed step (the physics' frame)"),
+    crate::key!(u32 "max_steps_per_frame" => max_steps_per_frame, 1..=64, "", "catch-up bound in a window: beyond it the simulation slows instead of the frame rate collapsing"),
+];
+
 impl ClockSettings {
     pub fn read(r: &SectionReader) -> Self {
-        let d = ClockSettings::default();
-        let s = ClockSettings {
-            fixed_dt: r.f64("fixed_dt", d.fixed_dt, Bounds::above_to(0.0, 1.0)),
-            max_steps_per_frame: r.u32("max_steps_per_frame", d.max_steps_per_frame, 1, 64),
-        };
+        let mut s = ClockSettings::default();
+        r.read_keys(CLOCK_KEYS, &mut s);
         r.finish();
         s
     }

@@ -4,7 +4,9 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use glam::{Vec3, Vec4};
+use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
+use noctiluca_engine::scene::schema::{self, Key};
 use noctiluca_engine::scene::{Bounds, KeyDoc};
 use noctiluca_glow_model::params::{PARAMS, Ramp, parse_hex_colour};
 use noctiluca_python::api::FrameArrays;
@@ -408,7 +410,48 @@ impl Glow {
     }
 }
 
-const HOOK_BUDGET_MS: Bounds = Bounds::above_to(0.0, 10_000.0);
+/// The switches of the glow model (its numbers are the [`PARAMS`] table).
+const SWITCH_KEYS: &[Key<GlowParams>] = &[
+    key!(bool "shear" => shear, "", "flashes where the flow shears"),
+    key!(bool "touch" => touch, "", "flashes where a hand or a prop touches"),
+];
+
+/// A `[[glow.ramp]]` stop as the scene writes it.
+struct StopKeys {
+    level: f32,
+    colour: String,
+}
+
+impl Default for StopKeys {
+    fn default() -> Self {
+        StopKeys {
+            level: 0.0,
+            colour: "#000000".into(),
+        }
+    }
+}
+
+const STOP_KEYS: &[Key<StopKeys>] = &[
+    key!(f32 "level" => level, Bounds::between(0.0, 1.0), "", "the light level of this stop"),
+    key!(string "colour" => colour, "", "its colour, \"#rrggbb\""),
+];
+
+/// The pattern host's keys.
+struct HostKeys {
+    hook_budget_ms: f32,
+}
+
+impl From<&HostConfig> for HostKeys {
+    fn from(c: &HostConfig) -> Self {
+        HostKeys {
+            hook_budget_ms: c.hook_budget.as_secs_f32() * 1e3,
+        }
+    }
+}
+
+const HOST_KEYS: &[Key<HostKeys>] = &[
+    key!(f32 "hook_budget_ms" => hook_budget_ms, Bounds::above_to(0.0, 10_000.0), "ms", "longest a frame waits for the pattern's hooks; an overrun is interrupted"),
+];
 
 /// The glow effect.
 pub struct GlowPlugin {
@@ -439,20 +482,7 @@ impl Effect for GlowPlugin {
                 doc: s.doc.to_string(),
             })
             .collect();
-        let d = GlowParams::default();
-        for (key, default, doc) in [
-            ("shear", d.shear, "flashes where the flow shears"),
-            ("touch", d.touch, "flashes where a hand or a prop touches"),
-        ] {
-            rows.push(KeyDoc {
-                key: key.to_string(),
-                field: format!("params.{key}"),
-                unit: String::new(),
-                default: default.to_string(),
-                expects: "true or false".to_string(),
-                doc: doc.to_string(),
-            });
-        }
+        rows.extend(schema::doc_rows(SWITCH_KEYS, &GlowParams::default()));
         rows.push(KeyDoc::other(
             "colour",
             "\"#rrggbb\"",
@@ -460,22 +490,19 @@ impl Effect for GlowPlugin {
         ));
         rows.push(KeyDoc::other(
             "ramp",
-            "tables with `level` (0…1) and `colour` (\"#rrggbb\"), 1 to 8",
+            "`[[glow.ramp]]` tables, 1 to 8, keys below",
             "colour by light level (default: Noctiluca's blue)",
         ));
+        rows.extend(schema::doc_rows_in("ramp", STOP_KEYS, &StopKeys::default()));
         rows.push(KeyDoc::other(
             "pattern",
             "a path (relative: to the scene file's folder)",
             "a Python pattern file; replaces the keys above while it runs",
         ));
-        rows.push(KeyDoc {
-            key: "hook_budget_ms".into(),
-            field: "host.hook_budget".into(),
-            unit: "ms".into(),
-            default: format!("{}", HostConfig::default().hook_budget.as_secs_f32() * 1e3),
-            expects: HOOK_BUDGET_MS.describe(),
-            doc: "longest a frame waits for the pattern's hooks; an overrun is interrupted".into(),
-        });
+        rows.extend(schema::doc_rows(
+            HOST_KEYS,
+            &HostKeys::from(&HostConfig::default()),
+        ));
         rows
     }
 
@@ -487,8 +514,7 @@ impl Effect for GlowPlugin {
                 r.error(s.name, e);
             }
         }
-        params.shear = r.bool("shear", params.shear);
-        params.touch = r.bool("touch", params.touch);
+        r.read_keys(SWITCH_KEYS, &mut params);
         if r.contains("colour") {
             let c = r.string("colour", "");
             match parse_hex_colour(&c) {
@@ -500,10 +526,10 @@ impl Effect for GlowPlugin {
         if !stops.is_empty() {
             let mut v = Vec::new();
             for s in &stops {
-                let level = s.f32("level", 0.0, Bounds::between(0.0, 1.0));
-                let c = s.string("colour", "#000000");
-                match parse_hex_colour(&c) {
-                    Ok(rgb) => v.push((level, rgb)),
+                let mut stop = StopKeys::default();
+                s.read_keys(STOP_KEYS, &mut stop);
+                match parse_hex_colour(&stop.colour) {
+                    Ok(rgb) => v.push((stop.level, rgb)),
                     Err(e) => s.error("colour", e),
                 }
                 s.finish();
@@ -514,12 +540,7 @@ impl Effect for GlowPlugin {
             }
         }
         let pattern = if r.contains("pattern") {
-            let p = PathBuf::from(r.string("pattern", ""));
-            let p = if p.is_absolute() {
-                p
-            } else {
-                scene.info.path.parent().map(|d| d.join(&p)).unwrap_or(p)
-            };
+            let p = scene.info.resolve(r.string("pattern", ""));
             if !p.is_file() {
                 r.error(
                     "pattern",
@@ -534,13 +555,10 @@ impl Effect for GlowPlugin {
             None
         };
         let d = HostConfig::default();
-        let budget = r.f32(
-            "hook_budget_ms",
-            d.hook_budget.as_secs_f32() * 1e3,
-            HOOK_BUDGET_MS,
-        );
+        let mut host_keys = HostKeys::from(&d);
+        r.read_keys(HOST_KEYS, &mut host_keys);
         let host = HostConfig {
-            hook_budget: Duration::from_secs_f32(budget / 1e3),
+            hook_budget: Duration::from_secs_f32(host_keys.hook_budget_ms / 1e3),
             ..d
         };
         GlowPlugin {

@@ -25,7 +25,7 @@ pub struct PropsPlugin {
     pub config: PropsConfig,
 }
 
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 enum ShapeKind {
     Ball,
     Cuboid,
@@ -34,76 +34,224 @@ enum ShapeKind {
     Mesh,
 }
 
-#[derive(Clone, Copy)]
+const SHAPES: &[(&str, ShapeKind)] = &[
+    ("ball", ShapeKind::Ball),
+    ("cuboid", ShapeKind::Cuboid),
+    ("capsule", ShapeKind::Capsule),
+    ("cylinder", ShapeKind::Cylinder),
+    ("mesh", ShapeKind::Mesh),
+];
+
+#[derive(Clone, Copy, Debug, PartialEq)]
 enum KindName {
     Dynamic,
     Kinematic,
     Hand,
 }
 
+const KINDS: &[(&str, KindName)] = &[
+    ("dynamic", KindName::Dynamic),
+    ("kinematic", KindName::Kinematic),
+    ("hand", KindName::Hand),
+];
+
+const INTERPOLATIONS: &[(&str, Interpolation)] = &[
+    ("smooth", Interpolation::Smooth),
+    ("linear", Interpolation::Linear),
+];
+
+const REPEATS: &[(&str, Repeat)] = &[
+    ("once", Repeat::Once),
+    ("loop", Repeat::Loop),
+    ("pingpong", Repeat::PingPong),
+];
+
+/// The keys every `[[props.prop]]` has, as the scene writes them; the keys of its shape and
+/// kind are in the tables below.
+#[derive(Clone, Debug)]
+struct PropKeys {
+    name: String,
+    shape: ShapeKind,
+    kind: KindName,
+    density: f32,
+    mass: f32,
+    position: Vec3,
+    rotation_deg: Vec3,
+    velocity: Vec3,
+    friction: f32,
+    restitution: f32,
+    angular_damping: f32,
+}
+
+impl Default for PropKeys {
+    fn default() -> Self {
+        PropKeys {
+            name: String::new(),
+            shape: ShapeKind::Ball,
+            kind: KindName::Dynamic,
+            density: 500.0,
+            mass: 1.0,
+            position: Vec3::ZERO,
+            rotation_deg: Vec3::ZERO,
+            velocity: Vec3::ZERO,
+            friction: 0.5,
+            restitution: 0.1,
+            angular_damping: crate::world::DEFAULT_ANGULAR_DAMPING,
+        }
+    }
+}
+
+const PROP_KEYS: &[Key<PropKeys>] = &[
+    key!(string "name" => name, "", "the prop's name (HUD, messages)"),
+    key!(choice "shape" => shape, SHAPES, "", "its shape; each has its own keys below"),
+    key!(choice "kind" => kind, KINDS, "", "dynamic (rapier and the water move it), kinematic (on keyframes), hand (follows a tracked hand)"),
+    key!(f32 "density" => density, Bounds::above_to(0.0, 1e5), "kg/m³", "its density (or give `mass`, not both)"),
+    key!(f32 "mass" => mass, Bounds::above_to(0.0, 1e5), "kg", "its mass, instead of `density`"),
+    key!(vec3 "position" => position, Bounds::between(-100.0, 100.0), "m", "its centre at the start, inside the tank"),
+    key!(vec3 "rotation_deg" => rotation_deg, Bounds::between(-360.0, 360.0), "°", "its orientation: about x, then y, then z"),
+    key!(vec3 "velocity" => velocity, Bounds::between(-100.0, 100.0), "m/s", "its velocity at the start"),
+    key!(f32 "friction" => friction, Bounds::between(0.0, 10.0), "", "friction against the tank and other props"),
+    key!(f32 "restitution" => restitution, Bounds::between(0.0, 1.0), "", "bounciness against the tank and other props"),
+    key!(f32 "angular_damping" => angular_damping, Bounds::between(0.0, 1000.0), "1/s", "damping of its spin"),
+];
+
+struct BallKeys {
+    radius: f32,
+}
+const BALL_KEYS: &[Key<BallKeys>] = &[key!(f32 "radius" => radius, SIZE, "m", "ball: radius")];
+const BALL: BallKeys = BallKeys { radius: 0.05 };
+
+struct CuboidKeys {
+    half_extents: Vec3,
+}
+const CUBOID_KEYS: &[Key<CuboidKeys>] =
+    &[key!(vec3 "half_extents" => half_extents, SIZE, "m", "cuboid: half its size on each axis")];
+const CUBOID: CuboidKeys = CuboidKeys {
+    half_extents: Vec3::splat(0.05),
+};
+
+/// A capsule's or a cylinder's sizes.
+struct RodKeys {
+    half_height: f32,
+    radius: f32,
+}
+const ROD_KEYS: &[Key<RodKeys>] = &[
+    key!(f32 "half_height" => half_height, SIZE, "m", "capsule, cylinder: half the length of its axis (y before rotation)"),
+    key!(f32 "radius" => radius, SIZE, "m", "capsule, cylinder: radius"),
+];
+const ROD: RodKeys = RodKeys {
+    half_height: 0.05,
+    radius: 0.02,
+};
+
+struct MeshKeys {
+    mesh: String,
+    scale: f32,
+}
+const MESH_KEYS: &[Key<MeshKeys>] = &[
+    key!(string "mesh" => mesh, "", "mesh: a .obj or ASCII .ply file relative to the scene's folder; the prop is its convex hull"),
+    key!(f32 "scale" => scale, Bounds::above_to(0.0, 1000.0), "", "mesh: the file's units to metres"),
+];
+
+struct HandKeys {
+    hand_offset: Vec3,
+    max_speed: f32,
+}
+const HAND_KEYS: &[Key<HandKeys>] = &[
+    key!(vec3 "hand_offset" => hand_offset, Bounds::between(-10.0, 10.0), "m", "hand: where it goes, from the hand's centre"),
+    key!(f32 "max_speed" => max_speed, Bounds::above_to(0.0, 100.0), "m/s", "hand: its speed at most"),
+];
+const HAND: HandKeys = HandKeys {
+    hand_offset: Vec3::ZERO,
+    max_speed: 3.0,
+};
+
+struct PathKeys {
+    interpolation: Interpolation,
+    repeat: Repeat,
+}
+const PATH_KEYS: &[Key<PathKeys>] = &[
+    key!(choice "interpolation" => interpolation, INTERPOLATIONS, "", "kinematic: smooth (C¹, at rest at the ends) or linear between keys"),
+    key!(choice "repeat" => repeat, REPEATS, "", "kinematic: after the last key"),
+];
+const PATH: PathKeys = PathKeys {
+    interpolation: Interpolation::Smooth,
+    repeat: Repeat::Loop,
+};
+
+/// A `[[props.prop.key]]` keyframe; position and rotation default to the prop's.
+struct KeyframeKeys {
+    t: f32,
+    position: Vec3,
+    rotation_deg: Vec3,
+}
+const KEYFRAME_KEYS: &[Key<KeyframeKeys>] = &[
+    key!(f32 "t" => t, Bounds::between(0.0, 1e6), "s", "kinematic: the key's time, increasing"),
+    key!(vec3 "position" => position, Bounds::between(-100.0, 100.0), "m", "kinematic: the prop's centre at t"),
+    key!(vec3 "rotation_deg" => rotation_deg, Bounds::between(-360.0, 360.0), "°", "kinematic: its orientation at t"),
+];
+
+/// A prop's sizes: positive, at most 10 m.
+const SIZE: Bounds = Bounds::above_to(0.0, 10.0);
+
 /// Euler angles in degrees, applied about x, then y, then z (as the stereo calibration).
-fn rotation(r: &SectionReader, key: &'static str) -> Quat {
-    let d =
-        r.vec3(key, Vec3::ZERO, Bounds::between(-360.0, 360.0)) * (std::f32::consts::PI / 180.0);
+fn rotation(degrees: Vec3) -> Quat {
+    let d = degrees * (std::f32::consts::PI / 180.0);
     Quat::from_euler(EulerRot::ZYX, d.z, d.y, d.x)
 }
 
-fn read_shape(scene: &SceneCommon, r: &SectionReader) -> PropShape {
-    let size = Bounds::above_to(0.0, 10.0);
-    let kind = r.choice(
-        "shape",
-        ShapeKind::Ball,
-        &[
-            ("ball", ShapeKind::Ball),
-            ("cuboid", ShapeKind::Cuboid),
-            ("capsule", ShapeKind::Capsule),
-            ("cylinder", ShapeKind::Cylinder),
-            ("mesh", ShapeKind::Mesh),
-        ],
-    );
+/// `defaults` with the keys of `table` that `r` has.
+fn read<C>(r: &SectionReader, table: &[Key<C>], mut defaults: C) -> C {
+    r.read_keys(table, &mut defaults);
+    defaults
+}
+
+fn read_shape(scene: &SceneCommon, r: &SectionReader, shape: ShapeKind) -> PropShape {
     if !r.contains("shape") {
         r.error(
             "shape",
-            "missing: one of \"ball\", \"cuboid\", \"capsule\", \"cylinder\", \"mesh\"",
+            format!("missing: {}", schema::choice_names(SHAPES)),
         );
     }
-    match kind {
+    match shape {
         ShapeKind::Ball => PropShape::Ball {
-            radius: r.f32("radius", 0.05, size),
+            radius: read(r, BALL_KEYS, BALL).radius,
         },
         ShapeKind::Cuboid => PropShape::Cuboid {
-            half_extents: r.vec3("half_extents", Vec3::splat(0.05), size),
+            half_extents: read(r, CUBOID_KEYS, CUBOID).half_extents,
         },
-        ShapeKind::Capsule => PropShape::Capsule {
-            half_height: r.f32("half_height", 0.05, size),
-            radius: r.f32("radius", 0.02, size),
-        },
-        ShapeKind::Cylinder => PropShape::Cylinder {
-            half_height: r.f32("half_height", 0.05, size),
-            radius: r.f32("radius", 0.02, size),
-        },
+        ShapeKind::Capsule => {
+            let k = read(r, ROD_KEYS, ROD);
+            PropShape::Capsule {
+                half_height: k.half_height,
+                radius: k.radius,
+            }
+        }
+        ShapeKind::Cylinder => {
+            let k = read(r, ROD_KEYS, ROD);
+            PropShape::Cylinder {
+                half_height: k.half_height,
+                radius: k.radius,
+            }
+        }
         ShapeKind::Mesh => {
-            let file = r.string("mesh", "");
-            let scale = r.f32("scale", 1.0, Bounds::above_to(0.0, 1000.0));
-            let path = std::path::PathBuf::from(&file);
-            let path = if path.is_absolute() {
-                path
-            } else {
-                scene
-                    .info
-                    .path
-                    .parent()
-                    .map(|d| d.join(&path))
-                    .unwrap_or(path)
-            };
-            let points = if file.is_empty() {
+            let k = read(
+                r,
+                MESH_KEYS,
+                MeshKeys {
+                    mesh: String::new(),
+                    scale: 1.0,
+                },
+            );
+            let path = scene.info.resolve(&k.mesh);
+            let points = if k.mesh.is_empty() {
                 r.error(
                     "mesh",
                     "missing: a .obj or ASCII .ply file (relative to the scene file's folder)",
                 );
                 Vec::new()
             } else {
-                match load_mesh_points(&path, scale) {
+                match load_mesh_points(&path, k.scale) {
                     Ok(p) => p,
                     Err(e) => {
                         r.error("mesh", e);
@@ -112,8 +260,7 @@ fn read_shape(scene: &SceneCommon, r: &SectionReader) -> PropShape {
                 }
             };
             let shape = PropShape::Hull { points };
-            if r.contains("mesh")
-                && !file.is_empty()
+            if !k.mesh.is_empty()
                 && let Err(e) = shape.to_shared()
                 && path.is_file()
             {
@@ -125,32 +272,27 @@ fn read_shape(scene: &SceneCommon, r: &SectionReader) -> PropShape {
 }
 
 fn read_prop(scene: &SceneCommon, r: &SectionReader, index: usize) -> PropSpec {
-    let name = r.string("name", &format!("prop{index}"));
-    let shape = read_shape(scene, r);
+    let p = read(
+        r,
+        PROP_KEYS,
+        PropKeys {
+            name: format!("prop{index}"),
+            position: scene.tank.center(),
+            ..Default::default()
+        },
+    );
+    let shape = read_shape(scene, r, p.shape);
     let mass = match (r.contains("density"), r.contains("mass")) {
         (true, true) => {
             r.error("mass", "give density or mass, not both");
-            MassSpec::Density(500.0)
+            MassSpec::Density(p.density)
         }
-        (_, true) => MassSpec::Mass(r.f32("mass", 1.0, Bounds::above_to(0.0, 1e5))),
-        _ => MassSpec::Density(r.f32("density", 500.0, Bounds::above_to(0.0, 1e5))),
+        (_, true) => MassSpec::Mass(p.mass),
+        _ => MassSpec::Density(p.density),
     };
-    let kind_name = r.choice(
-        "kind",
-        KindName::Dynamic,
-        &[
-            ("dynamic", KindName::Dynamic),
-            ("kinematic", KindName::Kinematic),
-            ("hand", KindName::Hand),
-        ],
-    );
-    let mut position = r.vec3(
-        "position",
-        scene.tank.center(),
-        Bounds::between(-100.0, 100.0),
-    );
-    let mut rot = rotation(r, "rotation_deg");
-    let kind = match kind_name {
+    let mut position = p.position;
+    let mut rot = rotation(p.rotation_deg);
+    let kind = match p.kind {
         KindName::Dynamic => PropKind::Dynamic,
         KindName::Hand => {
             if !scene.info.effects.iter().any(|e| e == "stereo") {
@@ -159,43 +301,33 @@ fn read_prop(scene: &SceneCommon, r: &SectionReader, index: usize) -> PropSpec {
                     "a \"hand\" prop follows the camera: add \"stereo\" to `effects`",
                 );
             }
+            let k = read(r, HAND_KEYS, HAND);
             PropKind::Hand {
-                offset: r.vec3("hand_offset", Vec3::ZERO, Bounds::between(-10.0, 10.0)),
-                max_speed: r.f32("max_speed", 3.0, Bounds::above_to(0.0, 100.0)),
+                offset: k.hand_offset,
+                max_speed: k.max_speed,
             }
         }
         KindName::Kinematic => {
-            let interpolation = r.choice(
-                "interpolation",
-                Interpolation::Smooth,
-                &[
-                    ("smooth", Interpolation::Smooth),
-                    ("linear", Interpolation::Linear),
-                ],
-            );
-            let repeat = r.choice(
-                "repeat",
-                Repeat::Loop,
-                &[
-                    ("once", Repeat::Once),
-                    ("loop", Repeat::Loop),
-                    ("pingpong", Repeat::PingPong),
-                ],
-            );
+            let path = read(r, PATH_KEYS, PATH);
             let mut keys = Vec::new();
-            for k in r.tables("key") {
-                keys.push(Keyframe {
-                    time: k.f32("t", 0.0, Bounds::between(0.0, 1e6)),
-                    position: k.vec3("position", position, Bounds::between(-100.0, 100.0)),
-                    rotation: if k.contains("rotation_deg") {
-                        rotation(&k, "rotation_deg")
-                    } else {
-                        rot
+            for t in r.tables("key") {
+                let k = read(
+                    &t,
+                    KEYFRAME_KEYS,
+                    KeyframeKeys {
+                        t: 0.0,
+                        position,
+                        rotation_deg: p.rotation_deg,
                     },
+                );
+                keys.push(Keyframe {
+                    time: k.t,
+                    position: k.position,
+                    rotation: rotation(k.rotation_deg),
                 });
-                k.finish();
+                t.finish();
             }
-            match KeyframePath::new(keys, interpolation, repeat) {
+            match KeyframePath::new(keys, path.interpolation, path.repeat) {
                 Ok(path) => {
                     let (x, q) = path.pose_at(0.0);
                     position = x;
@@ -213,25 +345,20 @@ fn read_prop(scene: &SceneCommon, r: &SectionReader, index: usize) -> PropSpec {
         }
     };
     PropSpec {
-        name,
+        name: p.name,
         shape,
         mass,
         position,
         rotation: rot,
-        linear_velocity: r.vec3("velocity", Vec3::ZERO, Bounds::between(-100.0, 100.0)),
+        linear_velocity: p.velocity,
         kind,
-        friction: r.f32("friction", 0.5, Bounds::between(0.0, 10.0)),
-        restitution: r.f32("restitution", 0.1, Bounds::between(0.0, 1.0)),
-        angular_damping: r.f32(
-            "angular_damping",
-            crate::world::DEFAULT_ANGULAR_DAMPING,
-            Bounds::between(0.0, 1000.0),
-        ),
+        friction: p.friction,
+        restitution: p.restitution,
+        angular_damping: p.angular_damping,
     }
 }
 
-/// The `[props]` section's own keys (each `[[props.prop]]` table is read in code: its keys
-/// depend on its shape and kind).
+/// The `[props]` section's own keys.
 const KEYS: &[Key<PropsConfig>] = &[
     key!(f32 "added_mass" => added_mass, Bounds::between(0.0, 10.0), "", "C in the virtual added mass C ρ0 V w of the coupling (0: off)"),
     key!(f32 "touch_strength" => touch_strength, Bounds::between(0.0, 1e4), "× threshold", "light stimulus of a prop moving at speed_for_double"),
@@ -244,9 +371,45 @@ impl Effect for PropsPlugin {
         let mut rows = schema::doc_rows(KEYS, &PropsConfig::default());
         rows.push(KeyDoc::other(
             "prop",
-            "tables: `name`, `shape` (ball, cuboid, capsule, cylinder, mesh) and its sizes, `density` or `mass`, `kind` (dynamic, kinematic with `[[props.prop.key]]`, hand), `position`, `rotation_deg`, `velocity`, `friction`, `restitution`, `angular_damping`",
+            "`[[props.prop]]` tables, keys below",
             "the props (at least one)",
         ));
+        let mut prop = schema::doc_rows_in("prop", PROP_KEYS, &PropKeys::default());
+        for row in &mut prop {
+            match row.key.as_str() {
+                "prop.name" => *row = row.clone().default_in_words("prop<i>"),
+                "prop.shape" => *row = row.clone().default_in_words("required"),
+                "prop.position" => *row = row.clone().default_in_words("the tank's centre"),
+                _ => {}
+            }
+        }
+        rows.extend(prop);
+        rows.extend(schema::doc_rows_in("prop", BALL_KEYS, &BALL));
+        rows.extend(schema::doc_rows_in("prop", CUBOID_KEYS, &CUBOID));
+        rows.extend(schema::doc_rows_in("prop", ROD_KEYS, &ROD));
+        let mesh = MeshKeys {
+            mesh: String::new(),
+            scale: 1.0,
+        };
+        rows.extend(schema::doc_rows_in("prop", MESH_KEYS, &mesh));
+        rows.extend(schema::doc_rows_in("prop", HAND_KEYS, &HAND));
+        rows.extend(schema::doc_rows_in("prop", PATH_KEYS, &PATH));
+        rows.push(KeyDoc::other(
+            "prop.key",
+            "`[[props.prop.key]]` tables, keys below",
+            "kinematic: the keyframes (at least two)",
+        ));
+        let keyframe = KeyframeKeys {
+            t: 0.0,
+            position: Vec3::ZERO,
+            rotation_deg: Vec3::ZERO,
+        };
+        for row in schema::doc_rows_in("prop.key", KEYFRAME_KEYS, &keyframe) {
+            rows.push(match row.key.as_str() {
+                "prop.key.t" => row,
+                _ => row.default_in_words("the prop's"),
+            });
+        }
         rows
     }
 

@@ -437,17 +437,9 @@ impl Effect for SoundPlugin {
         if let Err(e) = check_prefix(&config.prefix) {
             r.error("prefix", e);
         }
-        let record = if r.contains("record") {
-            let p = PathBuf::from(r.string("record", ""));
-            Some(if p.is_absolute() {
-                p
-            } else {
-                scene.info.path.parent().map(|d| d.join(&p)).unwrap_or(p)
-            })
-        } else {
-            None
-        };
-        config.record = record;
+        config.record = r
+            .contains("record")
+            .then(|| scene.info.resolve(r.string("record", "")));
         SoundPlugin { config }
     }
 }

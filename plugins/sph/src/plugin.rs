@@ -304,6 +304,13 @@ const KEYS: &[Key<WaterConfig>] = &[
     key!(f32 "vorticity" => params.vorticity, Bounds::between(0.0, 100.0), "m/s", "pbf: vorticity confinement ε (0: off)"),
 ];
 
+/// The keys of each `[[water.block]]` (inside the tank: checked in code).
+const BLOCK_KEYS: &[Key<FluidBlock>] = &[
+    key!(vec3 "min" => min, Bounds::ANY, "m", "the block's lower corner, inside the tank"),
+    key!(vec3 "max" => max, Bounds::ANY, "m", "its upper corner, inside the tank"),
+    key!(vec3 "velocity" => velocity, Bounds::between(-100.0, 100.0), "m/s", "the block's water's velocity at the start"),
+];
+
 impl Effect for SphPlugin {
     const NAME: &'static str = "water";
     const SUMMARY: &'static str = "SPH water in the tank (GPU or CPU backend)";
@@ -312,9 +319,18 @@ impl Effect for SphPlugin {
         let mut rows = schema::doc_rows(KEYS, &WaterConfig::default());
         rows.push(KeyDoc::other(
             "block",
-            "tables with `min`, `max` (m, inside the tank) and `velocity` (m/s)",
+            "`[[water.block]]` tables, keys below",
             "boxes of water at the start (default: the bottom 40 % of the tank)",
         ));
+        let b = FluidBlock {
+            min: Vec3::ZERO,
+            max: Vec3::ZERO,
+            velocity: Vec3::ZERO,
+        };
+        let mut block = schema::doc_rows_in("block", BLOCK_KEYS, &b);
+        block[0] = block[0].clone().default_in_words("the tank's min");
+        block[1] = block[1].clone().default_in_words("the tank's max");
+        rows.extend(block);
         rows
     }
 
@@ -333,11 +349,12 @@ impl Effect for SphPlugin {
         let tank = scene.tank;
         let mut blocks = Vec::new();
         for b in r.tables("block") {
-            let block = FluidBlock {
-                min: b.vec3("min", tank.min, Bounds::ANY),
-                max: b.vec3("max", tank.max, Bounds::ANY),
-                velocity: b.vec3("velocity", Vec3::ZERO, Bounds::between(-100.0, 100.0)),
+            let mut block = FluidBlock {
+                min: tank.min,
+                max: tank.max,
+                velocity: Vec3::ZERO,
             };
+            b.read_keys(BLOCK_KEYS, &mut block);
             if !tank.contains(block.min) || !tank.contains(block.max) {
                 b.error(
                     "max",

@@ -381,14 +381,55 @@ pub struct StereoPlugin {
     pub config: StereoConfig,
 }
 
-fn calibration(r: &SectionReader, d: Calibration) -> Calibration {
-    let rot = r.vec3("rotation_deg", Vec3::ZERO, Bounds::between(-360.0, 360.0));
-    let t = r.vec3("translation", d.translation, Bounds::between(-100.0, 100.0));
-    let s = r.f32("scale", d.scale, Bounds::above_to(0.0, 1000.0));
-    Calibration::from_degrees(rot, t, s)
+/// A calibration as the scene writes it (`[stereo.calibration]`, each `[[stereo.sensor]]`).
+#[derive(Clone, Copy, Debug)]
+struct CalibrationKeys {
+    /// The sensor it is for (`[[stereo.sensor]]` only).
+    id: u32,
+    rotation_deg: Vec3,
+    translation: Vec3,
+    scale: f32,
 }
 
-/// The `[stereo]` section's keys (calibrations are read in code).
+impl Default for CalibrationKeys {
+    fn default() -> Self {
+        CalibrationKeys {
+            id: 0,
+            rotation_deg: Vec3::ZERO,
+            translation: Vec3::ZERO,
+            scale: 1.0,
+        }
+    }
+}
+
+impl CalibrationKeys {
+    fn read(r: &SectionReader, keys: &[Key<CalibrationKeys>]) -> CalibrationKeys {
+        let mut c = CalibrationKeys::default();
+        r.read_keys(keys, &mut c);
+        r.finish();
+        c
+    }
+
+    fn calibration(&self) -> Calibration {
+        Calibration::from_degrees(self.rotation_deg, self.translation, self.scale)
+    }
+}
+
+/// The keys of `[stereo.calibration]`, and with [`SENSOR_KEYS`] of each `[[stereo.sensor]]`.
+const CALIBRATION_KEYS: &[Key<CalibrationKeys>] = &[
+    key!(vec3 "rotation_deg" => rotation_deg, Bounds::between(-360.0, 360.0), "°", "camera axes to tank axes: about x, then y, then z"),
+    key!(vec3 "translation" => translation, Bounds::between(-100.0, 100.0), "m", "where the camera's origin is in the tank"),
+    key!(f32 "scale" => scale, Bounds::above_to(0.0, 1000.0), "", "camera units to metres"),
+];
+
+const SENSOR_KEYS: &[Key<CalibrationKeys>] = &[
+    key!(u32 "id" => id, 0..=u32::MAX, "", "the camera's sensor id (the frame header's)"),
+    key!(vec3 "rotation_deg" => rotation_deg, Bounds::between(-360.0, 360.0), "°", "as calibration.rotation_deg, for this camera"),
+    key!(vec3 "translation" => translation, Bounds::between(-100.0, 100.0), "m", "as calibration.translation"),
+    key!(f32 "scale" => scale, Bounds::above_to(0.0, 1000.0), "", "as calibration.scale"),
+];
+
+/// The `[stereo]` section's own keys.
 const KEYS: &[Key<StereoConfig>] = &[
     key!(string "service" => service, "", "the iceoryx2 service the capture process publishes on"),
     key!(usize "max_points" => limits.max_points, 1..=contract::MAX_POINTS, "", "a frame with more points is dropped"),
@@ -411,17 +452,20 @@ impl Effect for StereoPlugin {
     const REQUIRES: &'static [&'static str] = &["water"];
 
     fn keys() -> Vec<KeyDoc> {
+        let d = CalibrationKeys::default();
         let mut rows = schema::doc_rows(KEYS, &StereoConfig::default());
         rows.push(KeyDoc::other(
             "calibration",
-            "a table: `rotation_deg` (°, about x then y then z), `translation` (m), `scale`",
+            "a `[stereo.calibration]` table, keys below",
             "camera frame → tank frame, for sensors not listed in `sensor`",
         ));
+        rows.extend(schema::doc_rows_in("calibration", CALIBRATION_KEYS, &d));
         rows.push(KeyDoc::other(
             "sensor",
-            "tables: `id` and the calibration keys",
-            "a calibration per camera id",
+            "`[[stereo.sensor]]` tables, keys below",
+            "a calibration per camera",
         ));
+        rows.extend(schema::doc_rows_in("sensor", SENSOR_KEYS, &d));
         rows
     }
 
@@ -431,17 +475,15 @@ impl Effect for StereoPlugin {
         if config.service.is_empty() || config.service.len() > 255 {
             r.error("service", "the service name must have 1 to 255 characters");
         }
-        let cal = r.table("calibration");
-        let default_calibration = calibration(&cal, Calibration::default());
-        cal.finish();
-        let mut sensors = Vec::new();
+        config.calibration =
+            CalibrationKeys::read(&r.table("calibration"), CALIBRATION_KEYS).calibration();
         for s in r.tables("sensor") {
-            let id = s.u32("id", 0, 0, u32::MAX);
-            sensors.push((id, calibration(&s, Calibration::default())));
-            s.finish();
+            let keys = CalibrationKeys::read(&s, SENSOR_KEYS);
+            if config.sensors.iter().any(|(id, _)| *id == keys.id) {
+                s.error("id", format!("a second sensor with id {}", keys.id));
+            }
+            config.sensors.push((keys.id, keys.calibration()));
         }
-        config.calibration = default_calibration;
-        config.sensors = sensors;
         StereoPlugin { config }
     }
 }

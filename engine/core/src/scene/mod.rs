@@ -52,6 +52,12 @@ impl Tank {
     }
 }
 
+impl Default for Tank {
+    fn default() -> Self {
+        Tank::new(Vec3::ZERO, Vec3::new(2.0, 1.5, 0.5))
+    }
+}
+
 /// Where and how big the output frames are.
 #[derive(Resource, Clone, Debug, PartialEq)]
 pub struct OutputSettings {
@@ -59,12 +65,37 @@ pub struct OutputSettings {
     pub height: u32,
 }
 
+impl Default for OutputSettings {
+    fn default() -> Self {
+        OutputSettings {
+            width: 640,
+            height: 360,
+        }
+    }
+}
+
 /// What the engine knows of the running scene.
-#[derive(Resource, Clone, Debug)]
+#[derive(Resource, Clone, Debug, Default)]
 pub struct SceneInfo {
     pub name: String,
     pub path: PathBuf,
     pub effects: Vec<String>,
+}
+
+impl SceneInfo {
+    /// A path the scene names (a mesh, a pattern, a recording): relative ones are relative to
+    /// the scene file's folder.
+    pub fn resolve(&self, path: impl AsRef<Path>) -> PathBuf {
+        let path = path.as_ref();
+        if path.is_absolute() {
+            path.to_path_buf()
+        } else {
+            self.path
+                .parent()
+                .map(|d| d.join(path))
+                .unwrap_or_else(|| path.to_path_buf())
+        }
+    }
 }
 
 /// The part of a scene every plugin may read.
@@ -74,6 +105,47 @@ pub struct SceneCommon {
     pub tank: Tank,
     pub clock: ClockSettings,
     pub output: OutputSettings,
+}
+
+/// The scene's top-level keys (`effects` is read in code: it names the sections that follow).
+const TOP_KEYS: &[Key<SceneInfo>] =
+    &[crate::key!(string "name" => name, "", "shown in the window title")];
+
+const TANK_KEYS: &[Key<Tank>] = &[
+    crate::key!(vec3 "min" => min, Bounds::ANY, "m", "the tank box's lower corner (y up)"),
+    crate::key!(vec3 "max" => max, Bounds::ANY, "m", "its upper corner, above `min` on every axis"),
+];
+
+const OUTPUT_KEYS: &[Key<OutputSettings>] = &[
+    crate::key!(u32 "width" => width, 16..=8192, "px", "frame width (a window's initial size)"),
+    crate::key!(u32 "height" => height, 16..=8192, "px", "frame height"),
+];
+
+/// The sections the engine reads, documented as the effects' are: `(section, rows)`, the
+/// top level as section `""`.
+pub fn common_keys() -> Vec<(&'static str, Vec<KeyDoc>)> {
+    let info = SceneInfo {
+        name: "untitled".into(),
+        ..Default::default()
+    };
+    let mut top = schema::doc_rows(TOP_KEYS, &info);
+    top.push(KeyDoc::other(
+        "effects",
+        "a list of effect names",
+        "the effects to run; an effect's prerequisites must be listed too",
+    ));
+    vec![
+        ("", top),
+        ("tank", schema::doc_rows(TANK_KEYS, &Tank::default())),
+        (
+            "clock",
+            schema::doc_rows(crate::clock::CLOCK_KEYS, &ClockSettings::default()),
+        ),
+        (
+            "output",
+            schema::doc_rows(OUTPUT_KEYS, &OutputSettings::default()),
+        ),
+    ]
 }
 
 /// A validated scene: the common part and the configured plugins of its effects,
@@ -127,23 +199,29 @@ impl ScenePlan {
         };
         let top = SectionReader::new(sink.clone(), "", root, span);
 
-        let name = top.string("name", "untitled");
+        let mut info = SceneInfo {
+            name: "untitled".into(),
+            path: source.path.clone(),
+            effects: Vec::new(),
+        };
+        top.read_keys(TOP_KEYS, &mut info);
         let tank_r = top.table("tank");
-        let min = tank_r.vec3("min", Vec3::ZERO, Bounds::ANY);
-        let max = tank_r.vec3("max", Vec3::new(2.0, 1.5, 0.5), Bounds::ANY);
-        if !(max.cmpgt(min).all()) {
+        let mut tank = Tank::default();
+        tank_r.read_keys(TANK_KEYS, &mut tank);
+        if !(tank.max.cmpgt(tank.min).all()) {
             tank_r.error(
                 "max",
-                format!("tank max {max} must be greater than min {min} on every axis"),
+                format!(
+                    "tank max {} must be greater than min {} on every axis",
+                    tank.max, tank.min
+                ),
             );
         }
         tank_r.finish();
         let clock = ClockSettings::read(&top.table("clock"));
         let out_r = top.table("output");
-        let output = OutputSettings {
-            width: out_r.u32("width", 640, 16, 8192),
-            height: out_r.u32("height", 360, 16, 8192),
-        };
+        let mut output = OutputSettings::default();
+        out_r.read_keys(OUTPUT_KEYS, &mut output);
         out_r.finish();
 
         // Effects: known names, no duplicates, prerequisites present.
@@ -194,13 +272,10 @@ impl ScenePlan {
             }
         }
 
+        info.effects = effects.iter().map(|s| s.to_string()).collect();
         let common = SceneCommon {
-            info: SceneInfo {
-                name,
-                path: source.path.clone(),
-                effects: effects.iter().map(|s| s.to_string()).collect(),
-            },
-            tank: Tank { min, max },
+            info,
+            tank,
             clock,
             output,
         };

@@ -49,6 +49,18 @@ pub fn doc_rows<C>(keys: &[Key<C>], defaults: &C) -> Vec<KeyDoc> {
     keys.iter().map(|k| k.doc_row(defaults)).collect()
 }
 
+/// Documentation rows of a nested table's keys, named `table.key` (`block.min` for the
+/// `min` of each `[[water.block]]`).
+pub fn doc_rows_in<C>(table: &str, keys: &[Key<C>], defaults: &C) -> Vec<KeyDoc> {
+    keys.iter()
+        .map(|k| {
+            let mut row = k.doc_row(defaults);
+            row.key = format!("{table}.{}", row.key);
+            row
+        })
+        .collect()
+}
+
 /// One documented key, for `noctiluca effects --keys` and the README.
 #[derive(Clone, Debug, PartialEq)]
 pub struct KeyDoc {
@@ -61,6 +73,12 @@ pub struct KeyDoc {
 }
 
 impl KeyDoc {
+    /// This row with a default that depends on the scene ("the tank's min"), said in words.
+    pub fn default_in_words(mut self, words: &str) -> KeyDoc {
+        self.default = words.to_string();
+        self
+    }
+
     /// A documentation row for a key read in code (a nested table, a list).
     pub fn other(key: &str, expects: &str, doc: &str) -> KeyDoc {
         KeyDoc {
@@ -125,6 +143,7 @@ pub fn choice_name<T: PartialEq>(options: &[(&'static str, T)], value: &T) -> St
 ///
 /// ```ignore
 /// key!(f32 "spacing" => params.spacing, Bounds::above_to(0.0, 1.0), "m", "particle spacing 2r"),
+/// key!(f64 "fixed_dt" => fixed_dt, Bounds::above_to(0.0, 1.0), "s", "simulated seconds per step"),
 /// key!(u32 "max_substeps" => params.max_substeps_per_frame, 1..=100_000, "", "substeps per frame at most"),
 /// key!(usize "max_points" => limits.max_points, 1..=MAX, "", "points per frame at most"),
 /// key!(bool "vsync" => vsync, "", "wait for the display"),
@@ -142,6 +161,17 @@ macro_rules! key {
             doc: $doc,
             expects: || $bounds.describe(),
             read: |r, c| c.$($f).+ = r.f32($key, c.$($f).+, $bounds),
+            show: |c| format!("{}", c.$($f).+),
+        }
+    };
+    (f64 $key:literal => $($f:ident).+, $bounds:expr, $unit:literal, $doc:literal) => {
+        $crate::scene::schema::Key {
+            key: $key,
+            field: stringify!($($f).+),
+            unit: $unit,
+            doc: $doc,
+            expects: || $bounds.describe(),
+            read: |r, c| c.$($f).+ = r.f64($key, c.$($f).+, $bounds),
             show: |c| format!("{}", c.$($f).+),
         }
     };
