@@ -4,13 +4,13 @@
 //! summed into impulses that [`GpuSolver::body_forces`] reads back.
 
 use super::buffers::{BodyBuffers, Buffers};
+use super::pass::{Bind, PassSetup};
 use super::shader::{self, WG};
 use super::sort::{SortBuffers, SortPass};
 use super::uniforms::{BodyGpu, Params};
 use super::{GpuSolver, dispatch, shared_group};
 use crate::boundary::BoundarySet;
 use glam::Vec4;
-use noctiluca_engine::gpu::{bind_buffers, compute_storage};
 use noctiluca_engine::wgpu;
 
 const SOURCE: &str = include_str!("../../../../shaders/sph/bodies.wgsl");
@@ -50,38 +50,27 @@ impl Bodies {
             .map(|(m, t)| BodyGpu::new(m, t))
             .collect();
         let bb = BodyBuffers::new(device, boundary, &sort_params, &motions);
-        let label = "sph bodies";
-        let layout = shader::bind_group_layout(
+        use Bind::{Read, Write};
+        let own = [
+            Read(&bb.sources),
+            Read(&bb.source_body),
+            Read(&bb.bodies),
+            Write(&bb.world),
+            Write(&bb.world_vel),
+            Read(&b.bforce),
+            Read(&bb.slot_source),
+            Write(&bb.impulse),
+            Write(&bb.angular),
+        ];
+        let setup = PassSetup::new(
             device,
-            label,
-            &[
-                compute_storage(0, true),  // bsrc
-                compute_storage(1, true),  // bsrc_body
-                compute_storage(2, true),  // bodies
-                compute_storage(3, false), // bworld
-                compute_storage(4, false), // bworld_vel
-                compute_storage(5, true),  // bforce_in
-                compute_storage(6, true),  // bslot
-                compute_storage(7, false), // bimpulse
-                compute_storage(8, false), // bangular
-            ],
+            shared,
+            "sph bodies",
+            "sph/bodies.wgsl",
+            &source(),
+            &own,
         );
-        let group = bind_buffers(
-            device,
-            &layout,
-            label,
-            &[
-                &bb.sources,
-                &bb.source_body,
-                &bb.bodies,
-                &bb.world,
-                &bb.world_vel,
-                &b.bforce,
-                &bb.slot_source,
-                &bb.impulse,
-                &bb.angular,
-            ],
-        );
+        let group = setup.group(&own);
         let sort_group = sort.bind(
             device,
             "sph boundary sort",
@@ -106,11 +95,9 @@ impl Bodies {
             &bb.params,
             &b.step,
         );
-        let module = shader::module(device, "sph/bodies.wgsl", &source());
-        let pl = shader::pipeline_layout(device, label, &[shared, &layout]);
         Bodies {
-            move_bodies: shader::pipeline(device, &module, &pl, "move_bodies", &[]),
-            accumulate: shader::pipeline(device, &module, &pl, "accumulate_impulses", &[]),
+            move_bodies: setup.pipeline("move_bodies"),
+            accumulate: setup.pipeline("accumulate_impulses"),
             boundary: boundary.clone(),
             motions,
             buffers: bb,

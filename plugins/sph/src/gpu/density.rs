@@ -2,9 +2,8 @@
 //! density_pass).
 
 use super::buffers::Buffers;
+use super::pass::{Bind, PassSetup};
 use super::shader::{self, NEIGHBOURS};
-use super::{neighbour_group, neighbour_layout};
-use noctiluca_engine::gpu::compute_storage;
 use noctiluca_engine::wgpu;
 
 const SOURCE: &str = include_str!("../../../../shaders/sph/density.wgsl");
@@ -29,24 +28,20 @@ impl DensityPass {
         b: &Buffers,
         solver: f64,
     ) -> Self {
-        let label = "sph density";
-        let layout = neighbour_layout(
+        use Bind::{Read, Write};
+        let (setup, groups) = PassSetup::with_neighbours(
             device,
-            label,
-            &[
-                compute_storage(4, true),  // pos
-                compute_storage(5, false), // scal
-                compute_storage(6, false), // aux
-            ],
+            shared,
+            b,
+            "sph density",
+            "sph/density.wgsl",
+            &source(),
+            |s| vec![Read(&b.pos[s]), Write(&b.scal), Write(&b.aux)],
         );
-        let groups = [0usize, 1]
-            .map(|s| neighbour_group(device, &layout, label, b, &[&b.pos[s], &b.scal, &b.aux]));
-        let module = shader::module(device, "sph/density.wgsl", &source());
-        let pl = shader::pipeline_layout(device, label, &[shared, &layout]);
-        let c = [("SOLVER", solver)];
+        let setup = setup.constant("SOLVER", solver);
         DensityPass {
-            density: shader::pipeline(device, &module, &pl, "density", &c),
-            density_for_derived: shader::pipeline(device, &module, &pl, "density_for_derived", &c),
+            density: setup.pipeline("density"),
+            density_for_derived: setup.pipeline("density_for_derived"),
             groups,
         }
     }

@@ -4,8 +4,8 @@
 
 use super::buffers::Buffers;
 use super::dispatch;
+use super::pass::{Bind, PassSetup};
 use super::shader::{self, SCAN_WG};
-use noctiluca_engine::gpu::{bind_buffers, compute_storage};
 use noctiluca_engine::wgpu;
 
 const SOURCE: &str = include_str!("../../../../shaders/sph/density_error.wgsl");
@@ -31,26 +31,23 @@ impl DensityErrorPass {
         b: &Buffers,
         solver: f64,
     ) -> Self {
-        let label = "sph density error";
-        let layout = shader::bind_group_layout(
+        let own = [Bind::Read(&b.aux), Bind::Write(&b.partials)];
+        let setup = PassSetup::new(
             device,
-            label,
-            &[
-                compute_storage(0, true),  // aux
-                compute_storage(1, false), // partials
-            ],
-        );
-        let group = bind_buffers(device, &layout, label, &[&b.aux, &b.partials]);
-        let module = shader::module(device, "sph/density_error.wgsl", &source());
-        let pl = shader::pipeline_layout(device, label, &[shared, &layout]);
-        let shared_only = shader::pipeline_layout(device, "sph solve mode", &[shared]);
-        let c = [("SOLVER", solver)];
+            shared,
+            "sph density error",
+            "sph/density_error.wgsl",
+            &source(),
+            &own,
+        )
+        .constant("SOLVER", solver);
+        let shared_only = setup.shared_only(shared);
         DensityErrorPass {
-            partial_sums: shader::pipeline(device, &module, &pl, "partial_sums", &c),
-            finish_error: shader::pipeline(device, &module, &pl, "finish_error", &c),
-            reset_solve: shader::pipeline(device, &module, &shared_only, "reset_solve", &c),
-            mode_report: shader::pipeline(device, &module, &shared_only, "mode_report", &c),
-            group,
+            partial_sums: setup.pipeline("partial_sums"),
+            finish_error: setup.pipeline("finish_error"),
+            reset_solve: shared_only.pipeline("reset_solve"),
+            mode_report: shared_only.pipeline("mode_report"),
+            group: setup.group(&own),
         }
     }
 

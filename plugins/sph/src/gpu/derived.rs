@@ -2,9 +2,8 @@
 //! update_derived): speed, and the shear rate.
 
 use super::buffers::Buffers;
+use super::pass::{Bind, PassSetup};
 use super::shader::{self, NEIGHBOURS};
-use super::{neighbour_group, neighbour_layout};
-use noctiluca_engine::gpu::compute_storage;
 use noctiluca_engine::wgpu;
 
 const SOURCE: &str = include_str!("../../../../shaders/sph/derived.wgsl");
@@ -28,40 +27,27 @@ impl DerivedPass {
         b: &Buffers,
         solver: f64,
     ) -> Self {
-        let label = "sph derived";
-        let layout = neighbour_layout(
+        use Bind::{Read, Write};
+        let (setup, groups) = PassSetup::with_neighbours(
             device,
-            label,
-            &[
-                compute_storage(4, true),  // pos
-                compute_storage(5, true),  // vel
-                compute_storage(6, true),  // scal
-                compute_storage(7, false), // aux
-            ],
+            shared,
+            b,
+            "sph derived",
+            "sph/derived.wgsl",
+            &source(),
+            |s| {
+                vec![
+                    Read(&b.pos[s]),
+                    Read(&b.vel[s]),
+                    Read(&b.scal),
+                    Write(&b.aux),
+                ]
+            },
         );
-        let groups = [0usize, 1].map(|s| {
-            neighbour_group(
-                device,
-                &layout,
-                label,
-                b,
-                &[&b.pos[s], &b.vel[s], &b.scal, &b.aux],
-            )
-        });
-        let module = shader::module(device, "sph/derived.wgsl", &source());
-        let pl = shader::pipeline_layout(device, label, &[shared, &layout]);
-        let make = |shear: f64| {
-            shader::pipeline(
-                device,
-                &module,
-                &pl,
-                "derived",
-                &[("SOLVER", solver), ("DERIVED_SHEAR", shear)],
-            )
-        };
+        let setup = setup.constant("SOLVER", solver);
         DerivedPass {
-            speed: make(0.0),
-            shear: make(1.0),
+            speed: setup.pipeline_with("derived", &[("DERIVED_SHEAR", 0.0)]),
+            shear: setup.pipeline_with("derived", &[("DERIVED_SHEAR", 1.0)]),
             groups,
         }
     }

@@ -6,9 +6,8 @@
 //! and ends by storing the solve's κ sum by particle id.
 
 use super::buffers::Buffers;
+use super::pass::{Bind, PassSetup};
 use super::shader::{self, NEIGHBOURS};
-use super::{neighbour_group, neighbour_layout};
-use noctiluca_engine::gpu::compute_storage;
 use noctiluca_engine::wgpu;
 
 const SOURCE: &str = include_str!("../../../../shaders/sph/dfsph.wgsl");
@@ -42,34 +41,28 @@ impl DfsphPass {
         b: &Buffers,
         solver: f64,
     ) -> Self {
-        let label = "sph dfsph";
-        let layout = neighbour_layout(
+        use Bind::{Read, Write};
+        let (setup, groups) = PassSetup::with_neighbours(
             device,
-            label,
-            &[
-                compute_storage(4, true),   // pos
-                compute_storage(5, false),  // vel
-                compute_storage(6, false),  // scal
-                compute_storage(7, false),  // accel
-                compute_storage(8, false),  // aux
-                compute_storage(9, true),   // ids
-                compute_storage(10, false), // warm
-            ],
+            shared,
+            b,
+            "sph dfsph",
+            "sph/dfsph.wgsl",
+            &source(),
+            |s| {
+                vec![
+                    Read(&b.pos[s]),
+                    Write(&b.vel[s]),
+                    Write(&b.scal),
+                    Write(&b.accel),
+                    Write(&b.aux),
+                    Read(&b.id[s]),
+                    Write(&b.warm),
+                ]
+            },
         );
-        let groups = [0usize, 1].map(|s| {
-            neighbour_group(
-                device,
-                &layout,
-                label,
-                b,
-                &[
-                    &b.pos[s], &b.vel[s], &b.scal, &b.accel, &b.aux, &b.id[s], &b.warm,
-                ],
-            )
-        });
-        let module = shader::module(device, "sph/dfsph.wgsl", &source());
-        let pl = shader::pipeline_layout(device, label, &[shared, &layout]);
-        let make = |e: &str| shader::pipeline(device, &module, &pl, e, &[("SOLVER", solver)]);
+        let setup = setup.constant("SOLVER", solver);
+        let make = |e: &str| setup.pipeline(e);
         DfsphPass {
             begin_substep: make("dfsph_begin_substep"),
             kappa_divergence: make("dfsph_kappa_divergence"),

@@ -3,9 +3,8 @@
 //! each boundary particle (Akinci 2012 eq. 11).
 
 use super::buffers::Buffers;
+use super::pass::{Bind, PassSetup};
 use super::shader::{self, INPUTS, NEIGHBOURS};
-use super::{neighbour_group, neighbour_layout};
-use noctiluca_engine::gpu::compute_storage;
 use noctiluca_engine::wgpu;
 
 const SOURCE: &str = include_str!("../../../../shaders/sph/forces.wgsl");
@@ -35,33 +34,27 @@ impl ForcesPass {
         b: &Buffers,
         solver: f64,
     ) -> Self {
-        let label = "sph forces";
-        let layout = neighbour_layout(
+        use Bind::{Read, Write};
+        let (setup, groups) = PassSetup::with_neighbours(
             device,
-            label,
-            &[
-                compute_storage(4, false), // pos
-                compute_storage(5, false), // vel
-                compute_storage(6, true),  // scal
-                compute_storage(7, false), // accel
-                compute_storage(8, true),  // inputs
-                compute_storage(9, false), // bforce
-            ],
+            shared,
+            b,
+            "sph forces",
+            "sph/forces.wgsl",
+            &source(),
+            |s| {
+                vec![
+                    Write(&b.pos[s]),
+                    Write(&b.vel[s]),
+                    Read(&b.scal),
+                    Write(&b.accel),
+                    Read(&b.inputs),
+                    Write(&b.bforce),
+                ]
+            },
         );
-        let groups = [0usize, 1].map(|s| {
-            neighbour_group(
-                device,
-                &layout,
-                label,
-                b,
-                &[
-                    &b.pos[s], &b.vel[s], &b.scal, &b.accel, &b.inputs, &b.bforce,
-                ],
-            )
-        });
-        let module = shader::module(device, "sph/forces.wgsl", &source());
-        let pl = shader::pipeline_layout(device, label, &[shared, &layout]);
-        let make = |e: &str| shader::pipeline(device, &module, &pl, e, &[("SOLVER", solver)]);
+        let setup = setup.constant("SOLVER", solver);
+        let make = |e: &str| setup.pipeline(e);
         ForcesPass {
             explicit_forces: make("explicit_forces"),
             nonpressure_accel: make("nonpressure_accel"),

@@ -15,7 +15,8 @@
 //!
 //! One module per pass, each owning its pipelines, its group-1 layout and bind groups,
 //! and one shader file per pass (`shaders/sph/<pass>.wgsl`, composed with `common.wgsl`
-//! by `shader`): `plan` (`begin_frame`, `plan`), `sort`, `density`, `forces` (explicit
+//! by `shader`; `pass` makes a pass's layout, bind groups and pipelines from one list of
+//! its buffers): `plan` (`begin_frame`, `plan`), `sort`, `density`, `forces` (explicit
 //! forces, non-pressure forces, integrate, advect, boundary forces), `dfsph`, `pbf`,
 //! `density_error` (the mean error, DFSPH convergence), `derived`, `bodies`. Buffers are
 //! apart from the pipelines (`buffers`); `uniforms` mirrors the WGSL structs; `readback`
@@ -34,6 +35,7 @@ mod density_error;
 mod derived;
 mod dfsph;
 mod forces;
+mod pass;
 mod pbf;
 mod plan;
 mod readback;
@@ -102,31 +104,6 @@ fn shared_group(
     step: &wgpu::Buffer,
 ) -> wgpu::BindGroup {
     bind_buffers(device, layout, label, &[params, step])
-}
-
-/// A group-1 layout of a pass that searches neighbours: `neighbours.wgsl`'s bindings 0–3
-/// (read-only), then the pass's `own` entries (bindings from 4).
-fn neighbour_layout(
-    device: &wgpu::Device,
-    label: &str,
-    own: &[wgpu::BindGroupLayoutEntry],
-) -> wgpu::BindGroupLayout {
-    let mut entries: Vec<_> = (0..4).map(|i| compute_storage(i, true)).collect();
-    entries.extend_from_slice(own);
-    shader::bind_group_layout(device, label, &entries)
-}
-
-/// A group 1 of [`neighbour_layout`]: [`Buffers::neighbours`], then `own`.
-fn neighbour_group(
-    device: &wgpu::Device,
-    layout: &wgpu::BindGroupLayout,
-    label: &str,
-    b: &Buffers,
-    own: &[&wgpu::Buffer],
-) -> wgpu::BindGroup {
-    let mut all = b.neighbours().to_vec();
-    all.extend_from_slice(own);
-    bind_buffers(device, layout, label, &all)
 }
 
 /// One dispatch of `x` workgroups (at least one) with the shared group and the pass's own.

@@ -4,9 +4,8 @@
 //! fastest particle, iteration count).
 
 use super::buffers::Buffers;
+use super::pass::{Bind, PassSetup};
 use super::shader::{self, INPUTS, NEIGHBOURS};
-use super::{neighbour_group, neighbour_layout};
-use noctiluca_engine::gpu::compute_storage;
 use noctiluca_engine::wgpu;
 
 const SOURCE: &str = include_str!("../../../../shaders/sph/pbf.wgsl");
@@ -38,31 +37,27 @@ impl PbfPass {
         b: &Buffers,
         solver: f64,
     ) -> Self {
-        let label = "sph pbf";
-        let layout = neighbour_layout(
+        use Bind::{Read, Write};
+        let (setup, groups) = PassSetup::with_neighbours(
             device,
-            label,
-            &[
-                compute_storage(4, false), // pos
-                compute_storage(5, false), // vel
-                compute_storage(6, false), // scal
-                compute_storage(7, false), // accel
-                compute_storage(8, false), // aux
-                compute_storage(9, true),  // inputs
-            ],
+            shared,
+            b,
+            "sph pbf",
+            "sph/pbf.wgsl",
+            &source(),
+            |s| {
+                vec![
+                    Write(&b.pos[s]),
+                    Write(&b.vel[s]),
+                    Write(&b.scal),
+                    Write(&b.accel),
+                    Write(&b.aux),
+                    Read(&b.inputs),
+                ]
+            },
         );
-        let groups = [0usize, 1].map(|s| {
-            neighbour_group(
-                device,
-                &layout,
-                label,
-                b,
-                &[&b.pos[s], &b.vel[s], &b.scal, &b.accel, &b.aux, &b.inputs],
-            )
-        });
-        let module = shader::module(device, "sph/pbf.wgsl", &source());
-        let pl = shader::pipeline_layout(device, label, &[shared, &layout]);
-        let make = |e: &str| shader::pipeline(device, &module, &pl, e, &[("SOLVER", solver)]);
+        let setup = setup.constant("SOLVER", solver);
+        let make = |e: &str| setup.pipeline(e);
         PbfPass {
             predict: make("pbf_predict"),
             lambda: make("pbf_lambda"),

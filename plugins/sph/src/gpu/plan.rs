@@ -3,6 +3,7 @@
 //! maximum speed and acceleration (timestep.rs conditions). The CPU's side: the first dt,
 //! and how many substeps and DFSPH iterations to record, from the reports that came back.
 
+use super::pass::PassSetup;
 use super::shader;
 use super::uniforms::StepState;
 use crate::cpu::StepReport;
@@ -23,14 +24,10 @@ pub struct PlanPass {
 
 impl PlanPass {
     pub fn new(device: &wgpu::Device, shared: &wgpu::BindGroupLayout, solver: f64) -> Self {
-        let module = shader::module(device, "sph/plan.wgsl", &source());
-        let layout = shader::pipeline_layout(device, "sph plan", &[shared]);
+        let setup = PassSetup::new(device, shared, "sph plan", "sph/plan.wgsl", &source(), &[]);
         PlanPass {
-            begin_frame: shader::pipeline(device, &module, &layout, "begin_frame", &[]),
-            plan: shader::pipeline(
-                device,
-                &module,
-                &layout,
+            begin_frame: setup.pipeline("begin_frame"),
+            plan: setup.pipeline_with(
                 "plan",
                 &[
                     ("SOLVER", solver),

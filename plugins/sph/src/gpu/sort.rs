@@ -5,8 +5,8 @@
 
 use super::buffers::Buffers;
 use super::dispatch;
+use super::pass::{self, Bind, PassSetup};
 use super::shader::{self, SCAN_BLOCK, SCAN_WG, WG};
-use noctiluca_engine::gpu::{bind_buffers, compute_storage};
 use noctiluca_engine::wgpu;
 
 const SOURCE: &str = include_str!("../../../../shaders/sph/sort.wgsl");
@@ -30,6 +30,26 @@ pub struct SortBuffers<'a> {
     pub block_sums: &'a wgpu::Buffer,
 }
 
+impl<'a> SortBuffers<'a> {
+    /// The sources are read; the rest written.
+    fn binds(&self) -> [Bind<'a>; 11] {
+        use Bind::{Read, Write};
+        [
+            Read(self.src_pos),
+            Read(self.src_vel),
+            Read(self.src_id),
+            Write(self.dst_pos),
+            Write(self.dst_vel),
+            Write(self.dst_id),
+            Write(self.cell_of),
+            Write(self.rank),
+            Write(self.cell_count),
+            Write(self.cell_start),
+            Write(self.block_sums),
+        ]
+    }
+}
+
 pub struct SortPass {
     layout: wgpu::BindGroupLayout,
     clear_counts: wgpu::ComputePipeline,
@@ -45,75 +65,49 @@ pub struct SortPass {
 
 impl SortPass {
     pub fn new(device: &wgpu::Device, shared: &wgpu::BindGroupLayout, b: &Buffers) -> Self {
-        // src_pos, src_vel, src_id read; the rest read-write.
-        let entries: Vec<_> = (0..11).map(|i| compute_storage(i, i < 3)).collect();
-        let layout = shader::bind_group_layout(device, "sph sort", &entries);
-        let module = shader::module(device, "sph/sort.wgsl", &source());
-        let pl = shader::pipeline_layout(device, "sph sort", &[shared, &layout]);
-        let make = |e: &str| shader::pipeline(device, &module, &pl, e, &[]);
-        let fluid = [0usize, 1].map(|s| {
+        let fluid = |s: usize| {
             let d = 1 - s;
-            Self::bind_with(
-                device,
-                &layout,
-                "sph sort",
-                SortBuffers {
-                    src_pos: &b.pos[s],
-                    src_vel: &b.vel[s],
-                    src_id: &b.id[s],
-                    dst_pos: &b.pos[d],
-                    dst_vel: &b.vel[d],
-                    dst_id: &b.id[d],
-                    cell_of: &b.cell_of,
-                    rank: &b.rank,
-                    cell_count: &b.cell_count,
-                    cell_start: &b.cell_start,
-                    block_sums: &b.block_sums,
-                },
-            )
-        });
+            SortBuffers {
+                src_pos: &b.pos[s],
+                src_vel: &b.vel[s],
+                src_id: &b.id[s],
+                dst_pos: &b.pos[d],
+                dst_vel: &b.vel[d],
+                dst_id: &b.id[d],
+                cell_of: &b.cell_of,
+                rank: &b.rank,
+                cell_count: &b.cell_count,
+                cell_start: &b.cell_start,
+                block_sums: &b.block_sums,
+            }
+        };
+        let setup = PassSetup::new(
+            device,
+            shared,
+            "sph sort",
+            "sph/sort.wgsl",
+            &source(),
+            &fluid(0).binds(),
+        );
         SortPass {
-            clear_counts: make("clear_counts"),
-            grid_count: make("grid_count"),
-            scan_blocks: make("scan_blocks"),
-            scan_block_sums: make("scan_block_sums"),
-            scan_add: make("scan_add"),
-            reorder: make("reorder"),
-            reorder_always: make("reorder_always"),
-            fluid,
-            layout,
+            clear_counts: setup.pipeline("clear_counts"),
+            grid_count: setup.pipeline("grid_count"),
+            scan_blocks: setup.pipeline("scan_blocks"),
+            scan_block_sums: setup.pipeline("scan_block_sums"),
+            scan_add: setup.pipeline("scan_add"),
+            reorder: setup.pipeline("reorder"),
+            reorder_always: setup.pipeline("reorder_always"),
+            fluid: [0, 1].map(|s| setup.group(&fluid(s).binds())),
+            layout: setup
+                .own_layout()
+                .expect("the sort binds its own group")
+                .clone(),
         }
     }
 
     /// A group 1 for another sort (the boundary of moving bodies).
     pub fn bind(&self, device: &wgpu::Device, label: &str, b: SortBuffers<'_>) -> wgpu::BindGroup {
-        Self::bind_with(device, &self.layout, label, b)
-    }
-
-    fn bind_with(
-        device: &wgpu::Device,
-        layout: &wgpu::BindGroupLayout,
-        label: &str,
-        b: SortBuffers<'_>,
-    ) -> wgpu::BindGroup {
-        bind_buffers(
-            device,
-            layout,
-            label,
-            &[
-                b.src_pos,
-                b.src_vel,
-                b.src_id,
-                b.dst_pos,
-                b.dst_vel,
-                b.dst_id,
-                b.cell_of,
-                b.rank,
-                b.cell_count,
-                b.cell_start,
-                b.block_sums,
-            ],
-        )
+        pass::group(device, &self.layout, label, &b.binds())
     }
 
     /// Sorts `items` into `cells` cells; `always` sorts even after a plan with no time left.
