@@ -95,11 +95,11 @@ pub const FLAG_HOOK_COLOURS: u32 = 4;
 
 impl GlowUniform {
     pub fn new(p: &GlowParams, n: usize, touches: usize, time: f64, dt: f32) -> Self {
-        let ramp = p.ramp.resampled();
-        let mut r = [Vec4::ZERO; MAX_RAMP_STOPS];
-        for (o, (_, c)) in r.iter_mut().zip(ramp.stops()) {
-            *o = Vec4::new(c[0], c[1], c[2], 0.0);
-        }
+        // Resampled in place: a frame's uniform allocates nothing.
+        let r = p
+            .ramp
+            .resampled_colours()
+            .map(|c| Vec4::new(c[0], c[1], c[2], 0.0));
         let flags = ((p.shear as u32) * FLAG_SHEAR) | ((p.touch as u32) * FLAG_TOUCH);
         GlowUniform {
             stim: Vec4::new(

@@ -65,16 +65,23 @@ impl Ramp {
         s[s.len() - 1].1
     }
 
-    /// The ramp resampled at 8 evenly spaced levels: the form the GPU evaluates, and the
-    /// form two ramps blend in (a transition between patterns).
+    /// The colours at 8 evenly spaced levels (0, 1/7, …, 1), without allocating: the
+    /// form the GPU evaluates.
+    pub fn resampled_colours(&self) -> [[f32; 3]; MAX_RAMP_STOPS] {
+        let n = MAX_RAMP_STOPS;
+        std::array::from_fn(|i| self.sample(i as f32 / (n - 1) as f32))
+    }
+
+    /// The ramp resampled at 8 evenly spaced levels: the form two ramps blend in (a
+    /// transition between patterns).
     pub fn resampled(&self) -> Ramp {
         let n = MAX_RAMP_STOPS;
         Ramp {
-            stops: (0..n)
-                .map(|i| {
-                    let t = i as f32 / (n - 1) as f32;
-                    (t, self.sample(t))
-                })
+            stops: self
+                .resampled_colours()
+                .into_iter()
+                .enumerate()
+                .map(|(i, c)| (i as f32 / (n - 1) as f32, c))
                 .collect(),
         }
     }

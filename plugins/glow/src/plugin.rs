@@ -153,11 +153,17 @@ impl Glow {
         }
         if light.levels_wanted() {
             let u = GlowUniform::new(&self.params, self.n, 0, 0.0, 0.0);
-            let states = self.states();
-            light.set_levels(|l| {
-                l.clear();
-                l.extend(states.iter().map(|s| model::level(s, &u)));
-            });
+            let mut fill = |states: &[FlashState]| {
+                light.set_levels(|l| {
+                    l.clear();
+                    l.extend(states.iter().map(|s| model::level(s, &u)));
+                })
+            };
+            // The CPU's states are read where they are (no copy per frame).
+            match &self.backend {
+                Backend::Cpu { state, .. } => fill(state),
+                Backend::Gpu(g) => fill(&g.read_state()),
+            }
         }
     }
 
