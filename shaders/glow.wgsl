@@ -6,7 +6,7 @@ struct GlowUniform {
     stim: vec4<f32>,     // μ/threshold, 1 + ln s_sat, latency (s), refractory (s)
     light: vec4<f32>,    // τr (s), τd (s), flash cost, τ_rec (s)
     out: vec4<f32>,      // 1/peak, brightness, ambient, flicker
-    time: vec4<f32>,     // flicker rate (Hz), time (s), dt (s), -
+    time: vec4<f32>,     // flicker rate (Hz), time (s), dt (s), level threshold of the statistics
     counts: vec4<u32>,   // particles, touches, flags (1 shear, 2 touch, 4 hook colours), -
     ramp: array<vec4<f32>, 8>,
 };
@@ -22,6 +22,10 @@ struct FlashState {
 @group(0) @binding(2) var<storage, read_write> state: array<FlashState>;
 @group(0) @binding(3) var<storage, read_write> emission: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read> hook_colours: array<vec4<f32>>;
+// Level statistics (level_partials, level_finish): per workgroup, then the total
+// (x count at or above the threshold, y Σ level, z peak level).
+@group(0) @binding(5) var<storage, read_write> level_partials: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read_write> level_stats: array<vec4<f32>>;
 
 // The water's buffers (SPH plugin), current arrangement.
 @group(1) @binding(0) var<storage, read> ids: array<u32>;
@@ -130,4 +134,45 @@ fn apply_hook_colours(@builtin(global_invocation_id) gid: vec3<u32>) {
     let slot = gid.x;
     if slot >= u.counts.x { return; }
     emission[slot] = vec4<f32>(hook_colours[ids[slot]].xyz, 1.0);
+}
+
+// ---------------------------------------------------------------- level statistics
+// What sound asks of the light (model.rs `level`; signals LightStats), reduced here so it
+// comes back as 16 bytes, asynchronously, instead of a level per particle.
+
+var<workgroup> red: array<vec4<f32>, WG>;
+
+fn combine(a: vec4<f32>, b: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(a.x + b.x, a.y + b.y, max(a.z, b.z), 0.0);
+}
+
+fn reduce(lid: u32) {
+    workgroupBarrier();
+    for (var off = WG / 2u; off > 0u; off >>= 1u) {
+        if lid < off { red[lid] = combine(red[lid], red[lid + off]); }
+        workgroupBarrier();
+    }
+}
+
+@compute @workgroup_size(WG)
+fn level_partials_pass(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>,
+                       @builtin(global_invocation_id) gid: vec3<u32>) {
+    var x = vec4<f32>(0.0);
+    if gid.x < u.counts.x {
+        let l = state[gid.x].a.z * u.out.x;
+        x = vec4<f32>(select(0.0, 1.0, l >= u.time.w), l, l, 0.0);
+    }
+    red[lid.x] = x;
+    reduce(lid.x);
+    if lid.x == 0u { level_partials[wid.x] = red[0]; }
+}
+
+@compute @workgroup_size(WG)
+fn level_finish(@builtin(local_invocation_id) lid: vec3<u32>) {
+    let groups = (u.counts.x + WG - 1u) / WG;
+    var x = vec4<f32>(0.0);
+    for (var g = lid.x; g < groups; g += WG) { x = combine(x, level_partials[g]); }
+    red[lid.x] = x;
+    reduce(lid.x);
+    if lid.x == 0u { level_stats[0] = red[0]; }
 }

@@ -156,6 +156,10 @@ struct StepState {
     a_max_prev: f32,
     fixed_dt: f32,           // > 0: every substep takes exactly this dt (CpuSolver::step)
     rho_max_bits: atomic<u32>, // max ρ of the last density pass (wcsph: the Tait sound speed in plan)
+    flow_speed_sum: f32,     // Σ|v| over the fluid at the frame's end (flow.wgsl, when asked)
+    flow_energy_sum: f32,    // Σ½|v|²
+    flow_speed_max: f32,     // max |v|
+    flow_valid: u32,         // 1: the flow fields are this frame's
 };
 
 // ---------------------------------------------------------------- shared bind group (0)

@@ -13,6 +13,7 @@ fn begin_frame() {
     step.max_density_error = 0.0;
     atomicStore(&step.clamped, 0u);
     atomicStore(&step.grid_clamped, 0u);
+    step.flow_valid = 0u;
 }
 
 // timestep.rs LIMIT_SLACK: how far a substep may exceed its limit rather than add one (set

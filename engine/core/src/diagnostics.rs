@@ -5,7 +5,7 @@
 //! system (its `trace` feature): [`SystemTimingLayer`] sums them, so every plugin's
 //! systems are timed without wrapping them.
 
-use crate::gpu::GpuContext;
+use crate::gpu::{GpuContext, GpuCounts};
 use crate::phase::Phase;
 use bevy_ecs::prelude::*;
 use serde_json::json;
@@ -77,6 +77,8 @@ pub struct Diagnostics {
     pub status: BTreeMap<&'static str, String>,
     marks: [Option<Instant>; 6],
     started: Instant,
+    /// The GPU counters at the end of the last frame.
+    gpu_counts: Option<GpuCounts>,
 }
 
 impl Default for Diagnostics {
@@ -94,6 +96,7 @@ impl Default for Diagnostics {
             status: BTreeMap::new(),
             marks: [None; 6],
             started: Instant::now(),
+            gpu_counts: None,
         }
     }
 }
@@ -286,10 +289,14 @@ pub(crate) fn end_frame_mark(world: &mut World) {
         .get_resource::<GpuContext>()
         .filter(|_| world.resource::<Diagnostics>().gpu_timing)
         .map(|ctx| {
+            ctx.counters.timers_read();
             let mut p = ctx.profiler.lock().expect("profiler lock");
             p.collect(&ctx.device, &ctx.queue)
         })
         .unwrap_or_default();
+    let counts = world
+        .get_resource::<GpuContext>()
+        .map(|ctx| ctx.counters.counts());
     let mut d = world.resource_mut::<Diagnostics>();
     d.mark(5);
     if let (Some(a), Some(b)) = (d.marks[0], d.marks[5]) {
@@ -303,6 +310,31 @@ pub(crate) fn end_frame_mark(world: &mut World) {
     d.set_count("entities", entities);
     for (label, secs) in gpu {
         d.gpu_passes.entry(label).or_default().add(secs);
+    }
+    if let Some(now) = counts {
+        // Per frame; the first frame (start-up uploads and reads) counts from zero.
+        let f = now - d.gpu_counts.unwrap_or_default();
+        d.gpu_counts = Some(now);
+        d.record_gpu_frame(&f);
+    }
+}
+
+impl Diagnostics {
+    /// One frame's GPU transfers and waits (`gpu.*` values).
+    fn record_gpu_frame(&mut self, f: &GpuCounts) {
+        self.record("gpu.blocking_waits", f.blocking_waits as f64);
+        self.record("gpu.readback_bytes", f.readback_bytes as f64);
+        self.record("gpu.upload_bytes", f.upload_bytes as f64);
+        self.record("gpu.dispatches", f.dispatches as f64);
+        self.record("gpu.output_readbacks", f.output_readbacks as f64);
+        if f.timer_readbacks > 0 {
+            self.record("gpu.timer_readbacks", f.timer_readbacks as f64);
+        }
+    }
+
+    /// A value's statistics (`gpu.blocking_waits`, `water.dt`, …).
+    pub fn value(&self, name: &str) -> Option<&Stat> {
+        self.values.get(name)
     }
 }
 

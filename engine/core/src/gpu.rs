@@ -6,6 +6,7 @@
 
 use bevy_app::App;
 use bevy_ecs::prelude::*;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 #[derive(Debug, thiserror::Error)]
@@ -33,6 +34,86 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     pub info: wgpu::AdapterInfo,
     pub profiler: Arc<Mutex<GpuProfiler>>,
+    /// What went to and came back from this device, and how often the CPU waited for it.
+    pub counters: Arc<GpuCounters>,
+}
+
+/// Transfers and waits on one device, counted where they happen: every blocking readback
+/// goes through [`GpuContext::read_buffer`], [`GpuContext::read_buffers`],
+/// [`GpuContext::with_mapped`] or [`GpuContext::wait`]; uploads through
+/// [`GpuContext::write`]; compute dispatches are counted by the passes that record them.
+/// The engine turns them into per-frame figures (`gpu.*` in `--stats`), and a test holds
+/// the frame loop to zero blocking waits.
+#[derive(Debug, Default)]
+pub struct GpuCounters {
+    blocking_waits: AtomicU64,
+    readback_bytes: AtomicU64,
+    output_readbacks: AtomicU64,
+    timer_readbacks: AtomicU64,
+    upload_bytes: AtomicU64,
+    dispatches: AtomicU64,
+}
+
+/// A snapshot of [`GpuCounters`] (totals since the device opened).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GpuCounts {
+    /// Times the CPU waited for the GPU to finish work (simulation and effects).
+    pub blocking_waits: u64,
+    /// Bytes those waits brought back.
+    pub readback_bytes: u64,
+    /// Rendered frames read back to be written out (headless PNG/video: the output itself).
+    pub output_readbacks: u64,
+    /// Readbacks of the GPU pass timers (only while `--stats` asks for GPU times).
+    pub timer_readbacks: u64,
+    pub upload_bytes: u64,
+    pub dispatches: u64,
+}
+
+impl std::ops::Sub for GpuCounts {
+    type Output = GpuCounts;
+    fn sub(self, o: GpuCounts) -> GpuCounts {
+        GpuCounts {
+            blocking_waits: self.blocking_waits - o.blocking_waits,
+            readback_bytes: self.readback_bytes - o.readback_bytes,
+            output_readbacks: self.output_readbacks - o.output_readbacks,
+            timer_readbacks: self.timer_readbacks - o.timer_readbacks,
+            upload_bytes: self.upload_bytes - o.upload_bytes,
+            dispatches: self.dispatches - o.dispatches,
+        }
+    }
+}
+
+impl GpuCounters {
+    pub fn counts(&self) -> GpuCounts {
+        let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        GpuCounts {
+            blocking_waits: get(&self.blocking_waits),
+            readback_bytes: get(&self.readback_bytes),
+            output_readbacks: get(&self.output_readbacks),
+            timer_readbacks: get(&self.timer_readbacks),
+            upload_bytes: get(&self.upload_bytes),
+            dispatches: get(&self.dispatches),
+        }
+    }
+
+    /// A blocking wait that brought `bytes` back.
+    pub fn waited(&self, bytes: u64) {
+        self.blocking_waits.fetch_add(1, Ordering::Relaxed);
+        self.readback_bytes.fetch_add(bytes, Ordering::Relaxed);
+    }
+
+    pub fn uploaded(&self, bytes: u64) {
+        self.upload_bytes.fetch_add(bytes, Ordering::Relaxed);
+    }
+
+    /// A readback of the pass timers.
+    pub fn timers_read(&self) {
+        self.timer_readbacks.fetch_add(1, Ordering::Relaxed);
+    }
+
+    pub fn dispatched(&self, n: u64) {
+        self.dispatches.fetch_add(n, Ordering::Relaxed);
+    }
 }
 
 impl GpuContext {
@@ -112,6 +193,7 @@ impl GpuContext {
             queue,
             info,
             profiler: Arc::new(Mutex::new(profiler)),
+            counters: Arc::default(),
         })
     }
 
@@ -150,7 +232,35 @@ impl GpuContext {
         let mut enc = self.device.create_command_encoder(&Default::default());
         enc.copy_buffer_to_buffer(buffer, offset, &staging, 0, size);
         self.queue.submit([enc.finish()]);
+        self.counters.waited(size);
         map_blocking(&self.device, &staging)
+    }
+
+    /// Writes `data` into `buffer` at `offset` (counted as uploaded).
+    pub fn write(&self, buffer: &wgpu::Buffer, offset: u64, data: &[u8]) {
+        self.counters.uploaded(data.len() as u64);
+        self.queue.write_buffer(buffer, offset, data);
+    }
+
+    /// Waits until the GPU has finished the work submitted so far (a blocking wait).
+    pub fn wait(&self) {
+        self.counters.waited(0);
+        let _ = self.device.poll(wgpu::PollType::wait_indefinitely());
+    }
+
+    /// [`with_mapped`], counted as a blocking wait.
+    pub fn with_mapped<T>(&self, buffer: &wgpu::Buffer, f: impl FnOnce(&[u8]) -> T) -> T {
+        self.counters.waited(buffer.size());
+        with_mapped(&self.device, buffer, f)
+    }
+
+    /// [`with_mapped`] for a rendered frame read back to be written out (counted as output,
+    /// not as a wait of the frame loop).
+    pub fn with_mapped_output<T>(&self, buffer: &wgpu::Buffer, f: impl FnOnce(&[u8]) -> T) -> T {
+        self.counters
+            .output_readbacks
+            .fetch_add(1, Ordering::Relaxed);
+        with_mapped(&self.device, buffer, f)
     }
 
     /// Several whole-prefix reads `(buffer, bytes)` in one submission and one wait (one
@@ -180,6 +290,7 @@ impl GpuContext {
             }
         }
         self.queue.submit([enc.finish()]);
+        self.counters.waited(total);
         with_mapped(&self.device, &staging, |bytes| {
             reads
                 .iter()
@@ -395,5 +506,111 @@ impl GpuProfiler {
                 Some((l, b.saturating_sub(a) as f64 * self.period_ns as f64 * 1e-9))
             })
             .collect()
+    }
+}
+
+/// Small buffers read back without waiting: each frame copies its bytes into one of a few
+/// staging slots and maps it; a later frame takes what has arrived. The CPU never waits,
+/// so what it gets is a frame (or, when the GPU is behind, a few) old.
+pub struct AsyncReadback {
+    slots: Vec<ReadbackSlot>,
+    size: u64,
+    next: usize,
+    /// Submission order of the slot's copy (to take the newest).
+    serial: u64,
+}
+
+struct ReadbackSlot {
+    buffer: wgpu::Buffer,
+    ready: Arc<std::sync::atomic::AtomicBool>,
+    pending: bool,
+    serial: u64,
+}
+
+impl AsyncReadback {
+    /// `slots` staging buffers of `size` bytes (rounded up to wgpu's copy alignment).
+    pub fn new(device: &wgpu::Device, label: &str, size: u64, slots: usize) -> Self {
+        let size = size.max(4).div_ceil(wgpu::COPY_BUFFER_ALIGNMENT) * wgpu::COPY_BUFFER_ALIGNMENT;
+        AsyncReadback {
+            slots: (0..slots.max(1))
+                .map(|_| ReadbackSlot {
+                    buffer: device.create_buffer(&wgpu::BufferDescriptor {
+                        label: Some(label),
+                        size,
+                        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                        mapped_at_creation: false,
+                    }),
+                    ready: Arc::new(std::sync::atomic::AtomicBool::new(false)),
+                    pending: false,
+                    serial: 0,
+                })
+                .collect(),
+            size,
+            next: 0,
+            serial: 0,
+        }
+    }
+
+    /// The slot for this frame's copy, if one is free (else this frame is not read back);
+    /// record copies of at most [`AsyncReadback::size`] bytes into its buffer, then
+    /// [`AsyncReadback::map`] it after the submission.
+    pub fn slot(&mut self) -> Option<(usize, &wgpu::Buffer)> {
+        let k = (0..self.slots.len())
+            .map(|i| (self.next + i) % self.slots.len())
+            .find(|&k| !self.slots[k].pending)?;
+        self.next = (k + 1) % self.slots.len();
+        Some((k, &self.slots[k].buffer))
+    }
+
+    pub fn size(&self) -> u64 {
+        self.size
+    }
+
+    /// Maps slot `k` once the GPU gets there (after the submission that copied into it).
+    pub fn map(&mut self, k: usize) {
+        self.serial += 1;
+        let s = &mut self.slots[k];
+        s.pending = true;
+        s.serial = self.serial;
+        let ready = s.ready.clone();
+        s.buffer.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+            if r.is_ok() {
+                ready.store(true, Ordering::Release);
+            }
+        });
+    }
+
+    /// Hands the newest arrived copy to `f` (older arrived ones are dropped); `None` if
+    /// none has arrived. Never waits: call `device.poll(Poll)` first to run callbacks.
+    pub fn take_newest<T>(&mut self, f: impl FnOnce(&[u8]) -> T) -> Option<T> {
+        let mut newest: Option<usize> = None;
+        for (k, s) in self.slots.iter().enumerate() {
+            if s.pending
+                && s.ready.load(Ordering::Acquire)
+                && newest.is_none_or(|j| self.slots[j].serial < s.serial)
+            {
+                newest = Some(k);
+            }
+        }
+        let k = newest?;
+        let out = {
+            let view = self.slots[k].buffer.slice(..).get_mapped_range().ok()?;
+            f(&view)
+        };
+        // Release every arrived slot at or before the newest.
+        let serial = self.slots[k].serial;
+        for s in &mut self.slots {
+            if s.pending && s.ready.load(Ordering::Acquire) && s.serial <= serial {
+                s.buffer.unmap();
+                s.pending = false;
+                s.ready.store(false, Ordering::Release);
+            }
+        }
+        Some(out)
+    }
+
+    /// Whether a copy is still on its way.
+    pub fn any_pending(&self) -> bool {
+        self.slots.iter().any(|s| s.pending)
     }
 }

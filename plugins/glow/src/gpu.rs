@@ -1,6 +1,9 @@
 //! The glow model on the GPU (`shaders/glow.wgsl`), reading the SPH solver's own buffers.
 use glam::Vec4;
-use noctiluca_engine::gpu::{GpuContext, bind_buffers, buffer_entry, compute_storage};
+use noctiluca_engine::gpu::{
+    AsyncReadback, GpuContext, bind_buffers, buffer_entry, compute_storage,
+};
+use noctiluca_signals::LightStats;
 
 use noctiluca_glow_model::model::{FlashState, GlowUniform, MAX_TOUCHES, TouchSphere};
 
@@ -28,6 +31,10 @@ pub struct GlowGpu {
     water_bgs: Vec<(WaterBuffers, wgpu::BindGroup)>,
     update: wgpu::ComputePipeline,
     apply_hook: wgpu::ComputePipeline,
+    level_partials: wgpu::ComputePipeline,
+    level_finish: wgpu::ComputePipeline,
+    level_stats: wgpu::Buffer,
+    stats_readback: AsyncReadback,
     touch_scratch: Vec<Vec4>,
 }
 
@@ -65,6 +72,12 @@ impl GlowGpu {
         );
         let emission = buf("glow emission", n64 * 16, U::STORAGE | U::COPY_SRC);
         let hook_colours = buf("glow hook colours", n64 * 16, U::STORAGE | U::COPY_DST);
+        let level_partials = buf(
+            "glow level partials",
+            n64.div_ceil(WG as u64) * 16,
+            U::STORAGE,
+        );
+        let level_stats = buf("glow level stats", 16, U::STORAGE | U::COPY_SRC);
         ctx.queue.write_buffer(
             &state,
             0,
@@ -82,6 +95,8 @@ impl GlowGpu {
                 compute_storage(2, false),
                 compute_storage(3, false),
                 compute_storage(4, true),
+                compute_storage(5, false),
+                compute_storage(6, false),
             ],
         });
         let water_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -96,7 +111,15 @@ impl GlowGpu {
             device,
             &own_layout,
             "glow own",
-            &[&uniform, &touches, &state, &emission, &hook_colours],
+            &[
+                &uniform,
+                &touches,
+                &state,
+                &emission,
+                &hook_colours,
+                &level_partials,
+                &level_stats,
+            ],
         );
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("glow.wgsl"),
@@ -130,6 +153,10 @@ impl GlowGpu {
             water_bgs: Vec::new(),
             update: make("update"),
             apply_hook: make("apply_hook_colours"),
+            level_partials: make("level_partials_pass"),
+            level_finish: make("level_finish"),
+            level_stats,
+            stats_readback: AsyncReadback::new(device, "glow level stats readback", 16, 3),
             touch_scratch: Vec::with_capacity(2 * MAX_TOUCHES),
         }
     }
@@ -159,8 +186,8 @@ impl GlowGpu {
 
     /// Advances every particle by one frame (`u.time.z` seconds).
     pub fn update(&mut self, u: &GlowUniform, touches: &[TouchSphere], water: &WaterBuffers) {
-        let q = &self.ctx.queue;
-        q.write_buffer(&self.uniform, 0, bytemuck::bytes_of(u));
+        let q = &self.ctx;
+        q.write(&self.uniform, 0, bytemuck::bytes_of(u));
         if u.counts[1] > 0 {
             self.touch_scratch.clear();
             for t in touches.iter().take(MAX_TOUCHES) {
@@ -168,17 +195,65 @@ impl GlowGpu {
                 self.touch_scratch
                     .push(Vec4::new(t.strength, 0.0, 0.0, 0.0));
             }
-            q.write_buffer(&self.touches, 0, bytemuck::cast_slice(&self.touch_scratch));
+            q.write(&self.touches, 0, bytemuck::cast_slice(&self.touch_scratch));
         }
         let bg = self.water_bg(water);
         self.dispatch(&self.update, &bg, "glow update");
     }
 
+    /// Reduces the levels to [`LightStats`] at the threshold in `u.time.w` (after
+    /// [`GlowGpu::update`]) and starts their readback; [`GlowGpu::take_stats`] collects it.
+    pub fn reduce_levels(&mut self, water: &WaterBuffers) {
+        if self.n == 0 {
+            return;
+        }
+        let bg = self.water_bg(water);
+        let ctx = self.ctx.clone();
+        let mut enc = ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("glow level stats"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("glow level stats"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, &self.own_bg, &[]);
+            pass.set_bind_group(1, &bg, &[]);
+            pass.set_pipeline(&self.level_partials);
+            pass.dispatch_workgroups(self.n.div_ceil(WG), 1, 1);
+            pass.set_pipeline(&self.level_finish);
+            pass.dispatch_workgroups(1, 1, 1);
+            ctx.counters.dispatched(2);
+        }
+        let slot = self.stats_readback.slot().map(|(k, b)| {
+            enc.copy_buffer_to_buffer(&self.level_stats, 0, b, 0, 16);
+            k
+        });
+        ctx.queue.submit([enc.finish()]);
+        if let Some(k) = slot {
+            self.stats_readback.map(k);
+        }
+    }
+
+    /// The newest level statistics that have come back (never waits).
+    pub fn take_stats(&mut self) -> Option<LightStats> {
+        let _ = self.ctx.device.poll(wgpu::PollType::Poll);
+        self.stats_readback.take_newest(|bytes| {
+            let v: [f32; 4] = bytemuck::pod_read_unaligned(&bytes[..16]);
+            LightStats {
+                count: v[0] as u32,
+                sum: v[1] as f64,
+                peak: v[2],
+            }
+        })
+    }
+
     /// Replaces the emission with a hook's colours (rgb per particle id).
     pub fn apply_hook_colours(&mut self, colours: &[Vec4], water: &WaterBuffers) {
         self.ctx
-            .queue
-            .write_buffer(&self.hook_colours, 0, bytemuck::cast_slice(colours));
+            .write(&self.hook_colours, 0, bytemuck::cast_slice(colours));
         let bg = self.water_bg(water);
         self.dispatch(&self.apply_hook, &bg, "glow hook colours");
     }
@@ -201,6 +276,7 @@ impl GlowGpu {
             pass.set_bind_group(0, &self.own_bg, &[]);
             pass.set_bind_group(1, water_bg, &[]);
             pass.dispatch_workgroups(self.n.div_ceil(WG), 1, 1);
+            self.ctx.counters.dispatched(1);
         }
         drop(profiler);
         ctx.queue.submit([enc.finish()]);

@@ -19,7 +19,7 @@ use rayon::prelude::*;
 
 use crate::gpu::{GlowGpu, WaterBuffers};
 use crate::model::{self, FlashState, GlowUniform, MAX_TOUCHES, TouchSphere};
-use noctiluca_signals::{Emission, ParticleLight, Touch};
+use noctiluca_signals::{Emission, LightStats, ParticleLight, Touch};
 
 /// What the scene's `[glow]` section asks for.
 #[derive(Clone, Debug)]
@@ -70,6 +70,8 @@ pub struct Glow {
     /// This frame's touches, the glow's own limit and priority applied.
     touches: Vec<Touch>,
     spheres: Vec<TouchSphere>,
+    /// The level threshold of the statistics a consumer asked for this frame.
+    stats_threshold: Option<f32>,
 }
 
 impl Glow {
@@ -84,6 +86,7 @@ impl Glow {
             arrays: FrameArrays::default(),
             colours: Vec::new(),
             touch_events: Vec::new(),
+            stats_threshold: None,
             last_fault: None,
             faults: 0,
             reported: 0,
@@ -133,10 +136,17 @@ impl Glow {
         self.faults
     }
 
+    /// Level statistics at `threshold` wanted from this frame's [`Glow::update`] (a
+    /// consumer's [`ParticleLight::want_stats`]).
+    pub fn want_stats(&mut self, threshold: Option<f32>) {
+        self.stats_threshold = threshold;
+    }
+
     /// Hands this frame's light to the other plugins: the emission where it lives (the CPU
     /// backend's copied into `light`'s buffer, which is kept; the GPU's buffer shared), and
-    /// the levels if a consumer asked for them.
-    pub fn publish(&self, light: &mut ParticleLight) {
+    /// the level statistics if a consumer asked for them (the CPU's of this frame, read in
+    /// place; the GPU's reduced there and the newest that came back, never waited for).
+    pub fn publish(&mut self, light: &mut ParticleLight) {
         match &self.backend {
             Backend::Cpu { emission, .. } => match &mut light.emission {
                 Emission::Cpu(out) => {
@@ -151,18 +161,19 @@ impl Glow {
                 }
             }
         }
-        if light.levels_wanted() {
-            let u = GlowUniform::new(&self.params, self.n, 0, 0.0, 0.0);
-            let mut fill = |states: &[FlashState]| {
-                light.set_levels(|l| {
-                    l.clear();
-                    l.extend(states.iter().map(|s| model::level(s, &u)));
-                })
-            };
-            // The CPU's states are read where they are (no copy per frame).
-            match &self.backend {
-                Backend::Cpu { state, .. } => fill(state),
-                Backend::Gpu(g) => fill(&g.read_state()),
+        let Some(threshold) = light.stats_wanted() else {
+            return;
+        };
+        let u = GlowUniform::new(&self.params, self.n, 0, 0.0, 0.0);
+        match &mut self.backend {
+            Backend::Cpu { state, .. } => light.set_stats(LightStats::of(
+                state.iter().map(|s| model::level(s, &u)),
+                threshold,
+            )),
+            Backend::Gpu(g) => {
+                if let Some(stats) = g.take_stats() {
+                    light.set_stats(stats);
+                }
             }
         }
     }
@@ -238,7 +249,8 @@ impl Glow {
         if self.n == 0 {
             return;
         }
-        let u = GlowUniform::new(&self.params, self.n, self.spheres.len(), time, dt);
+        let mut u = GlowUniform::new(&self.params, self.n, self.spheres.len(), time, dt);
+        u.time.w = self.stats_threshold.unwrap_or(0.0);
         let wants_hook = self.host.as_ref().is_some_and(|h| h.wants_frame());
         match (&mut self.backend, water.particles()) {
             (
@@ -294,6 +306,9 @@ impl Glow {
                     aux: aux.clone(),
                 };
                 g.update(&u, &self.spheres, &wb);
+                if self.stats_threshold.is_some() {
+                    g.reduce_levels(&wb);
+                }
             }
             _ => return,
         }
@@ -641,6 +656,7 @@ fn update_glow(
     scratch.clear();
     scratch.extend(touches.read().copied());
     light.begin_frame();
+    glow.want_stats(light.stats_wanted());
     glow.update(&water, &scratch, clock.sim_time, dt);
     glow.publish(&mut light);
     diag.record("glow.update_ms", t0.elapsed().as_secs_f64() * 1e3);

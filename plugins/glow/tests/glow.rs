@@ -73,6 +73,56 @@ fn touch(center: Vec3, radius: f32) -> Touch {
 }
 
 #[test]
+fn level_statistics_are_reduced_on_the_gpu_and_agree_with_the_cpu() {
+    use noctiluca_signals::{LightStats, ParticleLight};
+    let p = GlowParams {
+        shear: false,
+        ..GlowParams::default()
+    };
+    let max = Vec3::new(0.6, 0.1, 0.2);
+    let (mut wc, _) = water(Backend::Cpu, max);
+    let (mut wg, _) = water(Backend::Gpu, max);
+    let (mut gc, mut gg) = (glow(p.clone(), &wc), glow(p, &wg));
+    let c = Vec3::new(0.31, 0.05, 0.11);
+    let threshold = 0.05;
+    let (mut lc, mut lg) = (ParticleLight::default(), ParticleLight::default());
+    let dt = 1.0 / 60.0;
+    for f in 0..8 {
+        let t = f as f64 * dt as f64;
+        let touches = if f < 3 {
+            vec![touch(c, 2.34 * 0.02)]
+        } else {
+            vec![]
+        };
+        for (w, g, l) in [(&mut wc, &mut gc, &mut lc), (&mut wg, &mut gg, &mut lg)] {
+            g.prepare(w, t);
+            w.advance(dt);
+            l.begin_frame();
+            l.want_stats(threshold);
+            g.want_stats(l.stats_wanted());
+            g.update(w, &touches, t, dt);
+            g.publish(l);
+        }
+    }
+    // The CPU answers in the frame; it is the statistics of its levels.
+    let cpu = lc.stats().expect("the CPU's statistics of this frame");
+    assert_eq!(cpu, LightStats::of(gc.levels(), threshold));
+    assert!(cpu.count >= 20, "{} particles lit", cpu.count);
+    // The GPU's come back later: once its work is done, the newest is this frame's.
+    wg.gpu().unwrap().context().wait();
+    lg.begin_frame();
+    lg.want_stats(threshold);
+    gg.publish(&mut lg);
+    let gpu = lg.stats().expect("the GPU's statistics came back");
+    assert_eq!(gpu.count, cpu.count);
+    assert!(
+        (gpu.sum - cpu.sum).abs() < 1e-4 * cpu.sum,
+        "{gpu:?} vs {cpu:?}"
+    );
+    assert!((gpu.peak - cpu.peak).abs() < 1e-5, "{gpu:?} vs {cpu:?}");
+}
+
+#[test]
 fn gpu_and_cpu_glow_agree() {
     // Water at rest (a full-width layer), lit by a touch: the same ids light up, equally.
     let p = GlowParams {

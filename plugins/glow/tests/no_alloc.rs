@@ -1,5 +1,5 @@
 //! Once warm, a CPU glow frame allocates nothing: the stimulus, the flash states, the
-//! emission handed to the renderer and the levels a consumer asked for all reuse their
+//! emission handed to the renderer and the level statistics a consumer asked for all reuse their
 //! buffers (a counting global allocator; one test in this binary).
 use glam::Vec3;
 use noctiluca_engine::scene::Tank;
@@ -52,10 +52,11 @@ fn a_warm_cpu_glow_frame_with_levels_does_not_allocate() {
         water.advance(dt);
         let before = ALLOCS.allocations();
         light.begin_frame();
-        light.want_levels();
+        light.want_stats(0.1);
+        glow.want_stats(light.stats_wanted());
         glow.update(&water, &touches, t, dt);
         glow.publish(&mut light);
-        let stats = light.stats(0.1).expect("the levels asked for");
+        let stats = light.stats().expect("the statistics asked for");
         let after = ALLOCS.allocations();
         lit = stats.count;
         // The first frames size the buffers.

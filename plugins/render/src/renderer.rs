@@ -4,7 +4,7 @@ use bytemuck::{Pod, Zeroable};
 use noctiluca_engine::bevy_ecs::prelude::*;
 use noctiluca_engine::frame::FrameImage;
 use noctiluca_engine::glam::{self, Vec3, Vec4};
-use noctiluca_engine::gpu::{GpuContext, bind_buffers, buffer_entry, with_mapped};
+use noctiluca_engine::gpu::{GpuContext, bind_buffers, buffer_entry};
 use noctiluca_engine::scene::Tank;
 use noctiluca_engine::wgpu;
 use noctiluca_signals::Emission;
@@ -736,8 +736,7 @@ impl Renderer {
         let n = water.len();
         let mut cam = self.camera_uniform(n);
         cam.glow_color[3] = !matches!(emission, Emission::None) as u32 as f32;
-        ctx.queue
-            .write_buffer(&self.camera_buf, 0, bytemuck::bytes_of(&cam));
+        ctx.write(&self.camera_buf, 0, bytemuck::bytes_of(&cam));
         let (pos_buf, vel_buf, scal_buf) = match water.particles() {
             ParticleData::Gpu {
                 positions,
@@ -756,16 +755,13 @@ impl Renderer {
                 let v = self.upload_vel.clone().expect("upload buffers");
                 let d = self.upload_scal.clone().expect("upload buffers");
                 if n > 0 {
-                    ctx.queue
-                        .write_buffer(&p, 0, bytemuck::cast_slice(positions));
-                    ctx.queue
-                        .write_buffer(&v, 0, bytemuck::cast_slice(velocities));
+                    ctx.write(&p, 0, bytemuck::cast_slice(positions));
+                    ctx.write(&v, 0, bytemuck::cast_slice(velocities));
                     if self.settings.view == View::Density {
                         self.scal_scratch.clear();
                         self.scal_scratch
                             .extend(densities.iter().map(|&r| Vec4::new(r, 0.0, 0.0, 0.0)));
-                        ctx.queue
-                            .write_buffer(&d, 0, bytemuck::cast_slice(&self.scal_scratch));
+                        ctx.write(&d, 0, bytemuck::cast_slice(&self.scal_scratch));
                     }
                 }
                 (p, v, d)
@@ -777,7 +773,7 @@ impl Renderer {
                 self.ensure_upload(device, n as u64);
                 let b = self.upload_emission.clone().expect("upload buffers");
                 if n > 0 && e.len() == n {
-                    ctx.queue.write_buffer(&b, 0, bytemuck::cast_slice(e));
+                    ctx.write(&b, 0, bytemuck::cast_slice(e));
                 }
                 b
             }
@@ -786,7 +782,7 @@ impl Renderer {
         let scene_bg = self.scene_bind_group(device, &pos_buf, &vel_buf, &scal_buf, &emission_buf);
         let out_i = self.tonemap_for(device, OUTPUT_FORMAT);
         let surf_i = surface.map(|(_, f)| self.tonemap_for(device, f));
-        ctx.queue.write_buffer(
+        ctx.write(
             &self.post_buf,
             0,
             bytemuck::cast_slice(&[
@@ -898,7 +894,7 @@ impl Renderer {
         let padded = self.padded_row as usize;
         image.rgba.clear();
         // Straight from the mapped buffer into the frame image, dropping the row padding.
-        with_mapped(&ctx.device, &self.readback, |bytes| {
+        ctx.with_mapped_output(&self.readback, |bytes| {
             for line in bytes.chunks(padded).take(self.height as usize) {
                 image.rgba.extend_from_slice(&line[..row.min(line.len())]);
             }

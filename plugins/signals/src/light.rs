@@ -28,58 +28,60 @@ pub struct LightStats {
 
 /// The water's light, published by the glow every frame in `Phase::Effects`.
 ///
-/// Levels cost a readback on the GPU, so they are produced only on demand: a consumer calls
-/// [`ParticleLight::want_levels`] before `Phase::Effects`, and reads
-/// [`ParticleLight::stats`] after it in the same frame.
+/// Level statistics are produced on demand: a consumer calls [`ParticleLight::want_stats`]
+/// before `Phase::Effects` and reads [`ParticleLight::stats`] after it in the same frame.
+/// A CPU producer answers with this frame's; a GPU producer reduces them on the GPU and
+/// answers with the newest that has come back (a frame or two old), never waiting.
 #[derive(Resource, Debug, Default)]
 pub struct ParticleLight {
     pub emission: Emission,
-    wanted: bool,
-    levels: Vec<f32>,
+    wanted: Option<f32>,
+    stats: LightStats,
     fresh: bool,
 }
 
 impl ParticleLight {
-    /// Asks for this frame's per-particle levels (before `Phase::Effects`).
-    pub fn want_levels(&mut self) {
-        self.wanted = true;
+    /// Asks for this frame's level statistics at `threshold` (before `Phase::Effects`).
+    pub fn want_stats(&mut self, threshold: f32) {
+        self.wanted = Some(threshold);
     }
 
-    /// The producer's side: were levels asked for this frame?
-    pub fn levels_wanted(&self) -> bool {
+    /// The producer's side: the threshold asked for this frame, if any.
+    pub fn stats_wanted(&self) -> Option<f32> {
         self.wanted
     }
 
-    /// The producer's side: this frame's levels (particle id order), answering the request.
-    /// `fill` writes into a buffer kept from frame to frame.
-    pub fn set_levels(&mut self, fill: impl FnOnce(&mut Vec<f32>)) {
-        fill(&mut self.levels);
-        self.wanted = false;
+    /// The producer's side: the statistics answering the request.
+    pub fn set_stats(&mut self, stats: LightStats) {
+        self.stats = stats;
+        self.wanted = None;
         self.fresh = true;
     }
 
-    /// The producer's side, at the start of its update: last frame's levels are stale.
+    /// The producer's side, at the start of its update: last frame's statistics are stale.
     pub fn begin_frame(&mut self) {
         self.fresh = false;
     }
 
-    /// This frame's levels, if they were asked for and produced.
-    pub fn levels(&self) -> Option<&[f32]> {
-        self.fresh.then_some(&self.levels[..])
+    /// This frame's answer: count at or above the threshold asked for, sum and peak of the
+    /// levels; `None` if none was produced this frame (no producer, or nothing back yet).
+    pub fn stats(&self) -> Option<LightStats> {
+        self.fresh.then_some(self.stats)
     }
+}
 
-    /// Count at or above `threshold`, sum and peak of this frame's levels, if produced.
-    pub fn stats(&self, threshold: f32) -> Option<LightStats> {
-        let levels = self.levels()?;
+impl LightStats {
+    /// The statistics of `levels` at `threshold`.
+    pub fn of(levels: impl IntoIterator<Item = f32>, threshold: f32) -> LightStats {
         let mut s = LightStats::default();
-        for &l in levels {
+        for l in levels {
             if l >= threshold {
                 s.count += 1;
             }
             s.sum += l as f64;
             s.peak = s.peak.max(l);
         }
-        Some(s)
+        s
     }
 }
 
@@ -88,18 +90,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn levels_exist_only_in_the_frame_they_were_produced() {
+    fn statistics_exist_only_in_the_frame_they_were_produced() {
         let mut light = ParticleLight::default();
-        assert!(light.stats(0.1).is_none());
-        light.want_levels();
-        assert!(light.levels_wanted());
-        light.set_levels(|l| l.extend([0.0, 0.2, 0.5]));
-        assert!(!light.levels_wanted());
-        let s = light.stats(0.2).expect("levels of this frame");
+        assert!(light.stats().is_none());
+        light.want_stats(0.2);
+        assert_eq!(light.stats_wanted(), Some(0.2));
+        light.set_stats(LightStats::of([0.0, 0.2, 0.5], 0.2));
+        assert!(light.stats_wanted().is_none());
+        let s = light.stats().expect("statistics of this frame");
         assert_eq!(s.count, 2);
         assert!((s.sum - 0.7).abs() < 1e-6);
         assert_eq!(s.peak, 0.5);
         light.begin_frame();
-        assert!(light.levels().is_none());
+        assert!(light.stats().is_none());
     }
 }

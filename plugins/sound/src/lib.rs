@@ -32,7 +32,7 @@ use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
 use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
 use noctiluca_signals::{ParticleLight, TrackedHands};
-use noctiluca_sph::{ParticleData, Water};
+use noctiluca_sph::Water;
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
 
 /// What the scene's `[sound]` section asks for.
@@ -175,50 +175,37 @@ impl SoundParams {
     }
 }
 
-/// The raw parameters of this frame, from the water, its light (levels asked for with
-/// [`ParticleLight::want_levels`] this frame; none without a light producer) and the
-/// tracked hands.
+/// The raw parameters of this frame, from the water's flow statistics
+/// ([`Water::request_flow_stats`]), its light's statistics (asked for with
+/// [`ParticleLight::want_stats`] this frame; none without a light producer) and the tracked
+/// hands. Nothing here reads a particle back. Figures that have not come back this frame
+/// (GPU statistics in flight) keep their values in `last`.
 pub fn aggregate(
     time: f64,
     water: &Water,
     light: &ParticleLight,
     hands: &TrackedHands,
     tank: &Tank,
-    glow_level: f32,
-    speeds: &mut Vec<f32>,
+    last: &SoundParams,
 ) -> SoundParams {
     let mut p = SoundParams {
         time,
-        ..Default::default()
+        touches: Vec::new(),
+        ..*last
     };
     let n = water.len().max(1) as f32;
-    if let Some(stats) = light.stats(glow_level) {
+    if let Some(stats) = light.stats() {
         p.glow_count = stats.count;
         p.glow_fraction = stats.count as f32 / n;
         p.glow_total = stats.sum as f32;
         p.glow_mean = (stats.sum / n as f64) as f32;
         p.glow_peak = stats.peak;
     }
-    speeds.clear();
-    match water.particles() {
-        ParticleData::Cpu { velocities, .. } => {
-            speeds.extend(velocities.iter().map(|v| v.truncate().length()))
-        }
-        ParticleData::Gpu { .. } => {
-            if let Some(g) = water.gpu() {
-                speeds.extend(g.read_velocities().iter().map(|v| v.truncate().length()));
-            }
-        }
+    if let Some(flow) = water.report.flow {
+        p.flow_mean = flow.mean_speed;
+        p.flow_max = flow.max_speed;
+        p.flow_energy = flow.mean_kinetic_energy;
     }
-    let (mut sum, mut max, mut e) = (0.0f64, 0.0f32, 0.0f64);
-    for &s in speeds.iter() {
-        sum += s as f64;
-        max = max.max(s);
-        e += 0.5 * (s as f64) * (s as f64);
-    }
-    p.flow_mean = (sum / n as f64) as f32;
-    p.flow_max = max;
-    p.flow_energy = (e / n as f64) as f32;
     let size = tank.size().max(Vec3::splat(1e-6));
     p.touches = hands
         .hands
@@ -240,7 +227,8 @@ pub struct Sound {
     recorder: Option<std::io::BufWriter<std::fs::File>>,
     smoothed: SoundParams,
     last_update: Option<f64>,
-    speeds: Vec<f32>,
+    /// The last raw figures (kept where new ones have not come back).
+    last_raw: SoundParams,
     pub sent: u64,
     pub send_errors: u64,
     last_error_log: Option<Instant>,
@@ -276,7 +264,7 @@ impl Sound {
             recorder,
             smoothed: SoundParams::default(),
             last_update: None,
-            speeds: Vec::new(),
+            last_raw: SoundParams::default(),
             sent: 0,
             send_errors: 0,
             last_error_log: None,
@@ -464,10 +452,22 @@ impl Plugin for SoundPlugin {
     }
 }
 
-/// Light levels cost a readback on the GPU: ask for them only in frames that send.
-fn ask_for_light(sound: Res<Sound>, clock: Res<SimClock>, mut light: ResMut<ParticleLight>) {
+/// Asks, in frames that send, for the light's statistics at the glow level, and for the
+/// water's flow statistics (reduced where the water lives; on the GPU they come back
+/// without a wait, a frame or two old).
+fn ask_for_light(
+    sound: Res<Sound>,
+    clock: Res<SimClock>,
+    mut light: ResMut<ParticleLight>,
+    mut water: ResMut<Water>,
+    mut flow_asked: Local<bool>,
+) {
+    if !*flow_asked {
+        water.request_flow_stats();
+        *flow_asked = true;
+    }
     if sound.due(clock.sim_time) {
-        light.want_levels();
+        light.want_stats(sound.config.glow_level);
     }
 }
 
@@ -484,11 +484,9 @@ fn send_sound(
     if !sound.due(time) {
         return;
     }
-    let level = sound.config.glow_level;
-    let mut speeds = std::mem::take(&mut sound.speeds);
-    let raw = aggregate(time, &water, &light, &hands, &tank, level, &mut speeds);
-    sound.speeds = speeds;
+    let raw = aggregate(time, &water, &light, &hands, &tank, &sound.last_raw);
     sound.update(&raw);
+    sound.last_raw = raw;
     diag.set_status(
         "sound",
         format!(

@@ -110,6 +110,8 @@ pub trait SphBackend: Send + Sync + 'static {
     fn set_velocity_inputs(&mut self, inputs: &[VelocityInput]);
     /// Derived fields to compute at the end of each frame (none unless asked for).
     fn set_derived(&mut self, derived: DerivedFields);
+    /// Flow statistics in each frame's report (GPU: reduced on the GPU, no readback).
+    fn set_flow_stats(&mut self, on: bool);
     /// The accuracy the frame budget affords (CFL number, PBF iterations, DFSPH tolerance),
     /// from the next frame on (budget.rs).
     fn set_accuracy(&mut self, accuracy: Accuracy);
@@ -205,6 +207,9 @@ impl SphBackend for CpuSolver {
     fn set_derived(&mut self, derived: DerivedFields) {
         CpuSolver::set_derived(self, derived)
     }
+    fn set_flow_stats(&mut self, on: bool) {
+        CpuSolver::set_flow_stats(self, on)
+    }
     fn set_accuracy(&mut self, accuracy: Accuracy) {
         CpuSolver::set_accuracy(self, accuracy)
     }
@@ -270,6 +275,9 @@ impl SphBackend for GpuSolver {
     }
     fn set_derived(&mut self, derived: DerivedFields) {
         GpuSolver::set_derived(self, derived)
+    }
+    fn set_flow_stats(&mut self, on: bool) {
+        GpuSolver::set_flow_stats(self, on)
     }
     fn set_accuracy(&mut self, accuracy: Accuracy) {
         GpuSolver::set_accuracy(self, accuracy)

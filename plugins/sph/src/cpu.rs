@@ -87,6 +87,38 @@ pub struct StepReport {
     pub clamped: u32,
     /// Largest particle speed after the last substep (m/s).
     pub v_max: f32,
+    /// The flow at the frame's end, when asked for (`set_flow_stats`).
+    pub flow: Option<FlowStats>,
+}
+
+/// The fluid's motion at a frame's end, summed over its particles (sound's flow figures).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FlowStats {
+    /// ⟨|v|⟩ (m/s).
+    pub mean_speed: f32,
+    /// max |v| (m/s).
+    pub max_speed: f32,
+    /// ⟨½|v|²⟩, kinetic energy per unit mass (J/kg).
+    pub mean_kinetic_energy: f32,
+}
+
+impl FlowStats {
+    /// The statistics of `velocities` (xyz, m/s).
+    pub fn of(velocities: &[Vec4]) -> FlowStats {
+        let (mut sum, mut energy, mut max) = (0.0f64, 0.0f64, 0.0f32);
+        for v in velocities {
+            let s = v.truncate().length();
+            sum += s as f64;
+            energy += 0.5 * (s as f64) * (s as f64);
+            max = max.max(s);
+        }
+        let n = velocities.len().max(1) as f64;
+        FlowStats {
+            mean_speed: (sum / n) as f32,
+            max_speed: max,
+            mean_kinetic_energy: (energy / n) as f32,
+        }
+    }
 }
 
 /// Per-substep statistics.
@@ -259,6 +291,8 @@ pub struct CpuSolver {
 
     inputs: Vec<VelocityInput>,
     derived: DerivedFields,
+    /// Flow statistics wanted in the report.
+    flow_stats: bool,
     speed: Vec<f32>,
     shear: Vec<f32>,
 
@@ -337,6 +371,7 @@ impl CpuSolver {
             tmp_u32: vec![0; n],
             inputs: Vec::with_capacity(16),
             derived: DerivedFields::default(),
+            flow_stats: false,
             speed: Vec::new(),
             shear: Vec::new(),
             v_max: 0.0,
@@ -405,6 +440,9 @@ impl CpuSolver {
         if self.derived.speed || self.derived.shear_rate {
             self.update_derived();
         }
+        if self.flow_stats {
+            rep.flow = Some(FlowStats::of(self.velocities()));
+        }
         self.last_report = rep;
         rep
     }
@@ -463,6 +501,11 @@ impl CpuSolver {
 
     /// Choose the derived fields computed at the end of each `advance` (buffers are allocated
     /// here, not per step).
+    /// Flow statistics in the reports from the next frame on.
+    pub fn set_flow_stats(&mut self, on: bool) {
+        self.flow_stats = on;
+    }
+
     pub fn set_derived(&mut self, derived: DerivedFields) {
         self.derived = derived;
         let n = self.len();

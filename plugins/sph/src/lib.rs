@@ -29,7 +29,7 @@ pub mod validation;
 
 pub use backend::{Backend, NewBody, ParticleData, Snapshot, SphBackend, new_backend};
 pub use boundary::{BodyForce, BodyHandle, BodyMotion};
-pub use cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
+pub use cpu::{CpuSolver, DerivedFields, FlowStats, StepReport, VelocityInput};
 pub use gpu::GpuSolver;
 pub use params::{SolverKind, SphParams};
 pub use plugin::{FluidBlock, SphPlugin, Water, WaterBuilder, WaterConfig, WaterSet};

@@ -224,6 +224,12 @@ impl Water {
         self.backend.set_derived(derived);
     }
 
+    /// Asks for flow statistics in every report from now on ([`StepReport::flow`]; on the
+    /// GPU they come back with the report, a frame late).
+    pub fn request_flow_stats(&mut self) {
+        self.backend.set_flow_stats(true);
+    }
+
     /// The accuracy the frame budget affords, from the next frame on (budget.rs).
     pub fn set_accuracy(&mut self, accuracy: crate::budget::Accuracy) {
         self.backend.set_accuracy(accuracy);
@@ -503,6 +509,12 @@ fn step_water(
         );
     }
     diag.record("water.substeps", r.substeps as f64);
+    if let Some(g) = water.gpu() {
+        diag.record(
+            "water.gpu_dispatches_per_substep",
+            g.dispatches_per_substep(),
+        );
+    }
     diag.record("water.dt_min_s", r.dt_min as f64);
     diag.record("water.dt_max_s", r.dt_max as f64);
     diag.record("water.density_error", r.max_density_error as f64);

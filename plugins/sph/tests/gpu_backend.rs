@@ -278,6 +278,48 @@ fn gpu_adaptive_frames_cover_the_frame_time_and_conserve_particles() {
 
 /// Speed and shear rate, computed only on request, agree with the CPU's.
 #[test]
+fn gpu_flow_statistics_are_reduced_on_the_gpu_and_follow_the_cpu() {
+    use noctiluca_sph::FlowStats;
+    let ctx = gpu();
+    let (params, tank, pts) = scene(SolverKind::Wcsph);
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
+    let mut gpu = GpuSolver::new(&ctx, params.clone(), tank, &pts, &vel).unwrap();
+    let mut unasked = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
+    cpu.set_flow_stats(true);
+    gpu.set_flow_stats(true);
+    for _ in 0..12 {
+        cpu.advance(1.0 / 120.0);
+        gpu.advance(1.0 / 120.0);
+        unasked.advance(1.0 / 120.0);
+    }
+    let g = gpu
+        .sync()
+        .flow
+        .expect("flow statistics in the GPU's report");
+    // Exactly the statistics of the GPU's own velocities at the frame's end.
+    let exact = FlowStats::of(&gpu.read_velocities());
+    assert!(exact.max_speed > 0.1, "the column falls: {exact:?}");
+    assert!((g.mean_speed - exact.mean_speed).abs() < 1e-4 * exact.mean_speed);
+    assert!(
+        (g.mean_kinetic_energy - exact.mean_kinetic_energy).abs()
+            < 1e-4 * exact.mean_kinetic_energy
+    );
+    assert_eq!(g.max_speed, exact.max_speed);
+    // And close to the CPU's (their adaptive steps differ a little).
+    let c = cpu
+        .last_report()
+        .flow
+        .expect("flow statistics in the CPU's report");
+    assert!(
+        (c.mean_speed - g.mean_speed).abs() < 0.05 * c.mean_speed,
+        "CPU {c:?}, GPU {g:?}"
+    );
+    // Nothing is computed for a solver nobody asked.
+    assert!(unasked.sync().flow.is_none());
+}
+
+#[test]
 fn gpu_derived_fields_match_cpu() {
     use noctiluca_sph::DerivedFields;
     let ctx = gpu();

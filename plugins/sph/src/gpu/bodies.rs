@@ -145,7 +145,7 @@ impl GpuSolver {
         }
         b.boundary.set_body_motion(body, motion);
         b.motions[i] = BodyGpu::new(motion, 0.0);
-        self.ctx.queue.write_buffer(
+        self.ctx.write(
             &b.buffers.bodies,
             (i * std::mem::size_of::<BodyGpu>()) as u64,
             bytemuck::bytes_of(&b.motions[i]),
@@ -188,7 +188,6 @@ impl GpuSolver {
             m.angular[3] += dt;
         }
         self.ctx
-            .queue
-            .write_buffer(&b.buffers.bodies, 0, bytemuck::cast_slice(&b.motions));
+            .write(&b.buffers.bodies, 0, bytemuck::cast_slice(&b.motions));
     }
 }

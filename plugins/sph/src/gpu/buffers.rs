@@ -72,6 +72,8 @@ pub struct Buffers {
     pub warm: wgpu::Buffer,
     /// Per-workgroup sums of the error.
     pub partials: wgpu::Buffer,
+    /// Per-workgroup flow statistics (flow.rs).
+    pub flow_partials: wgpu::Buffer,
     pub cell_of: wgpu::Buffer,
     pub rank: wgpu::Buffer,
     pub cell_count: wgpu::Buffer,
@@ -127,6 +129,7 @@ impl Buffers {
                 bytemuck::cast_slice(&cpu.warm_start_sums()),
             ),
             partials: zeroed("sph partials", n.div_ceil(SCAN_WG) as u64 * 4),
+            flow_partials: zeroed("sph flow partials", n.div_ceil(SCAN_WG) as u64 * 16),
             cell_of: zeroed("sph cell_of", n as u64 * 4),
             rank: zeroed("sph rank", n as u64 * 4),
             cell_count: zeroed("sph cell_count", cells as u64 * 4),

@@ -34,6 +34,7 @@ mod density;
 mod density_error;
 mod derived;
 mod dfsph;
+mod flow;
 mod forces;
 mod pass;
 mod pbf;
@@ -54,6 +55,7 @@ use density::DensityPass;
 use density_error::DensityErrorPass;
 use derived::DerivedPass;
 use dfsph::DfsphPass;
+use flow::FlowPass;
 use forces::ForcesPass;
 use glam::Vec3;
 use noctiluca_engine::gpu::{GpuContext, bind_buffers, buffer_entry, compute_storage};
@@ -77,6 +79,7 @@ pub fn shader_sources() -> Vec<(&'static str, String)> {
         ("density_error", density_error::source()),
         ("derived", derived::source()),
         ("bodies", bodies::source()),
+        ("flow", flow::source()),
     ]
 }
 
@@ -106,6 +109,15 @@ fn shared_group(
     bind_buffers(device, layout, label, &[params, step])
 }
 
+thread_local! {
+    /// Dispatches recorded on this thread (frames are recorded on one thread).
+    static RECORDED: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+fn recorded_dispatches() -> u64 {
+    RECORDED.with(|c| c.get())
+}
+
 /// One dispatch of `x` workgroups (at least one) with the shared group and the pass's own.
 fn dispatch(
     pass: &mut wgpu::ComputePass<'_>,
@@ -114,6 +126,7 @@ fn dispatch(
     own: Option<&wgpu::BindGroup>,
     x: u32,
 ) {
+    RECORDED.with(|c| c.set(c.get() + 1));
     pass.set_pipeline(pipeline);
     pass.set_bind_group(0, shared, &[]);
     if let Some(own) = own {
@@ -142,6 +155,9 @@ pub struct GpuSolver {
     pbf: Option<PbfPass>,
     density_error: DensityErrorPass,
     derived: DerivedPass,
+    flow: FlowPass,
+    /// Flow statistics wanted in the report (`set_flow_stats`).
+    flow_stats: bool,
     param_data: Params,
     /// `param_data` changed since the last upload.
     params_dirty: bool,
@@ -156,6 +172,8 @@ pub struct GpuSolver {
     derived_speed: bool,
     time: f64,
     bodies: Option<Bodies>,
+    /// The last frame's recorded dispatches and substeps.
+    recorded: (u64, u32),
 }
 
 impl GpuSolver {
@@ -221,6 +239,8 @@ impl GpuSolver {
                 .then(|| PbfPass::new(device, &shared_layout, &buffers, solver)),
             density_error: DensityErrorPass::new(device, &shared_layout, &buffers, solver),
             derived: DerivedPass::new(device, &shared_layout, &buffers, solver),
+            flow: FlowPass::new(device, &shared_layout, &buffers),
+            flow_stats: false,
             sort,
             bodies,
             ctx: ctx.clone(),
@@ -237,6 +257,7 @@ impl GpuSolver {
             current: 0,
             readbacks: Readbacks::new(device),
             report: StepReport::default(),
+            recorded: (0, 0),
             dt_estimate: dt0,
             inputs: Vec::with_capacity(16),
             derived_shear: false,
@@ -309,6 +330,12 @@ impl GpuSolver {
         self.derived_shear = derived.shear_rate;
     }
 
+    /// Flow statistics in the reports from the next frame on (reduced on the GPU, they come
+    /// back with the report).
+    pub fn set_flow_stats(&mut self, on: bool) {
+        self.flow_stats = on;
+    }
+
     /// The accuracy the frame budget affords (`budget.rs`), uploaded with the next frame.
     pub fn set_accuracy(&mut self, accuracy: crate::budget::Accuracy) {
         accuracy.apply(&mut self.params);
@@ -346,7 +373,7 @@ impl GpuSolver {
         // saw the submission finish (seen on a loaded CI machine: a frame-0 report of
         // zeros); poll until no readback is pending, boundedly.
         for _ in 0..1000 {
-            let _ = self.ctx.device.poll(wgpu::PollType::wait_indefinitely());
+            self.ctx.wait();
             self.poll_reports();
             if !self.readbacks.any_pending() {
                 break;
@@ -361,12 +388,12 @@ impl GpuSolver {
         if self.n == 0 {
             return;
         }
-        let queue = &self.ctx.queue;
+        let ctx = self.ctx.clone();
         let b = &self.buffers;
         // Step fields the CPU owns: frame_dt (offset 0) and fixed_dt.
-        queue.write_buffer(&b.step, 0, bytemuck::bytes_of(&frame_dt));
+        ctx.write(&b.step, 0, bytemuck::bytes_of(&frame_dt));
         let fixed_off = std::mem::offset_of!(StepState, fixed_dt) as u64;
-        queue.write_buffer(
+        ctx.write(
             &b.step,
             fixed_off,
             bytemuck::bytes_of(&fixed_dt.unwrap_or(0.0)),
@@ -377,12 +404,11 @@ impl GpuSolver {
         {
             self.params_dirty = false;
             self.param_data.counts.inputs = self.inputs.len() as u32;
-            queue.write_buffer(&b.params, 0, bytemuck::bytes_of(&self.param_data));
+            ctx.write(&b.params, 0, bytemuck::bytes_of(&self.param_data));
             if !self.inputs.is_empty() {
-                queue.write_buffer(&b.inputs, 0, bytemuck::cast_slice(&self.inputs));
+                ctx.write(&b.inputs, 0, bytemuck::cast_slice(&self.inputs));
             }
         }
-        let ctx = self.ctx.clone();
         let mut profiler = ctx.profiler.lock().expect("profiler");
         let mut enc = ctx
             .device
@@ -399,7 +425,15 @@ impl GpuSolver {
                 label: Some("sph"),
                 timestamp_writes: profiler.compute_pass("water.sph"),
             });
+            let before = recorded_dispatches();
             self.current = self.record_passes(&mut pass, substeps);
+            if self.flow_stats {
+                self.flow
+                    .record(&mut pass, &self.shared, self.current, self.n);
+            }
+            let n = recorded_dispatches() - before;
+            ctx.counters.dispatched(n);
+            self.recorded = (n, substeps);
         }
         // Report: copy the step state, map it when the GPU gets there; read next frame.
         let copied = self.readbacks.record(&mut enc, &self.buffers.step);
@@ -553,6 +587,13 @@ impl GpuSolver {
     }
 
     /// Simulated seconds requested so far.
+    /// The last frame's dispatches per recorded substep (the frame's bookkeeping spread
+    /// over its substeps).
+    pub fn dispatches_per_substep(&self) -> f64 {
+        let (n, k) = self.recorded;
+        n as f64 / k.max(1) as f64
+    }
+
     pub fn time(&self) -> f64 {
         self.time
     }

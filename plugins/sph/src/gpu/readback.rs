@@ -4,7 +4,7 @@
 
 use super::GpuSolver;
 use super::uniforms::StepState;
-use crate::cpu::StepReport;
+use crate::cpu::{FlowStats, StepReport};
 use bytemuck::Pod;
 use glam::Vec4;
 use noctiluca_engine::wgpu;
@@ -95,8 +95,16 @@ impl Readbacks {
 }
 
 impl StepState {
-    /// The report of the frame this state ends.
-    pub fn report(&self) -> StepReport {
+    /// The report of the frame this state ends (`n` fluid particles).
+    pub fn report(&self, n: u32) -> StepReport {
+        let flow = (self.flow_valid != 0).then(|| {
+            let n = n.max(1) as f32;
+            FlowStats {
+                mean_speed: self.flow_speed_sum / n,
+                max_speed: self.flow_speed_max,
+                mean_kinetic_energy: self.flow_energy_sum / n,
+            }
+        });
         StepReport {
             substeps: self.substeps,
             dt_min: if self.substeps > 0 { self.dt_min } else { 0.0 },
@@ -109,6 +117,7 @@ impl StepState {
             max_iterations_in_substep: self.max_it_substep,
             clamped: self.clamped,
             v_max: f32::from_bits(self.v_max_bits),
+            flow,
         }
     }
 }
@@ -117,7 +126,7 @@ impl GpuSolver {
     pub(super) fn poll_reports(&mut self) {
         let _ = self.ctx.device.poll(wgpu::PollType::Poll);
         for state in self.readbacks.take_arrived().into_iter().flatten() {
-            let rep = state.report();
+            let rep = state.report(self.n);
             super::plan::update_estimates(
                 &rep,
                 &self.params,

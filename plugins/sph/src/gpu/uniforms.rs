@@ -282,6 +282,10 @@ pub(crate) struct StepState {
     pub a_max_prev: f32,
     pub fixed_dt: f32,
     pub rho_max_bits: u32,
+    pub flow_speed_sum: f32,
+    pub flow_energy_sum: f32,
+    pub flow_speed_max: f32,
+    pub flow_valid: u32,
 }
 
 /// A velocity input (`struct GpuVelocityInput` in inputs.wgsl).
@@ -428,6 +432,7 @@ mirrored! {
         frame_dt, remaining, dt, simulated, dt_min, dt_max, max_density_error, last_error,
         substeps, iterations, max_it_substep, it, converged, solve_mode, v_max_bits, a_max_bits,
         clamped, grid_clamped, v_max_prev, a_max_prev, fixed_dt, rho_max_bits,
+        flow_speed_sum, flow_energy_sum, flow_speed_max, flow_valid,
     },
     GpuVelocityInput { center_radius, velocity_rate },
     BodyGpu { position, rotation, linear, angular },
