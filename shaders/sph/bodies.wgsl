@@ -19,6 +19,8 @@ struct BodyGpu {
 @group(1) @binding(6) var<storage, read> bslot: array<u32>;            // slot → source
 @group(1) @binding(7) var<storage, read_write> bimpulse: array<vec4<f32>>; // per source: ∫ F dt
 @group(1) @binding(8) var<storage, read_write> bangular: array<vec4<f32>>; // per source: ∫ (x − c) × F dt
+@group(1) @binding(9) var<storage, read> body_range: array<vec2<u32>>;    // per body: its sources [x, y)
+@group(1) @binding(10) var<storage, read_write> body_sums: array<vec4<f32>>; // per body: Σ impulse (w wetted), Σ angular
 
 const STATIC: u32 = 0xffffffffu;
 
@@ -75,4 +77,37 @@ fn accumulate_impulses(@builtin(global_invocation_id) gid: vec3<u32>) {
     // w: time with fluid neighbours (BodyForce::wetted).
     bimpulse[k] += vec4<f32>(f, select(0.0, step.dt, any(f != vec3<f32>(0.0))));
     bangular[k] += vec4<f32>(cross(bworld[k].xyz - c, f), 0.0);
+}
+
+var<workgroup> red_impulse: array<vec4<f32>, WG>;
+var<workgroup> red_angular: array<vec4<f32>, WG>;
+
+// Per body (one workgroup each): the frame's impulses of its sources summed, so a frame's
+// forces come back as 32 bytes a body (gpu/bodies.rs body_forces).
+@compute @workgroup_size(WG)
+fn reduce_bodies(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let b = wid.x;
+    let range = body_range[b];
+    var i = vec4<f32>(0.0);
+    var a = vec4<f32>(0.0);
+    for (var k = range.x + lid.x; k < range.y; k += WG) {
+        if bsrc_body[k] == b {
+            i += bimpulse[k];
+            a += bangular[k];
+        }
+    }
+    red_impulse[lid.x] = i;
+    red_angular[lid.x] = a;
+    workgroupBarrier();
+    for (var off = WG / 2u; off > 0u; off >>= 1u) {
+        if lid.x < off {
+            red_impulse[lid.x] += red_impulse[lid.x + off];
+            red_angular[lid.x] += red_angular[lid.x + off];
+        }
+        workgroupBarrier();
+    }
+    if lid.x == 0u {
+        body_sums[2u * b] = red_impulse[0];
+        body_sums[2u * b + 1u] = red_angular[0];
+    }
 }

@@ -324,6 +324,7 @@ impl Diagnostics {
     fn record_gpu_frame(&mut self, f: &GpuCounts) {
         self.record("gpu.blocking_waits", f.blocking_waits as f64);
         self.record("gpu.readback_bytes", f.readback_bytes as f64);
+        self.record("gpu.async_readback_bytes", f.async_readback_bytes as f64);
         self.record("gpu.upload_bytes", f.upload_bytes as f64);
         self.record("gpu.dispatches", f.dispatches as f64);
         self.record("gpu.output_readbacks", f.output_readbacks as f64);

@@ -50,6 +50,7 @@ pub struct GpuCounters {
     readback_bytes: AtomicU64,
     output_readbacks: AtomicU64,
     timer_readbacks: AtomicU64,
+    async_readback_bytes: AtomicU64,
     upload_bytes: AtomicU64,
     dispatches: AtomicU64,
 }
@@ -65,6 +66,8 @@ pub struct GpuCounts {
     pub output_readbacks: u64,
     /// Readbacks of the GPU pass timers (only while `--stats` asks for GPU times).
     pub timer_readbacks: u64,
+    /// Bytes read back without waiting ([`AsyncReadback`]: reports, statistics, forces).
+    pub async_readback_bytes: u64,
     pub upload_bytes: u64,
     pub dispatches: u64,
 }
@@ -77,6 +80,7 @@ impl std::ops::Sub for GpuCounts {
             readback_bytes: self.readback_bytes - o.readback_bytes,
             output_readbacks: self.output_readbacks - o.output_readbacks,
             timer_readbacks: self.timer_readbacks - o.timer_readbacks,
+            async_readback_bytes: self.async_readback_bytes - o.async_readback_bytes,
             upload_bytes: self.upload_bytes - o.upload_bytes,
             dispatches: self.dispatches - o.dispatches,
         }
@@ -91,6 +95,7 @@ impl GpuCounters {
             readback_bytes: get(&self.readback_bytes),
             output_readbacks: get(&self.output_readbacks),
             timer_readbacks: get(&self.timer_readbacks),
+            async_readback_bytes: get(&self.async_readback_bytes),
             upload_bytes: get(&self.upload_bytes),
             dispatches: get(&self.dispatches),
         }
@@ -100,6 +105,12 @@ impl GpuCounters {
     pub fn waited(&self, bytes: u64) {
         self.blocking_waits.fetch_add(1, Ordering::Relaxed);
         self.readback_bytes.fetch_add(bytes, Ordering::Relaxed);
+    }
+
+    /// `bytes` on their way back without a wait.
+    pub fn read_async(&self, bytes: u64) {
+        self.async_readback_bytes
+            .fetch_add(bytes, Ordering::Relaxed);
     }
 
     pub fn uploaded(&self, bytes: u64) {
@@ -513,6 +524,7 @@ impl GpuProfiler {
 /// staging slots and maps it; a later frame takes what has arrived. The CPU never waits,
 /// so what it gets is a frame (or, when the GPU is behind, a few) old.
 pub struct AsyncReadback {
+    counters: Arc<GpuCounters>,
     slots: Vec<ReadbackSlot>,
     size: u64,
     next: usize,
@@ -529,9 +541,11 @@ struct ReadbackSlot {
 
 impl AsyncReadback {
     /// `slots` staging buffers of `size` bytes (rounded up to wgpu's copy alignment).
-    pub fn new(device: &wgpu::Device, label: &str, size: u64, slots: usize) -> Self {
+    pub fn new(ctx: &GpuContext, label: &str, size: u64, slots: usize) -> Self {
+        let device = &ctx.device;
         let size = size.max(4).div_ceil(wgpu::COPY_BUFFER_ALIGNMENT) * wgpu::COPY_BUFFER_ALIGNMENT;
         AsyncReadback {
+            counters: ctx.counters.clone(),
             slots: (0..slots.max(1))
                 .map(|_| ReadbackSlot {
                     buffer: device.create_buffer(&wgpu::BufferDescriptor {
@@ -555,20 +569,27 @@ impl AsyncReadback {
     /// record copies of at most [`AsyncReadback::size`] bytes into its buffer, then
     /// [`AsyncReadback::map`] it after the submission.
     pub fn slot(&mut self) -> Option<(usize, &wgpu::Buffer)> {
-        let k = (0..self.slots.len())
-            .map(|i| (self.next + i) % self.slots.len())
-            .find(|&k| !self.slots[k].pending)?;
+        let k = self.slot_free()?;
         self.next = (k + 1) % self.slots.len();
         Some((k, &self.slots[k].buffer))
+    }
+
+    /// The slot [`AsyncReadback::slot`] would give, if one is free.
+    pub fn slot_free(&self) -> Option<usize> {
+        (0..self.slots.len())
+            .map(|i| (self.next + i) % self.slots.len())
+            .find(|&k| !self.slots[k].pending)
     }
 
     pub fn size(&self) -> u64 {
         self.size
     }
 
-    /// Maps slot `k` once the GPU gets there (after the submission that copied into it).
-    pub fn map(&mut self, k: usize) {
+    /// Maps slot `k` once the GPU gets there (after the submission that copied into it);
+    /// returns the copy's serial (1, 2, …: submission order).
+    pub fn map(&mut self, k: usize) -> u64 {
         self.serial += 1;
+        self.counters.read_async(self.size);
         let s = &mut self.slots[k];
         s.pending = true;
         s.serial = self.serial;
@@ -578,11 +599,13 @@ impl AsyncReadback {
                 ready.store(true, Ordering::Release);
             }
         });
+        self.serial
     }
 
-    /// Hands the newest arrived copy to `f` (older arrived ones are dropped); `None` if
-    /// none has arrived. Never waits: call `device.poll(Poll)` first to run callbacks.
-    pub fn take_newest<T>(&mut self, f: impl FnOnce(&[u8]) -> T) -> Option<T> {
+    /// Hands the newest arrived copy to `f` (older arrived ones are dropped) and returns
+    /// its serial with `f`'s result; `None` if none has arrived. Never waits: call
+    /// `device.poll(Poll)` first to run the map callbacks.
+    pub fn take_newest<T>(&mut self, f: impl FnOnce(&[u8]) -> T) -> Option<(u64, T)> {
         let mut newest: Option<usize> = None;
         for (k, s) in self.slots.iter().enumerate() {
             if s.pending
@@ -606,7 +629,7 @@ impl AsyncReadback {
                 s.ready.store(false, Ordering::Release);
             }
         }
-        Some(out)
+        Some((serial, out))
     }
 
     /// Whether a copy is still on its way.

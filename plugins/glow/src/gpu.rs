@@ -156,7 +156,7 @@ impl GlowGpu {
             level_partials: make("level_partials_pass"),
             level_finish: make("level_finish"),
             level_stats,
-            stats_readback: AsyncReadback::new(device, "glow level stats readback", 16, 3),
+            stats_readback: AsyncReadback::new(ctx, "glow level stats readback", 16, 3),
             touch_scratch: Vec::with_capacity(2 * MAX_TOUCHES),
         }
     }
@@ -240,14 +240,15 @@ impl GlowGpu {
     /// The newest level statistics that have come back (never waits).
     pub fn take_stats(&mut self) -> Option<LightStats> {
         let _ = self.ctx.device.poll(wgpu::PollType::Poll);
-        self.stats_readback.take_newest(|bytes| {
+        let (_, stats) = self.stats_readback.take_newest(|bytes| {
             let v: [f32; 4] = bytemuck::pod_read_unaligned(&bytes[..16]);
             LightStats {
                 count: v[0] as u32,
                 sum: v[1] as f64,
                 peak: v[2],
             }
-        })
+        })?;
+        Some(stats)
     }
 
     /// Replaces the emission with a hook's colours (rgb per particle id).

@@ -7,10 +7,11 @@ use super::buffers::{BodyBuffers, Buffers};
 use super::pass::{Bind, PassSetup};
 use super::shader::{self, WG};
 use super::sort::{SortBuffers, SortPass};
-use super::uniforms::{BodyGpu, Params};
+use super::uniforms::{BodyGpu, Params, StepState};
 use super::{GpuSolver, dispatch, shared_group};
 use crate::boundary::BoundarySet;
 use glam::Vec4;
+use noctiluca_engine::gpu::{AsyncReadback, GpuContext};
 use noctiluca_engine::wgpu;
 
 const SOURCE: &str = include_str!("../../../../shaders/sph/bodies.wgsl");
@@ -30,6 +31,13 @@ pub struct Bodies {
     group: wgpu::BindGroup,
     move_bodies: wgpu::ComputePipeline,
     accumulate: wgpu::ComputePipeline,
+    reduce: wgpu::ComputePipeline,
+    /// Each frame's per-body sums and its step state, read back without waiting.
+    readback: AsyncReadback,
+    /// Serial of the last frame's copy, and of the forces held in `forces`.
+    expected: u64,
+    taken: u64,
+    forces: Vec<crate::BodyForce>,
     /// Boundary particles and the boundary grid's cells.
     count: u32,
     cells: u32,
@@ -37,13 +45,14 @@ pub struct Bodies {
 
 impl Bodies {
     pub fn new(
-        device: &wgpu::Device,
+        ctx: &GpuContext,
         shared: &wgpu::BindGroupLayout,
         b: &Buffers,
         sort: &SortPass,
         boundary: &BoundarySet,
         params: &Params,
     ) -> Self {
+        let device = &ctx.device;
         let sort_params = params.for_boundary_sort();
         let motions: Vec<BodyGpu> = boundary
             .motions()
@@ -61,6 +70,8 @@ impl Bodies {
             Read(&bb.slot_source),
             Write(&bb.impulse),
             Write(&bb.angular),
+            Read(&bb.body_range),
+            Write(&bb.body_sums),
         ];
         let setup = PassSetup::new(
             device,
@@ -98,6 +109,16 @@ impl Bodies {
         Bodies {
             move_bodies: setup.pipeline("move_bodies"),
             accumulate: setup.pipeline("accumulate_impulses"),
+            reduce: setup.pipeline("reduce_bodies"),
+            readback: AsyncReadback::new(
+                ctx,
+                "sph body forces readback",
+                boundary.body_count() as u64 * 32 + std::mem::size_of::<StepState>() as u64,
+                3,
+            ),
+            expected: 0,
+            taken: 0,
+            forces: vec![crate::BodyForce::default(); boundary.body_count()],
             boundary: boundary.clone(),
             motions,
             buffers: bb,
@@ -128,6 +149,73 @@ impl Bodies {
         );
     }
 
+    /// After the frame's substeps: its impulses summed per body (a workgroup per body).
+    pub fn record_reduce(&self, pass: &mut wgpu::ComputePass<'_>, shared: &wgpu::BindGroup) {
+        let n = self.boundary.body_count() as u32;
+        if n > 0 {
+            dispatch(pass, &self.reduce, shared, Some(&self.group), n);
+        }
+    }
+
+    /// Copies the frame's per-body sums and `step` into a free readback slot (after the
+    /// frame's passes); returns the slot to [`Bodies::map_readback`] after the submission.
+    /// Every frame gets one, so the last frame's forces can always be had: with every slot
+    /// still in flight (frames stepped without reading forces), the arrived ones are taken,
+    /// and if none has arrived this waits (counted).
+    pub fn record_readback(
+        &mut self,
+        ctx: &GpuContext,
+        enc: &mut wgpu::CommandEncoder,
+        step: &wgpu::Buffer,
+    ) -> Option<usize> {
+        if self.readback.slot_free().is_none() {
+            let _ = ctx.device.poll(wgpu::PollType::Poll);
+            self.take_forces();
+            if self.readback.slot_free().is_none() {
+                ctx.wait();
+                self.take_forces();
+            }
+        }
+        let sums = self.boundary.body_count() as u64 * 32;
+        let (k, dst) = self.readback.slot()?;
+        if sums > 0 {
+            enc.copy_buffer_to_buffer(&self.buffers.body_sums, 0, dst, 0, sums);
+        }
+        enc.copy_buffer_to_buffer(step, 0, dst, sums, std::mem::size_of::<StepState>() as u64);
+        Some(k)
+    }
+
+    pub fn map_readback(&mut self, k: usize) {
+        self.expected = self.readback.map(k);
+    }
+
+    /// The forces of the newest frame that has come back.
+    fn take_forces(&mut self) {
+        let counts: Vec<u32> = self.boundary.body_particle_counts().collect();
+        let Some((serial, forces)) = self.readback.take_newest(|bytes| {
+            let sums = counts.len() * 32;
+            let state: StepState =
+                bytemuck::pod_read_unaligned(&bytes[sums..sums + std::mem::size_of::<StepState>()]);
+            let d = state.simulated.max(f32::MIN_POSITIVE);
+            counts
+                .iter()
+                .enumerate()
+                .map(|(b, &n)| {
+                    let v: [Vec4; 2] = bytemuck::pod_read_unaligned(&bytes[b * 32..b * 32 + 32]);
+                    crate::BodyForce {
+                        force: v[0].truncate() / d,
+                        torque: v[1].truncate() / d,
+                        wetted: v[0].w / (d * n.max(1) as f32),
+                    }
+                })
+                .collect::<Vec<_>>()
+        }) else {
+            return;
+        };
+        self.taken = serial;
+        self.forces = forces;
+    }
+
     /// The substep's fluid force on each body particle times dt, into the impulses.
     pub fn record_accumulate(&self, pass: &mut wgpu::ComputePass<'_>, shared: &wgpu::BindGroup) {
         let nbw = self.count.div_ceil(WG);
@@ -153,31 +241,24 @@ impl GpuSolver {
     }
 
     /// The fluid's mean force and torque on each body over the last `advance` or `step`
-    /// (as [`crate::CpuSolver::body_forces`]). Waits for the GPU and reads the impulses back:
-    /// a consumer that asks pays for it.
+    /// (as [`crate::CpuSolver::body_forces`]). Summed per body on the GPU and read back
+    /// without waiting: when the GPU has kept up, the last frame's have arrived by now; when
+    /// it is a frame behind, this waits for them (a blocking wait, counted), so the coupling
+    /// always sees the last frame's forces.
     pub fn body_forces(&mut self) -> Vec<crate::BodyForce> {
-        let rep = self.sync();
-        let Some(b) = &self.bodies else {
+        let ctx = self.ctx.clone();
+        let Some(b) = &mut self.bodies else {
             return Vec::new();
         };
-        let impulse: Vec<Vec4> = self.read(&b.buffers.impulse, self.nb as usize);
-        let angular: Vec<Vec4> = self.read(&b.buffers.angular, self.nb as usize);
-        let (_, _, src_body) = b.boundary.sources();
-        let mut out = vec![crate::BodyForce::default(); b.boundary.body_count()];
-        for ((i, a), &body) in impulse.iter().zip(&angular).zip(src_body) {
-            if let Some(o) = out.get_mut(body as usize) {
-                o.force += i.truncate();
-                o.torque += a.truncate();
-                o.wetted += i.w;
-            }
+        if b.taken < b.expected {
+            let _ = ctx.device.poll(wgpu::PollType::Poll);
+            b.take_forces();
         }
-        let d = rep.simulated_time.max(f32::MIN_POSITIVE);
-        for (o, n) in out.iter_mut().zip(b.boundary.body_particle_counts()) {
-            o.force /= d;
-            o.torque /= d;
-            o.wetted /= d * n.max(1) as f32;
+        if b.taken < b.expected {
+            ctx.wait();
+            b.take_forces();
         }
-        out
+        b.forces.clone()
     }
 
     /// The bodies' clocks at the next frame start (the GPU reads them from `angular.w`).

@@ -186,6 +186,10 @@ pub struct BodyBuffers {
     /// Per source particle: ∫ F dt and ∫ (x − c) × F dt over the last frame.
     pub impulse: wgpu::Buffer,
     pub angular: wgpu::Buffer,
+    /// Per body: the first and one past the last of its source particles.
+    pub body_range: wgpu::Buffer,
+    /// Per body: Σ impulse (w: wetted time) and Σ angular impulse of its sources.
+    pub body_sums: wgpu::Buffer,
 }
 
 impl BodyBuffers {
@@ -227,6 +231,29 @@ impl BodyBuffers {
             ),
             impulse: zeroed("sph body impulse", nb as u64 * 16),
             angular: zeroed("sph body angular impulse", nb as u64 * 16),
+            body_range: init(
+                "sph body ranges",
+                bytemuck::cast_slice(&body_ranges(src_body, boundary.body_count())),
+            ),
+            body_sums: zeroed("sph body sums", boundary.body_count() as u64 * 32),
         }
     }
+}
+
+/// Per body, the first and one past the last of its source particles (`bodies.wgsl`
+/// reduce_bodies sums the sources in between that belong to it).
+fn body_ranges(src_body: &[u32], bodies: usize) -> Vec<[u32; 2]> {
+    let mut r = vec![[u32::MAX, 0u32]; bodies];
+    for (k, &b) in src_body.iter().enumerate() {
+        if let Some(r) = r.get_mut(b as usize) {
+            r[0] = r[0].min(k as u32);
+            r[1] = r[1].max(k as u32 + 1);
+        }
+    }
+    for x in &mut r {
+        if x[0] > x[1] {
+            *x = [0, 0];
+        }
+    }
+    r
 }

@@ -229,7 +229,7 @@ impl GpuSolver {
         let sort = SortPass::new(device, &shared_layout, &buffers);
         let bodies = boundary
             .is_dynamic()
-            .then(|| Bodies::new(device, &shared_layout, &buffers, &sort, boundary, &p));
+            .then(|| Bodies::new(ctx, &shared_layout, &buffers, &sort, boundary, &p));
         Ok(GpuSolver {
             plan: PlanPass::new(device, &shared_layout, solver),
             density: DensityPass::new(device, &shared_layout, &buffers, solver),
@@ -255,7 +255,7 @@ impl GpuSolver {
             param_data: p,
             params_dirty: false,
             current: 0,
-            readbacks: Readbacks::new(device),
+            readbacks: Readbacks::new(ctx),
             report: StepReport::default(),
             recorded: (0, 0),
             dt_estimate: dt0,
@@ -431,16 +431,26 @@ impl GpuSolver {
                 self.flow
                     .record(&mut pass, &self.shared, self.current, self.n);
             }
+            if let Some(b) = &self.bodies {
+                b.record_reduce(&mut pass, &self.shared);
+            }
             let n = recorded_dispatches() - before;
             ctx.counters.dispatched(n);
             self.recorded = (n, substeps);
         }
         // Report: copy the step state, map it when the GPU gets there; read next frame.
         let copied = self.readbacks.record(&mut enc, &self.buffers.step);
+        let forces = self
+            .bodies
+            .as_mut()
+            .and_then(|b| b.record_readback(&ctx, &mut enc, &self.buffers.step));
         drop(profiler);
         ctx.queue.submit([enc.finish()]);
         if let Some(k) = copied {
             self.readbacks.map(k);
+        }
+        if let (Some(k), Some(b)) = (forces, &mut self.bodies) {
+            b.map_readback(k);
         }
     }
 

@@ -7,6 +7,7 @@ use super::uniforms::StepState;
 use crate::cpu::{FlowStats, StepReport};
 use bytemuck::Pod;
 use glam::Vec4;
+use noctiluca_engine::gpu::{GpuContext, GpuCounters};
 use noctiluca_engine::wgpu;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -21,12 +22,14 @@ struct Readback {
 pub struct Readbacks {
     slots: [Readback; 2],
     next: usize,
+    counters: Arc<GpuCounters>,
 }
 
 const STEP_SIZE: u64 = std::mem::size_of::<StepState>() as u64;
 
 impl Readbacks {
-    pub fn new(device: &wgpu::Device) -> Self {
+    pub fn new(ctx: &GpuContext) -> Self {
+        let device = &ctx.device;
         let readback = || Readback {
             buffer: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("sph step readback"),
@@ -40,6 +43,7 @@ impl Readbacks {
         Readbacks {
             slots: [readback(), readback()],
             next: 0,
+            counters: ctx.counters.clone(),
         }
     }
 
@@ -58,6 +62,7 @@ impl Readbacks {
 
     /// Maps slot `k` after the submission that copied into it.
     pub fn map(&mut self, k: usize) {
+        self.counters.read_async(STEP_SIZE);
         let rb = &mut self.slots[k];
         rb.pending = true;
         let ready = rb.ready.clone();
