@@ -48,6 +48,30 @@ struct Row {
     dt: f32,
     wall_s: f64,
     bytes_per_particle: usize,
+    /// GPU only: the timed run's counts, and the GPU's own time per substep (timestamps).
+    gpu: Option<GpuFigures>,
+}
+
+/// What the GPU did in the timed substeps, per substep, and its timestamped time.
+struct GpuFigures {
+    dispatches: f64,
+    upload_bytes: f64,
+    blocking_waits: u64,
+    readback_bytes: u64,
+    /// From the timestamps around each substep's compute pass (None: the adapter has none).
+    gpu_ms: Option<f64>,
+}
+
+impl GpuFigures {
+    fn json(&self) -> serde_json::Value {
+        json!({
+            "dispatches_per_substep": self.dispatches,
+            "upload_bytes_per_substep": self.upload_bytes,
+            "blocking_waits": self.blocking_waits,
+            "readback_bytes": self.readback_bytes,
+            "gpu_ms_per_substep": self.gpu_ms,
+        })
+    }
 }
 
 impl Row {
@@ -109,7 +133,23 @@ pub(crate) fn run(a: SphBench) -> ExitCode {
                         }
                     },
                 };
+                let before = gpu.as_ref().map(|g| g.counters.counts());
                 let wall_s = time_substeps(s.as_mut(), dt, a.warmup, substeps);
+                let figures = gpu
+                    .as_ref()
+                    .zip(before)
+                    .filter(|_| s.as_gpu().is_some())
+                    .map(|(g, before)| {
+                        let c = g.counters.counts() - before;
+                        let k = (substeps + a.warmup) as f64;
+                        GpuFigures {
+                            dispatches: c.dispatches as f64 / k,
+                            upload_bytes: c.upload_bytes as f64 / k,
+                            blocking_waits: c.blocking_waits,
+                            readback_bytes: c.readback_bytes,
+                            gpu_ms: gpu_time_per_substep(g, s.as_mut(), dt, substeps.min(20)),
+                        }
+                    });
                 // Memory per particle is a figure of each backend's own layout.
                 let bytes_per_particle = s
                     .as_cpu()
@@ -123,6 +163,7 @@ pub(crate) fn run(a: SphBench) -> ExitCode {
                     dt,
                     wall_s,
                     bytes_per_particle,
+                    gpu: figures,
                 };
                 eprintln!(
                     "  {} {} n={} ({} particles): {:.3} ms/substep",
@@ -156,6 +197,22 @@ pub(crate) fn run(a: SphBench) -> ExitCode {
             r.s_per_substep() * 1e3,
             r.particle_steps_per_s(),
             r.bytes_per_particle
+        );
+    }
+    for r in rows.iter().filter_map(|r| r.gpu.as_ref().map(|g| (r, g))) {
+        let (r, g) = r;
+        println!(
+            "{} {} {} particles: {:.1} dispatches and {:.0} B uploaded per substep, {} blocking waits ({} B back) in the run, GPU time {}",
+            r.backend,
+            r.solver.as_str(),
+            r.particles,
+            g.dispatches,
+            g.upload_bytes,
+            g.blocking_waits,
+            g.readback_bytes,
+            g.gpu_ms
+                .map(|ms| format!("{ms:.3} ms/substep (timestamps)"))
+                .unwrap_or_else(|| "not timestamped by this adapter".into())
         );
     }
     // How time per substep grows with N: the exponent of a power-law fit per backend/solver.
@@ -205,6 +262,7 @@ pub(crate) fn run(a: SphBench) -> ExitCode {
                 "s_per_substep": r.s_per_substep(),
                 "particle_steps_per_s": r.particle_steps_per_s(),
                 "bytes_per_particle": r.bytes_per_particle,
+                "gpu": r.gpu.as_ref().map(GpuFigures::json),
             })).collect::<Vec<_>>(),
             "scaling": scaling,
         });
@@ -215,6 +273,34 @@ pub(crate) fn run(a: SphBench) -> ExitCode {
 
 /// Wall seconds of `substeps` substeps of `dt` after `warmup` untimed ones, the device
 /// waited for before the clock starts and before it stops.
+/// The GPU's own time per substep, from the timestamps around each substep's compute pass,
+/// over `substeps` more substeps (each read back: timed apart from the wall-time run).
+fn gpu_time_per_substep(
+    g: &noctiluca_engine::gpu::GpuContext,
+    s: &mut dyn SphBackend,
+    dt: f32,
+    substeps: u32,
+) -> Option<f64> {
+    let mut profiler = g.profiler.lock().ok()?;
+    if !profiler.supported() {
+        return None;
+    }
+    profiler.set_enabled(true);
+    drop(profiler);
+    let mut total = 0.0;
+    let mut n = 0;
+    for _ in 0..substeps.max(1) {
+        s.step(dt);
+        let mut p = g.profiler.lock().ok()?;
+        for (_, secs) in p.collect(&g.device, &g.queue) {
+            total += secs;
+        }
+        n += 1;
+    }
+    g.profiler.lock().ok()?.set_enabled(false);
+    (n > 0 && total > 0.0).then(|| total / n as f64 * 1e3)
+}
+
 fn time_substeps(s: &mut dyn SphBackend, dt: f32, warmup: u32, substeps: u32) -> f64 {
     for _ in 0..warmup {
         s.step(dt);

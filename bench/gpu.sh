@@ -1,0 +1,72 @@
+#!/usr/bin/env bash
+# The GPU path measured where it runs, into one JSON file (README "GPU figures"):
+#   - `bench sph` on the GPU backend for every solver at about 100k, 1M and 4M particles
+#     (reference dam break), with counts per substep (dispatches, bytes uploaded, blocking
+#     waits) and the GPU's own time per substep from timestamps where the adapter has them;
+#   - the renderer at 1920x1080 (the default scene's look), 100k and 1M particles;
+#   - the glow on the GPU, declarative and with a NumPy frame hook, at 100k and 1M;
+#   - the stereo ingestion of a 307,200-point frame (640x480).
+# Under 8 minutes on a real GPU. On lavapipe (no GPU) only the smoke sizes are meant:
+#   bench/gpu.sh --smoke [--bin PATH] [--out FILE]
+# Options: --smoke (small sizes, seconds; CI runs it), --bin the noctiluca binary (default:
+# a release build, built here), --out the JSON (default bench/gpu-results.json).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+smoke=0
+bin=""
+out="bench/gpu-results.json"
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --smoke) smoke=1 ;;
+    --bin) bin="$2"; shift ;;
+    --out) out="$2"; shift ;;
+    *) echo "bench/gpu.sh: unknown option $1 (see the comment at the top)" >&2; exit 2 ;;
+  esac
+  shift
+done
+if [ -z "$bin" ]; then
+  cargo build --release -p noctiluca >&2
+  bin=./target/release/noctiluca
+fi
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+if [ "$smoke" = 1 ]; then
+  # n²(2n+2) particles: 6 → 504, 8 → 1,152.
+  sph_n=6,8; sph_steps=4; particles=2000; frames=3; points=3000
+else
+  # 36 → 95,904; 79 → 998,560; 126 → 4,032,504.
+  sph_n=36,79,126; sph_steps=30; particles=100000,1000000; frames=30; points=307200
+fi
+"$bin" -q bench sph --backend gpu --solver mueller2003,wcsph,dfsph,pbf --n "$sph_n" \
+  --steps "$sph_steps" --warmup 2 --json "$tmp/sph.json" >&2
+"$bin" -q bench render --particles "$particles" --width 1920 --height 1080 \
+  --frames "$frames" --json "$tmp/render.json" >&2
+"$bin" -q bench glow --backend gpu --particles "$particles" --frames "$frames" \
+  --json "$tmp/glow.json" >&2
+"$bin" -q bench stereo --points "$points" --frames "$frames" --json "$tmp/stereo.json" >&2
+python3 - "$tmp" "$out" "$smoke" <<'PY'
+import json, os, platform, sys, datetime
+tmp, out, smoke = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
+parts = {k: json.load(open(os.path.join(tmp, f"{k}.json"))) for k in ("sph", "render", "glow", "stereo")}
+result = {
+    "benchmark": "gpu",
+    "smoke": smoke,
+    "date": datetime.date.today().isoformat(),
+    "host": platform.node(),
+    "gpu_adapter": parts["sph"].get("gpu_adapter"),
+    "gpu_device_type": parts["sph"].get("gpu_device_type"),
+    **parts,
+}
+os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+json.dump(result, open(out, "w"), indent=1)
+print(f"bench/gpu.sh: wrote {out} ({result['gpu_adapter']}, {result['gpu_device_type']})")
+for r in parts["sph"]["rows"]:
+    g = r.get("gpu") or {}
+    gpu_ms = g.get("gpu_ms_per_substep")
+    print(f"  sph {r['solver']:<11} {r['particles']:>9} particles: {r['particle_steps_per_s']:.3e} particle-steps/s, "
+          f"{g.get('dispatches_per_substep', 0):.1f} dispatches/substep, "
+          f"GPU {gpu_ms:.3f} ms/substep" if gpu_ms else
+          f"  sph {r['solver']:<11} {r['particles']:>9} particles: {r['particle_steps_per_s']:.3e} particle-steps/s, "
+          f"{g.get('dispatches_per_substep', 0):.1f} dispatches/substep")
+PY

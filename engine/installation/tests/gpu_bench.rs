@@ -1,0 +1,40 @@
+//! `bench/gpu.sh` runs end to end (here at its smoke sizes, on whatever adapter there is:
+//! lavapipe in CI) and writes one JSON with every part the README's GPU table reads.
+
+use std::process::Command;
+
+#[test]
+fn the_gpu_benchmark_script_runs_end_to_end_at_smoke_sizes() {
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("gpu.json");
+    let run = Command::new("bash")
+        .arg(repo.join("bench/gpu.sh"))
+        .args(["--smoke", "--bin", env!("CARGO_BIN_EXE_noctiluca"), "--out"])
+        .arg(&out)
+        .output()
+        .expect("bash");
+    assert!(
+        run.status.success(),
+        "bench/gpu.sh failed:\n{}\n{}",
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(json["smoke"], true);
+    assert!(json["gpu_adapter"].is_string(), "{json}");
+    let rows = json["sph"]["rows"].as_array().unwrap();
+    // Four solvers at two sizes, each stepped on the GPU with its counts.
+    assert_eq!(rows.len(), 8, "{rows:?}");
+    for r in rows {
+        assert_eq!(r["backend"], "gpu");
+        let g = &r["gpu"];
+        assert!(g["dispatches_per_substep"].as_f64().unwrap() >= 5.0, "{r}");
+        assert!(g["upload_bytes_per_substep"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["particle_steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
+    }
+    for part in ["render", "glow", "stereo"] {
+        assert!(json[part].is_object(), "no {part} figures: {json}");
+    }
+}
