@@ -97,7 +97,9 @@ pub(crate) fn run(a: GlowBench) -> ExitCode {
                 strength: 5.0,
                 source: TouchSource::Camera,
             }];
-            let time_mode = |pattern: Option<PathBuf>| -> Result<f64, String> {
+            // ms per frame and the glow's own blocking waits per frame (the bench's wait for
+            // the GPU to finish each frame is not one of them).
+            let time_mode = |pattern: Option<PathBuf>| -> Result<(f64, f64), String> {
                 let host = HostConfig {
                     hook_budget: std::time::Duration::from_secs(30),
                     ..HostConfig::default()
@@ -123,26 +125,34 @@ pub(crate) fn run(a: GlowBench) -> ExitCode {
                     }
                 };
                 frame(0);
+                let waits0 = gpu.as_ref().map(|c| c.counters.counts().blocking_waits);
                 let t0 = Instant::now();
                 for k in 1..=a.frames {
                     frame(k);
                 }
                 let ms = t0.elapsed().as_secs_f64() * 1e3 / a.frames as f64;
+                let waits = match (&gpu, waits0) {
+                    (Some(c), Some(w0)) if backend.kind() == noctiluca_sph::Backend::Gpu => {
+                        (c.counters.counts().blocking_waits - w0) as f64 / a.frames as f64
+                    }
+                    _ => 0.0,
+                };
                 match g.last_fault() {
                     Some(e) => Err(e.to_string()),
-                    None => Ok(ms),
+                    None => Ok((ms, waits)),
                 }
             };
-            let (decl, numpy) = match (time_mode(None), time_mode(Some(hook.clone()))) {
-                (Ok(d), Ok(h)) => (d, h),
-                (Err(e), _) | (_, Err(e)) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(1);
-                }
-            };
+            let ((decl, decl_waits), (numpy, numpy_waits)) =
+                match (time_mode(None), time_mode(Some(hook.clone()))) {
+                    (Ok(d), Ok(h)) => (d, h),
+                    (Err(e), _) | (_, Err(e)) => {
+                        eprintln!("error: {e}");
+                        return ExitCode::from(1);
+                    }
+                };
             let name = backend.name();
             println!(
-                "{:>8} {:>10} {:>11.3} ms {:>11.3} ms {:>7.1}×",
+                "{:>8} {:>10} {:>11.3} ms {:>11.3} ms {:>7.1}×   blocking waits per frame: {decl_waits} declarative, {numpy_waits} with the hook",
                 name,
                 water.len(),
                 decl,
@@ -155,6 +165,8 @@ pub(crate) fn run(a: GlowBench) -> ExitCode {
                 "declarative_ms_per_frame": decl,
                 "numpy_hook_ms_per_frame": numpy,
                 "hook_over_declarative": numpy / decl,
+                "blocking_waits_per_frame_declarative": decl_waits,
+                "blocking_waits_per_frame_numpy_hook": numpy_waits,
                 "frames": a.frames,
             }));
         }

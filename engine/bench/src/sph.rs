@@ -58,8 +58,16 @@ struct GpuFigures {
     upload_bytes: f64,
     blocking_waits: u64,
     readback_bytes: u64,
-    /// From the timestamps around each substep's compute pass (None: the adapter has none).
-    gpu_ms: Option<f64>,
+    /// ms per substep by pass, from timestamps (None: the adapter has none inside passes).
+    passes: Option<Vec<(String, f64)>>,
+}
+
+impl GpuFigures {
+    fn gpu_ms(&self) -> Option<f64> {
+        self.passes
+            .as_ref()
+            .map(|p| p.iter().map(|(_, ms)| ms).sum())
+    }
 }
 
 impl GpuFigures {
@@ -69,7 +77,10 @@ impl GpuFigures {
             "upload_bytes_per_substep": self.upload_bytes,
             "blocking_waits": self.blocking_waits,
             "readback_bytes": self.readback_bytes,
-            "gpu_ms_per_substep": self.gpu_ms,
+            "gpu_ms_per_substep": self.gpu_ms(),
+            "gpu_ms_per_substep_by_pass": self.passes.as_ref().map(|p| {
+                p.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>()
+            }),
         })
     }
 }
@@ -147,7 +158,7 @@ pub(crate) fn run(a: SphBench) -> ExitCode {
                             upload_bytes: c.upload_bytes as f64 / k,
                             blocking_waits: c.blocking_waits,
                             readback_bytes: c.readback_bytes,
-                            gpu_ms: gpu_time_per_substep(g, s.as_mut(), dt, substeps.min(20)),
+                            passes: gpu_pass_times(s.as_mut(), dt, substeps.min(20)),
                         }
                     });
                 // Memory per particle is a figure of each backend's own layout.
@@ -210,9 +221,17 @@ pub(crate) fn run(a: SphBench) -> ExitCode {
             g.upload_bytes,
             g.blocking_waits,
             g.readback_bytes,
-            g.gpu_ms
-                .map(|ms| format!("{ms:.3} ms/substep (timestamps)"))
-                .unwrap_or_else(|| "not timestamped by this adapter".into())
+            match &g.passes {
+                Some(p) => format!(
+                    "{:.3} ms/substep (timestamps: {})",
+                    g.gpu_ms().unwrap_or(0.0),
+                    p.iter()
+                        .map(|(k, ms)| format!("{k} {ms:.3}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+                None => "not timestamped by this adapter".into(),
+            }
         );
     }
     // How time per substep grows with N: the exponent of a power-law fit per backend/solver.
@@ -273,32 +292,26 @@ pub(crate) fn run(a: SphBench) -> ExitCode {
 
 /// Wall seconds of `substeps` substeps of `dt` after `warmup` untimed ones, the device
 /// waited for before the clock starts and before it stops.
-/// The GPU's own time per substep, from the timestamps around each substep's compute pass,
-/// over `substeps` more substeps (each read back: timed apart from the wall-time run).
-fn gpu_time_per_substep(
-    g: &noctiluca_engine::gpu::GpuContext,
-    s: &mut dyn SphBackend,
-    dt: f32,
-    substeps: u32,
-) -> Option<f64> {
-    let mut profiler = g.profiler.lock().ok()?;
-    if !profiler.supported() {
+/// The GPU's own time per substep and pass (timestamps after every dispatch, each timed
+/// substep read back: run apart from the wall-time run), over `substeps` more substeps;
+/// None where the adapter has no timestamps inside passes.
+fn gpu_pass_times(s: &mut dyn SphBackend, dt: f32, substeps: u32) -> Option<Vec<(String, f64)>> {
+    let g = s.as_gpu_mut()?;
+    if !g.time_passes(true) {
         return None;
     }
-    profiler.set_enabled(true);
-    drop(profiler);
-    let mut total = 0.0;
-    let mut n = 0;
     for _ in 0..substeps.max(1) {
-        s.step(dt);
-        let mut p = g.profiler.lock().ok()?;
-        for (_, secs) in p.collect(&g.device, &g.queue) {
-            total += secs;
-        }
-        n += 1;
+        g.step(dt);
     }
-    g.profiler.lock().ok()?.set_enabled(false);
-    (n > 0 && total > 0.0).then(|| total / n as f64 * 1e3)
+    let (frames, times) = g.pass_times();
+    g.time_passes(false);
+    let k = frames.max(1) as f64;
+    Some(
+        times
+            .into_iter()
+            .map(|(pass, secs)| (pass.to_string(), secs / k * 1e3))
+            .collect(),
+    )
 }
 
 fn time_substeps(s: &mut dyn SphBackend, dt: f32, warmup: u32, substeps: u32) -> f64 {

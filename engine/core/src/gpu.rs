@@ -155,8 +155,11 @@ impl GpuContext {
         })?;
         let info = adapter.get_info();
         // Timestamps are optional: diagnostics report GPU pass times only where they exist.
+        // Timestamps inside passes, where there are, time the SPH passes one by one in
+        // benchmarks (sph gpu/timing.rs).
         let wanted = wgpu::Features::TIMESTAMP_QUERY;
-        let features = adapter.features() & wanted;
+        let features =
+            adapter.features() & (wanted | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES);
         let adapter_limits = adapter.limits();
         let limits = wgpu::Limits {
             max_storage_buffers_per_shader_stage: adapter_limits
@@ -194,7 +197,13 @@ impl GpuContext {
         // A GPU validation error is a bug of ours, not of the visitor's input: log it with
         // its whole cause chain and keep the installation running (wgpu would panic).
         device.on_uncaptured_error(Arc::new(|e: wgpu::Error| {
-            tracing::error!("GPU error: {e}");
+            // Display says only "Validation Error"; the description has the cause chain.
+            let what = match &e {
+                wgpu::Error::Validation { description, .. }
+                | wgpu::Error::Internal { description, .. } => description.clone(),
+                other => other.to_string(),
+            };
+            tracing::error!("GPU error: {what}");
         }));
         let profiler = GpuProfiler::new(&device, &queue, features.contains(wanted));
         Ok(GpuContext {

@@ -320,6 +320,31 @@ fn gpu_flow_statistics_are_reduced_on_the_gpu_and_follow_the_cpu() {
 }
 
 #[test]
+fn gpu_passes_are_timed_one_by_one_without_changing_the_water() {
+    let ctx = gpu();
+    let (params, tank, pts) = scene(SolverKind::Wcsph);
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut timed = GpuSolver::new(&ctx, params.clone(), tank, &pts, &vel).unwrap();
+    let mut plain = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
+    if !timed.time_passes(true) {
+        eprintln!("this adapter has no timestamps inside passes: nothing to time");
+        return;
+    }
+    for _ in 0..3 {
+        timed.step(5e-4);
+        plain.step(5e-4);
+    }
+    let (frames, times) = timed.pass_times();
+    assert_eq!(frames, 3);
+    let names: Vec<&str> = times.iter().map(|(k, _)| *k).collect();
+    for pass in ["plan", "sort", "density", "forces"] {
+        assert!(names.contains(&pass), "{pass} not timed: {times:?}");
+    }
+    assert!(times.iter().any(|(_, s)| *s > 0.0), "{times:?}");
+    assert_eq!(timed.read_positions(), plain.read_positions());
+}
+
+#[test]
 fn gpu_derived_fields_match_cpu() {
     use noctiluca_sph::DerivedFields;
     let ctx = gpu();

@@ -42,6 +42,7 @@ mod plan;
 mod readback;
 mod shader;
 mod sort;
+mod timing;
 mod uniforms;
 
 pub use buffers::MAX_INPUTS;
@@ -133,6 +134,7 @@ fn dispatch(
         pass.set_bind_group(1, own, &[]);
     }
     pass.dispatch_workgroups(x.max(1), 1, 1);
+    timing::after_dispatch(pass);
 }
 
 /// The GPU SPH solver. Same API shape as [`crate::CpuSolver`].
@@ -174,6 +176,8 @@ pub struct GpuSolver {
     bodies: Option<Bodies>,
     /// The last frame's recorded dispatches and substeps.
     recorded: (u64, u32),
+    /// Per-pass timestamps of every frame, when a benchmark asks (`time_passes`).
+    timer: Option<timing::PassTimer>,
 }
 
 impl GpuSolver {
@@ -258,6 +262,7 @@ impl GpuSolver {
             readbacks: Readbacks::new(ctx),
             report: StepReport::default(),
             recorded: (0, 0),
+            timer: None,
             dt_estimate: dt0,
             inputs: Vec::with_capacity(16),
             derived_shear: false,
@@ -425,13 +430,18 @@ impl GpuSolver {
                 label: Some("sph"),
                 timestamp_writes: profiler.compute_pass("water.sph"),
             });
+            if let Some(t) = &self.timer {
+                t.begin(&mut pass);
+            }
             let before = recorded_dispatches();
             self.current = self.record_passes(&mut pass, substeps);
             if self.flow_stats {
+                timing::segment("flow");
                 self.flow
                     .record(&mut pass, &self.shared, self.current, self.n);
             }
             if let Some(b) = &self.bodies {
+                timing::segment("bodies");
                 b.record_reduce(&mut pass, &self.shared);
             }
             let n = recorded_dispatches() - before;
@@ -439,6 +449,9 @@ impl GpuSolver {
             self.recorded = (n, substeps);
         }
         // Report: copy the step state, map it when the GPU gets there; read next frame.
+        if let Some(t) = &mut self.timer {
+            t.end(&mut enc);
+        }
         let copied = self.readbacks.record(&mut enc, &self.buffers.step);
         let forces = self
             .bodies
@@ -452,6 +465,9 @@ impl GpuSolver {
         if let (Some(k), Some(b)) = (forces, &mut self.bodies) {
             b.map_readback(k);
         }
+        if let Some(t) = &mut self.timer {
+            t.read(&ctx);
+        }
     }
 
     /// Records the frame's dispatches; returns the set that then holds the latest state.
@@ -460,10 +476,13 @@ impl GpuSolver {
         let n = self.n.div_ceil(WG);
         let nb = self.nb.div_ceil(WG);
         let mut c = self.current;
+        timing::segment("plan");
         dispatch(pass, &self.plan.begin_frame, sh, None, 1);
         for _ in 0..substeps {
+            timing::segment("plan");
             dispatch(pass, &self.plan.plan, sh, None, 1);
             if let Some(b) = &self.bodies {
+                timing::segment("bodies");
                 b.record_move(pass, sh, &self.sort);
             }
             if let Some(p) = &self.pbf {
@@ -473,15 +492,18 @@ impl GpuSolver {
                 self.record_sph(pass, c);
             }
             let forces = Some(&self.forces.groups[c]);
+            timing::segment("forces");
             if (self.params.compute_boundary_forces || self.bodies.is_some()) && self.nb > 0 {
                 dispatch(pass, &self.forces.boundary_forces, sh, forces, nb);
             }
             if let Some(b) = &self.bodies {
+                timing::segment("bodies");
                 b.record_accumulate(pass, sh);
             }
         }
         if self.derived_speed || self.derived_shear {
             c = self.record_sort(pass, c, true);
+            timing::segment("derived");
             let density = Some(&self.density.groups[c]);
             dispatch(pass, &self.density.density_for_derived, sh, density, n);
             let derived = if self.derived_shear {
@@ -501,21 +523,26 @@ impl GpuSolver {
         let density = Some(&self.density.groups[c]);
         let forces = Some(&self.forces.groups[c]);
         let dfsph = Some(&self.dfsph.groups[c]);
+        timing::segment("density");
         dispatch(pass, &self.density.density, sh, density, n);
         match self.params.solver {
             SolverKind::Mueller2003 | SolverKind::Wcsph => {
                 dispatch(pass, &self.density_error.mode_report, sh, None, 1);
                 self.density_error.record(pass, sh, self.n);
+                timing::segment("forces");
                 dispatch(pass, &self.forces.explicit_forces, sh, forces, n);
                 dispatch(pass, &self.forces.integrate, sh, forces, n);
             }
             SolverKind::Dfsph => {
+                timing::segment("dfsph");
                 dispatch(pass, &self.dfsph.begin_substep, sh, dfsph, n);
                 let d = &self.dfsph;
                 let divergence = [&d.warm_divergence, &d.kappa_divergence, &d.store_divergence];
                 self.record_solve(pass, c, divergence);
+                timing::segment("forces");
                 dispatch(pass, &self.forces.nonpressure_accel, sh, forces, n);
                 dispatch(pass, &self.forces.integrate, sh, forces, n);
+                timing::segment("dfsph");
                 self.record_solve(
                     pass,
                     c,
@@ -525,6 +552,7 @@ impl GpuSolver {
             }
             SolverKind::Pbf => unreachable!("pbf records its own substep"),
         }
+        timing::segment("forces");
         dispatch(pass, &self.forces.advect, sh, forces, n);
     }
 
@@ -533,8 +561,10 @@ impl GpuSolver {
     fn record_pbf(&self, pass: &mut wgpu::ComputePass<'_>, p: &PbfPass, c: usize) -> usize {
         let sh = &self.shared;
         let n = self.n.div_ceil(WG);
+        timing::segment("pbf");
         dispatch(pass, &p.predict, sh, Some(&p.groups[c]), n);
         let c = self.record_sort(pass, c, false);
+        timing::segment("pbf");
         let g = Some(&p.groups[c]);
         let iterations = self.params.pbf_iterations;
         for it in 0..iterations {
@@ -562,6 +592,7 @@ impl GpuSolver {
     /// The fluid's counting sort from set `c`; `always` sorts even after a plan with no time
     /// left. Returns the set it wrote.
     fn record_sort(&self, pass: &mut wgpu::ComputePass<'_>, c: usize, always: bool) -> usize {
+        timing::segment("sort");
         let group = &self.sort.fluid[c];
         self.sort
             .record(pass, &self.shared, group, self.n, self.cells, always);
@@ -597,6 +628,24 @@ impl GpuSolver {
     }
 
     /// Simulated seconds requested so far.
+    /// Times every following frame's passes on the GPU (timestamps after each dispatch, read
+    /// back with a wait per frame: for benchmarks). False where the adapter cannot.
+    pub fn time_passes(&mut self, on: bool) -> bool {
+        self.timer = if on {
+            timing::PassTimer::new(&self.ctx)
+        } else {
+            None
+        };
+        self.timer.is_some() || !on
+    }
+
+    /// GPU seconds per pass summed over the timed frames, and how many frames.
+    pub fn pass_times(&self) -> (u32, Vec<(&'static str, f64)>) {
+        self.timer.as_ref().map_or((0, Vec::new()), |t| {
+            (t.frames, t.times.iter().map(|(k, v)| (*k, *v)).collect())
+        })
+    }
+
     /// The last frame's dispatches per recorded substep (the frame's bookkeeping spread
     /// over its substeps).
     pub fn dispatches_per_substep(&self) -> f64 {
