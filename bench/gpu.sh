@@ -2,7 +2,8 @@
 # The GPU path measured where it runs, into one JSON file (README "GPU figures"):
 #   - `bench sph` on the GPU backend for every solver at about 100k, 1M and 4M particles
 #     (reference dam break), with counts per substep (dispatches, bytes uploaded, blocking
-#     waits) and the GPU's own time per substep from timestamps where the adapter has them;
+#     waits) and the GPU's own time per substep and per pass from timestamps where the
+#     adapter has them inside passes;
 #   - the renderer at 1920x1080 (the default scene's look), 100k and 1M particles;
 #   - the glow on the GPU, declarative and with a NumPy frame hook, at 100k and 1M;
 #   - the stereo ingestion of a 307,200-point frame (640x480).
