@@ -4,7 +4,9 @@
 #     (reference dam break), with counts per substep (dispatches, bytes uploaded, blocking
 #     waits) and the GPU's own time per substep and per pass from timestamps where the
 #     adapter has them inside passes;
-#   - the renderer at 1920x1080 (the default scene's look), 100k and 1M particles;
+#   - the default scene on the GPU (scenes/default_gpu.toml, 100k particles) at 1920x1080
+#     with rendering, headless, its `--stats` (frame time per phase, GPU pass times, counts);
+#   - the renderer alone at 1920x1080, 100k and 1M particles;
 #   - the glow on the GPU, declarative and with a NumPy frame hook, at 100k and 1M;
 #   - the stereo ingestion of a 307,200-point frame (640x480).
 # Under 8 minutes on a real GPU. On lavapipe (no GPU) only the smoke sizes are meant:
@@ -35,10 +37,26 @@ trap 'rm -rf "$tmp"' EXIT
 if [ "$smoke" = 1 ]; then
   # n²(2n+2) particles: 6 → 504, 8 → 1,152.
   sph_n=6,8; sph_steps=4; particles=2000; frames=3; points=3000
+  # The default scene itself (6,144 particles), switched to the GPU.
+  sed 's/^backend = "cpu"/backend = "gpu"/' scenes/default.toml > "$tmp/scene.toml"
+  scene_frames=3
 else
   # 36 → 95,904; 79 → 998,560; 126 → 4,032,504.
   sph_n=36,79,126; sph_steps=30; particles=100000,1000000; frames=30; points=307200
+  cp scenes/default_gpu.toml "$tmp/scene.toml"
+  scene_frames=300
 fi
+# At 1920x1080, its pattern found from the copy's folder.
+python3 - "$tmp/scene.toml" "$PWD/scenes" <<'PY'
+import re, sys
+path, scenes = sys.argv[1], sys.argv[2]
+text = open(path).read()
+text = re.sub(r'(?m)^(pattern|mesh) = "(?!/)', lambda m: f'{m.group(1)} = "{scenes}/', text)
+text = re.sub(r'(?ms)^\[output\].*?(?=^\[|\Z)', '', text)
+open(path, "w").write(text + "\n[output]\nwidth = 1920\nheight = 1080\n")
+PY
+"$bin" -q run "$tmp/scene.toml" --headless --realtime --frames "$scene_frames" --out "$tmp/frames" \
+  --stats "$tmp/scene.json" >&2
 "$bin" -q bench sph --backend gpu --solver mueller2003,wcsph,dfsph,pbf --n "$sph_n" \
   --steps "$sph_steps" --warmup 2 --json "$tmp/sph.json" >&2
 "$bin" -q bench render --particles "$particles" --width 1920 --height 1080 \
@@ -49,7 +67,7 @@ fi
 python3 - "$tmp" "$out" "$smoke" <<'PY'
 import json, os, platform, sys, datetime
 tmp, out, smoke = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
-parts = {k: json.load(open(os.path.join(tmp, f"{k}.json"))) for k in ("sph", "render", "glow", "stereo")}
+parts = {k: json.load(open(os.path.join(tmp, f"{k}.json"))) for k in ("sph", "scene", "render", "glow", "stereo")}
 result = {
     "benchmark": "gpu",
     "smoke": smoke,

@@ -37,4 +37,12 @@ fn the_gpu_benchmark_script_runs_end_to_end_at_smoke_sizes() {
     for part in ["render", "glow", "stereo"] {
         assert!(json[part].is_object(), "no {part} figures: {json}");
     }
+    // The default scene ran on the GPU at 1080p without a blocking wait in its frames.
+    let scene = &json["scene"];
+    assert!(scene["frames"].as_u64().unwrap() >= 3, "{scene}");
+    assert_eq!(
+        scene["values"]["gpu.blocking_waits"]["max"].as_f64(),
+        Some(0.0),
+        "{scene}"
+    );
 }
