@@ -167,6 +167,17 @@ fn a_scene_asking_for_an_unstable_setting_loads_with_a_warning_that_says_why() {
         w.starts_with("fast.toml:4:") && w.contains("water.cfl") && w.contains("stable"),
         "{w}"
     );
+    let fast_osc = "effects = [\"water\", \"sound\"]\n[sound]\nrate = 120\n";
+    let plan = ScenePlan::parse(
+        SourceFile::new("osc.toml", fast_osc),
+        &noctiluca::registry(),
+    )
+    .unwrap();
+    let w: Vec<String> = plan.warnings.iter().map(|w| w.to_string()).collect();
+    assert!(
+        w.len() == 1 && w[0].starts_with("osc.toml:3:") && w[0].contains("sound.rate"),
+        "{w:?}"
+    );
     let calm = "effects = [\"water\"]\n[water]\nsolver = \"wcsph\"\n";
     let plan =
         ScenePlan::parse(SourceFile::new("calm.toml", calm), &noctiluca::registry()).unwrap();

@@ -17,6 +17,7 @@ pub mod frame;
 pub mod gpu;
 pub mod logging;
 pub mod phase;
+pub mod runtime_dir;
 pub mod scene;
 pub mod testing;
 

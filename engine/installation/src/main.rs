@@ -78,7 +78,8 @@ struct RunArgs {
     /// without --realtime every frame is one fixed step, however long it takes.
     #[arg(long)]
     seconds: Option<f64>,
-    /// Write PNG frames to DIR (headless default: out/<scene name>).
+    /// Write PNG frames to DIR (headless default: out/<scene file stem>, e.g. out/default for
+    /// scenes/default.toml).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Encode the frames into a video FILE (.mp4, .mkv ...) with ffmpeg.
@@ -93,6 +94,7 @@ struct RunArgs {
 }
 
 fn main() -> ExitCode {
+    noctiluca_engine::runtime_dir::ensure_runtime_dir();
     let cli = Cli::parse();
     noctiluca_engine::logging::init(cli.verbose as i8 - cli.quiet as i8);
     match cli.command {

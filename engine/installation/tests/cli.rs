@@ -94,9 +94,11 @@ fn headless_run_writes_frames_and_stats() {
 }
 
 #[test]
-fn headless_without_out_says_where_frames_went() {
+fn headless_without_out_writes_to_the_scene_files_stem_as_help_says() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = small_scene(dir.path());
+    // The scene's `name` is "small"; its file's stem is what names the folder.
+    let scene = dir.path().join("tank_test.toml");
+    std::fs::write(&scene, SMALL).unwrap();
     let out = noctiluca()
         .current_dir(dir.path())
         .args(["run", scene.to_str().unwrap(), "--frames", "2"])
@@ -104,11 +106,50 @@ fn headless_without_out_says_where_frames_went() {
         .unwrap();
     assert!(out.status.success(), "{}", show(&out));
     assert!(
-        String::from_utf8_lossy(&out.stdout).contains("2 PNG files in out/small"),
+        String::from_utf8_lossy(&out.stdout).contains("2 PNG files in out/tank_test"),
         "{}",
         show(&out)
     );
-    assert!(dir.path().join("out/small/frame_000001.png").exists());
+    assert!(dir.path().join("out/tank_test/frame_000001.png").exists());
+    let help = noctiluca().args(["run", "--help"]).output().unwrap();
+    let help = String::from_utf8_lossy(&help.stdout);
+    assert!(
+        help.contains("out/<scene file stem>"),
+        "--help must say where headless frames go: {help}"
+    );
+}
+
+#[test]
+fn a_run_without_a_runtime_dir_gets_a_private_one_and_prints_no_false_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = small_scene(dir.path());
+    let out = noctiluca()
+        .env_remove("XDG_RUNTIME_DIR")
+        .env("TMPDIR", dir.path())
+        .args(["run", scene.to_str().unwrap(), "--frames", "1", "--out"])
+        .arg(dir.path().join("frames"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", show(&out));
+    assert!(
+        !String::from_utf8_lossy(&out.stderr).contains("XDG_RUNTIME_DIR"),
+        "{}",
+        show(&out)
+    );
+    // The private directory: the process's own, mode 0700.
+    use std::os::unix::fs::PermissionsExt;
+    let private: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with("noctiluca-runtime-")
+        })
+        .collect();
+    assert_eq!(private.len(), 1, "{}", show(&out));
+    let mode = private[0].metadata().unwrap().permissions().mode();
+    assert_eq!(mode & 0o777, 0o700);
 }
 
 #[test]

@@ -227,6 +227,8 @@ pub struct Sound {
     recorder: Option<std::io::BufWriter<std::fs::File>>,
     smoothed: SoundParams,
     last_update: Option<f64>,
+    /// When the next bundle is due (simulated s).
+    next_send: Option<f64>,
     /// The last raw figures (kept where new ones have not come back).
     last_raw: SoundParams,
     pub sent: u64,
@@ -264,6 +266,7 @@ impl Sound {
             recorder,
             smoothed: SoundParams::default(),
             last_update: None,
+            next_send: None,
             last_raw: SoundParams::default(),
             sent: 0,
             send_errors: 0,
@@ -281,9 +284,11 @@ impl Sound {
     }
 
     /// Whether an update is due at simulation time `time`.
+    /// Whether a bundle is due at simulated `time`. Sends follow a schedule of one per
+    /// 1/rate (not 1/rate after the last send), so frames of 1/60 s send at 45 Hz on
+    /// average, not 30; at most one per frame (the figures change once a frame).
     pub fn due(&self, time: f64) -> bool {
-        self.last_update
-            .is_none_or(|t| time - t >= 1.0 / self.config.rate as f64 - 1e-9)
+        self.next_send.is_none_or(|t| time >= t - 1e-9)
     }
 
     /// Smooths `raw` in, sends the bundle to every target, records it.
@@ -298,6 +303,13 @@ impl Sound {
             self.smoothed.smooth(raw, dt, self.config.smoothing);
         }
         self.last_update = Some(raw.time);
+        let period = 1.0 / self.config.rate as f64;
+        // The next send on the schedule; a frame that came more than a period late starts
+        // it afresh (no catching up: one bundle per frame at most).
+        self.next_send = Some(match self.next_send {
+            Some(t) if raw.time - t < period => t + period,
+            _ => raw.time + period,
+        });
         if let Some(sock) = &self.socket {
             let packet = self.smoothed.bundle(&self.config.prefix, SystemTime::now());
             match rosc::encoder::encode(&packet) {
@@ -380,7 +392,7 @@ pub fn parse_target(t: &str) -> Result<SocketAddr, String> {
 
 /// The `[sound]` section's keys (`targets` and `record` are read in code).
 const KEYS: &[Key<SoundConfig>] = &[
-    key!(f32 "rate" => rate, Bounds::above_to(0.0, 1000.0), "Hz", "updates per second of simulated time"),
+    key!(f32 "rate" => rate, Bounds::above_to(0.0, 1000.0), "Hz", "bundles per second of simulated time, at most one per frame (a rate above 1/clock.fixed_dt is warned at load)"),
     key!(f32 "smoothing" => smoothing, Bounds::between(0.0, 60.0), "s", "time constant of the smoothing (0: none)"),
     key!(f32 "glow_level" => glow_level, Bounds::between(0.0, 100.0), "", "light level from which a particle counts as glowing"),
     key!(string "prefix" => prefix, "", "OSC address prefix"),
@@ -422,6 +434,18 @@ impl Effect for SoundPlugin {
         }
         let mut config = SoundConfig { targets, ..d };
         r.read_keys(KEYS, &mut config);
+        // One bundle per frame at most: a rate above the clock's steps per second is never
+        // reached (and in a window, the frame rate caps it too).
+        let steps_per_s = 1.0 / scene.clock.fixed_dt;
+        if config.rate as f64 > steps_per_s + 1e-6 {
+            r.warn(
+                "rate",
+                format!(
+                    "{} Hz is more than one bundle per frame: the clock steps {steps_per_s:.0} times per simulated second (clock.fixed_dt), so at most {steps_per_s:.0} Hz is sent",
+                    config.rate
+                ),
+            );
+        }
         if let Err(e) = check_prefix(&config.prefix) {
             r.error("prefix", e);
         }
@@ -528,6 +552,35 @@ mod tests {
         assert!(check_prefix("noctiluca").is_err());
         assert!(check_prefix("/a b").unwrap_err().contains("' '"));
         assert!(check_prefix("/x/").is_err());
+    }
+
+    #[test]
+    fn bundles_keep_the_configured_rate_at_most_one_per_frame() {
+        let sent_in_a_second = |rate: f32| {
+            let mut s = Sound::new(SoundConfig {
+                targets: Vec::new(),
+                rate,
+                ..SoundConfig::default()
+            })
+            .unwrap();
+            let mut n = 0;
+            for f in 0..60 {
+                let time = f as f64 / 60.0;
+                if s.due(time) {
+                    s.update(&SoundParams {
+                        time,
+                        ..Default::default()
+                    });
+                    n += 1;
+                }
+            }
+            n
+        };
+        assert_eq!(sent_in_a_second(30.0), 30);
+        // Not 30 (a period after each send would round 1/45 s up to two frames).
+        assert_eq!(sent_in_a_second(45.0), 45);
+        assert_eq!(sent_in_a_second(60.0), 60);
+        assert_eq!(sent_in_a_second(100.0), 60, "at most one bundle per frame");
     }
 
     #[test]

@@ -114,6 +114,7 @@ enum Source {
 }
 
 fn main() -> ExitCode {
+    noctiluca_engine::runtime_dir::ensure_runtime_dir();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
