@@ -33,3 +33,42 @@ fn every_effect_documents_its_keys() {
         }
     }
 }
+
+/// The README's Python publisher makes the calls `python/examples/publish_points.py` makes
+/// (that example is what `the_python_publisher_example_reaches_the_engine` runs): the same
+/// service settings, and slices loaned in points, never bytes.
+#[test]
+fn the_readme_python_publisher_is_the_tested_example() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let example =
+        std::fs::read_to_string(root.join("python/examples/publish_points.py")).unwrap();
+    let begin = readme.find("<!-- stereo-python:begin -->").expect("marker");
+    let end = readme.find("<!-- stereo-python:end -->").expect("marker");
+    let snippet = &readme[begin..end];
+    let squash = |s: &str| s.split_whitespace().collect::<String>();
+    let example = squash(&example);
+    for call in [
+        ".publish_subscribe(iox2.Slice[StereoPoint])",
+        ".user_header(StereoFrameHeader)",
+        ".max_publishers(4)",
+        ".max_subscribers(4)",
+        ".subscriber_max_buffer_size(2)",
+        ".history_size(1)",
+        ".subscriber_max_borrowed_samples(8)",
+        ".enable_safe_overflow(True)",
+        ".max_nodes(16)",
+        ".allocation_strategy(iox2.AllocationStrategy.PowerOfTwo)",
+        "sample = publisher.loan_slice_uninit(len(pts))",
+        "h = sample.user_header().contents",
+        "ctypes.memmove(sample.payload_ptr, pts.ctypes.data, pts.nbytes)",
+        "sample.assume_init().send()",
+    ] {
+        assert!(snippet.contains(call), "the README's snippet lacks {call}");
+        assert!(example.contains(&squash(call)), "the example lacks {call}");
+    }
+    assert!(
+        !readme.contains("slice length is in bytes"),
+        "slices are loaned in elements"
+    );
+}
