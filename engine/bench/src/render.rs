@@ -72,7 +72,7 @@ pub(crate) fn run(a: RenderBench) -> ExitCode {
                 return ExitCode::from(1);
             }
         };
-        let mut settings = RenderSettings::for_tank(&tank);
+        let mut settings = RenderSettings::for_tank(&tank, a.width as f32 / a.height as f32);
         settings.splat_radius = spacing;
         let mut renderer = match Renderer::new(&ctx, settings, tank, a.width, a.height) {
             Ok(r) => r,

@@ -41,8 +41,7 @@ fn every_effect_documents_its_keys() {
 fn the_readme_python_publisher_is_the_tested_example() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
-    let example =
-        std::fs::read_to_string(root.join("python/examples/publish_points.py")).unwrap();
+    let example = std::fs::read_to_string(root.join("python/examples/publish_points.py")).unwrap();
     let begin = readme.find("<!-- stereo-python:begin -->").expect("marker");
     let end = readme.find("<!-- stereo-python:end -->").expect("marker");
     let snippet = &readme[begin..end];

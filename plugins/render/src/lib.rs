@@ -51,7 +51,7 @@ const KEYS: &[Key<RenderSettings>] = &[
 
 /// The `[render.camera]` table's keys.
 const CAMERA_KEYS: &[Key<Camera>] = &[
-    key!(vec3 "eye" => eye, Bounds::ANY, "m", "camera position (default: in front of the tank)"),
+    key!(vec3 "eye" => eye, Bounds::ANY, "m", "camera position (default: in front of the tank and a little above, its front face filling 75 % of the frame)"),
     key!(vec3 "target" => target, Bounds::ANY, "m", "point looked at (default: the tank's centre)"),
     key!(f32 "fov_y_deg" => fov_y_deg, Bounds::between(5.0, 150.0), "°", "vertical field of view"),
 ];
@@ -62,18 +62,17 @@ impl Effect for RenderPlugin {
     const REQUIRES: &'static [&'static str] = &["water"];
 
     fn keys() -> Vec<KeyDoc> {
-        // Defaults of the reference tank; the camera's follow the scene's tank.
-        let d = RenderSettings::for_tank(&Tank::new(Vec3::ZERO, Vec3::new(2.0, 1.5, 0.5)));
+        // Defaults of the reference tank and frame; the camera's follow the scene's.
+        let out = noctiluca_engine::scene::OutputSettings::default();
+        let d = RenderSettings::for_tank(&Tank::default(), out.width as f32 / out.height as f32);
         let mut rows = schema::doc_rows(KEYS, &d);
-        for mut row in schema::doc_rows(CAMERA_KEYS, &d.camera) {
-            row.key = format!("camera.{}", row.key);
-            rows.push(row);
-        }
+        rows.extend(schema::doc_rows_in("camera", CAMERA_KEYS, &d.camera));
         rows
     }
 
     fn from_scene(scene: &SceneCommon, r: &SectionReader) -> Self {
-        let mut settings = RenderSettings::for_tank(&scene.tank);
+        let aspect = scene.output.width as f32 / scene.output.height as f32;
+        let mut settings = RenderSettings::for_tank(&scene.tank, aspect);
         let cam = r.table("camera");
         cam.read_keys(CAMERA_KEYS, &mut settings.camera);
         if settings.camera.eye.distance(settings.camera.target) < 1e-4 {

@@ -30,6 +30,21 @@ pub struct Camera {
     pub fov_y_deg: f32,
 }
 
+impl Camera {
+    /// World → clip space for a frame of `aspect` (width / height); wgpu's clip space is
+    /// y up with depth in [0, 1], as Direct3D's.
+    pub fn view_proj(&self, aspect: f32) -> glam::Mat4 {
+        let view = glam::camera::rh::view::look_at_mat4(self.eye, self.target, Vec3::Y);
+        let proj = glam::camera::rh::proj::directx::perspective(
+            self.fov_y_deg.to_radians(),
+            aspect,
+            0.01,
+            100.0,
+        );
+        proj * view
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderSettings {
     pub camera: Camera,
@@ -55,17 +70,26 @@ pub struct RenderSettings {
     pub vsync: bool,
 }
 
+/// How much of the frame the default camera's view of the tank's front face fills.
+pub const FRAME_FILL: f32 = 0.75;
+
 impl RenderSettings {
-    /// A view from the front and a little above, framing the whole tank.
-    pub fn for_tank(tank: &Tank) -> Self {
+    /// A view from the front and a little above, the tank's front face filling
+    /// [`FRAME_FILL`] of a frame of `aspect` (width / height) in its tighter direction.
+    pub fn for_tank(tank: &Tank, aspect: f32) -> Self {
         let c = tank.center();
         let s = tank.size();
-        let dist = s.x.max(s.y) * 1.3 + s.z;
+        let fov_y_deg = 45.0f32;
+        let t = (0.5 * fov_y_deg).to_radians().tan();
+        // Distance of the front face for its half height, or half width, to fill the frame.
+        let front =
+            (0.5 * s.y / (FRAME_FILL * t)).max(0.5 * s.x / (FRAME_FILL * t * aspect.max(0.1)));
+        let dist = front + 0.5 * s.z;
         RenderSettings {
             camera: Camera {
                 eye: c + Vec3::new(0.0, s.y * 0.35, dist),
                 target: c,
-                fov_y_deg: 45.0,
+                fov_y_deg,
             },
             splat_radius: 0.02,
             exposure: 1.0,
@@ -675,18 +699,11 @@ impl Renderer {
     fn camera_uniform(&self, count: usize) -> CameraUniform {
         let s = &self.settings;
         let aspect = self.width as f32 / self.height as f32;
-        // wgpu clip space is y-up with depth in [0, 1], as Direct3D.
         let view = glam::camera::rh::view::look_at_mat4(s.camera.eye, s.camera.target, Vec3::Y);
-        let proj = glam::camera::rh::proj::directx::perspective(
-            s.camera.fov_y_deg.to_radians(),
-            aspect,
-            0.01,
-            100.0,
-        );
         let inv = view.inverse();
         let v4 = |v: Vec3, w: f32| Vec4::from((v, w)).to_array();
         CameraUniform {
-            view_proj: (proj * view).to_cols_array_2d(),
+            view_proj: s.camera.view_proj(aspect).to_cols_array_2d(),
             right: v4(inv.x_axis.truncate(), 0.0),
             up: v4(inv.y_axis.truncate(), 0.0),
             params: [s.splat_radius, s.exposure, s.glow_speed, s.water_light],
@@ -902,5 +919,56 @@ impl Renderer {
         image.width = self.width;
         image.height = self.height;
         image.frame = Some(frame);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The tank's corners in normalised device coordinates.
+    fn corners_ndc(tank: &Tank, aspect: f32) -> Vec<glam::Vec2> {
+        let m = RenderSettings::for_tank(tank, aspect)
+            .camera
+            .view_proj(aspect);
+        (0..8)
+            .map(|i| {
+                let p = Vec3::new(
+                    if i & 1 == 0 { tank.min.x } else { tank.max.x },
+                    if i & 2 == 0 { tank.min.y } else { tank.max.y },
+                    if i & 4 == 0 { tank.min.z } else { tank.max.z },
+                );
+                let c = m * p.extend(1.0);
+                glam::Vec2::new(c.x / c.w, c.y / c.w)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_default_camera_frames_the_whole_tank_and_fills_most_of_the_frame() {
+        let tanks = [
+            Tank::new(Vec3::ZERO, Vec3::new(1.2, 0.8, 0.4)), // the shipped scenes'
+            Tank::new(Vec3::ZERO, Vec3::new(2.0, 1.5, 0.5)), // the default
+            Tank::new(Vec3::ZERO, Vec3::new(0.3, 1.0, 0.3)), // a tall column
+            Tank::new(Vec3::ZERO, Vec3::new(3.0, 0.3, 1.0)), // a long trough
+        ];
+        for tank in &tanks {
+            for aspect in [16.0 / 9.0, 1.0, 9.0 / 16.0] {
+                let c = corners_ndc(tank, aspect);
+                let (lo, hi) = c.iter().fold(
+                    (glam::Vec2::splat(f32::MAX), glam::Vec2::splat(f32::MIN)),
+                    |(lo, hi), p| (lo.min(*p), hi.max(*p)),
+                );
+                // All of it in view, with a margin ...
+                assert!(
+                    lo.cmpge(glam::Vec2::splat(-0.98)).all()
+                        && hi.cmple(glam::Vec2::splat(0.98)).all(),
+                    "{tank:?} at aspect {aspect}: {lo} … {hi}"
+                );
+                // ... filling at least 70 % of the frame in its tighter direction.
+                let fill = ((hi - lo) / 2.0).max_element();
+                assert!(fill >= 0.7, "{tank:?} at aspect {aspect}: fills {fill}");
+            }
+        }
     }
 }
