@@ -278,6 +278,28 @@ fn live(i: u32) -> bool {
     return i < params.counts.fluid && step.dt > 0.0;
 }
 
+// A particle moved to `to` at velocity `v`, after the safety net (cpu.rs clamp_into): the
+// position clamped into the tank, the outward velocity dropped where a face was hit, the
+// clamp counted. One rule for every solver's advection (forces.wgsl advect, pbf.wgsl).
+struct Clamped {
+    x: vec3<f32>,
+    v: vec3<f32>,
+};
+
+fn clamp_into_tank(to: vec3<f32>, v: vec3<f32>) -> Clamped {
+    let lo = params.tank.lo;
+    let hi = params.tank.hi;
+    var vi = v;
+    let xc = clamp(to, lo, hi);
+    if any(xc != to) {
+        let out_lo = (to < lo) & (vi < vec3<f32>(0.0));
+        let out_hi = (to > hi) & (vi > vec3<f32>(0.0));
+        vi = select(vi, vec3<f32>(0.0), out_lo | out_hi);
+        atomicAdd(&step.clamped, 1u);
+    }
+    return Clamped(xc, vi);
+}
+
 // The fraction 1 − e^(−rate·dt) of the difference to a velocity input's velocity closed in a
 // substep (signals VelocityInput::blend); rate·dt is capped where e^(−x) is 0 in f32.
 fn input_blend(rate: f32, dt: f32) -> f32 {

@@ -143,20 +143,11 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
 fn advect(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if !live(i) { return; }
-    let lo = params.tank.lo;
-    let hi = params.tank.hi;
-    var vi = vel[i].xyz;
-    let xn = pos[i].xyz + vi * step.dt;
-    let xc = clamp(xn, lo, hi);
-    if any(xc != xn) {
-        let out_lo = (xn < lo) & (vi < vec3<f32>(0.0));
-        let out_hi = (xn > hi) & (vi > vec3<f32>(0.0));
-        vi = select(vi, vec3<f32>(0.0), out_lo | out_hi);
-        vel[i] = vec4<f32>(vi, 0.0);
-        atomicAdd(&step.clamped, 1u);
-    }
-    pos[i] = vec4<f32>(xc, 0.0);
-    atomicMax(&step.v_max_bits, float_bits(length(vi)));
+    let vi = vel[i].xyz;
+    let c = clamp_into_tank(pos[i].xyz + vi * step.dt, vi);
+    pos[i] = vec4<f32>(c.x, 0.0);
+    vel[i] = vec4<f32>(c.v, 0.0);
+    atomicMax(&step.v_max_bits, float_bits(length(c.v)));
 }
 
 // Fluid force on each boundary particle, F_b = −Σ_i m a_{i←b} (Akinci eq. 11).

@@ -18,23 +18,6 @@
 @group(1) @binding(8) var<storage, read_write> aux: array<vec4<f32>>;
 @group(1) @binding(9) var<storage, read> inputs: array<GpuVelocityInput>;
 
-// The safety net (cpu.rs clamp_into): x = `to` clamped into the tank, the outward velocity
-// dropped where a face was hit.
-fn clamp_into_tank(i: u32, to: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
-    let lo = params.tank.lo;
-    let hi = params.tank.hi;
-    var vi = v;
-    let xc = clamp(to, lo, hi);
-    if any(xc != to) {
-        let out_lo = (to < lo) & (vi < vec3<f32>(0.0));
-        let out_hi = (to > hi) & (vi > vec3<f32>(0.0));
-        vi = select(vi, vec3<f32>(0.0), out_lo | out_hi);
-        atomicAdd(&step.clamped, 1u);
-    }
-    pos[i] = vec4<f32>(xc, 0.0);
-    return vi;
-}
-
 // 1. v += dt g, the velocity inputs; x* = x + dt v; the substep's Σλ restarts.
 @compute @workgroup_size(WG)
 fn pbf_predict(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -43,8 +26,9 @@ fn pbf_predict(@builtin(global_invocation_id) gid: vec3<u32>) {
     let dt = step.dt;
     let xi = pos[i].xyz;
     var vi = apply_velocity_inputs(xi, vel[i].xyz + params.fluid.gravity * dt, dt);
-    vi = clamp_into_tank(i, xi + vi * dt, vi);
-    vel[i] = vec4<f32>(vi, 0.0);
+    let c = clamp_into_tank(xi + vi * dt, vi);
+    pos[i] = vec4<f32>(c.x, 0.0);
+    vel[i] = vec4<f32>(c.v, 0.0);
     accel[i] = vec4<f32>(0.0);
     if i == 0u { atomicMax(&step.a_max_bits, float_bits(length(params.fluid.gravity))); }
 }
@@ -147,8 +131,9 @@ fn pbf_apply(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if !live(i) { return; }
     let dx = accel[i].xyz;
-    let vi = clamp_into_tank(i, pos[i].xyz + dx, vel[i].xyz + dx / step.dt);
-    vel[i] = vec4<f32>(vi, 0.0);
+    let c = clamp_into_tank(pos[i].xyz + dx, vel[i].xyz + dx / step.dt);
+    pos[i] = vec4<f32>(c.x, 0.0);
+    vel[i] = vec4<f32>(c.v, 0.0);
 }
 
 // 4. XSPH: the new velocity v_i + c Σ_j (m/ρ_j)(v_j − v_i) W_ij into accel.xyz.

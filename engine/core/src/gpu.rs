@@ -641,6 +641,31 @@ impl AsyncReadback {
         Some((serial, out))
     }
 
+    /// Hands every arrived copy to `f` with its serial, oldest first, and releases it;
+    /// returns how many. Never waits (poll the device first).
+    pub fn take_arrived(&mut self, mut f: impl FnMut(u64, &[u8])) -> usize {
+        let mut after = 0;
+        let mut n = 0;
+        while let Some(k) = (0..self.slots.len())
+            .filter(|&k| {
+                let s = &self.slots[k];
+                s.pending && s.ready.load(Ordering::Acquire) && s.serial > after
+            })
+            .min_by_key(|&k| self.slots[k].serial)
+        {
+            let s = &mut self.slots[k];
+            after = s.serial;
+            if let Ok(view) = s.buffer.slice(..).get_mapped_range() {
+                f(s.serial, &view);
+            }
+            s.buffer.unmap();
+            s.pending = false;
+            s.ready.store(false, Ordering::Release);
+            n += 1;
+        }
+        n
+    }
+
     /// Whether a copy is still on its way.
     pub fn any_pending(&self) -> bool {
         self.slots.iter().any(|s| s.pending)

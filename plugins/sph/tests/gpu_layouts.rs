@@ -7,7 +7,7 @@ use noctiluca_sph::gpu::{mirrored_structs, shader_sources};
 use std::collections::BTreeSet;
 
 /// WGSL structs that live on the GPU only.
-const GPU_ONLY: &[&str] = &["Rows"];
+const GPU_ONLY: &[&str] = &["Rows", "Clamped"];
 
 fn parse(pass: &str, source: &str) -> naga::Module {
     naga::front::wgsl::parse_str(source)

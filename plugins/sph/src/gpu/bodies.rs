@@ -189,31 +189,27 @@ impl Bodies {
         self.expected = self.readback.map(k);
     }
 
-    /// The forces of the newest frame that has come back.
+    /// The forces of the newest frame that has come back, into `forces` (in place).
     fn take_forces(&mut self) {
-        let counts: Vec<u32> = self.boundary.body_particle_counts().collect();
-        let Some((serial, forces)) = self.readback.take_newest(|bytes| {
-            let sums = counts.len() * 32;
+        let (boundary, forces) = (&self.boundary, &mut self.forces);
+        let Some((serial, ())) = self.readback.take_newest(|bytes| {
+            let sums = forces.len() * 32;
             let state: StepState =
                 bytemuck::pod_read_unaligned(&bytes[sums..sums + std::mem::size_of::<StepState>()]);
             let d = state.simulated.max(f32::MIN_POSITIVE);
-            counts
-                .iter()
-                .enumerate()
-                .map(|(b, &n)| {
-                    let v: [Vec4; 2] = bytemuck::pod_read_unaligned(&bytes[b * 32..b * 32 + 32]);
-                    crate::BodyForce {
-                        force: v[0].truncate() / d,
-                        torque: v[1].truncate() / d,
-                        wetted: v[0].w / (d * n.max(1) as f32),
-                    }
-                })
-                .collect::<Vec<_>>()
+            let counts = boundary.body_particle_counts();
+            for (b, (f, n)) in forces.iter_mut().zip(counts).enumerate() {
+                let v: [Vec4; 2] = bytemuck::pod_read_unaligned(&bytes[b * 32..b * 32 + 32]);
+                *f = crate::BodyForce {
+                    force: v[0].truncate() / d,
+                    torque: v[1].truncate() / d,
+                    wetted: v[0].w / (d * n.max(1) as f32),
+                };
+            }
         }) else {
             return;
         };
         self.taken = serial;
-        self.forces = forces;
     }
 
     /// The substep's fluid force on each body particle times dt, into the impulses.

@@ -59,11 +59,11 @@ use dfsph::DfsphPass;
 use flow::FlowPass;
 use forces::ForcesPass;
 use glam::Vec3;
+use noctiluca_engine::gpu::AsyncReadback;
 use noctiluca_engine::gpu::{GpuContext, bind_buffers, buffer_entry, compute_storage};
 use noctiluca_engine::wgpu;
 use pbf::PbfPass;
 use plan::PlanPass;
-use readback::Readbacks;
 use shader::WG;
 use sort::SortPass;
 use uniforms::{GpuVelocityInput, Params, StepState};
@@ -165,7 +165,8 @@ pub struct GpuSolver {
     params_dirty: bool,
     /// Which set holds the latest state.
     current: usize,
-    readbacks: Readbacks,
+    /// Each frame's step state, for the report a frame late.
+    readbacks: AsyncReadback,
     report: StepReport,
     dt_estimate: f32,
     iterations_estimate: u32,
@@ -259,7 +260,7 @@ impl GpuSolver {
             param_data: p,
             params_dirty: false,
             current: 0,
-            readbacks: Readbacks::new(ctx),
+            readbacks: readback::report_readback(ctx),
             report: StepReport::default(),
             recorded: (0, 0),
             timer: None,
@@ -452,7 +453,10 @@ impl GpuSolver {
         if let Some(t) = &mut self.timer {
             t.end(&mut enc);
         }
-        let copied = self.readbacks.record(&mut enc, &self.buffers.step);
+        let copied = self.readbacks.slot().map(|(k, dst)| {
+            enc.copy_buffer_to_buffer(&self.buffers.step, 0, dst, 0, readback::STEP_SIZE);
+            k
+        });
         let forces = self
             .bodies
             .as_mut()

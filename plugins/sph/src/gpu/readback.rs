@@ -1,102 +1,24 @@
-//! Readback: the step state's asynchronous report (two staging buffers, mapped when the
-//! GPU gets there and read a frame late), and blocking reads of the particle buffers for
-//! tests, tools and consumers that ask.
+//! Readback: the step state's asynchronous report (the engine's `AsyncReadback`, mapped
+//! when the GPU gets there and read a frame late), and blocking reads of the particle
+//! buffers for tests, tools and consumers that ask.
 
 use super::GpuSolver;
 use super::uniforms::StepState;
 use crate::cpu::{FlowStats, StepReport};
 use bytemuck::Pod;
 use glam::Vec4;
-use noctiluca_engine::gpu::{GpuContext, GpuCounters};
+use noctiluca_engine::gpu::{AsyncReadback, GpuContext};
 use noctiluca_engine::wgpu;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
-struct Readback {
-    buffer: wgpu::Buffer,
-    ready: Arc<AtomicBool>,
-    pending: bool,
-}
+/// Bytes of the step state, what each frame's report reads back.
+pub const STEP_SIZE: u64 = std::mem::size_of::<StepState>() as u64;
 
-/// Two readbacks of the step state, used in turn.
-pub struct Readbacks {
-    slots: [Readback; 2],
-    next: usize,
-    counters: Arc<GpuCounters>,
-}
+/// Reports in flight at most (a frame that finds both in flight is not reported).
+pub const REPORT_SLOTS: usize = 2;
 
-const STEP_SIZE: u64 = std::mem::size_of::<StepState>() as u64;
-
-impl Readbacks {
-    pub fn new(ctx: &GpuContext) -> Self {
-        let device = &ctx.device;
-        let readback = || Readback {
-            buffer: device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("sph step readback"),
-                size: STEP_SIZE,
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            }),
-            ready: Arc::new(AtomicBool::new(false)),
-            pending: false,
-        };
-        Readbacks {
-            slots: [readback(), readback()],
-            next: 0,
-            counters: ctx.counters.clone(),
-        }
-    }
-
-    /// Copies the step state into the next slot unless that slot's last copy is still
-    /// pending; returns the slot to [`Readbacks::map`] once the frame is submitted.
-    pub fn record(&mut self, enc: &mut wgpu::CommandEncoder, step: &wgpu::Buffer) -> Option<usize> {
-        let k = self.next;
-        self.next = 1 - k;
-        let rb = &self.slots[k];
-        if rb.pending {
-            return None;
-        }
-        enc.copy_buffer_to_buffer(step, 0, &rb.buffer, 0, STEP_SIZE);
-        Some(k)
-    }
-
-    /// Maps slot `k` after the submission that copied into it.
-    pub fn map(&mut self, k: usize) {
-        self.counters.read_async(STEP_SIZE);
-        let rb = &mut self.slots[k];
-        rb.pending = true;
-        let ready = rb.ready.clone();
-        rb.buffer
-            .slice(..)
-            .map_async(wgpu::MapMode::Read, move |r| {
-                if r.is_ok() {
-                    ready.store(true, Ordering::Release);
-                }
-            });
-    }
-
-    pub fn any_pending(&self) -> bool {
-        self.slots.iter().any(|r| r.pending)
-    }
-
-    /// The states that have arrived, oldest first (the readback submitted earlier was
-    /// recorded into the other slot than the next).
-    pub fn take_arrived(&mut self) -> [Option<StepState>; 2] {
-        [self.next, 1 - self.next].map(|k| {
-            let rb = &mut self.slots[k];
-            if !(rb.pending && rb.ready.load(Ordering::Acquire)) {
-                return None;
-            }
-            let state: StepState = {
-                let view = rb.buffer.slice(..).get_mapped_range().expect("mapped");
-                *bytemuck::from_bytes(&view[..std::mem::size_of::<StepState>()])
-            };
-            rb.buffer.unmap();
-            rb.pending = false;
-            rb.ready.store(false, Ordering::Release);
-            Some(state)
-        })
-    }
+/// The readback of each frame's step state.
+pub fn report_readback(ctx: &GpuContext) -> AsyncReadback {
+    AsyncReadback::new(ctx, "sph step readback", STEP_SIZE, REPORT_SLOTS)
 }
 
 impl StepState {
@@ -130,7 +52,18 @@ impl StepState {
 impl GpuSolver {
     pub(super) fn poll_reports(&mut self) {
         let _ = self.ctx.device.poll(wgpu::PollType::Poll);
-        for state in self.readbacks.take_arrived().into_iter().flatten() {
+        // Every report that arrived, oldest first: each one moves the estimates.
+        let mut arrived = [None; REPORT_SLOTS];
+        let mut n = 0;
+        self.readbacks.take_arrived(|_, bytes| {
+            if n < REPORT_SLOTS {
+                arrived[n] = Some(bytemuck::pod_read_unaligned::<StepState>(
+                    &bytes[..STEP_SIZE as usize],
+                ));
+                n += 1;
+            }
+        });
+        for state in arrived.into_iter().flatten() {
             let rep = state.report(self.n);
             super::plan::update_estimates(
                 &rep,
