@@ -46,7 +46,8 @@ class Frame:
     budget: npt.NDArray[np.float32]
     """(N,) remaining light budget 0…1, read-only."""
     color: npt.NDArray[np.float32]
-    """(N, 3) linear RGB emission, ≥ 0; starts as the declarative result. Write it."""
+    """(N, 3) linear RGB emission, ≥ 0; starts as the pattern's declarative result (in the
+    engine and in ``Pattern.run_frame``; a bare ``Frame(...)`` starts black). Write it."""
 
     def __init__(
         self,
@@ -145,8 +146,11 @@ class Pattern:
     def then(self, target: Pattern | str, *, after: float, blend: float = 2.0) -> None:
         """After ``after`` s move to ``target`` (a Pattern, or a file relative to this
         one), blending the parameters over ``blend`` s."""
-    def run_frame(self, frame: Frame) -> None:
-        """Runs the frame hook as the engine does and checks ``frame.color``."""
+    def run_frame(self, frame: Frame, *, budget_ms: float = 20.0) -> None:
+        """Runs the pattern on ``frame`` as the engine does: ``frame.color`` is set to the
+        declarative colours for ``frame.light``, then the frame hook runs under
+        ``budget_ms`` (the scene's ``glow.hook_budget_ms``) and ``frame.color`` is checked.
+        A hook that overruns is interrupted and raises ``TimeoutError``."""
     @property
     def parameters(self) -> dict[str, float | bool]: ...
 

@@ -20,8 +20,10 @@ fn fs_tonemap(@builtin(position) frag: vec4<f32>) -> @location(0) vec4<f32> {
     let half = vec2<i32>(textureDimensions(bloom)) - vec2<i32>(1);
     let glare = textureLoad(bloom, min(vec2<i32>(frag.xy) / 2, half), 0).rgb;
     let c = textureLoad(hdr, vec2<i32>(frag.xy), 0).rgb + post.bloom.x * glare;
-    // Reinhard: bright glow saturates softly instead of clipping to white.
-    var mapped = c / (1.0 + c);
+    // Reinhard on the brightest channel, the same factor for all three: bright glow
+    // saturates softly and keeps its hue. (Per channel, c / (1 + c), the weaker channels
+    // catch up with the strongest, and a bright blue or green ambient turns white-grey.)
+    var mapped = c / (1.0 + max(c.r, max(c.g, c.b)));
     if post.bloom.z > 0.0 {
         let o = textureLoad(overlay, vec2<i32>(frag.xy), 0);
         // The overlay is sRGB-encoded text; bring it to linear before mixing.

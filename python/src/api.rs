@@ -5,13 +5,19 @@
 use std::ffi::CString;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Duration;
 
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyAttributeError, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyAttributeError, PyTimeoutError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString, PyTuple};
 
 use crate::params::{self, GlowParams, PARAMS, ParamSpec};
+use noctiluca_glow_model::model::{self, GlowUniform};
+
+/// The engine's default hook budget (`glow.hook_budget_ms`), for offline runs.
+const DEFAULT_BUDGET_MS: f64 = 20.0;
 
 /// A colour ramp over the light level 0…1.
 #[pyclass(name = "Ramp", module = "noctiluca", frozen, from_py_object)]
@@ -213,11 +219,39 @@ impl PyPattern {
         Ok(())
     }
 
-    /// Runs the frame hook on `frame` as the engine does, checking what it wrote
-    /// (for tests of a pattern without the engine). Does nothing without a hook.
-    fn run_frame(&self, py: Python<'_>, frame: &Bound<'_, PyFrame>) -> PyResult<()> {
+    /// Runs this pattern on `frame` as the engine does: `frame.color` is set to the
+    /// pattern's declarative colours for `frame.light` (the engine's emission model), then
+    /// the frame hook, if any, runs under `budget_ms` (the scene's `glow.hook_budget_ms`)
+    /// and what it wrote is checked. A hook that overruns is interrupted, as in the
+    /// engine, and raises `TimeoutError`.
+    #[pyo3(signature = (frame, *, budget_ms = DEFAULT_BUDGET_MS))]
+    fn run_frame(
+        &self,
+        py: Python<'_>,
+        frame: &Bound<'_, PyFrame>,
+        budget_ms: f64,
+    ) -> PyResult<()> {
+        if !(budget_ms.is_finite() && budget_ms > 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "Pattern.run_frame: budget_ms = {budget_ms}: must be > 0"
+            )));
+        }
+        let colours = {
+            let f = frame.borrow();
+            let light = checked_array(py, f.light.bind(py), f.count, 1, "Frame.light")?;
+            let u = GlowUniform::new(&self.params, f.count, 0, f.time, f.dt);
+            let mut c = Vec::with_capacity(3 * f.count);
+            for (i, &l) in light.iter().enumerate() {
+                c.extend_from_slice(&model::emission(&u, i as u32, l).to_array());
+            }
+            c
+        };
+        {
+            let mut f = frame.borrow_mut();
+            f.color = array2(py, &colours, 3)?.unbind();
+        }
         if let Some(h) = &self.on_frame {
-            h.call1(py, (frame,))?;
+            call_within(py, h, frame, Duration::from_secs_f64(budget_ms / 1e3))?;
             let f = frame.borrow();
             checked_colors(py, f.color.bind(py), f.count)?;
         }
@@ -317,6 +351,66 @@ impl PyPattern {
     }
 }
 
+/// Calls `hook(frame)` on this thread, interrupting it with a `TimeoutError` (checked by
+/// the interpreter between bytecodes) if it runs longer than `limit`, as the engine's
+/// worker does.
+fn call_within(
+    py: Python<'_>,
+    hook: &Py<PyAny>,
+    frame: &Bound<'_, PyFrame>,
+    limit: Duration,
+) -> PyResult<()> {
+    // SAFETY: attached; this thread's id for PyThreadState_SetAsyncExc.
+    let me = unsafe { pyo3::ffi::PyThread_get_thread_ident() };
+    // (running, fired): both changed only with the interpreter lock held, so the watchdog
+    // cannot interrupt a call that has already returned.
+    let state = Arc::new((Mutex::new((true, false)), Condvar::new()));
+    let watch = state.clone();
+    let watchdog = std::thread::spawn(move || {
+        let (lock, cv) = &*watch;
+        let g = lock.lock().expect("watchdog");
+        let (g, _) = cv.wait_timeout_while(g, limit, |s| s.0).expect("watchdog");
+        if !g.0 {
+            return;
+        }
+        drop(g);
+        Python::attach(|_| {
+            let mut s = lock.lock().expect("watchdog");
+            if s.0 {
+                s.1 = true;
+                // SAFETY: attached; `me` is the calling thread, still inside the hook.
+                unsafe {
+                    pyo3::ffi::PyThreadState_SetAsyncExc(me as _, pyo3::ffi::PyExc_TimeoutError);
+                }
+            }
+        });
+    });
+    let result = hook.call1(py, (frame,));
+    let fired = {
+        let (lock, cv) = &*state;
+        let mut s = lock.lock().expect("watchdog");
+        s.0 = false;
+        cv.notify_all();
+        s.1
+    };
+    // SAFETY: attached; clears an interrupt that arrived after the hook returned.
+    unsafe {
+        pyo3::ffi::PyThreadState_SetAsyncExc(me as _, std::ptr::null_mut());
+    }
+    py.detach(|| watchdog.join()).expect("watchdog thread");
+    match result {
+        Err(e) if fired && e.is_instance_of::<PyTimeoutError>(py) => {
+            let over = PyTimeoutError::new_err(format!(
+                "the frame hook overran its budget of {} ms and was interrupted",
+                limit.as_secs_f64() * 1e3
+            ));
+            over.set_cause(py, Some(e));
+            Err(over)
+        }
+        r => r.map(|_| ()),
+    }
+}
+
 fn names() -> String {
     let mut v: Vec<&str> = PARAMS.iter().map(|s| s.name).collect();
     v.extend(["colour", "shear", "touch"]);
@@ -351,7 +445,9 @@ pub struct PyFrame {
 
 #[pymethods]
 impl PyFrame {
-    /// A frame for tests: `count` particles; arrays not given are zeros (`color` black).
+    /// A frame for tests: `count` particles; arrays not given are zeros (`budget` ones).
+    /// `color` is black until a pattern runs it (`Pattern.run_frame` sets the pattern's
+    /// declarative colours first, as the engine does).
     #[new]
     #[pyo3(signature = (count, *, time = 0.0, dt = 1.0 / 60.0, position = None, velocity = None, light = None, budget = None))]
     #[allow(clippy::too_many_arguments)]

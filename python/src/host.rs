@@ -157,6 +157,8 @@ struct Active {
     key: u64,
     spec: PatternSpec,
     since: f64,
+    /// Its hooks failed and are no longer run.
+    hooks_dropped: bool,
 }
 
 /// The engine's side of the pattern runtime.
@@ -181,6 +183,9 @@ pub struct PatternHost {
     fallback: GlowParams,
     time: f64,
 }
+
+/// How long an interrupted frame hook is given to end and report where it was.
+const OVERRUN_GRACE: Duration = Duration::from_millis(100);
 
 static INIT: Once = Once::new();
 
@@ -422,28 +427,65 @@ impl PatternHost {
                 Ok(other) => self.handle(other, &mut events),
                 Err(RecvTimeoutError::Timeout) => {
                     self.interrupt();
-                    let path = self
-                        .active
-                        .as_ref()
-                        .map(|a| a.spec.path.clone())
-                        .unwrap_or_default();
-                    let e = PatternError {
-                        path,
-                        line: None,
-                        message: format!(
-                            "the frame hook overran its budget of {} ms and was interrupted",
-                            self.config.hook_budget.as_millis()
-                        ),
-                        traceback: String::new(),
-                    };
+                    let e = self.overrun(arrays);
                     self.fault(e, &mut events);
-                    // The input arrays went to the worker; the caller keeps the colours it had.
-                    arrays.resize(0);
                     return HookOutcome::Fault(last_error(&events));
                 }
                 Err(RecvTimeoutError::Disconnected) => {
                     self.stuck = true;
                     return HookOutcome::Skipped;
+                }
+            }
+        }
+    }
+
+    /// The error of a frame hook that overran and was just interrupted. The interrupted
+    /// call usually ends within a few milliseconds ([`OVERRUN_GRACE`] at most is waited
+    /// for): its `TimeoutError` then gives the traceback and the line the hook was at, and
+    /// `arrays` comes back with the colours it went out with. A hook stuck where Python
+    /// cannot interrupt it (inside a C call) is reported without them.
+    fn overrun(&mut self, arrays: &mut FrameArrays) -> PatternError {
+        let path = self
+            .active
+            .as_ref()
+            .map(|a| a.spec.path.clone())
+            .unwrap_or_default();
+        let mut e = PatternError {
+            path,
+            line: None,
+            message: format!(
+                "the frame hook overran its budget of {} ms and was interrupted",
+                self.config.hook_budget.as_millis()
+            ),
+            traceback: String::new(),
+        };
+        let deadline = Instant::now() + OVERRUN_GRACE;
+        let mut events = Vec::new();
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.recv(Some(left)) {
+                Ok(Reply::Frame {
+                    arrays: mut back,
+                    result,
+                }) => {
+                    std::mem::swap(&mut *back, arrays);
+                    self.arrays = Some(back);
+                    self.stuck = false;
+                    if let Err(interrupted) = result {
+                        e.line = interrupted.line;
+                        e.traceback = interrupted.traceback;
+                    }
+                    return e;
+                }
+                // (A load cannot be in flight: frames are not sent while one is.)
+                Ok(other) => self.handle(other, &mut events),
+                Err(_) => {
+                    e.message.push_str(
+                        "; it is still running (inside a call Python cannot interrupt), and no hook runs until it returns",
+                    );
+                    // The input arrays are with the worker; the caller keeps the colours it had.
+                    arrays.resize(0);
+                    return e;
                 }
             }
         }
@@ -528,13 +570,13 @@ impl PatternHost {
                             key,
                             spec: spec.clone(),
                             since: self.time,
+                            hooks_dropped: false,
                         });
                         tracing::info!("pattern {:?} active ({})", spec.name, spec.path.display());
                         events.push(HostEvent::Activated(spec));
                     }
                     Err(e) => {
-                        let kept = self.kept_name();
-                        tracing::error!("pattern: {e}\n(keeping {kept})");
+                        let kept = self.kept();
                         events.push(HostEvent::Fault { error: e, kept });
                         // A failed transition is not retried until the file changes.
                         if blend.is_some()
@@ -553,9 +595,21 @@ impl PatternHost {
         }
     }
 
-    fn kept_name(&self) -> String {
+    /// What runs now, in words (for "keeping …" after a fault).
+    pub fn kept(&self) -> String {
         match &self.active {
-            Some(a) => format!("pattern {:?} ({})", a.spec.name, a.spec.path.display()),
+            Some(a) => {
+                let hooks = if a.hooks_dropped {
+                    " without its hooks"
+                } else {
+                    ""
+                };
+                format!(
+                    "pattern {:?} ({}){hooks}",
+                    a.spec.name,
+                    a.spec.path.display()
+                )
+            }
             None => "built-in defaults".into(),
         }
     }
@@ -571,15 +625,10 @@ impl PatternHost {
         } else if let Some(a) = &mut self.active {
             a.spec.frame_hook = false;
             a.spec.touch_hook = false;
+            a.hooks_dropped = true;
         }
         self.blend = None;
-        let kept = match &self.active {
-            Some(a) if !a.spec.frame_hook && !a.spec.touch_hook => {
-                format!("{} without its hooks", self.kept_name())
-            }
-            _ => self.kept_name(),
-        };
-        tracing::error!("pattern: {error}\n(keeping {kept})");
+        let kept = self.kept();
         events.push(HostEvent::Fault { error, kept });
     }
 

@@ -42,11 +42,57 @@ def test_the_presets_differ(patterns_dir: Path) -> None:
 
 def test_mystical_breathes_with_height_and_time(patterns_dir: Path) -> None:
     p = nl.load(patterns_dir / "mystical.py")
+    p.flicker = 0.0
     f = nl.Frame(2, time=0.0, position=[[0, 0.05, 0], [0, 0.15, 0]], light=[1, 1])
-    f.color[:] = 1.0
     p.run_frame(f)
     c = np.asarray(f.color)
-    assert c[0, 0] > 0.9 and c[1, 0] < 0.4, c
+    # The same declarative colour, scaled by the wave: 1.0 at 5 cm, 0.3 at 15 cm.
+    assert c[0].sum() > 0 and np.allclose(c[1], c[0] * 0.3 / 1.0, rtol=1e-4), c
+
+
+def test_run_frame_starts_from_the_patterns_declarative_colours(patterns_dir: Path) -> None:
+    # Without a hook the frame shows exactly what the tank would: ramp(l)·l·brightness
+    # + ambient·ramp(0), here a solid red ramp.
+    p = nl.Pattern("red", colour=(1.0, 0.0, 0.0), brightness=2.0, ambient=0.1, flicker=0.0)
+    f = nl.Frame(3, light=[0.0, 0.5, 1.0])
+    p.run_frame(f)
+    np.testing.assert_allclose(
+        np.asarray(f.color), [[0.1, 0, 0], [1.1, 0, 0], [2.1, 0, 0]], rtol=1e-5, atol=1e-6
+    )
+    # A shipped preset is not black offline.
+    b = nl.load(patterns_dir / "beautiful.py")
+    f = synthetic()
+    b.run_frame(f)
+    assert np.asarray(f.color).max() > 0.05
+
+
+def test_an_endless_hook_is_interrupted_offline_as_in_the_engine() -> None:
+    import time
+
+    p = nl.Pattern("spin")
+
+    @p.on_frame
+    def spin(frame: nl.Frame) -> None:
+        while True:
+            pass
+
+    f = nl.Frame(10, light=np.full(10, 0.5))
+    t0 = time.monotonic()
+    with pytest.raises(TimeoutError, match="overran its budget of 100 ms") as e:
+        p.run_frame(f, budget_ms=100)
+    waited = time.monotonic() - t0
+    assert 0.1 <= waited < 2.0, waited
+    assert isinstance(e.value.__cause__, TimeoutError)
+    # The interrupt never reaches later code: a quick hook then runs normally.
+    @p.on_frame
+    def quick(frame: nl.Frame) -> None:
+        frame.color[:] = 0.5
+
+    p.run_frame(f)
+    time.sleep(0.2)
+    assert (np.asarray(f.color) == 0.5).all()
+    with pytest.raises(ValueError, match="budget_ms"):
+        p.run_frame(f, budget_ms=0)
 
 
 def test_fantastic_colours_follow_the_flow_direction(patterns_dir: Path) -> None:

@@ -250,6 +250,30 @@ fn the_glow_colours_the_image() {
     }
 }
 
+/// Bright light keeps its colour: many particles' ambient light of a saturated blue sums
+/// far past the display's range along each ray, and the brightest pixel is still that
+/// blue, not the pale or grey a per-channel tone map makes of it.
+#[test]
+fn a_bright_glow_keeps_its_colour() {
+    let text = SCENE.replace(
+        r#"effects = ["water", "render"]"#,
+        r#"effects = ["water", "glow", "render"]"#,
+    ) + "[glow]\nshear = false\nambient = 5.0\ncolour = \"#2060ff\"\n";
+    let mut app = app(&text);
+    app.update();
+    let img = app.world().resource::<FrameImage>();
+    save(img, "glow_bright_blue.png");
+    let p = img
+        .rgba
+        .chunks(4)
+        .max_by_key(|p| p[0] as u32 + p[1] as u32 + p[2] as u32)
+        .unwrap();
+    let [r, g, b] = [p[0], p[1], p[2]].map(|x| x as f64);
+    // "#2060ff": red 0.13 and green 0.38 of blue.
+    assert!(b > 200.0, "{p:?}");
+    assert!(r / b < 0.2 && (g / b - 96.0 / 255.0).abs() < 0.1, "{p:?}");
+}
+
 /// A pattern whose hook fails: the HUD names the pattern and shows the error with its
 /// file and line, while the frames go on.
 #[test]

@@ -587,3 +587,45 @@ fn bench_realtime_reports_wall_seconds_per_simulated_second() {
     );
     assert_eq!(pbf["substeps"].as_u64().unwrap(), 6, "{pbf}");
 }
+
+/// A frame hook that overruns is reported once, with the line it was interrupted at and
+/// its traceback, and the run goes on with the declarative part.
+#[test]
+fn a_hook_overrun_is_logged_once_with_its_line_and_traceback() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("p.py"),
+        "import noctiluca as nl\npattern = nl.Pattern('spin')\n@pattern.on_frame\ndef f(frame):\n    while True:\n        pass\n",
+    )
+    .unwrap();
+    let scene = dir.path().join("s.toml");
+    std::fs::write(
+        &scene,
+        "effects = [\"water\", \"glow\"]\n[water]\nspacing = 0.05\n[glow]\npattern = \"p.py\"\nhook_budget_ms = 50\n",
+    )
+    .unwrap();
+    let out = noctiluca()
+        .args(["run", scene.to_str().unwrap(), "--frames", "4"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", show(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        err.matches("overran its budget").count(),
+        1,
+        "{}",
+        show(&out)
+    );
+    assert!(
+        err.contains("p.py:5: the frame hook overran its budget of 50 ms")
+            || err.contains("p.py:6: the frame hook overran its budget of 50 ms"),
+        "{}",
+        show(&out)
+    );
+    assert!(
+        err.contains("Traceback") && err.contains("TimeoutError"),
+        "{}",
+        show(&out)
+    );
+    assert!(err.contains("without its hooks"), "{}", show(&out));
+}

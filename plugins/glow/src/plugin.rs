@@ -63,8 +63,9 @@ pub struct Glow {
     touch_events: Vec<TouchEvent>,
     last_fault: Option<PatternError>,
     faults: u64,
-    /// Faults already reported to the diagnostics.
-    reported: u64,
+    /// Faults not yet reported to the diagnostics: each with its traceback and what runs
+    /// instead, logged once.
+    unreported: Vec<String>,
     /// Derived fields last requested from the water.
     shear_requested: Option<bool>,
     /// This frame's touches, the glow's own limit and priority applied.
@@ -89,7 +90,7 @@ impl Glow {
             stats_threshold: None,
             last_fault: None,
             faults: 0,
-            reported: 0,
+            unreported: Vec::new(),
             shear_requested: None,
             touches: Vec::with_capacity(MAX_TOUCHES),
             spheres: Vec::with_capacity(MAX_TOUCHES),
@@ -202,8 +203,9 @@ impl Glow {
 
     fn absorb(&mut self, events: Vec<HostEvent>) {
         for e in events {
-            if let HostEvent::Fault { error, .. } = e {
+            if let HostEvent::Fault { error, kept } = e {
                 self.faults += 1;
+                self.unreported.push(format!("{error}\n(keeping {kept})"));
                 self.last_fault = Some(error);
             }
         }
@@ -363,19 +365,6 @@ impl Glow {
                 }
                 _ => return,
             };
-        let a = &mut self.arrays;
-        for (k, &id) in ids.iter().enumerate() {
-            let i = id as usize;
-            a.position[3 * i..3 * i + 3].copy_from_slice(&positions[k].truncate().to_array());
-            a.velocity[3 * i..3 * i + 3].copy_from_slice(&velocities[k].truncate().to_array());
-        }
-        for (i, s) in states.iter().enumerate() {
-            let l = model::level(s, u);
-            a.light[i] = l;
-            a.budget[i] = s.budget();
-            let c = model::emission(u, i as u32, l);
-            a.color[3 * i..3 * i + 3].copy_from_slice(&c.to_array());
-        }
         self.touch_events.clear();
         self.touch_events.extend(touches.iter().map(|t| TouchEvent {
             position: t.center.to_array(),
@@ -385,49 +374,91 @@ impl Glow {
             time,
         }));
         let host = self.host.as_mut().expect("hook implies a host");
-        let outcome = host.run_frame(time, dt, &mut self.arrays, &self.touch_events);
-        match outcome {
-            HookOutcome::Ran => {
-                self.colours.clear();
-                self.colours.extend(
-                    self.arrays
-                        .color
-                        .chunks_exact(3)
-                        .map(|c| Vec3::from_slice(c).extend(1.0)),
-                );
-                match &mut self.backend {
-                    Backend::Cpu {
-                        emission, slot_of, ..
-                    } => {
-                        for (id, c) in self.colours.iter().enumerate() {
-                            emission[slot_of[id] as usize] = *c;
-                        }
-                    }
-                    Backend::Gpu(g) => {
-                        if let ParticleData::Gpu {
-                            positions,
-                            ids,
-                            aux,
-                            ..
-                        } = water.particles()
-                        {
-                            let wb = WaterBuffers {
-                                ids: ids.clone(),
-                                positions: positions.clone(),
-                                aux: aux.clone(),
-                            };
-                            g.apply_hook_colours(&self.colours, &wb);
-                        }
+        let mut u = *u;
+        // A hook that fails hands the frame to the pattern kept in its place, whose hook
+        // (if it has one) runs in the same frame: the failed pattern's colours are never
+        // shown, not even for the frame it failed in.
+        let mut apply = false;
+        for _attempt in 0..2 {
+            let a = &mut self.arrays;
+            a.resize(n);
+            for (k, &id) in ids.iter().enumerate() {
+                let i = id as usize;
+                a.position[3 * i..3 * i + 3].copy_from_slice(&positions[k].truncate().to_array());
+                a.velocity[3 * i..3 * i + 3].copy_from_slice(&velocities[k].truncate().to_array());
+            }
+            declarative_colours(states, &u, a);
+            match host.run_frame(time, dt, a, &self.touch_events) {
+                HookOutcome::Ran => {
+                    apply = true;
+                    break;
+                }
+                HookOutcome::Fault(e) => {
+                    self.faults += 1;
+                    self.unreported
+                        .push(format!("{e}\n(keeping {})", host.kept()));
+                    self.last_fault = Some(e);
+                    self.params = host.params();
+                    let w = u.time.w;
+                    u = GlowUniform::new(&self.params, n, u.counts[1] as usize, time, dt);
+                    u.time.w = w;
+                    if !host.wants_frame() {
+                        // The kept pattern's declarative colours replace this frame's.
+                        declarative_colours(states, &u, &mut self.arrays);
+                        apply = true;
+                        break;
                     }
                 }
+                HookOutcome::None | HookOutcome::Skipped => break,
             }
-            HookOutcome::Fault(e) => {
-                self.faults += 1;
-                self.last_fault = Some(e);
-                self.params = host.params();
-            }
-            HookOutcome::None | HookOutcome::Skipped => {}
         }
+        if !apply {
+            return;
+        }
+        self.colours.clear();
+        self.colours.extend(
+            self.arrays
+                .color
+                .chunks_exact(3)
+                .map(|c| Vec3::from_slice(c).extend(1.0)),
+        );
+        match &mut self.backend {
+            Backend::Cpu {
+                emission, slot_of, ..
+            } => {
+                for (id, c) in self.colours.iter().enumerate() {
+                    emission[slot_of[id] as usize] = *c;
+                }
+            }
+            Backend::Gpu(g) => {
+                if let ParticleData::Gpu {
+                    positions,
+                    ids,
+                    aux,
+                    ..
+                } = water.particles()
+                {
+                    let wb = WaterBuffers {
+                        ids: ids.clone(),
+                        positions: positions.clone(),
+                        aux: aux.clone(),
+                    };
+                    g.apply_hook_colours(&self.colours, &wb);
+                }
+            }
+        }
+    }
+}
+
+/// The light levels, budgets and declarative colours of `u` for every particle id, as a
+/// hook receives them (`arrays` sized for `states`).
+fn declarative_colours(states: &[FlashState], u: &GlowUniform, a: &mut FrameArrays) {
+    for (i, s) in states.iter().enumerate() {
+        let l = model::level(s, u);
+        a.light[i] = l;
+        a.budget[i] = s.budget();
+        let c = model::emission(u, i as u32, l);
+        a.color[3 * i..3 * i + 3].copy_from_slice(&c.to_array());
     }
 }
 
@@ -660,10 +691,9 @@ fn update_glow(
     glow.update(&water, &scratch, clock.sim_time, dt);
     glow.publish(&mut light);
     diag.record("glow.update_ms", t0.elapsed().as_secs_f64() * 1e3);
-    if glow.faults > glow.reported {
-        glow.reported = glow.faults;
-        if let Some(e) = &glow.last_fault {
-            diag.report_error(format!("glow pattern: {}", first_line(e)));
+    if !glow.unreported.is_empty() {
+        for e in std::mem::take(&mut glow.unreported) {
+            diag.report_error(format!("glow pattern: {e}"));
         }
         diag.record("glow.faults", glow.faults as f64);
     }
@@ -696,10 +726,6 @@ fn select_touches(all: &[Touch], out: &mut Vec<Touch>) {
 
 fn f64_of(x: f32) -> f64 {
     x.to_string().parse().unwrap_or(x as f64)
-}
-
-fn first_line(e: &PatternError) -> String {
-    e.to_string().lines().next().unwrap_or_default().to_string()
 }
 
 #[cfg(test)]

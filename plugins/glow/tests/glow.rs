@@ -421,3 +421,76 @@ fn a_broken_glow_section_names_every_field() {
         assert!(err.contains(want), "missing {want:?} in\n{err}");
     }
 }
+
+/// Frames of a glow whose pattern is reloaded, mid-run, to one whose hook fails: no frame
+/// ever shows the failed pattern's colours (blue), not even the one it failed in; the
+/// pattern kept instead (red, or green from its own hook) shows throughout.
+#[test]
+fn a_reload_to_a_failing_pattern_never_shows_its_colours() {
+    let good_declarative = "import noctiluca as nl\npattern = nl.Pattern('good', colour='#ff0000', ambient=1.0, brightness=0.0)\n";
+    let good_hook = "import noctiluca as nl\npattern = nl.Pattern('good', colour='#ff0000', ambient=1.0, brightness=0.0)\n\
+                     @pattern.on_frame\ndef f(frame):\n    frame.color[:] = (0.0, 1.0, 0.0)\n";
+    let bad = "import noctiluca as nl\npattern = nl.Pattern('bad', colour='#0000ff', ambient=1.0, brightness=0.0)\n\
+               @pattern.on_frame\ndef f(frame):\n    raise RuntimeError('broken')\n";
+    for (backend, good, kept) in [
+        (Backend::Cpu, good_declarative, Vec3::X),
+        (Backend::Cpu, good_hook, Vec3::Y),
+        (Backend::Gpu, good_hook, Vec3::Y),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let pat = dir.path().join("p.py");
+        std::fs::write(&pat, good).unwrap();
+        let (mut w, _) = water(backend, Vec3::new(0.1, 0.1, 0.1));
+        let mut g = Glow::new(
+            &GlowConfig {
+                params: GlowParams::default(),
+                pattern: Some(pat.clone()),
+                host: HostConfig {
+                    reload_interval: std::time::Duration::from_millis(10),
+                    hook_budget: std::time::Duration::from_secs(2),
+                    ..HostConfig::default()
+                },
+            },
+            &w,
+        )
+        .expect("glow");
+        let dt = 1.0 / 60.0;
+        let mut frame = 0u32;
+        let mut step = |w: &mut Water, g: &mut Glow| {
+            let t = frame as f64 * dt as f64;
+            g.prepare(w, t);
+            w.advance(dt);
+            g.update(w, &[], t, dt);
+            frame += 1;
+            let e = g.read_emission();
+            let want = kept.extend(1.0);
+            assert!(
+                e.iter().all(|c| (*c - want).abs().max_element() < 1e-5),
+                "{backend:?}, frame {frame}: {:?} instead of {want:?}",
+                e[0]
+            );
+        };
+        for _ in 0..3 {
+            step(&mut w, &mut g);
+        }
+        std::fs::write(&pat, bad).unwrap();
+        let t0 = std::time::Instant::now();
+        while g.faults() == 0 && t0.elapsed() < std::time::Duration::from_secs(10) {
+            step(&mut w, &mut g);
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        assert_eq!(g.faults(), 1, "{backend:?}: the reload ran and failed");
+        assert!(
+            g.last_fault()
+                .unwrap()
+                .to_string()
+                .contains("RuntimeError: broken"),
+            "{:?}",
+            g.last_fault()
+        );
+        for _ in 0..3 {
+            step(&mut w, &mut g);
+        }
+        assert_eq!(g.pattern().unwrap().name, "good");
+    }
+}

@@ -244,6 +244,15 @@ fn an_endless_hook_is_interrupted_within_its_budget_and_the_show_goes_on() {
         waited >= Duration::from_millis(500) && waited < Duration::from_millis(1500),
         "{waited:?}"
     );
+    // Reported with where the hook was when it was interrupted, and its traceback.
+    let HookOutcome::Fault(e) = out else {
+        unreachable!()
+    };
+    assert!(matches!(e.line, Some(6 | 7)), "{e}");
+    assert!(
+        e.traceback.contains("Traceback") && e.traceback.contains("TimeoutError"),
+        "{e}"
+    );
     assert_eq!(host.active().unwrap().name, "good");
     // The interrupted loop ends; a new pattern with hooks then runs normally.
     d.write(

@@ -151,7 +151,11 @@ fn hud_lines(scene: &str, fps: f64, water: &Water, diag: &Diagnostics, view: Vie
     .chain(diag.status.iter().map(|(k, v)| format!("{k}: {v}")))
     .chain(std::iter::once(format!(
         "last error: {}",
-        diag.last_error.as_deref().unwrap_or("none")
+        // The first line: a pattern's error carries its traceback below.
+        diag.last_error
+            .as_deref()
+            .and_then(|e| e.lines().next())
+            .unwrap_or("none")
     )))
     .collect()
 }
