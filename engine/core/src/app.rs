@@ -126,6 +126,17 @@ fn update_messages(world: &mut World, mut last_change_tick: Local<Tick>) {
 impl ScenePlan {
     /// Builds the app: the engine, then the plugins of the scene's effects only.
     pub fn build_app(self, options: EngineOptions) -> Result<App, Vec<String>> {
+        self.build_app_with(options, |_| {})
+    }
+
+    /// As [`build_app`](Self::build_app), with plugins the scene does not name (what the
+    /// command line asks for, such as a particle export) added by `extra` after the
+    /// scene's, before the app is finished.
+    pub fn build_app_with(
+        self,
+        options: EngineOptions,
+        extra: impl FnOnce(&mut App),
+    ) -> Result<App, Vec<String>> {
         let mut app = App::empty();
         if let Some(dir) = &options.frames_dir
             && let Err(e) = std::fs::create_dir_all(dir)
@@ -149,6 +160,7 @@ impl ScenePlan {
         for (_, effect) in self.plugins {
             effect.add_to(&mut app);
         }
+        extra(&mut app);
         app.world_mut().resource_mut::<FrameCapture>().video = video;
         app.finish();
         app.cleanup();

@@ -91,6 +91,14 @@ struct RunArgs {
     /// Headless: advance the clock by wall time instead of one fixed step per frame.
     #[arg(long)]
     realtime: bool,
+    /// Write the particles (position, velocity, density, light) of each exported frame to
+    /// DIR as binary PLY, DIR/particles_000000.ply ..., in particle-id order (ParaView,
+    /// Blender, Houdini, meshio read them).
+    #[arg(long, value_name = "DIR")]
+    export: Option<PathBuf>,
+    /// Export every N-th frame only (with --export).
+    #[arg(long, value_name = "N", default_value_t = 1, requires = "export")]
+    export_every: u64,
 }
 
 fn main() -> ExitCode {
@@ -268,7 +276,21 @@ fn run(args: RunArgs) -> ExitCode {
         frames: args.frames,
         seconds: args.seconds,
     };
-    let mut app = match plan.build_app(options) {
+    let export = match &args.export {
+        Some(dir) => match noctiluca_export::ExportPlugin::new(dir, args.export_every) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(1);
+            }
+        },
+        None => None,
+    };
+    let mut app = match plan.build_app_with(options, |app| {
+        if let Some(p) = export {
+            app.add_plugins(p);
+        }
+    }) {
         Ok(app) => app,
         Err(errors) => {
             for e in errors {
@@ -335,6 +357,24 @@ fn run(args: RunArgs) -> ExitCode {
             dir.display()
         ),
         _ => {}
+    }
+    if let Some(log) = world.get_resource::<noctiluca_export::ExportLog>() {
+        match &log.last_path {
+            Some(last) => println!(
+                "particles: {} PLY files in {} (last: {})",
+                log.written,
+                log.dir.display(),
+                last.display()
+            ),
+            None => println!(
+                "particles: none written to {} (the scene has no water)",
+                log.dir.display()
+            ),
+        }
+        if log.errors > 0 {
+            eprintln!("error: {} particle frames could not be written", log.errors);
+            code = ExitCode::from(1);
+        }
     }
     if let Some(path) = &args.stats {
         let mut json = diag.to_json();

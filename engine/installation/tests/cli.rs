@@ -629,3 +629,45 @@ fn a_hook_overrun_is_logged_once_with_its_line_and_traceback() {
     );
     assert!(err.contains("without its hooks"), "{}", show(&out));
 }
+
+/// `run --export DIR --export-every N` writes every N-th frame's particles as PLY and says
+/// where; a folder that cannot be created is an output failure before the run.
+#[test]
+fn run_exports_particles_every_nth_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = small_scene(dir.path());
+    let export = dir.path().join("particles");
+    let out = noctiluca()
+        .args(["run", scene.to_str().unwrap(), "--frames", "5", "--export"])
+        .arg(&export)
+        .args(["--export-every", "2", "--out"])
+        .arg(dir.path().join("frames"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", show(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("particles: 3 PLY files in"),
+        "{}",
+        show(&out)
+    );
+    for f in [0, 2, 4] {
+        let p = export.join(format!("particles_{f:06}.ply"));
+        let head = std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        assert!(head.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
+    }
+    assert!(!export.join("particles_000001.ply").exists());
+    let blocked = dir.path().join("a-file");
+    std::fs::write(&blocked, b"x").unwrap();
+    let out = noctiluca()
+        .args(["run", scene.to_str().unwrap(), "--frames", "1", "--export"])
+        .arg(blocked.join("sub"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", show(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("cannot create the export folder"),
+        "{}",
+        show(&out)
+    );
+}
