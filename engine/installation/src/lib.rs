@@ -10,7 +10,8 @@ pub fn registry() -> EffectRegistry {
         .register::<noctiluca_glow::GlowPlugin>()
         .register::<noctiluca_sound::SoundPlugin>()
         .register::<noctiluca_props::PropsPlugin>()
-        .register::<noctiluca_render::RenderPlugin>();
+        .register::<noctiluca_render::RenderPlugin>()
+        .register::<noctiluca_control::ControlPlugin>();
     r
 }
 

@@ -671,3 +671,100 @@ fn run_exports_particles_every_nth_frame() {
         show(&out)
     );
 }
+
+/// A lighting desk's view: python-osc plays a running installation over `[control]`. A
+/// pattern switch by name and a glow parameter take (the engine says so once applied), a
+/// value out of range is refused with its reason, and the run goes on to a clean end.
+#[test]
+fn python_osc_plays_a_running_installation() {
+    use std::io::BufRead;
+    let dir = tempfile::tempdir().unwrap();
+    for (name, decay) in [("calm", 0.2), ("storm", 1.5)] {
+        std::fs::write(
+            dir.path().join(format!("{name}.py")),
+            format!("import noctiluca as nl\npattern = nl.Pattern('{name}', decay={decay})\n"),
+        )
+        .unwrap();
+    }
+    let scene = dir.path().join("s.toml");
+    std::fs::write(
+        &scene,
+        "effects = [\"water\", \"glow\", \"control\"]\n[tank]\nmax = [0.4, 0.3, 0.1]\n\
+         [water]\nspacing = 0.04\n[[water.block]]\nmax = [0.2, 0.2, 0.1]\n\
+         [glow]\npattern = \"calm.py\"\n[control]\nlisten = \"127.0.0.1:0\"\n",
+    )
+    .unwrap();
+    let stats = dir.path().join("stats.json");
+    let mut child = noctiluca()
+        .args(["run", scene.to_str().unwrap(), "--realtime", "--stats"])
+        .arg(&stats)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line);
+        }
+    });
+    let mut seen = Vec::new();
+    let wait_for = |what: &str, seen: &mut Vec<String>| -> String {
+        let t0 = std::time::Instant::now();
+        loop {
+            if let Some(l) = seen.iter().find(|l| l.contains(what)) {
+                return l.clone();
+            }
+            let left = std::time::Duration::from_secs(60).saturating_sub(t0.elapsed());
+            match rx.recv_timeout(left) {
+                Ok(l) => seen.push(l),
+                Err(_) => {
+                    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+                    panic!("no line with {what:?} in:\n{}", seen.join("\n"));
+                }
+            }
+        }
+    };
+    let line = wait_for("control: listening on ", &mut seen);
+    let addr = line
+        .split("listening on ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .unwrap()
+        .to_string();
+    let (host, port) = addr.rsplit_once(':').unwrap();
+    let py = std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into());
+    let send = |script: &str| {
+        let out = Command::new(&py)
+            .args([
+                "-c",
+                &format!(
+                    "from pythonosc.udp_client import SimpleUDPClient\nc = SimpleUDPClient({host:?}, {port})\n{script}"
+                ),
+            ])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "python-osc: {}", show(&out));
+    };
+    send("c.send_message('/noctiluca/pattern', 'storm')");
+    wait_for("pattern \"storm\" active", &mut seen);
+    send(
+        "c.send_message('/noctiluca/set/glow/decay', 0.75)\nc.send_message('/noctiluca/set/glow/decay', -1.0)",
+    );
+    wait_for("control: glow.decay = 0.75", &mut seen);
+    let refused = wait_for("control: refused glow.decay = -1", &mut seen);
+    assert!(refused.contains("must be ≥"), "{refused}");
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status:?}\n{}", seen.join("\n"));
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert!(
+        json["values"]["control.applied"]["last"].as_f64() >= Some(2.0),
+        "{}",
+        json["values"]
+    );
+}

@@ -1,6 +1,6 @@
 //! The glow effect: the model advanced every frame on the water's backend, the pattern
 //! host fed when a pattern has hooks, the emission handed to the renderer.
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use glam::{Vec3, Vec4};
@@ -8,7 +8,7 @@ use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::schema::{self, Key};
 use noctiluca_engine::scene::{Bounds, KeyDoc};
-use noctiluca_glow_model::params::{PARAMS, Ramp, parse_hex_colour};
+use noctiluca_glow_model::params::{PARAMS, ParamSpec, Ramp, parse_hex_colour};
 use noctiluca_python::api::FrameArrays;
 use noctiluca_python::{
     GlowParams, HookOutcome, HostConfig, HostEvent, PatternError, PatternHost, PatternSpec,
@@ -19,7 +19,9 @@ use rayon::prelude::*;
 
 use crate::gpu::{GlowGpu, WaterBuffers};
 use crate::model::{self, FlashState, GlowUniform, MAX_TOUCHES, TouchSphere};
-use noctiluca_signals::{Emission, LightStats, ParticleLight, Touch};
+use noctiluca_signals::{
+    Emission, LightStats, LiveKeys, ParameterOutcome, ParticleLight, SetParameter, Touch,
+};
 
 /// What the scene's `[glow]` section asks for.
 #[derive(Clone, Debug)]
@@ -73,6 +75,97 @@ pub struct Glow {
     spheres: Vec<TouchSphere>,
     /// The level threshold of the statistics a consumer asked for this frame.
     stats_threshold: Option<f32>,
+    /// Live changes (a control surface), kept over the pattern's parameters until the
+    /// pattern is switched.
+    live: Vec<LiveChange>,
+    host_config: HostConfig,
+    /// The scene's pattern file, if it names one.
+    pattern_path: Option<PathBuf>,
+}
+
+/// One live change of a `[glow]` key.
+#[derive(Clone)]
+enum LiveChange {
+    Number(&'static ParamSpec, f64),
+    Shear(bool),
+    Touch(bool),
+    Colour(Ramp),
+}
+
+impl LiveChange {
+    /// `key = value` (a TOML literal), checked as the scene's `[glow]` section is.
+    fn parse(key: &str, value: &str) -> Result<LiveChange, String> {
+        let field = format!("`glow.{key}`");
+        if let Some(s) = ParamSpec::find(key) {
+            let v: f64 = value
+                .trim()
+                .parse()
+                .map_err(|_| format!("{field}: expected a number ({}), got {value}", s.unit))?;
+            let c = LiveChange::Number(s, v);
+            c.apply(&mut GlowParams::default())?;
+            return Ok(c);
+        }
+        let flag = || match value.trim() {
+            "true" => Ok(true),
+            "false" => Ok(false),
+            v => Err(format!("{field}: expected true or false, got {v}")),
+        };
+        match key {
+            "shear" => Ok(LiveChange::Shear(flag()?)),
+            "touch" => Ok(LiveChange::Touch(flag()?)),
+            "colour" | "color" => {
+                let text = unquote(value)
+                    .ok_or_else(|| format!("{field}: expected \"#rrggbb\", got {value}"))?;
+                let rgb = parse_hex_colour(&text).map_err(|e| format!("{field}: {e}"))?;
+                Ok(LiveChange::Colour(Ramp::solid(rgb)))
+            }
+            _ => Err(format!(
+                "`glow.{key}` cannot be set live (settable: {}, shear, touch, colour, pattern)",
+                PARAMS.iter().map(|s| s.name).collect::<Vec<_>>().join(", ")
+            )),
+        }
+    }
+
+    fn apply(&self, p: &mut GlowParams) -> Result<(), String> {
+        match self {
+            LiveChange::Number(s, v) => s.set(p, *v).map_err(|e| format!("`glow.{}`: {e}", s.name)),
+            LiveChange::Shear(b) => {
+                p.shear = *b;
+                Ok(())
+            }
+            LiveChange::Touch(b) => {
+                p.touch = *b;
+                Ok(())
+            }
+            LiveChange::Colour(r) => {
+                p.ramp = r.clone();
+                Ok(())
+            }
+        }
+    }
+
+    fn same_key(&self, other: &LiveChange) -> bool {
+        match (self, other) {
+            (LiveChange::Number(a, _), LiveChange::Number(b, _)) => a.name == b.name,
+            _ => std::mem::discriminant(self) == std::mem::discriminant(other),
+        }
+    }
+}
+
+/// A TOML basic string's text (`"…"`), without escapes beyond `\"` and `\\`.
+fn unquote(value: &str) -> Option<String> {
+    let v = value.trim();
+    let inner = v.strip_prefix('"')?.strip_suffix('"')?;
+    Some(inner.replace("\\\"", "\"").replace("\\\\", "\\"))
+}
+
+/// The `[glow]` keys a control surface may change while the scene runs: every parameter of
+/// the table, the switches, one colour, and the pattern file.
+pub fn live_keys() -> impl Iterator<Item = &'static str> {
+    PARAMS
+        .iter()
+        .map(|s| s.name)
+        .chain(["shear", "touch", "colour", "pattern"])
 }
 
 impl Glow {
@@ -94,6 +187,9 @@ impl Glow {
             shear_requested: None,
             touches: Vec::with_capacity(MAX_TOUCHES),
             spheres: Vec::with_capacity(MAX_TOUCHES),
+            live: Vec::new(),
+            host_config: config.host,
+            pattern_path: config.pattern.clone(),
         };
         if let Some(path) = &config.pattern {
             let (host, events) = PatternHost::start(path, config.host);
@@ -219,12 +315,89 @@ impl Glow {
         }
     }
 
+    /// A live change of one `[glow]` key (`value` a TOML literal), checked as the scene's
+    /// section is: a parameter of the table, `shear`, `touch`, `colour`, or `pattern`, a
+    /// file name (`.py` may be left out) in the folder of the pattern running now (else of
+    /// the scene's pattern, else `scene_folder`). Changes hold over the pattern's own
+    /// parameters until the pattern is switched. `Err`: why it was refused; nothing changed.
+    pub fn set_live(&mut self, key: &str, value: &str, scene_folder: &Path) -> Result<(), String> {
+        if key == "pattern" {
+            let name = unquote(value).ok_or_else(|| {
+                format!("`glow.pattern`: expected a file name in quotes, got {value}")
+            })?;
+            return self.switch_pattern(&name, scene_folder);
+        }
+        let change = LiveChange::parse(key, value)?;
+        change.apply(&mut self.params)?;
+        self.live.retain(|c| !c.same_key(&change));
+        self.live.push(change);
+        Ok(())
+    }
+
+    fn switch_pattern(&mut self, name: &str, scene_folder: &Path) -> Result<(), String> {
+        let folder = self
+            .host
+            .as_ref()
+            .and_then(|h| h.active())
+            .map(|s| s.path.clone())
+            .or_else(|| self.pattern_path.clone())
+            .and_then(|p| p.parent().map(Path::to_path_buf))
+            .unwrap_or_else(|| scene_folder.to_path_buf());
+        if name.is_empty() || name.starts_with('.') || name.contains(['/', '\\']) {
+            return Err(format!(
+                "`glow.pattern`: {name:?} is not a file name (a pattern in {} is named by its file name)",
+                folder.display()
+            ));
+        }
+        let file = if name.ends_with(".py") {
+            name.to_string()
+        } else {
+            format!("{name}.py")
+        };
+        let path = folder.join(&file);
+        if !path.is_file() {
+            let mut there: Vec<String> = std::fs::read_dir(&folder)
+                .into_iter()
+                .flatten()
+                .flatten()
+                .filter_map(|e| e.file_name().into_string().ok())
+                .filter(|n| n.ends_with(".py"))
+                .collect();
+            there.sort();
+            return Err(format!(
+                "`glow.pattern`: no pattern file {file} in {} (there: {})",
+                folder.display(),
+                if there.is_empty() {
+                    "none".into()
+                } else {
+                    there.join(", ")
+                }
+            ));
+        }
+        match &mut self.host {
+            Some(h) => h
+                .switch(&path)
+                .map_err(|e| format!("`glow.pattern`: {e}"))?,
+            None => {
+                let (host, events) = PatternHost::start(&path, self.host_config);
+                self.host = Some(host);
+                self.absorb(events);
+            }
+        }
+        self.live.clear();
+        Ok(())
+    }
+
     /// Pattern upkeep before the water steps: reloads, transitions, the derived fields the
     /// parameters need.
     pub fn prepare(&mut self, water: &mut Water, time: f64) {
         if let Some(h) = &mut self.host {
             let events = h.update(time);
             self.params = h.params();
+            for c in &self.live {
+                // (Each was checked when it arrived.)
+                let _ = c.apply(&mut self.params);
+            }
             self.absorb(events);
         }
         if self.shear_requested != Some(self.params.shear) {
@@ -644,9 +817,16 @@ impl Effect for GlowPlugin {
 impl Plugin for GlowPlugin {
     fn build(&self, app: &mut App) {
         noctiluca_signals::register(app);
+        app.world_mut()
+            .resource_mut::<LiveKeys>()
+            .add("glow", live_keys());
         app.add_systems(
             Frame,
             (
+                set_live
+                    .before(prepare_glow)
+                    .before(WaterSet::Step)
+                    .in_set(Phase::Simulate),
                 prepare_glow.before(WaterSet::Step).in_set(Phase::Simulate),
                 update_glow.in_set(GlowSet::Update).in_set(Phase::Effects),
             ),
@@ -666,6 +846,27 @@ impl Plugin for GlowPlugin {
             }
             Err(e) => startup_error(app, format!("glow: {e}")),
         }
+    }
+}
+
+/// Live changes of the `[glow]` section.
+fn set_live(
+    mut changes: MessageReader<SetParameter>,
+    mut outcomes: MessageWriter<ParameterOutcome>,
+    glow: Option<ResMut<Glow>>,
+    info: Res<noctiluca_engine::scene::SceneInfo>,
+) {
+    let Some(mut glow) = glow else {
+        return;
+    };
+    for c in changes.read().filter(|c| c.section == "glow") {
+        let folder = info
+            .path
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default();
+        let r = glow.set_live(&c.key, &c.value, &folder);
+        outcomes.write(c.outcome(r));
     }
 }
 

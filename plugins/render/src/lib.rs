@@ -15,7 +15,7 @@ use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
 use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
-use noctiluca_signals::ParticleLight;
+use noctiluca_signals::{LiveKeys, ParameterOutcome, ParticleLight, SetParameter};
 use noctiluca_sph::Water;
 
 /// System sets of this plugin, for ordering against it.
@@ -121,8 +121,38 @@ impl Plugin for RenderPlugin {
             Ok(r) => r,
             Err(e) => return startup_error(app, format!("render: {e}")),
         };
-        app.insert_resource(renderer)
-            .add_systems(Frame, draw.in_set(RenderSet::Draw).in_set(Phase::Render));
+        app.world_mut()
+            .resource_mut::<LiveKeys>()
+            .add("render", LIVE.iter().copied());
+        app.insert_resource(renderer).add_systems(
+            Frame,
+            (
+                set_live.in_set(Phase::Render).before(RenderSet::Draw),
+                draw.in_set(RenderSet::Draw).in_set(Phase::Render),
+            ),
+        );
+    }
+}
+
+/// The `[render]` keys a control surface may change while the scene runs.
+const LIVE: &[&str] = &["exposure", "bloom", "bloom_threshold", "water_light"];
+
+/// Live changes of the `[render]` section, with the scene's own rules.
+fn set_live(
+    mut changes: MessageReader<SetParameter>,
+    mut outcomes: MessageWriter<ParameterOutcome>,
+    mut renderer: ResMut<Renderer>,
+) {
+    for c in changes.read().filter(|c| c.section == "render") {
+        let r = schema::set_live(
+            "render",
+            KEYS,
+            LIVE,
+            &c.key,
+            &c.value,
+            &mut renderer.settings,
+        );
+        outcomes.write(c.outcome(r));
     }
 }
 

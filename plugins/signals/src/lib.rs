@@ -12,17 +12,22 @@
 //! | [`VelocityInput`] | message | stereo | water |
 //! | [`TrackedHands`] | resource | stereo | props, sound |
 //! | [`ParticleLight`] | resource | glow | render, sound |
+//! | [`SetParameter`] | message | control | glow, render, water |
+//! | [`ParameterOutcome`] | message | glow, render, water, control | control |
+//! | [`LiveKeys`] | resource | glow, render, water (what they let change) | control |
 //!
 //! Frame order (docs/architecture.md): stereo writes in `Phase::Input`, props in
 //! `Phase::Simulate` before the water steps, the water drains its velocity inputs in
 //! `Phase::Simulate`, the glow reads touches and publishes light in `Phase::Effects`, sound
 //! and render read in `Phase::Output` and `Phase::Render`.
 
+pub mod control;
 pub mod flow;
 pub mod hands;
 pub mod light;
 pub mod touch;
 
+pub use control::{LiveKeys, ParameterOutcome, SetParameter};
 pub use flow::VelocityInput;
 pub use hands::{Hand, TrackedHands};
 pub use light::{Emission, LightStats, ParticleLight};
@@ -35,6 +40,9 @@ use bevy_app::App;
 pub fn register(app: &mut App) {
     app.add_message::<Touch>()
         .add_message::<VelocityInput>()
+        .add_message::<SetParameter>()
+        .add_message::<ParameterOutcome>()
+        .init_resource::<LiveKeys>()
         .init_resource::<TrackedHands>()
         .init_resource::<ParticleLight>();
 }

@@ -115,6 +115,9 @@ pub trait SphBackend: Send + Sync + 'static {
     /// The accuracy the frame budget affords (CFL number, PBF iterations, DFSPH tolerance),
     /// from the next frame on (budget.rs).
     fn set_accuracy(&mut self, accuracy: Accuracy);
+    /// The forces a running scene may change (gravity, viscosity, XSPH), from the next
+    /// substep on; the other fields of `params` are ignored.
+    fn set_forces(&mut self, params: &crate::SphParams);
     /// A body's motion over the coming frame (pose now, constant velocities).
     fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion);
     /// The fluid's mean force and torque on each body over the last frame (index = handle;
@@ -213,6 +216,9 @@ impl SphBackend for CpuSolver {
     fn set_accuracy(&mut self, accuracy: Accuracy) {
         CpuSolver::set_accuracy(self, accuracy)
     }
+    fn set_forces(&mut self, params: &crate::SphParams) {
+        CpuSolver::set_forces(self, params)
+    }
     fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
         CpuSolver::set_body_motion(self, body, motion)
     }
@@ -281,6 +287,9 @@ impl SphBackend for GpuSolver {
     }
     fn set_accuracy(&mut self, accuracy: Accuracy) {
         GpuSolver::set_accuracy(self, accuracy)
+    }
+    fn set_forces(&mut self, params: &crate::SphParams) {
+        GpuSolver::set_forces(self, params)
     }
     fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
         GpuSolver::set_body_motion(self, body, motion)

@@ -499,6 +499,16 @@ impl CpuSolver {
         accuracy.apply(&mut self.params);
     }
 
+    /// Gravity, kinematic viscosity and XSPH from `params`, from the next substep on (a
+    /// scene's live control); the time step follows them (its force and viscous
+    /// conditions read them each substep).
+    pub fn set_forces(&mut self, params: &SphParams) {
+        self.params.gravity = params.gravity;
+        self.params.kinematic_viscosity = params.kinematic_viscosity;
+        self.params.xsph = params.xsph;
+        self.a_max = self.a_max.max(params.gravity.length());
+    }
+
     /// Choose the derived fields computed at the end of each `advance` (buffers are allocated
     /// here, not per step).
     /// Flow statistics in the reports from the next frame on.

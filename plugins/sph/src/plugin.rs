@@ -16,6 +16,7 @@ use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
 use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
+use noctiluca_signals::{LiveKeys, ParameterOutcome, SetParameter};
 
 /// A box of water at the start, filled on the particle lattice.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -235,6 +236,29 @@ impl Water {
         self.backend.set_accuracy(accuracy);
     }
 
+    /// A live change of one `[water]` key (gravity, viscosity, XSPH), read with the
+    /// scene's rules; from the next substep on. `Err`: why it was refused (nothing changed).
+    pub fn set_live(&mut self, key: &str, value: &str) -> Result<(), String> {
+        let mut config = self.config.clone();
+        schema::set_live("water", KEYS, LIVE, key, value, &mut config)?;
+        let pbf = config.params.solver == SolverKind::Pbf;
+        match key {
+            "kinematic_viscosity" if pbf => {
+                return Err("`water.kinematic_viscosity`: the pbf solver has no viscosity term (its viscosity is XSPH: set `water.xsph`)".into());
+            }
+            "xsph" if !pbf => {
+                return Err(format!(
+                    "`water.xsph`: only the pbf solver smooths with XSPH (this water is {}: set `water.kinematic_viscosity`)",
+                    schema::choice_name(SOLVERS, &config.params.solver)
+                ));
+            }
+            _ => {}
+        }
+        self.backend.set_forces(&config.params);
+        self.config = config;
+        Ok(())
+    }
+
     /// Advances by `frame_dt` simulated seconds in adaptive substeps.
     pub fn advance(&mut self, frame_dt: f32) -> StepReport {
         let report = self.backend.advance(frame_dt);
@@ -280,6 +304,9 @@ const BACKENDS: &[(&str, Backend)] = &[("cpu", Backend::Cpu), ("gpu", Backend::G
 
 /// Beyond this a scene is almost surely a typo (a spacing in mm for a tank in m).
 pub const MAX_PARTICLES: u64 = 4_000_000;
+
+/// The `[water]` keys a control surface may change while the scene runs.
+const LIVE: &[&str] = &["gravity", "kinematic_viscosity", "xsph"];
 
 /// The `[water]` section's keys (the blocks, `[[water.block]]`, are read in code).
 const KEYS: &[Key<WaterConfig>] = &[
@@ -433,10 +460,16 @@ impl Plugin for SphPlugin {
         {
             return startup_error(app, format!("water: {e}"));
         }
+        app.world_mut()
+            .resource_mut::<LiveKeys>()
+            .add("water", LIVE.iter().copied());
         app.insert_resource(WaterBuilder::new(self.config.clone()))
             .add_systems(
                 Frame,
-                step_water.in_set(WaterSet::Step).in_set(Phase::Simulate),
+                (
+                    set_live.in_set(Phase::Simulate).before(WaterSet::Step),
+                    step_water.in_set(WaterSet::Step).in_set(Phase::Simulate),
+                ),
             );
     }
 
@@ -466,6 +499,21 @@ impl Plugin for SphPlugin {
 /// The water's frame budget (budget.rs), beside the water.
 #[derive(Resource)]
 pub struct WaterBudget(pub FrameBudget);
+
+/// Live changes of the `[water]` section.
+fn set_live(
+    mut changes: MessageReader<SetParameter>,
+    mut outcomes: MessageWriter<ParameterOutcome>,
+    water: Option<ResMut<Water>>,
+) {
+    let Some(mut water) = water else {
+        return;
+    };
+    for c in changes.read().filter(|c| c.section == "water") {
+        let r = water.set_live(&c.key, &c.value);
+        outcomes.write(c.outcome(r));
+    }
+}
 
 fn step_water(
     mut water: ResMut<Water>,

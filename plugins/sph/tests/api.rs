@@ -176,3 +176,59 @@ fn boundary_forces_are_skipped_by_default() {
     s.advance(1.0 / 60.0);
     assert_eq!(s.boundary().total_force(), Vec3::ZERO);
 }
+
+/// Gravity changed live (`Water::set_live`, as a control surface does) takes on both
+/// backends and for each solver's own viscosity: water under an upward gravity rises,
+/// and a key of another solver, a bad value or a key that cannot change is refused with
+/// nothing changed.
+#[test]
+fn live_gravity_and_viscosity_take_on_both_backends() {
+    use noctiluca_engine::scene::Tank as EngineTank;
+    use noctiluca_sph::{Backend, FluidBlock, Water, WaterConfig};
+    let tank = EngineTank {
+        min: Vec3::ZERO,
+        max: Vec3::new(0.2, 0.4, 0.1),
+    };
+    let ctx = gpu_context();
+    for backend in [Backend::Cpu, Backend::Gpu] {
+        for solver in [SolverKind::Wcsph, SolverKind::Pbf] {
+            let config = WaterConfig {
+                backend,
+                params: SphParams {
+                    solver,
+                    spacing: 0.025,
+                    ..Default::default()
+                },
+                blocks: vec![FluidBlock {
+                    min: Vec3::ZERO,
+                    max: Vec3::new(0.2, 0.1, 0.1),
+                    velocity: Vec3::ZERO,
+                }],
+                ..Default::default()
+            };
+            let mut w = Water::new(config, &tank, Some(&ctx)).unwrap();
+            let (viscosity, other) = match solver {
+                SolverKind::Pbf => ("xsph", "kinematic_viscosity"),
+                _ => ("kinematic_viscosity", "xsph"),
+            };
+            w.set_live("gravity", "[0.0, 9.81, 0.0]").unwrap();
+            w.set_live(viscosity, "0.01").unwrap();
+            let e = w.set_live(other, "0.01").unwrap_err();
+            assert!(e.contains(&format!("`water.{other}`")), "{e}");
+            let e = w.set_live("gravity", "[0.0, 1e9, 0.0]").unwrap_err();
+            assert!(e.contains("out of range"), "{e}");
+            let e = w.set_live("spacing", "0.01").unwrap_err();
+            assert!(e.contains("cannot be set live"), "{e}");
+            assert_eq!(w.config.params.gravity, Vec3::new(0.0, 9.81, 0.0));
+            for _ in 0..6 {
+                w.advance(1.0 / 60.0);
+            }
+            let s = w.snapshot();
+            let vy = s.velocities.iter().map(|v| v.y).sum::<f32>() / s.velocities.len() as f32;
+            assert!(
+                vy > 0.3,
+                "{backend:?} {solver:?}: mean vy {vy} under upward gravity"
+            );
+        }
+    }
+}

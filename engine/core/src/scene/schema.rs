@@ -124,6 +124,50 @@ impl SectionReader {
     }
 }
 
+/// A change of one key while the scene runs (a control surface, `[control]`): `value`, a
+/// TOML literal as the scene file would write it (`0.5`, `"#2060ff"`, `[0, -9.81, 0]`), is
+/// read with the key's own rules into a copy of `config`, which replaces `config` only if
+/// it was valid. `section` names the section in the error (`glow`, `render`); `keys` is
+/// its scene table and `live` the names in it that may change while the scene runs.
+pub fn set_live<C: Clone>(
+    section: &str,
+    keys: &[Key<C>],
+    live: &[&str],
+    key: &str,
+    value: &str,
+    config: &mut C,
+) -> Result<(), String> {
+    let Some(k) = keys.iter().find(|k| k.key == key && live.contains(&k.key)) else {
+        return Err(format!(
+            "`{section}.{key}` cannot be set live{} (settable: {})",
+            super::did_you_mean(key, live.iter().copied()),
+            live.join(", ")
+        ));
+    };
+    let text = format!("{} = {value}", k.key);
+    let (table, syntax) = super::value::parse(&text);
+    if let Some(e) = syntax.first() {
+        return Err(format!(
+            "`{section}.{key}`: cannot read {value:?}: {}",
+            e.message
+        ));
+    }
+    let sink = super::ErrorSink::new(std::rc::Rc::new(super::SourceFile::new(
+        "<live>",
+        text.clone(),
+    )));
+    let reader = SectionReader::new(sink.clone(), section, table, super::Span::default());
+    let mut copy = config.clone();
+    (k.read)(&reader, &mut copy);
+    match sink.take().first() {
+        Some(e) => Err(format!("`{}`: {}", e.field, e.message)),
+        None => {
+            *config = copy;
+            Ok(())
+        }
+    }
+}
+
 /// Names and values of a fixed set of choices, for [`key!`](crate::key)'s `choice` form.
 pub fn choice_names<T>(options: &[(&str, T)]) -> String {
     let names: Vec<String> = options.iter().map(|(n, _)| format!("\"{n}\"")).collect();

@@ -351,6 +351,20 @@ impl GpuSolver {
         self.params_dirty = true;
     }
 
+    /// Gravity, kinematic viscosity and XSPH (as [`crate::CpuSolver::set_forces`]),
+    /// uploaded with the next frame.
+    pub fn set_forces(&mut self, params: &SphParams) {
+        self.params.gravity = params.gravity;
+        self.params.kinematic_viscosity = params.kinematic_viscosity;
+        self.params.xsph = params.xsph;
+        self.param_data.fluid.gravity = params.gravity;
+        if self.params.solver != SolverKind::Pbf {
+            self.param_data.viscosity.kinematic = params.kinematic_viscosity;
+        }
+        self.param_data.pbf.xsph = params.xsph;
+        self.params_dirty = true;
+    }
+
     /// One substep of exactly `dt` (as [`crate::CpuSolver::step`]).
     pub fn step(&mut self, dt: f32) {
         self.record_frame(dt, 1, Some(dt));
