@@ -311,6 +311,20 @@ impl PatternHost {
         (host, events)
     }
 
+    /// Switches to the pattern file at `path` (a control surface's request): loaded as a
+    /// hot reload is, and watched for edits from then on. A file that fails to load keeps
+    /// what runs now, reported as a fault by [`update`](Self::update).
+    pub fn switch(&mut self, path: &Path) -> Result<(), PatternError> {
+        let source = std::fs::read_to_string(path).map_err(|e| PatternError {
+            path: path.to_path_buf(),
+            line: None,
+            message: format!("cannot read the pattern file: {e}"),
+            traceback: String::new(),
+        })?;
+        self.request_load(path, source);
+        Ok(())
+    }
+
     /// The active pattern, if one loaded.
     pub fn active(&self) -> Option<&PatternSpec> {
         self.active.as_ref().map(|a| &a.spec)
