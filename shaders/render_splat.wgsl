@@ -71,6 +71,20 @@ fn vs_splat(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32) ->
     return out;
 }
 
+// The props' surfaces: `positions` holds points on them (w: brightness), drawn as small
+// dim splats of one cool grey, so the visitor sees what stirs the water.
+@vertex
+fn vs_prop(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32) -> SplatOut {
+    let c = CORNERS[vi];
+    let p = positions[ii];
+    let world = p.xyz + (cam.right.xyz * c.x + cam.up.xyz * c.y) * (0.5 * cam.params.x);
+    var out: SplatOut;
+    out.clip = cam.view_proj * vec4<f32>(world, 1.0);
+    out.uv = c;
+    out.color = vec3<f32>(0.55, 0.65, 0.8) * p.w;
+    return out;
+}
+
 @fragment
 fn fs_splat(in: SplatOut) -> @location(0) vec4<f32> {
     let r2 = dot(in.uv, in.uv);

@@ -274,6 +274,53 @@ fn a_bright_glow_keeps_its_colour() {
     assert!(r / b < 0.2 && (g / b - 96.0 / 255.0).abs() < 0.1, "{p:?}");
 }
 
+/// The props are on screen: a ball held above still, dark water shows as a dim cool-grey
+/// disc where it is, and not at all with `prop_light = 0`.
+#[test]
+fn props_are_drawn_where_they_are() {
+    let mut r = registry();
+    r.register::<noctiluca_props::PropsPlugin>();
+    let frame = |light: f32| {
+        let text = SCENE
+            .replace(
+                r#"effects = ["water", "render"]"#,
+                r#"effects = ["water", "props", "render"]"#,
+            )
+            .replace(
+                "water_light = 0.0\n",
+                &format!("water_light = 0.0\nprop_light = {light:?}\n"),
+            )
+            + "[[props.prop]]\nname = \"ball\"\nshape = \"ball\"\nradius = 0.04\ndensity = 500\n\
+               position = [0.45, 0.2, 0.1]\nkind = \"kinematic\"\n\
+               [[props.prop.key]]\nt = 0.0\nposition = [0.45, 0.2, 0.1]\n";
+        let plan = ScenePlan::parse(SourceFile::new("props.toml", text), &r)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let mut app = plan.build_app(EngineOptions::default()).unwrap();
+        app.world_mut().resource_mut::<FrameCapture>().dir = Some(out_dir());
+        app.update();
+        let img = std::mem::take(&mut *app.world_mut().resource_mut::<FrameImage>());
+        save(&img, &format!("props_light_{light}.png"));
+        img
+    };
+    let (lit, dark) = (frame(1.0), frame(0.0));
+    // The ball is right of centre (x = 0.45 of 0.6), the water below it dark.
+    let w = lit.width;
+    let (right, left) = ((w * 6 / 10, w * 9 / 10), (w / 10, w * 4 / 10));
+    let on = luminance(&lit, right.0, right.1);
+    let off = luminance(&dark, right.0, right.1);
+    assert!(on > off + 1.0, "ball region: {on} lit vs {off} dark");
+    assert!(
+        (luminance(&lit, left.0, left.1) - luminance(&dark, left.0, left.1)).abs() < 0.5,
+        "nothing drawn away from the ball"
+    );
+    let brightest = lit
+        .rgba
+        .chunks(4)
+        .max_by_key(|p| p[0] as u32 + p[1] as u32 + p[2] as u32)
+        .unwrap();
+    assert!(brightest[2] > brightest[0], "cool grey: {brightest:?}");
+}
+
 /// A pattern whose hook fails: the HUD names the pattern and shows the error with its
 /// file and line, while the frames go on.
 #[test]

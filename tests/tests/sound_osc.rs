@@ -248,3 +248,58 @@ fn the_python_osc_receiver_example_hears_the_engine() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// A ball dropped onto the tank's dry floor is heard: one `/noctiluca/prop/impact` with its
+/// name, what it struck, its speed and where (normalised over the tank), at once rather
+/// than on the bundle schedule.
+#[test]
+fn a_prop_impact_is_sent_as_it_happens() {
+    let dir = tempfile::tempdir().unwrap();
+    let (rx, addr) = receiver();
+    let text = format!(
+        "effects = [\"water\", \"props\", \"sound\"]\n[tank]\nmax = [0.6, 0.4, 0.3]\n\
+         [water]\nspacing = 0.03\n[[water.block]]\nmax = [0.1, 0.1, 0.1]\n\
+         [[props.prop]]\nname = \"ball\"\nshape = \"ball\"\nradius = 0.04\ndensity = 500\n\
+         position = [0.4, 0.3, 0.15]\n\
+         [sound]\ntargets = [\"{addr}\"]\nrate = 5\n"
+    );
+    let p = dir.path().join("s.toml");
+    std::fs::write(&p, text).unwrap();
+    let mut r = registry();
+    r.register::<noctiluca_props::PropsPlugin>();
+    let plan = ScenePlan::load(&p, &r).unwrap_or_else(|e| panic!("{e}"));
+    let mut app = plan.build_app(EngineOptions::default()).unwrap();
+    let mut impacts = Vec::new();
+    for _ in 0..40 {
+        app.update();
+        for b in drain(&rx) {
+            impacts.extend(
+                b.into_iter()
+                    .filter(|(a, _)| a == "/noctiluca/prop/impact")
+                    .map(|(_, args)| args),
+            );
+        }
+        if !impacts.is_empty() {
+            break;
+        }
+    }
+    let first = impacts.first().expect("the fall was heard");
+    let [
+        OscType::String(prop),
+        OscType::String(other),
+        OscType::Float(speed),
+        OscType::Float(x),
+        OscType::Float(y),
+        OscType::Float(_z),
+    ] = first.as_slice()
+    else {
+        panic!("{first:?}")
+    };
+    assert_eq!((prop.as_str(), other.as_str()), ("ball", "tank"));
+    let expected = (2.0f32 * 9.81 * 0.26).sqrt();
+    assert!(
+        (speed - expected).abs() < 0.2 * expected,
+        "{speed} vs {expected}"
+    );
+    assert!(y.abs() < 0.05 && (x - 0.4 / 0.6).abs() < 0.05, "{x} {y}");
+}

@@ -83,7 +83,7 @@ pub(crate) fn run(a: RenderBench) -> ExitCode {
         };
         let mut image = FrameImage::default();
         let mut frame = || {
-            renderer.draw(&ctx, &water, &noctiluca_signals::Emission::None, None);
+            renderer.draw(&ctx, &water, &noctiluca_signals::Emission::None, &[], None);
             if a.readback {
                 renderer.read_back(&ctx, &mut image, 0);
             } else {

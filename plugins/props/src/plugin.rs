@@ -6,7 +6,7 @@ use glam::{EulerRot, Quat};
 use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
-use noctiluca_signals::{Touch, TrackedHands};
+use noctiluca_signals::{PropImpact, PropSurfaces, Touch, TrackedHands};
 use noctiluca_sph::{Water, WaterBuilder, WaterSet};
 
 use crate::path::{Interpolation, Keyframe, KeyframePath, Repeat};
@@ -364,6 +364,7 @@ const KEYS: &[Key<PropsConfig>] = &[
     key!(f32 "touch_strength" => touch_strength, Bounds::between(0.0, 1e4), "× threshold", "light stimulus of a prop moving at speed_for_double"),
     key!(f32 "speed_for_double" => speed_for_double, Bounds::above_to(0.0, 100.0), "m/s", "prop speed at which the stimulus is touch_strength (0 at rest)"),
     key!(f32 "min_touch_speed" => min_touch_speed, Bounds::between(0.0, 100.0), "m/s", "a slower prop is no stimulus"),
+    key!(f32 "min_impact_speed" => min_impact_speed, Bounds::between(0.0, 100.0), "m/s", "a contact that starts slower is no impact (sound's /prop/impact)"),
 ];
 
 impl Effect for PropsPlugin {
@@ -474,6 +475,8 @@ fn step_props(
     clock: Res<SimClock>,
     tracked: Res<TrackedHands>,
     mut touches: MessageWriter<Touch>,
+    mut impacts: MessageWriter<PropImpact>,
+    mut surfaces: ResMut<PropSurfaces>,
     mut diag: ResMut<Diagnostics>,
     mut hands: Local<Vec<HandTarget>>,
     mut scratch: Local<Vec<Touch>>,
@@ -488,6 +491,8 @@ fn step_props(
     scratch.clear();
     props.touches(&mut scratch);
     touches.write_batch(scratch.drain(..));
+    impacts.write_batch(props.impacts().iter().cloned());
+    props.surface_points(&mut surfaces.points);
     diag.record("props.step_ms", t0.elapsed().as_secs_f64() * 1e3);
     let wet = props
         .props()

@@ -3,7 +3,7 @@
 
 use glam::{Quat, Vec3};
 use noctiluca_engine::scene::Tank;
-use noctiluca_signals::{SpeedStimulus, Touch, TouchSource};
+use noctiluca_signals::{PropImpact, SpeedStimulus, Touch, TouchSource};
 use noctiluca_sph::{BodyForce, BodyHandle, BodyMotion, NewBody, Water, WaterBuilder};
 use parry3d::shape::SharedShape;
 use rapier3d::prelude::*;
@@ -102,6 +102,8 @@ pub struct PropsConfig {
     pub speed_for_double: f32,
     /// Below this speed (m/s) a prop in the water is no stimulus.
     pub min_touch_speed: f32,
+    /// A contact that starts slower than this is no impact (m/s): resting, sliding.
+    pub min_impact_speed: f32,
 }
 
 impl Default for PropsConfig {
@@ -112,6 +114,7 @@ impl Default for PropsConfig {
             touch_strength: 2.0,
             speed_for_double: 0.5,
             min_touch_speed: 0.05,
+            min_impact_speed: 0.1,
         }
     }
 }
@@ -132,6 +135,9 @@ pub struct Prop {
     pub fluid: BodyForce,
     /// Force and torque (about the centre of mass) given to rapier last frame.
     last_applied: (Vec3, Vec3),
+    collider: ColliderHandle,
+    /// Points on the surface, in the body frame (for drawing).
+    surface: Vec<Vec3>,
 }
 
 /// A tracked hand for `hand` props: where it is.
@@ -153,6 +159,13 @@ pub struct Props {
     pub displaced_particles: usize,
     /// Scratch: each prop's pose at the frame's start.
     start: Vec<(Vec3, Quat)>,
+    /// Collider pairs (a prop's and another's) in contact after the last rapier step.
+    contacts: Vec<(ColliderHandle, ColliderHandle)>,
+    contacts_now: Vec<(ColliderHandle, ColliderHandle)>,
+    /// Each prop's velocity before the current rapier step.
+    pre_step: Vec<Vec3>,
+    /// This frame's impacts.
+    impacts: Vec<PropImpact>,
 }
 
 fn pose(position: Vec3, rotation: Quat) -> Pose {
@@ -208,11 +221,12 @@ impl Props {
                 // The water's force changes all the time; a sleeping body would miss it.
                 .can_sleep(false)
                 .build();
-            let (handle, _) = world.insert(rb, collider);
+            let (handle, collider) = world.insert(rb, collider);
             let body = &mut world.bodies[handle];
             body.recompute_mass_properties_from_colliders(&world.colliders);
             let mass = body.mass();
             let points = shape::sample_boundary(&*shape.0, s, layers);
+            let surface = shape::sample_boundary(&*shape.0, 0.5 * s, 1);
             let psi = vec![params.rest_density * s * s * s; points.len()];
             props.push(Prop {
                 name: name.clone(),
@@ -226,6 +240,8 @@ impl Props {
                 shape,
                 fluid: BodyForce::default(),
                 last_applied: (Vec3::ZERO, Vec3::ZERO),
+                collider,
+                surface,
             });
             bodies.push(NewBody {
                 points,
@@ -258,6 +274,7 @@ impl Props {
             tracing::info!("props: {removed} water particles displaced by the props at set-up");
         }
         let start = Vec::with_capacity(props.len());
+        let n = props.len();
         Ok(Props {
             world,
             props,
@@ -266,6 +283,10 @@ impl Props {
             time: 0.0,
             displaced_particles: removed,
             start,
+            contacts: Vec::new(),
+            contacts_now: Vec::new(),
+            pre_step: vec![Vec3::ZERO; n],
+            impacts: Vec::new(),
             config,
         })
     }
@@ -309,7 +330,7 @@ impl Props {
         let forces = water.body_forces();
         let water_speed = water.report.v_max;
         let t0 = self.time as f32;
-        let start = &mut self.start;
+        let mut start = std::mem::take(&mut self.start);
         start.clear();
         for p in self.props.iter_mut() {
             if let Some(f) = forces.get(p.body.0 as usize) {
@@ -359,6 +380,7 @@ impl Props {
         let n = (dt / MAX_RAPIER_STEP).ceil().max(1.0) as u32;
         let h = dt / n as f32;
         self.world.integration_parameters.dt = h;
+        self.impacts.clear();
         for j in 1..=n {
             let t = t0 + h * j as f32;
             for (p, &(x0, _)) in self.props.iter().zip(start.iter()) {
@@ -386,7 +408,11 @@ impl Props {
                     }
                 }
             }
+            for (v, p) in self.pre_step.iter_mut().zip(&self.props) {
+                *v = self.world.bodies[p.rigid_body].linvel();
+            }
             self.world.step();
+            self.find_impacts();
         }
         for (p, &(x0, q0)) in self.props.iter_mut().zip(start.iter()) {
             let rb = &self.world.bodies[p.rigid_body];
@@ -406,6 +432,76 @@ impl Props {
             );
         }
         self.time += dt as f64;
+        self.start = start;
+    }
+
+    /// Contacts that began in the last rapier step, closing faster than
+    /// `min_impact_speed`: impacts (the closing speed is the velocities' difference before
+    /// the step, along the contact normal).
+    fn find_impacts(&mut self) {
+        let now = &mut self.contacts_now;
+        now.clear();
+        for (i, p) in self.props.iter().enumerate() {
+            for pair in self.world.contact_pairs_with(p.collider) {
+                if !pair.has_any_active_contact() {
+                    continue;
+                }
+                let key = if pair.collider1.into_raw_parts() < pair.collider2.into_raw_parts() {
+                    (pair.collider1, pair.collider2)
+                } else {
+                    (pair.collider2, pair.collider1)
+                };
+                if now.contains(&key) {
+                    continue; // the other prop's side of the same pair
+                }
+                now.push(key);
+                if self.contacts.contains(&key) {
+                    continue;
+                }
+                let other = if pair.collider1 == p.collider {
+                    pair.collider2
+                } else {
+                    pair.collider1
+                };
+                let j = self.props.iter().position(|q| q.collider == other);
+                let v_other = j.map(|j| self.pre_step[j]).unwrap_or(Vec3::ZERO);
+                let Some((manifold, contact)) = pair.find_deepest_contact() else {
+                    continue;
+                };
+                let speed = (self.pre_step[i] - v_other).dot(manifold.data.normal).abs();
+                if speed < self.config.min_impact_speed {
+                    continue;
+                }
+                let position = self.world.colliders[pair.collider1]
+                    .position()
+                    .transform_point(contact.local_p1);
+                self.impacts.push(PropImpact {
+                    prop: p.name.clone(),
+                    other: j
+                        .map(|j| self.props[j].name.clone())
+                        .unwrap_or_else(|| "tank".into()),
+                    speed,
+                    position,
+                });
+            }
+        }
+        std::mem::swap(&mut self.contacts, &mut self.contacts_now);
+    }
+
+    /// The impacts of the last frame (contacts that began, closing faster than
+    /// `min_impact_speed`).
+    pub fn impacts(&self) -> &[PropImpact] {
+        &self.impacts
+    }
+
+    /// Points on every prop's surface now, about half a water spacing apart (m).
+    pub fn surface_points(&self, out: &mut Vec<Vec3>) {
+        out.clear();
+        for p in &self.props {
+            let b = &self.world.bodies[p.rigid_body];
+            let m = b.position();
+            out.extend(p.surface.iter().map(|&x| m.transform_point(x)));
+        }
     }
 
     /// Stimuli for the light: every prop in the water moving faster than

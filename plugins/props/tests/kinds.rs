@@ -176,3 +176,55 @@ fn only_a_prop_moving_through_the_water_lights_it() {
     // 0.3 m/s through the water: strength 2 · 0.3 / 0.5.
     assert!((t[0].strength - 1.2).abs() < 0.05, "{}", t[0].strength);
 }
+
+/// A ball dropped onto the dry floor of the tank makes one impact, at the floor below it,
+/// at the speed it fell to (√(2 g h)); lying there makes none. Its surface points are
+/// where the ball is.
+#[test]
+fn a_dropped_ball_makes_one_impact_at_its_falling_speed() {
+    let r = 0.03;
+    let start = Vec3::new(0.3, 0.3, 0.15);
+    let water = water_block(Backend::Cpu, params(S), tank(), Vec3::splat(0.05));
+    let mut w = World::with_water(water, tank(), vec![ball("ball", r, 500.0, start)]);
+    let mut impacts = Vec::new();
+    for _ in 0..90 {
+        w.frame();
+        impacts.extend(w.props.impacts().iter().cloned());
+    }
+    let first = impacts
+        .first()
+        .unwrap_or_else(|| panic!("no impact; ball at {:?}", w.pose("ball").0));
+    assert_eq!(
+        (first.prop.as_str(), first.other.as_str()),
+        ("ball", "tank")
+    );
+    let fall = start.y - r;
+    let expected = (2.0 * 9.81 * fall).sqrt();
+    assert!(
+        (first.speed - expected).abs() < 0.15 * expected,
+        "impact at {} m/s, expected about {expected}",
+        first.speed
+    );
+    assert!(
+        first.position.y.abs() < 0.01 && (first.position.x - start.x).abs() < 0.01,
+        "{:?}",
+        first.position
+    );
+    // Bounces are slower each time; once at rest nothing more.
+    assert!(
+        impacts.iter().skip(1).all(|i| i.speed < first.speed),
+        "{impacts:?}"
+    );
+    for _ in 0..60 {
+        w.frame();
+        assert!(w.props.impacts().is_empty(), "{:?}", w.props.impacts());
+    }
+    let mut pts = Vec::new();
+    w.props.surface_points(&mut pts);
+    let (c, _) = w.pose("ball");
+    assert!(pts.len() > 20);
+    assert!(
+        pts.iter().all(|p| (p.distance(c) - r).abs() < S),
+        "surface points on the ball"
+    );
+}

@@ -15,7 +15,7 @@ use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
 use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
-use noctiluca_signals::{LiveKeys, ParameterOutcome, ParticleLight, SetParameter};
+use noctiluca_signals::{LiveKeys, ParameterOutcome, ParticleLight, PropSurfaces, SetParameter};
 use noctiluca_sph::Water;
 
 /// System sets of this plugin, for ordering against it.
@@ -42,6 +42,7 @@ const KEYS: &[Key<RenderSettings>] = &[
     key!(f32 "glow_speed" => glow_speed, Bounds::above_to(0.0, 100.0), "m/s", "without the glow effect: flow speed of full light"),
     key!(f32 "glow_threshold" => glow_threshold, Bounds::between(0.0, 100.0), "m/s", "without the glow effect: flow speed below which nothing lights"),
     key!(f32 "water_light" => water_light, Bounds::between(0.0, 1.0), "", "brightness of still water (0: darkness)"),
+    key!(f32 "prop_light" => prop_light, Bounds::between(0.0, 10.0), "", "brightness of the props' surfaces (0: not drawn)"),
     key!(f32 "bloom" => bloom, Bounds::between(0.0, 10.0), "", "glare around bright light (0: none)"),
     key!(f32 "bloom_threshold" => bloom_threshold, Bounds::between(0.0, 100.0), "", "HDR level above which light glares"),
     key!(choice "view" => view, VIEWS, "", "what the colour shows (V cycles in the window)"),
@@ -135,7 +136,13 @@ impl Plugin for RenderPlugin {
 }
 
 /// The `[render]` keys a control surface may change while the scene runs.
-const LIVE: &[&str] = &["exposure", "bloom", "bloom_threshold", "water_light"];
+const LIVE: &[&str] = &[
+    "exposure",
+    "bloom",
+    "bloom_threshold",
+    "water_light",
+    "prop_light",
+];
 
 /// Live changes of the `[render]` section, with the scene's own rules.
 fn set_live(
@@ -201,6 +208,7 @@ fn draw(
     mut image: ResMut<FrameImage>,
     present: Option<Res<window::PresentTarget>>,
     light: Res<ParticleLight>,
+    props: Res<PropSurfaces>,
     mut last: Local<Option<(std::time::Instant, f64)>>,
 ) {
     // Frames per second of the display (wall clock), smoothed.
@@ -221,6 +229,7 @@ fn draw(
         &ctx,
         &water,
         &light.emission,
+        &props.points,
         present.as_ref().map(|p| (&p.view, p.format)),
     );
     if capture.wants_frame() {

@@ -63,6 +63,8 @@ pub struct RenderSettings {
     pub rest_density: f32,
     /// Brightness of still water, so the operator sees the fluid; 0 for pure darkness.
     pub water_light: f32,
+    /// Brightness of the props' surfaces (dim splats on their surface points); 0: not drawn.
+    pub prop_light: f32,
     /// Emission colour: Noctiluca's light peaks near 472–475 nm (docs/glow.md).
     pub glow_color: Vec3,
     pub water_color: Vec3,
@@ -100,6 +102,7 @@ impl RenderSettings {
             view: View::Glow,
             rest_density: 1000.0,
             water_light: 0.04,
+            prop_light: 0.05,
             glow_color: Vec3::new(0.05, 0.55, 1.0),
             water_color: Vec3::new(0.2, 0.45, 0.6),
             fullscreen: false,
@@ -188,6 +191,8 @@ pub struct Renderer {
     hud_lines: Vec<String>,
     hud_pixels: Vec<u8>,
     splat: wgpu::RenderPipeline,
+    /// The props' surface points (`vs_prop`).
+    prop_splat: wgpu::RenderPipeline,
     tank_lines: wgpu::RenderPipeline,
     tonemap_pipeline_layout: wgpu::PipelineLayout,
     tonemap_module: wgpu::ShaderModule,
@@ -205,6 +210,10 @@ pub struct Renderer {
     /// CPU densities as vec4 for the density view (reused, not per frame).
     scal_scratch: Vec<Vec4>,
     upload_capacity: u64,
+    /// The props' surface points (xyz, w = brightness), grown on demand.
+    props_buf: Option<wgpu::Buffer>,
+    props_capacity: u64,
+    props_scratch: Vec<Vec4>,
     readback: wgpu::Buffer,
     padded_row: u32,
 }
@@ -399,6 +408,12 @@ impl Renderer {
             "fs_splat",
             wgpu::PrimitiveTopology::TriangleList,
         );
+        let prop_splat = make(
+            "prop splats",
+            "vs_prop",
+            "fs_splat",
+            wgpu::PrimitiveTopology::TriangleList,
+        );
         let tank_lines = make(
             "tank edges",
             "vs_tank",
@@ -452,6 +467,7 @@ impl Renderer {
             hud_lines: Vec::new(),
             hud_pixels: Vec::new(),
             splat,
+            prop_splat,
             tank_lines,
             tonemap_pipeline_layout,
             tonemap_module,
@@ -464,6 +480,9 @@ impl Renderer {
             upload_scal: None,
             scal_scratch: Vec::new(),
             upload_capacity: 0,
+            props_buf: None,
+            props_capacity: 0,
+            props_scratch: Vec::new(),
             readback,
             padded_row,
         };
@@ -740,13 +759,41 @@ impl Renderer {
         self.upload_capacity = cap;
     }
 
-    /// Renders the water; into `surface` too when given (a window), else only offscreen.
-    /// `emission` is the particles' light ([`Emission::None`]: the flow-speed proxy).
+    /// The props' surface points for this frame, as `vs_prop` reads them (none drawn when
+    /// `prop_light` is 0).
+    fn upload_props(&mut self, ctx: &GpuContext, props: &[Vec3]) -> Option<(wgpu::Buffer, u32)> {
+        if props.is_empty() || self.settings.prop_light <= 0.0 {
+            return None;
+        }
+        let n = props.len() as u64;
+        if n > self.props_capacity || self.props_buf.is_none() {
+            let cap = n.next_power_of_two();
+            self.props_buf = Some(ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("render prop points"),
+                size: cap * 16,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }));
+            self.props_capacity = cap;
+        }
+        let light = self.settings.prop_light;
+        self.props_scratch.clear();
+        self.props_scratch
+            .extend(props.iter().map(|p| p.extend(light)));
+        let b = self.props_buf.clone().expect("prop buffer");
+        ctx.write(&b, 0, bytemuck::cast_slice(&self.props_scratch));
+        Some((b, props.len() as u32))
+    }
+
+    /// Renders the water, and the props' surfaces at `props` (points, m); into `surface`
+    /// too when given (a window), else only offscreen. `emission` is the particles' light
+    /// ([`Emission::None`]: the flow-speed proxy).
     pub fn draw(
         &mut self,
         ctx: &GpuContext,
         water: &Water,
         emission: &Emission,
+        props: &[Vec3],
         surface: Option<(&wgpu::TextureView, wgpu::TextureFormat)>,
     ) {
         let device = &ctx.device;
@@ -797,6 +844,9 @@ impl Renderer {
             Emission::None => self.no_emission.clone(),
         };
         let scene_bg = self.scene_bind_group(device, &pos_buf, &vel_buf, &scal_buf, &emission_buf);
+        let props = self
+            .upload_props(ctx, props)
+            .map(|(b, m)| (self.scene_bind_group(device, &b, &b, &b, &b), m));
         let out_i = self.tonemap_for(device, OUTPUT_FORMAT);
         let surf_i = surface.map(|(_, f)| self.tonemap_for(device, f));
         ctx.write(
@@ -862,6 +912,11 @@ impl Renderer {
             if n > 0 {
                 pass.set_pipeline(&self.splat);
                 pass.draw(0..6, 0..n as u32);
+            }
+            if let Some((bg, m)) = &props {
+                pass.set_bind_group(0, bg, &[]);
+                pass.set_pipeline(&self.prop_splat);
+                pass.draw(0..6, 0..*m);
             }
         }
         for ((bg, target), pipeline) in bloom_steps.iter().zip(&self.bloom_pipelines) {

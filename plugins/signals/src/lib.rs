@@ -15,6 +15,8 @@
 //! | [`SetParameter`] | message | control | glow, render, water |
 //! | [`ParameterOutcome`] | message | glow, render, water, control | control |
 //! | [`LiveKeys`] | resource | glow, render, water (what they let change) | control |
+//! | [`PropImpact`] | message | props | sound |
+//! | [`PropSurfaces`] | resource | props | render |
 //!
 //! Frame order (docs/architecture.md): stereo writes in `Phase::Input`, props in
 //! `Phase::Simulate` before the water steps, the water drains its velocity inputs in
@@ -25,12 +27,14 @@ pub mod control;
 pub mod flow;
 pub mod hands;
 pub mod light;
+pub mod props;
 pub mod touch;
 
 pub use control::{LiveKeys, ParameterOutcome, SetParameter};
 pub use flow::VelocityInput;
 pub use hands::{Hand, TrackedHands};
 pub use light::{Emission, LightStats, ParticleLight};
+pub use props::{PropImpact, PropSurfaces};
 pub use touch::{SpeedStimulus, Touch, TouchSource};
 
 use bevy_app::App;
@@ -42,6 +46,8 @@ pub fn register(app: &mut App) {
         .add_message::<VelocityInput>()
         .add_message::<SetParameter>()
         .add_message::<ParameterOutcome>()
+        .add_message::<PropImpact>()
+        .init_resource::<PropSurfaces>()
         .init_resource::<LiveKeys>()
         .init_resource::<TrackedHands>()
         .init_resource::<ParticleLight>();

@@ -31,7 +31,7 @@ use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
 use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
-use noctiluca_signals::{ParticleLight, TrackedHands};
+use noctiluca_signals::{ParticleLight, PropImpact, TrackedHands};
 use noctiluca_sph::Water;
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
 
@@ -233,6 +233,8 @@ pub struct Sound {
     last_raw: SoundParams,
     pub sent: u64,
     pub send_errors: u64,
+    /// `/prop/impact` messages sent.
+    pub impacts_sent: u64,
     last_error_log: Option<Instant>,
 }
 
@@ -270,6 +272,7 @@ impl Sound {
             last_raw: SoundParams::default(),
             sent: 0,
             send_errors: 0,
+            impacts_sent: 0,
             last_error_log: None,
         })
     }
@@ -310,33 +313,8 @@ impl Sound {
             Some(t) if raw.time - t < period => t + period,
             _ => raw.time + period,
         });
-        if let Some(sock) = &self.socket {
-            let packet = self.smoothed.bundle(&self.config.prefix, SystemTime::now());
-            match rosc::encoder::encode(&packet) {
-                Ok(bytes) => {
-                    for t in &self.config.targets {
-                        match sock.send_to(&bytes, t) {
-                            Ok(_) => self.sent += 1,
-                            Err(e) => {
-                                self.send_errors += 1;
-                                let now = Instant::now();
-                                if self
-                                    .last_error_log
-                                    .is_none_or(|l| now - l >= Duration::from_secs(5))
-                                {
-                                    tracing::warn!(
-                                        "sound: cannot send to {t}: {e} ({} send errors so far)",
-                                        self.send_errors
-                                    );
-                                    self.last_error_log = Some(now);
-                                }
-                            }
-                        }
-                    }
-                }
-                Err(e) => tracing::error!("sound: cannot encode the OSC bundle: {e}"),
-            }
-        }
+        let packet = self.smoothed.bundle(&self.config.prefix, SystemTime::now());
+        self.send(&packet);
         if let Some(w) = &mut self.recorder
             && let Err(e) = writeln!(w, "{}", self.smoothed.json()).and_then(|_| w.flush())
         {
@@ -345,6 +323,82 @@ impl Sound {
         }
     }
 }
+
+impl Sound {
+    /// Sends `packet` to every target (never blocking; failures counted, logged at most
+    /// every 5 s).
+    fn send(&mut self, packet: &OscPacket) {
+        let Some(sock) = &self.socket else {
+            return;
+        };
+        let bytes = match rosc::encoder::encode(packet) {
+            Ok(b) => b,
+            Err(e) => {
+                tracing::error!("sound: cannot encode the OSC bundle: {e}");
+                return;
+            }
+        };
+        for t in &self.config.targets {
+            match sock.send_to(&bytes, t) {
+                Ok(_) => self.sent += 1,
+                Err(e) => {
+                    self.send_errors += 1;
+                    let now = Instant::now();
+                    if self
+                        .last_error_log
+                        .is_none_or(|l| now - l >= Duration::from_secs(5))
+                    {
+                        tracing::warn!(
+                            "sound: cannot send to {t}: {e} ({} send errors so far)",
+                            self.send_errors
+                        );
+                        self.last_error_log = Some(now);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Sends this frame's prop impacts at once (events, not on the bundle schedule): one
+    /// bundle of `/prop/impact` messages, `prop other speed x y z` with the position
+    /// normalised over the tank as `/touch`'s is.
+    pub fn send_impacts(&mut self, impacts: &[PropImpact], tank: &Tank) {
+        if impacts.is_empty() {
+            return;
+        }
+        let size = tank.size().max(Vec3::splat(1e-6));
+        let content = impacts
+            .iter()
+            .take(MAX_IMPACTS_PER_FRAME)
+            .map(|i| {
+                let p = (i.position - tank.min) / size;
+                OscPacket::Message(OscMessage {
+                    addr: format!("{}/prop/impact", self.config.prefix),
+                    args: vec![
+                        OscType::String(i.prop.clone()),
+                        OscType::String(i.other.clone()),
+                        OscType::Float(i.speed),
+                        OscType::Float(p.x),
+                        OscType::Float(p.y),
+                        OscType::Float(p.z),
+                    ],
+                })
+            })
+            .collect();
+        let packet = OscPacket::Bundle(OscBundle {
+            timetag: OscTime::try_from(SystemTime::now()).unwrap_or(OscTime {
+                seconds: 0,
+                fractional: 1,
+            }),
+            content,
+        });
+        self.impacts_sent += impacts.len().min(MAX_IMPACTS_PER_FRAME) as u64;
+        self.send(&packet);
+    }
+}
+
+/// Impacts sent in one frame at most (a pile of props settling can make many).
+pub const MAX_IMPACTS_PER_FRAME: usize = 32;
 
 /// System sets of the sound plugin.
 #[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -468,6 +522,7 @@ impl Plugin for SoundPlugin {
                     (
                         ask_for_light.in_set(Phase::Simulate),
                         send_sound.in_set(SoundSet::Send).in_set(Phase::Output),
+                        send_impacts.in_set(SoundSet::Send).in_set(Phase::Output),
                     ),
                 );
             }
@@ -493,6 +548,17 @@ fn ask_for_light(
     if sound.due(clock.sim_time) {
         light.want_stats(sound.config.glow_level);
     }
+}
+
+fn send_impacts(
+    mut sound: ResMut<Sound>,
+    mut impacts: MessageReader<PropImpact>,
+    tank: Res<Tank>,
+    mut scratch: Local<Vec<PropImpact>>,
+) {
+    scratch.clear();
+    scratch.extend(impacts.read().cloned());
+    sound.send_impacts(&scratch, &tank);
 }
 
 fn send_sound(
