@@ -49,9 +49,15 @@ class StereoFrameHeader(ctypes.Structure):
         return "noctiluca::StereoFrameHeader"
 
 
-def open_publisher(service: str, max_points: int):
+def open_publisher(service: str, max_points: int, domain: str = ""):
+    # A domain (the scene's stereo.domain) keeps installations on one machine apart: its
+    # nodes' files carry the prefix iox2_<domain>_.
+    config = iox2.config.default()
+    if domain:
+        config.global_cfg.prefix = iox2.FileName.new(f"iox2_{domain}_")
     node = (
         iox2.NodeBuilder.new()
+        .config(config)
         .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
         .create(iox2.ServiceType.Ipc)
     )
@@ -88,13 +94,14 @@ def frame_points(t: float, n: int, rng: np.random.Generator) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--service", default="noctiluca/stereo/points")
+    ap.add_argument("--domain", default="", help="iceoryx2 domain (the scene's stereo.domain)")
     ap.add_argument("--sensor-id", type=int, default=0)
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--points", type=int, default=5000)
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--bad-every", type=int, default=0, help="put NaN points in every Nth frame (tests)")
     a = ap.parse_args()
-    node, svc, publisher = open_publisher(a.service, a.points)
+    node, svc, publisher = open_publisher(a.service, a.points, a.domain)
     rng = np.random.default_rng(1)
     start = time.monotonic()
     try:

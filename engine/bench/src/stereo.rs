@@ -36,7 +36,7 @@ pub(crate) fn run(a: StereoBench) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    let mut publisher = match CapturePublisher::new(&service, 0, 30.0) {
+    let mut publisher = match CapturePublisher::new(&service, "", 0, 30.0) {
         Ok(p) => p,
         Err(e) => {
             eprintln!("error: {e}");

@@ -391,7 +391,7 @@ fn calibrate_draws_the_cameras_points_over_the_tank() {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let (s, svc) = (stop.clone(), service.clone());
     let publisher = std::thread::spawn(move || {
-        let mut p = CapturePublisher::new(&svc, 3, 30.0).unwrap();
+        let mut p = CapturePublisher::new(&svc, "", 3, 30.0).unwrap();
         let mut src = Synthetic::new(Script::Stir, 2000, 1);
         let mut buf = Vec::new();
         let t0 = std::time::Instant::now();

@@ -20,8 +20,9 @@ pub struct CapturePublisher {
 }
 
 impl CapturePublisher {
-    pub fn new(service: &str, sensor_id: u32, fps: f32) -> Result<Self, String> {
-        let node = contract::node(&format!("noctiluca-capture-{}", std::process::id()))?;
+    /// A publisher on `service` in iceoryx2 `domain` (`""`: the default one).
+    pub fn new(service: &str, domain: &str, sensor_id: u32, fps: f32) -> Result<Self, String> {
+        let node = contract::node(&format!("noctiluca-capture-{}", std::process::id()), domain)?;
         let svc = contract::open_service(&node, service)?;
         let publisher = svc
             .publisher_builder()

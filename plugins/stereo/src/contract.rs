@@ -85,16 +85,50 @@ pub fn open_service(node: &Node<Ipc>, name: &str) -> Result<Service, String> {
         .map_err(|e| format!("cannot open iceoryx2 service {name:?}: {e:?} (is /dev/shm available? does a capture program use other service settings? see the README's stereo contract)"))
 }
 
-/// A node for `name` (no signal handlers: the host program owns SIGINT/SIGTERM), after
-/// removing what dead processes left behind (a `kill -9`ed capture keeps its entry).
-pub fn node(name: &str) -> Result<Node<Ipc>, String> {
+/// Checks a domain name: 1 to 32 of `A–Z a–z 0–9 _ -` (it becomes part of file names).
+pub fn check_domain(domain: &str) -> Result<(), String> {
+    if domain.is_empty()
+        || domain.len() > 32
+        || !domain
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(format!(
+            "domain {domain:?}: 1 to 32 letters, digits, '_' or '-' (it names the installation's shared-memory files)"
+        ));
+    }
+    Ok(())
+}
+
+/// The iceoryx2 file prefix of `domain` (`iox2_` for the default domain, `""`): every
+/// file and shared-memory segment of a node carries it, so nodes of two domains on one
+/// machine never see each other's services.
+pub fn domain_prefix(domain: &str) -> String {
+    if domain.is_empty() {
+        "iox2_".into()
+    } else {
+        format!("iox2_{domain}_")
+    }
+}
+
+/// A node for `name` in `domain` (`""`: iceoryx2's default domain; no signal handlers:
+/// the host program owns SIGINT/SIGTERM), after removing what dead processes left behind
+/// (a `kill -9`ed capture keeps its entry).
+pub fn node(name: &str, domain: &str) -> Result<Node<Ipc>, String> {
     // iceoryx2 reports its own defaults (no config file) as warnings; keep errors only.
     set_log_level(LogLevel::Error);
     let node_name: NodeName = name
         .try_into()
         .map_err(|e| format!("node name {name:?}: {e:?}"))?;
+    let mut config = Config::global_config().clone();
+    if !domain.is_empty() {
+        check_domain(domain)?;
+        config.global.prefix = FileName::new(domain_prefix(domain).as_bytes())
+            .map_err(|e| format!("domain {domain:?}: {e:?}"))?;
+    }
     let node = NodeBuilder::new()
         .name(&node_name)
+        .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
         .map_err(|e| format!("cannot create iceoryx2 node: {e:?} (is /dev/shm writable?)"))?;

@@ -20,6 +20,8 @@ use crate::touch::{TouchGrid, TouchSettings};
 #[derive(Clone, Debug)]
 pub struct StereoConfig {
     pub service: String,
+    /// The iceoryx2 domain (`""`: the default).
+    pub domain: String,
     pub limits: Limits,
     pub touch: TouchSettings,
     /// Calibration of sensors not listed in `sensors`.
@@ -43,6 +45,7 @@ impl Default for StereoConfig {
     fn default() -> Self {
         StereoConfig {
             service: contract::DEFAULT_SERVICE.to_string(),
+            domain: String::new(),
             limits: Limits::default(),
             touch: TouchSettings::default(),
             calibration: Calibration::default(),
@@ -97,8 +100,9 @@ pub struct StereoLink {
 }
 
 impl StereoLink {
-    pub fn open(service: &str) -> Result<Self, String> {
-        let node = contract::node(&format!("noctiluca-engine-{}", std::process::id()))?;
+    /// Subscribes to `service` in iceoryx2 `domain` (`""`: the default one).
+    pub fn open(service: &str, domain: &str) -> Result<Self, String> {
+        let node = contract::node(&format!("noctiluca-engine-{}", std::process::id()), domain)?;
         let svc = contract::open_service(&node, service)?;
         let subscriber = svc
             .subscriber_builder()
@@ -140,7 +144,7 @@ pub struct Stereo {
 
 impl Stereo {
     pub fn new(config: StereoConfig, tank: Tank) -> Result<Self, String> {
-        let link = StereoLink::open(&config.service)?;
+        let link = StereoLink::open(&config.service, &config.domain)?;
         Ok(Stereo {
             grid: TouchGrid::new(&tank, config.touch),
             tank,
@@ -432,6 +436,7 @@ const SENSOR_KEYS: &[Key<CalibrationKeys>] = &[
 /// The `[stereo]` section's own keys.
 const KEYS: &[Key<StereoConfig>] = &[
     key!(string "service" => service, "", "the iceoryx2 service the capture process publishes on"),
+    key!(string "domain" => domain, "", "the iceoryx2 domain (\"\": the machine's default): installations on one machine with different domains share nothing; the capture process takes the same `--domain`"),
     key!(usize "max_points" => limits.max_points, 1..=contract::MAX_POINTS, "", "a frame with more points is dropped"),
     key!(f32 "max_range" => limits.max_range, Bounds::above_to(0.0, 1000.0), "m", "points farther from the camera are dropped"),
     key!(f32 "min_confidence" => limits.min_confidence, Bounds::between(0.0, 1.0), "", "points of lower confidence are dropped"),
@@ -472,6 +477,11 @@ impl Effect for StereoPlugin {
     fn from_scene(_scene: &SceneCommon, r: &SectionReader) -> Self {
         let mut config = StereoConfig::default();
         r.read_keys(KEYS, &mut config);
+        if !config.domain.is_empty()
+            && let Err(e) = contract::check_domain(&config.domain)
+        {
+            r.error("domain", e);
+        }
         if config.service.is_empty() || config.service.len() > 255 {
             r.error("service", "the service name must have 1 to 255 characters");
         }

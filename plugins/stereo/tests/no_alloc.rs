@@ -21,7 +21,7 @@ fn ingesting_a_frame_does_not_allocate() {
     };
     config.limits.max_points = 120_000;
     let mut stereo = Stereo::new(config, tank).unwrap();
-    let mut publisher = CapturePublisher::new(&service, 0, 30.0).unwrap();
+    let mut publisher = CapturePublisher::new(&service, "", 0, 30.0).unwrap();
     let mut src = Synthetic::new(Script::TwoHands, 50_000, 3);
     let (mut buf, mut touches) = (Vec::new(), Vec::with_capacity(64));
     let mut engine_allocs = 0;

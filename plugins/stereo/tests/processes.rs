@@ -27,12 +27,22 @@ fn service(test: &str) -> String {
 
 /// Water filling the bottom of a 1.2 × 0.4 × 0.4 tank and the stereo effect on `service`.
 fn engine(dir: &Path, service: &str) -> App {
+    engine_in(dir, service, "")
+}
+
+/// As [`engine`], in iceoryx2 `domain`.
+fn engine_in(dir: &Path, service: &str, domain: &str) -> App {
     let text = format!(
         "name = \"stereo\"\neffects = [\"water\", \"stereo\"]\n[tank]\nmax = [1.2, 0.4, 0.4]\n\
          [water]\nspacing = 0.03\n[[water.block]]\nmax = [1.2, 0.24, 0.4]\n\
-         [stereo]\nservice = {service:?}\nfade = 0.4\n"
+         [stereo]\nservice = {service:?}\nfade = 0.4\n{}",
+        if domain.is_empty() {
+            String::new()
+        } else {
+            format!("domain = {domain:?}\n")
+        }
     );
-    let path = dir.join("stereo.toml");
+    let path = dir.join(format!("stereo{domain}.toml"));
     std::fs::write(&path, text).unwrap();
     let plan = ScenePlan::load(&path, &registry()).unwrap_or_else(|e| panic!("{e}"));
     plan.build_app(EngineOptions::default())
@@ -283,6 +293,57 @@ fn the_python_publisher_example_reaches_the_engine() {
     );
     // Its deliberately bad points (NaN every 10th frame) were dropped and counted.
     assert!(c.non_finite > 0 && c.frames_dropped == 0, "{c:?}");
+}
+
+/// Two installations on one machine, on the same service name in two iceoryx2 domains:
+/// each hears only its own capture process (the Rust capture in one, the Python publisher
+/// in the other).
+#[test]
+fn two_domains_on_one_machine_share_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let svc = service("domains");
+    let pid = std::process::id();
+    let (da, db) = (format!("ta{pid}"), format!("tb{pid}"));
+    let mut a = engine_in(dir.path(), &svc, &da);
+    let mut b = engine_in(dir.path(), &svc, &db);
+    let frames = |app: &App| app.world().resource::<Stereo>().counts.frames;
+    let _cap = Capture::start(&svc, &["--domain", &da]);
+    let (seen, _) = run_until(&mut a, Duration::from_secs(40), |a| frames(a) > 10);
+    assert!(seen, "the engine in domain a hears its capture");
+    b.update();
+    assert_eq!(
+        frames(&b),
+        0,
+        "the engine in domain b hears nothing of domain a"
+    );
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/examples/publish_points.py");
+    let mut child = Command::new(std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into()))
+        .arg(&script)
+        .args(["--service", &svc, "--domain", &db, "--frames", "600"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python3");
+    let (seen, _) = run_until(&mut b, Duration::from_secs(40), |b| frames(b) > 5);
+    let _ = child.kill();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        seen,
+        "the engine in domain b hears the Python publisher there: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let scene = "effects = [\"water\", \"stereo\"]\n[stereo]\ndomain = \"a b\"\n";
+    let e = match ScenePlan::parse(
+        noctiluca_engine::scene::SourceFile::new("d.toml", scene),
+        &registry(),
+    ) {
+        Ok(_) => panic!("a domain with a space was accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("`stereo.domain`") && e.contains("letters, digits"),
+        "{e}"
+    );
 }
 
 fn capture_cmd(args: &[&str]) -> (i32, String) {

@@ -27,6 +27,9 @@ struct Common {
     /// iceoryx2 service name (the scene's `stereo.service`).
     #[arg(long, default_value = contract::DEFAULT_SERVICE)]
     service: String,
+    /// iceoryx2 domain (the scene's `stereo.domain`; default: the machine's default).
+    #[arg(long, default_value = "")]
+    domain: String,
     /// Sensor id in the frame header (two cameras: two ids).
     #[arg(long, default_value_t = 0)]
     sensor_id: u32,
@@ -233,7 +236,7 @@ fn synthetic(
     src.center = Vec3::from_slice(center);
     src.radius = radius;
     src.period = period;
-    let mut publisher = CapturePublisher::new(&c.service, c.sensor_id, fps)?;
+    let mut publisher = CapturePublisher::new(&c.service, &c.domain, c.sensor_id, fps)?;
     tracing::info!(
         "capture: synthetic {script:?}, {points} points per hand at {fps} fps on {:?} (sensor {})",
         c.service,
@@ -275,7 +278,7 @@ fn replay(
         .iter()
         .map(|f| ply::read(f))
         .collect::<Result<_, _>>()?;
-    let mut publisher = CapturePublisher::new(&c.service, c.sensor_id, fps)?;
+    let mut publisher = CapturePublisher::new(&c.service, &c.domain, c.sensor_id, fps)?;
     tracing::info!(
         "capture: replaying {} frames from {}",
         frames.len(),
@@ -316,7 +319,10 @@ fn replay(
 
 fn record(c: &Common, dir: &std::path::Path, stop: &AtomicBool) -> Result<(), String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let node = contract::node(&format!("noctiluca-record-{}", std::process::id()))?;
+    let node = contract::node(
+        &format!("noctiluca-record-{}", std::process::id()),
+        &c.domain,
+    )?;
     let svc = contract::open_service(&node, &c.service)?;
     let sub = svc
         .subscriber_builder()
@@ -410,7 +416,7 @@ fn run_depth(
             device.display()
         ));
     }
-    let mut publisher = CapturePublisher::new(&c.service, c.sensor_id, fps)?;
+    let mut publisher = CapturePublisher::new(&c.service, &c.domain, c.sensor_id, fps)?;
     let start = Instant::now();
     noctiluca_stereo::capture::run_v4l2(device, size, step, k, max_depth, |pts| {
         publisher.publish(pts, 0, false)?;
