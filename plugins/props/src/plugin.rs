@@ -271,6 +271,28 @@ fn read_shape(scene: &SceneCommon, r: &SectionReader, shape: ShapeKind) -> PropS
     }
 }
 
+/// A prop fits in the tank at its start and at every key of its path (a scene error at
+/// `check`, not a failure at start). Shapes that could not be built were reported already.
+fn inside_the_tank(spec: &PropSpec, tank: &Tank) -> Result<(), String> {
+    let Ok(shape) = spec.shape.to_shared() else {
+        return Ok(());
+    };
+    let mut poses = vec![(spec.position, spec.rotation)];
+    if let PropKind::Kinematic(path) = &spec.kind {
+        poses.extend(path.keys().iter().map(|k| (k.position, k.rotation)));
+    }
+    for (x, q) in poses {
+        let aabb = shape.compute_aabb(&parry3d::math::Pose::from_parts(x, q));
+        if !(aabb.mins.cmpge(tank.min - 1e-4).all() && aabb.maxs.cmple(tank.max + 1e-4).all()) {
+            return Err(format!(
+                "prop `{}`: at {x} it reaches {}…{}, outside the tank {}…{}",
+                spec.name, aabb.mins, aabb.maxs, tank.min, tank.max
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn read_prop(scene: &SceneCommon, r: &SectionReader, index: usize) -> PropSpec {
     let p = read(
         r,
@@ -423,6 +445,9 @@ impl Effect for PropsPlugin {
         let mut props = Vec::new();
         for (i, p) in r.tables("prop").iter().enumerate() {
             let spec = read_prop(scene, p, i);
+            if let Err(e) = inside_the_tank(&spec, &scene.tank) {
+                p.error("position", e);
+            }
             if props.iter().any(|q: &PropSpec| q.name == spec.name) {
                 p.error("name", format!("a second prop called {:?}", spec.name));
             }

@@ -112,11 +112,27 @@ pub fn sample_boundary(shape: &dyn Shape, s: f32, layers: u32) -> Vec<Vec3> {
     pts
 }
 
+/// The largest mesh file read.
+pub const MAX_MESH_BYTES: u64 = 32 << 20;
+/// Vertices a mesh may declare at most.
+pub const MAX_MESH_VERTICES: usize = 1_000_000;
+
 /// Vertices of a mesh file for a convex hull: Wavefront OBJ (`v x y z` lines) or ASCII
 /// PLY (the `vertex` element's x, y, z), scaled by `scale`. Errors name the file and line.
 pub fn load_mesh_points(path: &Path, scale: f32) -> Result<Vec<Vec3>, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("cannot read mesh file {}: {e}", path.display()))?;
+    let cannot =
+        |e: &dyn std::fmt::Display| format!("cannot read mesh file {}: {e}", path.display());
+    let meta = std::fs::metadata(path).map_err(|e| cannot(&e))?;
+    if !meta.is_file() {
+        return Err(cannot(&"not a regular file"));
+    }
+    if meta.len() > MAX_MESH_BYTES {
+        return Err(cannot(&format!(
+            "{} bytes; a mesh file has at most {MAX_MESH_BYTES} (32 MiB; a convex hull needs few vertices)",
+            meta.len()
+        )));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| cannot(&e))?;
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -221,6 +237,12 @@ fn parse_ply(text: &str) -> Result<Vec<Vec3>, (usize, String)> {
         ))
     };
     let (cx, cy, cz) = (col("x")?, col("y")?, col("z")?);
+    if n > MAX_MESH_VERTICES {
+        return Err((
+            header_end,
+            format!("element vertex {n}: at most {MAX_MESH_VERTICES} vertices"),
+        ));
+    }
     let mut pts = Vec::with_capacity(n);
     for (i, line) in lines.take(n) {
         let w: Vec<&str> = line.split_whitespace().collect();

@@ -243,8 +243,9 @@ impl Sound {
         let socket = if config.targets.is_empty() {
             None
         } else {
-            let s = UdpSocket::bind("0.0.0.0:0")
-                .map_err(|e| format!("cannot open a UDP socket: {e}"))?;
+            let local = local_address(&config.targets);
+            let s = UdpSocket::bind(local)
+                .map_err(|e| format!("cannot open a UDP socket on {local}: {e}"))?;
             // A target that is down or slow must never stall a frame.
             s.set_nonblocking(true)
                 .map_err(|e| format!("cannot make the UDP socket non-blocking: {e}"))?;
@@ -279,6 +280,11 @@ impl Sound {
 
     pub fn config(&self) -> &SoundConfig {
         &self.config
+    }
+
+    /// The address the bundles are sent from.
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        self.socket.as_ref().and_then(|s| s.local_addr().ok())
     }
 
     /// The parameters of the last update.
@@ -432,6 +438,33 @@ pub fn check_prefix(p: &str) -> Result<(), String> {
     Ok(())
 }
 
+/// The local address to send from: the loopback for targets on this machine, else the
+/// interface the system routes the targets through (the wildcard only when the targets
+/// are reached through different interfaces), so the socket is never open on networks
+/// it does not talk to.
+pub fn local_address(targets: &[SocketAddr]) -> SocketAddr {
+    let route = |t: &SocketAddr| -> Option<std::net::IpAddr> {
+        let any: SocketAddr = if t.is_ipv4() {
+            "0.0.0.0:0".parse().ok()?
+        } else {
+            "[::]:0".parse().ok()?
+        };
+        let probe = UdpSocket::bind(any).ok()?;
+        probe.connect(t).ok()?;
+        Some(probe.local_addr().ok()?.ip())
+    };
+    let ips: Vec<Option<std::net::IpAddr>> = targets.iter().map(route).collect();
+    match ips.first() {
+        Some(Some(ip)) if ips.iter().all(|i| i.as_ref() == Some(ip)) => SocketAddr::new(*ip, 0),
+        _ => {
+            let v6 = targets.iter().all(|t| t.is_ipv6());
+            if v6 { "[::]:0" } else { "0.0.0.0:0" }
+                .parse()
+                .expect("a literal address")
+        }
+    }
+}
+
 /// Resolves `host:port`.
 pub fn parse_target(t: &str) -> Result<SocketAddr, String> {
     let addrs = t
@@ -506,6 +539,17 @@ impl Effect for SoundPlugin {
         config.record = r
             .contains("record")
             .then(|| scene.info.resolve(r.string("record", "")));
+        if let Some(p) = &config.record
+            && p.is_dir()
+        {
+            r.error(
+                "record",
+                format!(
+                    "{} is a folder: `record` names the file to write",
+                    p.display()
+                ),
+            );
+        }
         SoundPlugin { config }
     }
 }
@@ -606,6 +650,20 @@ mod tests {
         h.smooth(&raw, 0.05, 0.1);
         h.smooth(&raw, 0.05, 0.1);
         assert!((h.flow_mean - s.flow_mean).abs() < 1e-6);
+    }
+
+    #[test]
+    fn bundles_to_this_machine_are_sent_from_the_loopback_only() {
+        let s = Sound::new(SoundConfig {
+            targets: vec!["127.0.0.1:57120".parse().unwrap()],
+            ..SoundConfig::default()
+        })
+        .unwrap();
+        assert!(
+            s.local_addr().unwrap().ip().is_loopback(),
+            "{:?}",
+            s.local_addr()
+        );
     }
 
     #[test]

@@ -302,8 +302,37 @@ const SOLVERS: &[(&str, SolverKind)] = &[
 
 const BACKENDS: &[(&str, Backend)] = &[("cpu", Backend::Cpu), ("gpu", Backend::Gpu)];
 
-/// Beyond this a scene is almost surely a typo (a spacing in mm for a tank in m).
+/// Beyond this a scene is almost surely a typo (a spacing in mm for a tank in m): water,
+/// wall and prop particles together.
 pub const MAX_PARTICLES: u64 = 4_000_000;
+
+/// Beyond this many particle-substeps a frame a scene is warned at load, with its cost:
+/// on a 2-core CPU (about 10 M a second) half a second a frame.
+pub const MAX_CPU_PARTICLE_STEPS_PER_FRAME: f64 = 5e6;
+/// The same on the GPU backend (about 1 G a second on a large GPU).
+pub const MAX_GPU_PARTICLE_STEPS_PER_FRAME: f64 = 2e8;
+
+/// Neighbour-grid cells at most (the fluid's grid over the tank and the walls' over the
+/// padded tank, one cell per support radius; 8 bytes a cell each).
+pub const MAX_GRID_CELLS: u64 = 32_000_000;
+
+/// The wall particles [`crate::boundary::BoundarySet::tank`] will place (layers ⌈h/s⌉ of
+/// cells outside the tank) and the cells of both neighbour grids, in f64 (a bad scene may
+/// overflow any integer).
+pub fn wall_particles_and_cells(tank: &Tank, params: &SphParams) -> (f64, f64) {
+    let s = params.spacing as f64;
+    let h = params.support_radius() as f64;
+    let ext = tank.size().as_dvec3();
+    let n = (ext / s).round().max(glam::DVec3::ONE);
+    let layers = (h / s - 1e-4).ceil().max(1.0);
+    let outer = n + 2.0 * layers;
+    let walls = outer.x * outer.y * outer.z - n.x * n.y * n.z;
+    let fluid_cells = (ext / h).ceil().max(glam::DVec3::ONE);
+    let wall_cells = ((ext + 2.0 * layers * s) / h).ceil();
+    let cells =
+        fluid_cells.x * fluid_cells.y * fluid_cells.z + wall_cells.x * wall_cells.y * wall_cells.z;
+    (walls, cells)
+}
 
 /// The `[water]` keys a control surface may change while the scene runs.
 const LIVE: &[&str] = &["gravity", "kinematic_viscosity", "xsph"];
@@ -427,12 +456,91 @@ impl Effect for SphPlugin {
                 (n.x as f64 + 1.0) * (n.y as f64 + 1.0) * (n.z as f64 + 1.0)
             })
             .sum();
-        if estimate > MAX_PARTICLES as f64 {
+        // Overlapping blocks would pack water at twice its density (and blow up).
+        let blocks = r.tables("block");
+        'overlap: for (i, a) in config.blocks.iter().enumerate() {
+            for (j, b) in config.blocks.iter().enumerate().take(i) {
+                let lo = a.min.max(b.min);
+                let hi = a.max.min(b.max);
+                if (hi - lo)
+                    .cmpgt(Vec3::splat(0.5 * config.params.spacing))
+                    .all()
+                {
+                    if let Some(t) = blocks.get(i) {
+                        t.error(
+                            "min",
+                            format!(
+                                "block {i} [{}, {}] overlaps block {j} [{}, {}]: water there would be packed twice as densely",
+                                a.min, a.max, b.min, b.max
+                            ),
+                        );
+                    }
+                    break 'overlap;
+                }
+            }
+        }
+        let (walls, cells) = wall_particles_and_cells(&tank, &config.params);
+        if estimate + walls > MAX_PARTICLES as f64 {
             r.error(
                 "spacing",
                 format!(
-                    "spacing {} m gives about {:.0} particles; at most {MAX_PARTICLES} are allowed (use a larger spacing)",
-                    config.params.spacing, estimate
+                    "spacing {} m gives about {:.0} water particles and {:.0} in the tank's walls; at most {MAX_PARTICLES} in all (use a larger spacing or a smaller tank)",
+                    config.params.spacing, estimate, walls
+                ),
+            );
+        } else if cells > MAX_GRID_CELLS as f64 {
+            r.error(
+                "spacing",
+                format!(
+                    "spacing {} m over the {} m tank makes {cells:.3e} neighbour-grid cells; at most {MAX_GRID_CELLS} (use a larger spacing or a smaller tank)",
+                    config.params.spacing,
+                    tank.size()
+                ),
+            );
+        }
+        // Legal values whose cost per frame would stall the installation: said, with the cost.
+        let frame_dt = scene.clock.fixed_dt;
+        let p = &config.params;
+        // The step the CFL condition allows in water falling its height (and, for the
+        // weakly compressible solvers, carrying sound): dt ≤ λ h / (c + v).
+        let height = config
+            .blocks
+            .iter()
+            .map(|b| b.max.y - tank.min.y)
+            .fold(0.0, f32::max);
+        let v = (2.0 * p.gravity.length() * height).sqrt() as f64;
+        let c = match p.solver {
+            SolverKind::Wcsph | SolverKind::Mueller2003 => p.effective_sound_speed(height) as f64,
+            _ => 0.0,
+        };
+        let dt_cfl = p.cfl_factor as f64 * p.support_radius() as f64 / (c + v).max(1e-9);
+        let dt = (p.dt_max as f64).min(dt_cfl);
+        let substeps = (frame_dt / dt).ceil().min(p.max_substeps_per_frame as f64);
+        let particles = estimate + walls;
+        let work = particles * substeps;
+        let (budget, rate) = match config.backend {
+            Backend::Cpu => (MAX_CPU_PARTICLE_STEPS_PER_FRAME, 1e7),
+            Backend::Gpu => (MAX_GPU_PARTICLE_STEPS_PER_FRAME, 1e9),
+        };
+        if work > budget {
+            r.warn(
+                // What sets the step: dt_max, or the CFL condition at this spacing.
+                if (p.dt_max as f64) < dt_cfl { "dt_max" } else { "spacing" },
+                format!(
+                    "{particles:.0} particles (water and walls) in {substeps:.0} substeps a frame at least (dt_max {} s, max_substeps {}): about {work:.2e} particle-substeps a frame, {:.2} s a frame on this backend (about {rate:.0e} a second); frames will lag far behind the clock",
+                    p.dt_max,
+                    p.max_substeps_per_frame,
+                    work / rate
+                ),
+            );
+        }
+        if p.solver == SolverKind::Dfsph && p.min_iterations > 100 {
+            r.warn(
+                "min_iterations",
+                format!(
+                    "{} pressure iterations at least in every substep: about {:.2e} particle-iterations a substep (DFSPH converges in 2–20)",
+                    p.min_iterations,
+                    particles * p.min_iterations as f64
                 ),
             );
         }

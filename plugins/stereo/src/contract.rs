@@ -85,6 +85,17 @@ pub fn open_service(node: &Node<Ipc>, name: &str) -> Result<Service, String> {
         .map_err(|e| format!("cannot open iceoryx2 service {name:?}: {e:?} (is /dev/shm available? does a capture program use other service settings? see the README's stereo contract)"))
 }
 
+/// Checks a service name as iceoryx2 will (so a bad one is a scene error, not a failure
+/// at start).
+pub fn check_service_name(name: &str) -> Result<(), String> {
+    if name.is_empty() || name.len() > 255 {
+        return Err(format!("{name:?}: a service name has 1 to 255 characters"));
+    }
+    ServiceName::new(name)
+        .map(|_| ())
+        .map_err(|e| format!("{name:?} is not a valid iceoryx2 service name: {e:?}"))
+}
+
 /// Checks a domain name: 1 to 32 of `A–Z a–z 0–9 _ -` (it becomes part of file names).
 pub fn check_domain(domain: &str) -> Result<(), String> {
     if domain.is_empty()

@@ -434,6 +434,9 @@ const SENSOR_KEYS: &[Key<CalibrationKeys>] = &[
 ];
 
 /// The `[stereo]` section's own keys.
+/// Touch-grid cells at most (about 160 MB at [`crate::touch::BYTES_PER_CELL`]).
+pub const MAX_TOUCH_CELLS: u64 = 8_000_000;
+
 const KEYS: &[Key<StereoConfig>] = &[
     key!(string "service" => service, "", "the iceoryx2 service the capture process publishes on"),
     key!(string "domain" => domain, "", "the iceoryx2 domain (\"\": the machine's default): installations on one machine with different domains share nothing; the capture process takes the same `--domain`"),
@@ -474,16 +477,34 @@ impl Effect for StereoPlugin {
         rows
     }
 
-    fn from_scene(_scene: &SceneCommon, r: &SectionReader) -> Self {
+    fn from_scene(scene: &SceneCommon, r: &SectionReader) -> Self {
         let mut config = StereoConfig::default();
         r.read_keys(KEYS, &mut config);
+        let cells = crate::touch::TouchGrid::cell_count(&scene.tank, config.touch.cell);
+        if cells > MAX_TOUCH_CELLS as f64 {
+            let size = scene.tank.size();
+            let at_least =
+                ((size.x as f64 * size.y as f64 * size.z as f64) / MAX_TOUCH_CELLS as f64).cbrt();
+            r.error(
+                "cell",
+                format!(
+                    "{} m cells over the {}×{}×{} m tank make {:.3e} touch-grid cells ({:.1} GB); at most {MAX_TOUCH_CELLS} (use a cell of at least {at_least:.4} m)",
+                    config.touch.cell,
+                    size.x,
+                    size.y,
+                    size.z,
+                    cells,
+                    cells * crate::touch::BYTES_PER_CELL as f64 / 1e9
+                ),
+            );
+        }
+        if let Err(e) = contract::check_service_name(&config.service) {
+            r.error("service", e);
+        }
         if !config.domain.is_empty()
             && let Err(e) = contract::check_domain(&config.domain)
         {
             r.error("domain", e);
-        }
-        if config.service.is_empty() || config.service.len() > 255 {
-            r.error("service", "the service name must have 1 to 255 characters");
         }
         config.calibration =
             CalibrationKeys::read(&r.table("calibration"), CALIBRATION_KEYS).calibration();

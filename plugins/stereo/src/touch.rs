@@ -58,6 +58,9 @@ impl Default for TouchSettings {
     }
 }
 
+/// Bytes a touch-grid cell holds (its count, point sum and label).
+pub const BYTES_PER_CELL: usize = 4 + 12 + 4;
+
 /// The grid over the tank, reused every frame (no allocation once warm).
 pub struct TouchGrid {
     settings: TouchSettings,
@@ -75,6 +78,14 @@ pub struct TouchGrid {
 }
 
 impl TouchGrid {
+    /// Cells a grid of `cell` metres over `tank` has (f64: a bad scene may overflow u32).
+    pub fn cell_count(tank: &Tank, cell: f32) -> f64 {
+        let d = (tank.size().as_dvec3() / cell as f64)
+            .ceil()
+            .max(glam::DVec3::ONE);
+        d.x * d.y * d.z
+    }
+
     pub fn new(tank: &Tank, settings: TouchSettings) -> Self {
         let size = tank.size();
         let dims = (size / settings.cell).ceil().as_uvec3().max(UVec3::ONE);

@@ -43,12 +43,18 @@ impl SceneErrors {
     }
 }
 
+/// Errors printed at most; the rest are counted.
+pub const MAX_SHOWN: usize = 50;
+
 impl fmt::Display for SceneErrors {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        for e in &self.0 {
+        for e in self.0.iter().take(MAX_SHOWN) {
             writeln!(f, "error: {e}")?;
         }
         let n = self.0.len();
+        if n > MAX_SHOWN {
+            writeln!(f, "… and {} more errors not shown", n - MAX_SHOWN)?;
+        }
         write!(f, "{n} error{} in scene", if n == 1 { "" } else { "s" })
     }
 }

@@ -111,9 +111,14 @@ pub struct SceneCommon {
 const TOP_KEYS: &[Key<SceneInfo>] =
     &[crate::key!(string "name" => name, "", "shown in the window title")];
 
+/// The largest tank coordinate (m): a bound a typo in millimetres (or 1e39, infinite in
+/// f32) stops at, well inside f32's exact range. What a tank implies (particles, grids) is
+/// bounded by the effects that fill it.
+pub const MAX_COORDINATE: f64 = 1000.0;
+
 const TANK_KEYS: &[Key<Tank>] = &[
-    crate::key!(vec3 "min" => min, Bounds::ANY, "m", "the tank box's lower corner (y up)"),
-    crate::key!(vec3 "max" => max, Bounds::ANY, "m", "its upper corner, above `min` on every axis"),
+    crate::key!(vec3 "min" => min, Bounds::between(-MAX_COORDINATE, MAX_COORDINATE), "m", "the tank box's lower corner (y up)"),
+    crate::key!(vec3 "max" => max, Bounds::between(-MAX_COORDINATE, MAX_COORDINATE), "m", "its upper corner, above `min` on every axis"),
 ];
 
 const OUTPUT_KEYS: &[Key<OutputSettings>] = &[

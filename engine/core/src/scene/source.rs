@@ -18,6 +18,9 @@ impl From<std::ops::Range<usize>> for Span {
     }
 }
 
+/// The largest scene file read.
+pub const MAX_SCENE_BYTES: u64 = 1 << 20;
+
 /// One scene file: its path, its text and where its lines start.
 #[derive(Debug)]
 pub struct SourceFile {
@@ -39,7 +42,19 @@ impl SourceFile {
         }
     }
 
+    /// Reads a scene file: a regular file of at most [`MAX_SCENE_BYTES`] (so `/dev/zero`
+    /// or a huge file is refused before it is read).
     pub fn read(path: &Path) -> std::io::Result<Self> {
+        let meta = std::fs::metadata(path)?;
+        if !meta.is_file() {
+            return Err(std::io::Error::other("not a regular file"));
+        }
+        if meta.len() > MAX_SCENE_BYTES {
+            return Err(std::io::Error::other(format!(
+                "{} bytes; a scene file has at most {MAX_SCENE_BYTES} (1 MiB)",
+                meta.len()
+            )));
+        }
         Ok(Self::new(path, std::fs::read_to_string(path)?))
     }
 
