@@ -193,7 +193,8 @@ static INIT: Once = Once::new();
 pub fn init_python() {
     INIT.call_once(|| {
         // SAFETY: Py_IsInitialized may be called at any time.
-        if unsafe { pyo3::ffi::Py_IsInitialized() } == 0 {
+        let embedded = unsafe { pyo3::ffi::Py_IsInitialized() } == 0;
+        if embedded {
             pyo3::append_to_inittab!(noctiluca);
             start_interpreter();
         }
@@ -205,6 +206,20 @@ pub fn init_python() {
             if !modules.contains("noctiluca").unwrap_or(false) {
                 let m = pyo3::wrap_pymodule!(crate::noctiluca)(py);
                 let _ = modules.set_item("noctiluca", m);
+            }
+            // A pattern must not end the installation: in the engine's own interpreter
+            // `os._exit` raises instead (`sys.exit` raises SystemExit, a fault like any
+            // other). Patterns are trusted code all the same (the README says so).
+            if embedded {
+                let _ = py.run(
+                    c"import os as _os\n\
+                      def _no_exit(status=0):\n    \
+                          raise RuntimeError(f'os._exit({status}) called: a pattern cannot end the installation')\n\
+                      _os._exit = _no_exit\n\
+                      del _os, _no_exit\n",
+                    None,
+                    None,
+                );
             }
             // An embedded interpreter does not see a virtualenv's packages by itself.
             if let Ok(venv) = std::env::var("VIRTUAL_ENV") {
@@ -541,6 +556,23 @@ impl PatternHost {
                 self.interrupt();
                 // The interrupted load reports its TimeoutError shortly.
                 self.drain(events, Some(Duration::from_millis(500)));
+                if let Some((_, started, _)) = self.loading
+                    && let Some((path, _)) = &self.watched
+                {
+                    // Blocked where Python cannot interrupt it (a long `time.sleep`).
+                    events.push(HostEvent::Fault {
+                        error: PatternError {
+                            path: path.clone(),
+                            line: None,
+                            message: format!(
+                                "the pattern file did not finish loading within {:.1} s (it is blocked where Python cannot interrupt it, such as a long time.sleep); it becomes active if it ever finishes",
+                                started.elapsed().as_secs_f64()
+                            ),
+                            traceback: String::new(),
+                        },
+                        kept: self.kept(),
+                    });
+                }
                 return;
             }
             self.drain(events, Some(left));

@@ -191,3 +191,29 @@ fn legal_values_that_would_stall_are_refused_or_warned_with_their_cost() {
         &["`water.min_iterations`", "10000 pressure iterations"],
     );
 }
+
+/// Pattern files are run by `check` under the load time limit: one that sleeps at load,
+/// or ends the process, is an error there, not an "ok" that runs the defaults or exits 0.
+#[test]
+fn a_pattern_that_hangs_or_exits_at_load_is_an_error_at_check() {
+    let d = tempfile::tempdir().unwrap();
+    let d = d.path();
+    let scene =
+        "effects = [\"water\", \"glow\"]\n[water]\nspacing = 0.05\n[glow]\npattern = \"p.py\"\n";
+    for (body, says) in [
+        (
+            "import time\ntime.sleep(30)\n",
+            "did not finish loading within",
+        ),
+        ("import os\nos._exit(0)\n", "os._exit(0) called"),
+    ] {
+        std::fs::write(
+            d.join("p.py"),
+            format!("import noctiluca as nl\n{body}pattern = nl.Pattern('p')\n"),
+        )
+        .unwrap();
+        let t0 = std::time::Instant::now();
+        refused(d, "pattern.toml", scene, &["`glow.pattern`", says]);
+        assert!(t0.elapsed().as_secs() < 10, "check took {:?}", t0.elapsed());
+    }
+}

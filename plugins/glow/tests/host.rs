@@ -357,3 +357,43 @@ fn a_missing_pattern_file_runs_the_defaults_until_it_appears() {
         "{ev:?}"
     );
 }
+
+/// A pattern blocked at load where Python cannot interrupt it (a long `time.sleep`) is a
+/// fault said at once, not a silent run with the defaults; and `os._exit` or `sys.exit`
+/// in a pattern is a fault, never the end of the installation.
+#[test]
+fn a_load_that_never_finishes_and_a_pattern_that_exits_are_faults() {
+    let d = Dir::new();
+    let p = d.write(
+        "sleepy.py",
+        "import time\ntime.sleep(3)\npattern = nl.Pattern('late')",
+    );
+    let (host, events) = PatternHost::start(
+        &p,
+        HostConfig {
+            load_budget: Duration::from_millis(300),
+            ..config()
+        },
+    );
+    let msg = fault_message(&events);
+    assert!(msg.contains("did not finish loading within"), "{msg}");
+    assert!(host.active().is_none());
+    drop(host);
+    for (file, body, says) in [
+        (
+            "exit.py",
+            "import os\nos._exit(0)\npattern = nl.Pattern('x')",
+            "os._exit(0) called",
+        ),
+        (
+            "sysexit.py",
+            "import sys\nsys.exit(3)\npattern = nl.Pattern('x')",
+            "SystemExit",
+        ),
+    ] {
+        let p = d.write(file, body);
+        let (_host, events) = PatternHost::start(&p, config());
+        let msg = fault_message(&events);
+        assert!(msg.contains(says), "{file}: {msg}");
+    }
+}
