@@ -84,7 +84,8 @@ impl Plugin for EnginePlugin {
             .insert_resource(Diagnostics::new(self.options.gpu_timing))
             .insert_resource(FrameCapture::new(self.options.frames_dir.clone()))
             .init_resource::<FrameImage>()
-            .init_resource::<StartupErrors>();
+            .init_resource::<StartupErrors>()
+            .insert_resource(crate::supervise::Supervisor::from_env());
         app.add_systems(
             Frame,
             (tick_clock, begin_frame_mark)
@@ -106,7 +107,12 @@ impl Plugin for EnginePlugin {
             Frame,
             // Messages between plugins live for one frame after they were written: each
             // reader sees each message once whatever its place in the frame.
-            (end_frame_mark, write_frame, update_messages)
+            (
+                end_frame_mark,
+                write_frame,
+                crate::supervise::supervise,
+                update_messages,
+            )
                 .chain()
                 .in_set(EngineSet::EndFrame),
         );

@@ -18,6 +18,9 @@ pub struct ClockSettings {
     /// Steps one frame may take to catch up; beyond it, simulated time slows down
     /// instead of the frame rate collapsing.
     pub max_steps_per_frame: u32,
+    /// How far simulated time may fall behind the wall clock (s, realtime runs) before
+    /// the service manager's watchdog heartbeat stops (and systemd restarts the piece).
+    pub max_lag: f64,
 }
 
 impl Default for ClockSettings {
@@ -25,6 +28,7 @@ impl Default for ClockSettings {
         ClockSettings {
             fixed_dt: 1.0 / 60.0,
             max_steps_per_frame: 4,
+            max_lag: 30.0,
         }
     }
 }
@@ -33,6 +37,7 @@ impl Default for ClockSettings {
 pub const CLOCK_KEYS: &[Key<ClockSettings>] = &[
     crate::key!(f64 "fixed_dt" => fixed_dt, Bounds::above_to(0.0, 1.0), "s", "simulated seconds per fixed step (the physics' frame)"),
     crate::key!(u32 "max_steps_per_frame" => max_steps_per_frame, 1..=64, "", "catch-up bound in a window: beyond it the simulation slows instead of the frame rate collapsing"),
+    crate::key!(f64 "max_lag" => max_lag, Bounds::above_to(0.0, 86_400.0), "s", "under systemd: the watchdog heartbeat stops while simulated time is this far behind the wall clock (realtime runs), so a piece that cannot keep up is restarted"),
 ];
 
 impl ClockSettings {
@@ -63,6 +68,8 @@ pub struct SimClock {
     accumulator: f64,
     last: Option<Instant>,
     started: bool,
+    /// Wall seconds since the first frame began.
+    wall: f64,
 }
 
 impl SimClock {
@@ -76,6 +83,16 @@ impl SimClock {
             accumulator: 0.0,
             last: None,
             started: false,
+            wall: 0.0,
+        }
+    }
+
+    /// How far simulated time is behind the wall clock (s): 0 in lockstep, where every
+    /// frame is one fixed step whatever it takes.
+    pub fn lag(&self) -> f64 {
+        match self.mode {
+            ClockMode::Lockstep => 0.0,
+            ClockMode::Realtime => (self.wall - self.sim_time - self.frame_dt()).max(0.0),
         }
     }
 
@@ -89,6 +106,7 @@ impl SimClock {
         if self.started {
             self.sim_time += self.frame_dt();
             self.frame += 1;
+            self.wall += wall_elapsed.max(0.0);
         }
         self.started = true;
         self.steps_this_frame = match self.mode {

@@ -19,6 +19,7 @@ pub mod logging;
 pub mod phase;
 pub mod runtime_dir;
 pub mod scene;
+pub mod supervise;
 pub mod testing;
 
 // One version of each for every plugin.

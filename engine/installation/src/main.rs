@@ -327,6 +327,7 @@ fn run(args: RunArgs) -> ExitCode {
     if outcome.interrupted {
         tracing::info!("interrupted: stopping after frame {}", outcome.frames);
     }
+    noctiluca_engine::supervise::stopping();
 
     let mut code = ExitCode::SUCCESS;
     match app
