@@ -37,7 +37,8 @@ fn receiver() -> (UdpSocket, String) {
     (s, addr)
 }
 
-/// Every bundle that has arrived, as (address → args) lists.
+/// Every bundle that has arrived, as (address → args) lists, but the health report's
+/// (once a wall second, not a parameter update; `health_is_reported…` in the CLI tests).
 fn drain(s: &UdpSocket) -> Vec<Vec<(String, Vec<OscType>)>> {
     let mut out = Vec::new();
     let mut buf = [0u8; 65536];
@@ -46,15 +47,17 @@ fn drain(s: &UdpSocket) -> Vec<Vec<(String, Vec<OscType>)>> {
         let OscPacket::Bundle(b) = p else {
             panic!("expected a bundle, got {p:?}")
         };
-        out.push(
-            b.content
-                .into_iter()
-                .map(|c| match c {
-                    OscPacket::Message(m) => (m.addr, m.args),
-                    other => panic!("nested {other:?}"),
-                })
-                .collect(),
-        );
+        let messages: Vec<(String, Vec<OscType>)> = b
+            .content
+            .into_iter()
+            .map(|c| match c {
+                OscPacket::Message(m) => (m.addr, m.args),
+                other => panic!("nested {other:?}"),
+            })
+            .collect();
+        if !messages.iter().all(|(a, _)| a == "/noctiluca/health") {
+            out.push(messages);
+        }
         s.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
     }
     s.set_read_timeout(Some(Duration::from_millis(200)))

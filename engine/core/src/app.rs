@@ -25,6 +25,8 @@ pub struct EngineOptions {
     pub gpu_timing: bool,
     /// No window: render offscreen.
     pub headless: bool,
+    /// Rewrite the health report here every second (`--health`).
+    pub health_file: Option<PathBuf>,
 }
 
 impl Default for EngineOptions {
@@ -35,6 +37,7 @@ impl Default for EngineOptions {
             video: None,
             gpu_timing: false,
             headless: true,
+            health_file: None,
         }
     }
 }
@@ -85,7 +88,8 @@ impl Plugin for EnginePlugin {
             .insert_resource(FrameCapture::new(self.options.frames_dir.clone()))
             .init_resource::<FrameImage>()
             .init_resource::<StartupErrors>()
-            .insert_resource(crate::supervise::Supervisor::from_env());
+            .insert_resource(crate::supervise::Supervisor::from_env())
+            .insert_resource(crate::health::Health::new(self.options.health_file.clone()));
         app.add_systems(
             Frame,
             (tick_clock, begin_frame_mark)
@@ -111,6 +115,7 @@ impl Plugin for EnginePlugin {
                 end_frame_mark,
                 write_frame,
                 crate::supervise::supervise,
+                crate::health::update_health,
                 update_messages,
             )
                 .chain()

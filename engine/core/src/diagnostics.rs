@@ -73,6 +73,8 @@ pub struct Diagnostics {
     pub counts: BTreeMap<String, u64>,
     /// The latest error a plugin reported (shown in the HUD; the log has them all).
     pub last_error: Option<String>,
+    /// Errors reported so far.
+    pub errors: u64,
     /// One status line per plugin (shown in the HUD), e.g. the camera's or the sound's.
     pub status: BTreeMap<&'static str, String>,
     marks: [Option<Instant>; 6],
@@ -93,6 +95,7 @@ impl Default for Diagnostics {
             values: BTreeMap::new(),
             counts: BTreeMap::new(),
             last_error: None,
+            errors: 0,
             status: BTreeMap::new(),
             marks: [None; 6],
             started: Instant::now(),
@@ -124,6 +127,7 @@ impl Diagnostics {
         let m = message.into();
         tracing::error!("{m}");
         self.last_error = Some(m);
+        self.errors += 1;
     }
 
     /// The mean CPU time of a phase (s).

@@ -15,6 +15,7 @@ pub mod diagnostics;
 pub mod effect;
 pub mod frame;
 pub mod gpu;
+pub mod health;
 pub mod logging;
 pub mod phase;
 pub mod runtime_dir;

@@ -96,6 +96,9 @@ struct RunArgs {
     /// Blender, Houdini, meshio read them).
     #[arg(long, value_name = "DIR")]
     export: Option<PathBuf>,
+    /// Rewrite a health report (JSON: fps, lag, errors, camera, uptime) to FILE every second.
+    #[arg(long, value_name = "FILE")]
+    health: Option<PathBuf>,
     /// Export every N-th frame only (with --export).
     #[arg(long, value_name = "N", default_value_t = 1, requires = "export")]
     export_every: u64,
@@ -271,6 +274,7 @@ fn run(args: RunArgs) -> ExitCode {
         video: args.video.clone(),
         gpu_timing: args.stats.is_some(),
         headless,
+        health_file: args.health.clone(),
     };
     let limits = RunLimits {
         frames: args.frames,

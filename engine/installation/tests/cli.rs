@@ -768,3 +768,63 @@ fn python_osc_plays_a_running_installation() {
         json["values"]
     );
 }
+
+/// `run --health FILE` rewrites a JSON health report every second, and the sound sends the
+/// same as `/noctiluca/health`: frames flow, the camera (no capture process) is missing.
+#[test]
+fn health_is_reported_every_second_to_a_file_and_over_osc() {
+    let dir = tempfile::tempdir().unwrap();
+    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    rx.set_read_timeout(Some(std::time::Duration::from_millis(100)))
+        .unwrap();
+    let scene = dir.path().join("h.toml");
+    std::fs::write(
+        &scene,
+        format!(
+            "effects = [\"water\", \"stereo\", \"sound\"]\n[tank]\nmax = [0.4, 0.4, 0.2]\n\
+             [water]\nspacing = 0.04\n[stereo]\ndomain = \"health{}\"\n\
+             [sound]\ntargets = [\"{}\"]\n",
+            std::process::id(),
+            rx.local_addr().unwrap()
+        ),
+    )
+    .unwrap();
+    let health = dir.path().join("health.json");
+    let out = noctiluca()
+        .args([
+            "run",
+            scene.to_str().unwrap(),
+            "--realtime",
+            "--seconds",
+            "2.5",
+            "--health",
+        ])
+        .arg(&health)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", show(&out));
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&health).unwrap()).unwrap();
+    assert!(json["fps"].as_f64().unwrap() > 1.0, "{json}");
+    assert!(json["uptime_s"].as_f64().unwrap() >= 1.0, "{json}");
+    assert_eq!(json["camera"], false, "{json}");
+    assert!(json["frame"].as_u64().unwrap() > 10, "{json}");
+    let mut buf = [0u8; 65536];
+    let mut seen = Vec::new();
+    while let Ok(n) = rx.recv(&mut buf) {
+        if let Ok((_, rosc::OscPacket::Bundle(b))) = rosc::decoder::decode_udp(&buf[..n]) {
+            for c in b.content {
+                if let rosc::OscPacket::Message(m) = c
+                    && m.addr == "/noctiluca/health"
+                {
+                    seen.push(m.args);
+                }
+            }
+        }
+    }
+    assert!(seen.len() >= 2, "{} health messages", seen.len());
+    let last = seen.last().unwrap();
+    assert!(
+        matches!(last.as_slice(), [rosc::OscType::Float(fps), rosc::OscType::Float(_), rosc::OscType::Int(_), rosc::OscType::Int(0), rosc::OscType::Float(up)] if *fps > 1.0 && *up >= 1.0),
+        "{last:?}"
+    );
+}

@@ -209,6 +209,7 @@ fn draw(
     present: Option<Res<window::PresentTarget>>,
     light: Res<ParticleLight>,
     props: Res<PropSurfaces>,
+    health: Res<noctiluca_engine::health::Health>,
     mut last: Local<Option<(std::time::Instant, f64)>>,
 ) {
     // Frames per second of the display (wall clock), smoothed.
@@ -222,7 +223,8 @@ fn draw(
     };
     *last = Some((now, fps));
     if renderer.hud_visible {
-        let lines = hud_lines(&info.name, fps, &water, &diag, renderer.settings.view);
+        let mut lines = hud_lines(&info.name, fps, &water, &diag, renderer.settings.view);
+        lines.insert(1, health.line());
         renderer.set_hud(lines);
     }
     renderer.draw(

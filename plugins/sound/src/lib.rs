@@ -403,6 +403,36 @@ impl Sound {
     }
 }
 
+impl Sound {
+    /// Sends the health report (`/health fps lag errors camera uptime`, camera −1 without
+    /// the stereo effect, 0 missing, 1 seen), once per report.
+    pub fn send_health(&mut self, h: &noctiluca_engine::health::HealthReport) {
+        let message = OscPacket::Message(OscMessage {
+            addr: format!("{}/health", self.config.prefix),
+            args: vec![
+                OscType::Float(h.fps as f32),
+                OscType::Float(h.lag_s as f32),
+                OscType::Int(h.errors.min(i32::MAX as u64) as i32),
+                OscType::Int(match h.camera {
+                    None => -1,
+                    Some(false) => 0,
+                    Some(true) => 1,
+                }),
+                OscType::Float(h.uptime_s as f32),
+            ],
+        });
+        // A bundle of its own, as every packet the sound sends.
+        let packet = OscPacket::Bundle(OscBundle {
+            timetag: OscTime::try_from(SystemTime::now()).unwrap_or(OscTime {
+                seconds: 0,
+                fractional: 1,
+            }),
+            content: vec![message],
+        });
+        self.send(&packet);
+    }
+}
+
 /// Impacts sent in one frame at most (a pile of props settling can make many).
 pub const MAX_IMPACTS_PER_FRAME: usize = 32;
 
@@ -598,11 +628,17 @@ fn send_impacts(
     mut sound: ResMut<Sound>,
     mut impacts: MessageReader<PropImpact>,
     tank: Res<Tank>,
+    health: Res<noctiluca_engine::health::Health>,
     mut scratch: Local<Vec<PropImpact>>,
+    mut health_sent: Local<u64>,
 ) {
     scratch.clear();
     scratch.extend(impacts.read().cloned());
     sound.send_impacts(&scratch, &tank);
+    if health.serial != *health_sent {
+        *health_sent = health.serial;
+        sound.send_health(&health.latest);
+    }
 }
 
 fn send_sound(

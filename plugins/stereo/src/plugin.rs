@@ -547,8 +547,15 @@ fn ingest_stereo(
     mut diag: ResMut<Diagnostics>,
     mut scratch: Local<Vec<Touch>>,
     mut was_present: Local<bool>,
+    mut health: ResMut<noctiluca_engine::health::Health>,
 ) {
     let fresh = stereo.receive();
+    // Seen: points arrived within the last second.
+    health.camera = Some(
+        stereo
+            .last_data
+            .is_some_and(|t| t.elapsed() < noctiluca_engine::health::PERIOD),
+    );
     if fresh {
         diag.record("stereo.latency_ms", stereo.latency_ms);
         diag.record("stereo.ingest_ms", stereo.ingest_ms);
