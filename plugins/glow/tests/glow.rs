@@ -87,6 +87,9 @@ fn level_statistics_are_reduced_on_the_gpu_and_agree_with_the_cpu() {
     let threshold = 0.05;
     let (mut lc, mut lg) = (ParticleLight::default(), ParticleLight::default());
     let dt = 1.0 / 60.0;
+    // What the GPU's statistics gave in the last frame's own publish (a fast GPU may
+    // already be done with that frame's work there).
+    let mut gpu_in_last_frame = None;
     for f in 0..8 {
         let t = f as f64 * dt as f64;
         let touches = if f < 3 {
@@ -103,17 +106,22 @@ fn level_statistics_are_reduced_on_the_gpu_and_agree_with_the_cpu() {
             g.update(w, &touches, t, dt);
             g.publish(l);
         }
+        gpu_in_last_frame = lg.stats();
     }
     // The CPU answers in the frame; it is the statistics of its levels.
     let cpu = lc.stats().expect("the CPU's statistics of this frame");
     assert_eq!(cpu, LightStats::of(gc.levels(), threshold));
     assert!(cpu.count >= 20, "{} particles lit", cpu.count);
-    // The GPU's come back later: once its work is done, the newest is this frame's.
+    // The GPU's come back later: once its work is done, the newest is this frame's,
+    // unless the last frame's publish had already taken it (then nothing newer is left).
     wg.gpu().unwrap().context().wait();
     lg.begin_frame();
     lg.want_stats(threshold);
     gg.publish(&mut lg);
-    let gpu = lg.stats().expect("the GPU's statistics came back");
+    let gpu = lg
+        .stats()
+        .or(gpu_in_last_frame)
+        .expect("the GPU's statistics came back");
     assert_eq!(gpu.count, cpu.count);
     assert!(
         (gpu.sum - cpu.sum).abs() < 1e-4 * cpu.sum,
