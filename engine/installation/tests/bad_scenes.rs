@@ -129,6 +129,14 @@ fn what_failed_at_start_is_found_at_check() {
         "effects = [\"water\", \"sound\"]\n[sound]\nrecord = \"rec\"\n",
         &["`sound.record`", "is a folder"],
     );
+    for outside in ["/tmp/anywhere.jsonl", "../up.jsonl"] {
+        refused(
+            d,
+            "record-outside.toml",
+            &format!("effects = [\"water\", \"sound\"]\n[sound]\nrecord = {outside:?}\n"),
+            &["`sound.record`", "inside the scene file's folder"],
+        );
+    }
     refused(
         d,
         "service.toml",

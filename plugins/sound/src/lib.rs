@@ -447,6 +447,22 @@ pub struct SoundPlugin {
     pub config: SoundConfig,
 }
 
+/// An output path the scene names stays in the scene's folder: relative, without `..`, so
+/// a scene cannot make the installation write (and truncate) a file anywhere else.
+pub fn inside_the_scene_folder(path: &str) -> Result<(), String> {
+    let p = std::path::Path::new(path);
+    if path.is_empty()
+        || p.is_absolute()
+        || p.components()
+            .any(|c| matches!(c, std::path::Component::ParentDir))
+    {
+        return Err(format!(
+            "{path:?}: a recording is written inside the scene file's folder: give a relative path without `..` (e.g. \"recordings/sound.jsonl\")"
+        ));
+    }
+    Ok(())
+}
+
 /// Checks an OSC address prefix: starts with `/`, no spaces or pattern characters.
 pub fn check_prefix(p: &str) -> Result<(), String> {
     if !p.starts_with('/') || p.len() < 2 {
@@ -525,8 +541,8 @@ impl Effect for SoundPlugin {
         rows.extend(schema::doc_rows(KEYS, &SoundConfig::default()));
         rows.push(KeyDoc::other(
             "record",
-            "a path (relative: to the scene file's folder)",
-            "also write every update to this JSON Lines file",
+            "a relative path inside the scene file's folder (no `..`)",
+            "also write every update to this JSON Lines file (replaced at each start)",
         ));
         rows
     }
@@ -566,9 +582,13 @@ impl Effect for SoundPlugin {
         if let Err(e) = check_prefix(&config.prefix) {
             r.error("prefix", e);
         }
-        config.record = r
-            .contains("record")
-            .then(|| scene.info.resolve(r.string("record", "")));
+        let record = r.contains("record").then(|| r.string("record", ""));
+        if let Some(rel) = &record
+            && let Err(e) = inside_the_scene_folder(rel)
+        {
+            r.error("record", e);
+        }
+        config.record = record.map(|rel| scene.info.resolve(rel));
         if let Some(p) = &config.record
             && p.is_dir()
         {
