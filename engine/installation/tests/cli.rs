@@ -782,7 +782,8 @@ fn health_is_reported_every_second_to_a_file_and_over_osc() {
         &scene,
         format!(
             "effects = [\"water\", \"stereo\", \"sound\"]\n[tank]\nmax = [0.4, 0.4, 0.2]\n\
-             [water]\nspacing = 0.04\n[stereo]\ndomain = \"health{}\"\n\
+             [water]\nspacing = 0.04\n[stereo]\ndomain = \"noctiluca-test-health\"\n\
+             service = \"noctiluca/test/{}/health\"\n\
              [sound]\ntargets = [\"{}\"]\n",
             std::process::id(),
             rx.local_addr().unwrap()

@@ -302,8 +302,12 @@ fn the_python_publisher_example_reaches_the_engine() {
 fn two_domains_on_one_machine_share_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let svc = service("domains");
-    let pid = std::process::id();
-    let (da, db) = (format!("ta{pid}"), format!("tb{pid}"));
+    // Fixed names: each domain keeps a 16-byte management file in /dev/shm, so names
+    // made per run would pile up (the service name is this run's own all the same).
+    let (da, db) = (
+        "noctiluca-test-a".to_string(),
+        "noctiluca-test-b".to_string(),
+    );
     let mut a = engine_in(dir.path(), &svc, &da);
     let mut b = engine_in(dir.path(), &svc, &db);
     let frames = |app: &App| app.world().resource::<Stereo>().counts.frames;
