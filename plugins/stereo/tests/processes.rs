@@ -427,17 +427,12 @@ fn a_recording_replays_into_the_engine() {
     assert_eq!(code, 0, "{err}");
     let frames = std::fs::read_dir(&rec_dir).unwrap().count();
     assert!(frames > 20, "{frames} frames recorded");
-    // Replayed on a fresh service into an engine.
+    // Replayed on a fresh service into an engine, looping (as installed): the engine sees
+    // only the newest frames, so how many of one pass it gets depends on its frame rate.
     let svc3 = service("replay");
     let mut app = engine(dir.path(), &svc3);
     let mut replay = Command::new(env!("CARGO_BIN_EXE_noctiluca-capture"))
-        .args([
-            "replay",
-            "--service",
-            &svc3,
-            "--once",
-            rec_dir.to_str().unwrap(),
-        ])
+        .args(["replay", "--service", &svc3, rec_dir.to_str().unwrap()])
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
