@@ -19,6 +19,7 @@ use std::time::Instant;
 use glam::Vec3;
 use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
+use noctiluca_engine::scene::check_osc_prefix;
 use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
 use noctiluca_signals::{LiveKeys, ParameterOutcome, SetParameter, Touch, TouchSource};
 use rosc::{OscMessage, OscPacket, OscType};
@@ -135,55 +136,23 @@ pub fn parse_listen(s: &str) -> Result<SocketAddr, String> {
     })
 }
 
-fn check_prefix(p: &str) -> Result<(), String> {
-    if p.starts_with('/') && !p.ends_with('/') && !p.contains([' ', '#', '*', '?', ',']) {
-        Ok(())
-    } else {
-        Err(format!(
-            "{p:?} is not an OSC address prefix (starts with /, no trailing /, no spaces or # * ? ,)"
-        ))
-    }
-}
-
-/// One OSC argument as a TOML literal.
+/// One OSC argument as a TOML literal (as the scene file would write it). A float goes
+/// through its own shortest decimal: an f32 0.1 is `0.1`, not `0.10000000149011612`.
 fn literal(a: &OscType) -> Result<String, String> {
-    match a {
-        // (An f32 through its own shortest decimal: 0.1, not 0.10000000149011612.)
-        OscType::Float(x) => Ok(float(format!("{x:?}"), x.is_nan(), *x > 0.0)),
-        OscType::Double(x) => Ok(float(format!("{x:?}"), x.is_nan(), *x > 0.0)),
-        OscType::Int(i) => Ok(i.to_string()),
-        OscType::Long(i) => Ok(i.to_string()),
-        OscType::Bool(b) => Ok(b.to_string()),
-        OscType::String(s) => Ok(quote(s)),
-        other => Err(format!(
-            "an argument of type {other:?} (numbers, strings and booleans only)"
-        )),
-    }
-}
-
-/// A float's shortest decimal (`debug`) as a TOML float: `nan`, `inf`, `-inf` spelled as
-/// TOML spells them.
-fn float(debug: String, nan: bool, positive: bool) -> String {
-    match debug.as_str() {
-        _ if nan => "nan".into(),
-        "inf" | "-inf" => if positive { "inf" } else { "-inf" }.into(),
-        _ => debug,
-    }
-}
-
-fn quote(s: &str) -> String {
-    let mut out = String::with_capacity(s.len() + 2);
-    out.push('"');
-    for c in s.chars() {
-        match c {
-            '"' => out.push_str("\\\""),
-            '\\' => out.push_str("\\\\"),
-            c if c.is_control() => out.push(' '),
-            c => out.push(c),
+    let v = match a {
+        OscType::Float(x) => toml::Value::Float(x.to_string().parse().unwrap_or(f64::NAN)),
+        OscType::Double(x) => toml::Value::Float(*x),
+        OscType::Int(i) => toml::Value::Integer(*i as i64),
+        OscType::Long(i) => toml::Value::Integer(*i),
+        OscType::Bool(b) => toml::Value::Boolean(*b),
+        OscType::String(s) => toml::Value::String(s.clone()),
+        other => {
+            return Err(format!(
+                "an argument of type {other:?} (numbers, strings and booleans only)"
+            ));
         }
-    }
-    out.push('"');
-    out
+    };
+    Ok(v.to_string())
 }
 
 fn number(a: &OscType) -> Option<f32> {
@@ -253,7 +222,7 @@ fn parse(m: &OscMessage, prefix: &str, tank: &Tank, live: &LiveKeys) -> Result<R
                 [OscType::String(name)] => Ok(Request::Set(SetParameter {
                     section: "glow".into(),
                     key: "pattern".into(),
-                    value: quote(name),
+                    value: toml::Value::String(name.clone()).to_string(),
                 })),
                 _ => Err(format!(
                     "{}: expected one string, the pattern's file name",
@@ -418,7 +387,7 @@ impl Effect for ControlPlugin {
         if let Err(e) = parse_listen(&config.listen) {
             r.error("listen", e);
         }
-        if let Err(e) = check_prefix(&config.prefix) {
+        if let Err(e) = check_osc_prefix(&config.prefix) {
             r.error("prefix", e);
         }
         ControlPlugin { config }
@@ -482,13 +451,13 @@ mod tests {
             ),
             Ok("[0.0, -9.81, 0]".into())
         );
-        assert_eq!(
-            set(
-                "/noctiluca/set/glow/colour",
-                vec![OscType::String("#ff\"0000".into())]
-            ),
-            Ok("\"#ff\\\"0000\"".into())
+        // A string reads back as itself, quotes and all.
+        let lit = set(
+            "/noctiluca/set/glow/colour",
+            vec![OscType::String("#ff\"0000".into())],
         );
+        let back: toml::Table = toml::from_str(&format!("v = {}", lit.unwrap())).unwrap();
+        assert_eq!(back["v"].as_str(), Some("#ff\"0000"));
         assert!(
             set("/noctiluca/set/glow/decay", vec![])
                 .unwrap_err()
@@ -551,7 +520,7 @@ mod tests {
                 .unwrap_err()
                 .contains("not ip:port")
         );
-        assert!(check_prefix("/noctiluca").is_ok());
-        assert!(check_prefix("noctiluca/").is_err());
+        assert!(check_osc_prefix("/noctiluca").is_ok());
+        assert!(check_osc_prefix("noctiluca/").is_err());
     }
 }

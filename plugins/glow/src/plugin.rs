@@ -93,37 +93,31 @@ enum LiveChange {
 }
 
 impl LiveChange {
-    /// `key = value` (a TOML literal), checked as the scene's `[glow]` section is.
+    /// `key = value` (a TOML literal), read with the getters and checks of the scene's
+    /// `[glow]` section (`GlowPlugin::from_scene`).
     fn parse(key: &str, value: &str) -> Result<LiveChange, String> {
-        let field = format!("`glow.{key}`");
-        if let Some(s) = ParamSpec::find(key) {
-            let v: f64 = value
-                .trim()
-                .parse()
-                .map_err(|_| format!("{field}: expected a number ({}), got {value}", s.unit))?;
-            let c = LiveChange::Number(s, v);
-            c.apply(&mut GlowParams::default())?;
-            return Ok(c);
-        }
-        let flag = || match value.trim() {
-            "true" => Ok(true),
-            "false" => Ok(false),
-            v => Err(format!("{field}: expected true or false, got {v}")),
-        };
-        match key {
-            "shear" => Ok(LiveChange::Shear(flag()?)),
-            "touch" => Ok(LiveChange::Touch(flag()?)),
-            "colour" | "color" => {
-                let text = unquote(value)
-                    .ok_or_else(|| format!("{field}: expected \"#rrggbb\", got {value}"))?;
-                let rgb = parse_hex_colour(&text).map_err(|e| format!("{field}: {e}"))?;
-                Ok(LiveChange::Colour(Ramp::solid(rgb)))
+        let (r, sink) = schema::live_reader("glow", key, value)?;
+        let change = match (ParamSpec::find(key), key) {
+            (Some(s), _) => LiveChange::Number(s, r.f32(s.name, s.default, Bounds::ANY) as f64),
+            (None, "shear") => LiveChange::Shear(r.bool("shear", true)),
+            (None, "touch") => LiveChange::Touch(r.bool("touch", true)),
+            (None, "colour") => {
+                let text = r.string("colour", "");
+                schema::live_result(&sink)?;
+                let rgb = parse_hex_colour(&text).map_err(|e| format!("`glow.colour`: {e}"))?;
+                LiveChange::Colour(Ramp::solid(rgb))
             }
-            _ => Err(format!(
-                "`glow.{key}` cannot be set live (settable: {}, shear, touch, colour, pattern)",
-                PARAMS.iter().map(|s| s.name).collect::<Vec<_>>().join(", ")
-            )),
-        }
+            _ => {
+                return Err(format!(
+                    "`glow.{key}` cannot be set live (settable: {})",
+                    live_keys().collect::<Vec<_>>().join(", ")
+                ));
+            }
+        };
+        schema::live_result(&sink)?;
+        // The range, as the scene's section checks it.
+        change.apply(&mut GlowParams::default())?;
+        Ok(change)
     }
 
     fn apply(&self, p: &mut GlowParams) -> Result<(), String> {
@@ -150,13 +144,6 @@ impl LiveChange {
             _ => std::mem::discriminant(self) == std::mem::discriminant(other),
         }
     }
-}
-
-/// A TOML basic string's text (`"…"`), without escapes beyond `\"` and `\\`.
-fn unquote(value: &str) -> Option<String> {
-    let v = value.trim();
-    let inner = v.strip_prefix('"')?.strip_suffix('"')?;
-    Some(inner.replace("\\\"", "\"").replace("\\\\", "\\"))
 }
 
 /// The `[glow]` keys a control surface may change while the scene runs: every parameter of
@@ -322,9 +309,9 @@ impl Glow {
     /// parameters until the pattern is switched. `Err`: why it was refused; nothing changed.
     pub fn set_live(&mut self, key: &str, value: &str, scene_folder: &Path) -> Result<(), String> {
         if key == "pattern" {
-            let name = unquote(value).ok_or_else(|| {
-                format!("`glow.pattern`: expected a file name in quotes, got {value}")
-            })?;
+            let (r, sink) = schema::live_reader("glow", key, value)?;
+            let name = r.string("pattern", "");
+            schema::live_result(&sink)?;
             return self.switch_pattern(&name, scene_folder);
         }
         let change = LiveChange::parse(key, value)?;

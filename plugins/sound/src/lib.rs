@@ -30,6 +30,7 @@ use glam::Vec3;
 use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
 use noctiluca_engine::scene::Bounds;
+use noctiluca_engine::scene::check_osc_prefix;
 use noctiluca_engine::scene::schema::{self, Key, KeyDoc};
 use noctiluca_signals::{ParticleLight, PropImpact, TrackedHands};
 use noctiluca_sph::Water;
@@ -463,27 +464,6 @@ pub fn inside_the_scene_folder(path: &str) -> Result<(), String> {
     Ok(())
 }
 
-/// Checks an OSC address prefix: starts with `/`, no spaces or pattern characters.
-pub fn check_prefix(p: &str) -> Result<(), String> {
-    if !p.starts_with('/') || p.len() < 2 {
-        return Err(format!(
-            "prefix {p:?}: an OSC address starts with '/' (e.g. \"/noctiluca\")"
-        ));
-    }
-    if let Some(c) = p
-        .chars()
-        .find(|c| c.is_whitespace() || "#*,?[]{}".contains(*c) || c.is_control())
-    {
-        return Err(format!(
-            "prefix {p:?}: the character {c:?} is not allowed in an OSC address"
-        ));
-    }
-    if p.ends_with('/') {
-        return Err(format!("prefix {p:?}: must not end with '/'"));
-    }
-    Ok(())
-}
-
 /// The local address to send from: the loopback for targets on this machine, else the
 /// interface the system routes the targets through (the wildcard only when the targets
 /// are reached through different interfaces), so the socket is never open on networks
@@ -579,7 +559,7 @@ impl Effect for SoundPlugin {
                 ),
             );
         }
-        if let Err(e) = check_prefix(&config.prefix) {
+        if let Err(e) = check_osc_prefix(&config.prefix) {
             r.error("prefix", e);
         }
         let record = r.contains("record").then(|| r.string("record", ""));
@@ -617,6 +597,7 @@ impl Plugin for SoundPlugin {
                         ask_for_light.in_set(Phase::Simulate),
                         send_sound.in_set(SoundSet::Send).in_set(Phase::Output),
                         send_impacts.in_set(SoundSet::Send).in_set(Phase::Output),
+                        send_health.in_set(SoundSet::Send).in_set(Phase::Output),
                     ),
                 );
             }
@@ -648,15 +629,21 @@ fn send_impacts(
     mut sound: ResMut<Sound>,
     mut impacts: MessageReader<PropImpact>,
     tank: Res<Tank>,
-    health: Res<noctiluca_engine::health::Health>,
     mut scratch: Local<Vec<PropImpact>>,
-    mut health_sent: Local<u64>,
 ) {
     scratch.clear();
     scratch.extend(impacts.read().cloned());
     sound.send_impacts(&scratch, &tank);
-    if health.serial != *health_sent {
-        *health_sent = health.serial;
+}
+
+/// Each new health report, once.
+fn send_health(
+    mut sound: ResMut<Sound>,
+    health: Res<noctiluca_engine::health::Health>,
+    mut sent: Local<u64>,
+) {
+    if health.serial != *sent {
+        *sent = health.serial;
         sound.send_health(&health.latest);
     }
 }
@@ -728,10 +715,10 @@ mod tests {
         assert!(parse_target("localhost:9000").is_ok());
         assert!(parse_target("127.0.0.1").unwrap_err().contains("host:port"));
         assert!(parse_target("127.0.0.1:99999").is_err());
-        assert!(check_prefix("/noctiluca").is_ok());
-        assert!(check_prefix("noctiluca").is_err());
-        assert!(check_prefix("/a b").unwrap_err().contains("' '"));
-        assert!(check_prefix("/x/").is_err());
+        assert!(check_osc_prefix("/noctiluca").is_ok());
+        assert!(check_osc_prefix("noctiluca").is_err());
+        assert!(check_osc_prefix("/a b").unwrap_err().contains("' '"));
+        assert!(check_osc_prefix("/x/").is_err());
     }
 
     #[test]

@@ -117,6 +117,26 @@ struct Body {
     particles: u32,
 }
 
+/// The tank walls' lattice ([`BoundarySet::tank`]) for a tank of extent `ext`: cells per
+/// axis inside the tank, and the layers L behind each wall. Depths (k + ½)s for k < L; the
+/// first omitted one, (L + ½)s, is beyond h for L = ⌈h/s⌉, so a fluid particle even on the
+/// wall surface has complete support. In f64, so a scene's estimate cannot overflow.
+pub fn tank_lattice(ext: glam::DVec3, spacing: f64, h: f64) -> (glam::DVec3, f64) {
+    let n = (ext / spacing).round().max(glam::DVec3::ONE);
+    let layers = (h / spacing - 1e-4).ceil().max(1.0);
+    (n, layers)
+}
+
+/// How many particles [`BoundarySet::tank`] places, and the padding of its grid (m).
+pub fn tank_wall_count(ext: glam::DVec3, spacing: f64, h: f64) -> (f64, f64) {
+    let (n, layers) = tank_lattice(ext, spacing, h);
+    let outer = n + 2.0 * layers;
+    (
+        outer.x * outer.y * outer.z - n.x * n.y * n.z,
+        layers * spacing,
+    )
+}
+
 impl BoundarySet {
     /// Boundary particles from arbitrary points with given ψ, sorted into a grid of cell size
     /// `h` covering `[min, max]` (which should contain all points).
@@ -360,11 +380,9 @@ impl BoundarySet {
     /// so fluid filling the tank from half a spacing off the walls continues the lattice.
     pub fn tank(tank: &Tank, spacing: f32, h: f32, rest_density: f32) -> Self {
         let ext = tank.size();
-        let n = (ext / spacing).round().max(Vec3::ONE).as_ivec3();
+        let (n, layers) = tank_lattice(ext.as_dvec3(), spacing as f64, h as f64);
+        let (n, layers) = (n.as_ivec3(), layers as i32);
         let s = ext / n.as_vec3();
-        // Depths (k + ½)s for k < L; the first omitted one, (L + ½)s, is beyond h for L = ⌈h/s⌉,
-        // so a fluid particle even on the wall surface has complete support.
-        let layers = ((h / spacing) - 1e-4).ceil().max(1.0) as i32;
         let mut pts = Vec::new();
         for k in -layers..n.z + layers {
             for j in -layers..n.y + layers {

@@ -37,14 +37,15 @@ pub struct UniformGrid {
 impl UniformGrid {
     /// A grid over `[min, max]` expanded by one cell, cell size `h`, for up to `capacity`
     /// particles (buffers grow only if a later build has more).
+    /// Cells per axis of a grid over `min`…`max` with cells of `h`: one ring of padding
+    /// cells around. In f64, so a scene's estimate cannot overflow.
+    pub fn dims_for(min: glam::DVec3, max: glam::DVec3, h: f64) -> glam::DVec3 {
+        ((max - min) / h).ceil().max(glam::DVec3::ONE) + 2.0
+    }
+
     pub fn new(min: Vec3, max: Vec3, h: f32, capacity: usize) -> Self {
         let origin = min - Vec3::splat(h);
-        let ext = (max - min) / h;
-        let dims = UVec3::new(
-            ext.x.ceil().max(1.0) as u32 + 2,
-            ext.y.ceil().max(1.0) as u32 + 2,
-            ext.z.ceil().max(1.0) as u32 + 2,
-        );
+        let dims = Self::dims_for(min.as_dvec3(), max.as_dvec3(), h as f64).as_uvec3();
         let cells = (dims.x * dims.y * dims.z) as usize;
         Self {
             origin,

@@ -316,22 +316,18 @@ pub const MAX_GPU_PARTICLE_STEPS_PER_FRAME: f64 = 2e8;
 /// padded tank, one cell per support radius; 8 bytes a cell each).
 pub const MAX_GRID_CELLS: u64 = 32_000_000;
 
-/// The wall particles [`crate::boundary::BoundarySet::tank`] will place (layers ⌈h/s⌉ of
-/// cells outside the tank) and the cells of both neighbour grids, in f64 (a bad scene may
-/// overflow any integer).
+/// The wall particles [`crate::boundary::BoundarySet::tank`] will place and the cells of
+/// both neighbour grids (the fluid's over the tank, the walls' over the padded tank), in
+/// f64 (a bad scene may overflow any integer).
 pub fn wall_particles_and_cells(tank: &Tank, params: &SphParams) -> (f64, f64) {
-    let s = params.spacing as f64;
-    let h = params.support_radius() as f64;
-    let ext = tank.size().as_dvec3();
-    let n = (ext / s).round().max(glam::DVec3::ONE);
-    let layers = (h / s - 1e-4).ceil().max(1.0);
-    let outer = n + 2.0 * layers;
-    let walls = outer.x * outer.y * outer.z - n.x * n.y * n.z;
-    let fluid_cells = (ext / h).ceil().max(glam::DVec3::ONE);
-    let wall_cells = ((ext + 2.0 * layers * s) / h).ceil();
-    let cells =
-        fluid_cells.x * fluid_cells.y * fluid_cells.z + wall_cells.x * wall_cells.y * wall_cells.z;
-    (walls, cells)
+    let (s, h) = (params.spacing as f64, params.support_radius() as f64);
+    let (lo, hi) = (tank.min.as_dvec3(), tank.max.as_dvec3());
+    let (walls, pad) = crate::boundary::tank_wall_count(hi - lo, s, h);
+    let cells = |lo, hi| {
+        let d = crate::grid::UniformGrid::dims_for(lo, hi, h);
+        d.x * d.y * d.z
+    };
+    (walls, cells(lo, hi) + cells(lo - pad, hi + pad))
 }
 
 /// The `[water]` keys a control surface may change while the scene runs.

@@ -334,3 +334,25 @@ impl ScenePlan {
             .collect()
     }
 }
+
+/// Checks an OSC address prefix (a scene's `prefix` key: sound, control): starts with
+/// `/`, does not end with one, no spaces or pattern characters.
+pub fn check_osc_prefix(p: &str) -> Result<(), String> {
+    if !p.starts_with('/') || p.len() < 2 {
+        return Err(format!(
+            "prefix {p:?}: an OSC address starts with '/' (e.g. \"/noctiluca\")"
+        ));
+    }
+    if let Some(c) = p
+        .chars()
+        .find(|c| c.is_whitespace() || "#*,?[]{}".contains(*c) || c.is_control())
+    {
+        return Err(format!(
+            "prefix {p:?}: the character {c:?} is not allowed in an OSC address"
+        ));
+    }
+    if p.ends_with('/') {
+        return Err(format!("prefix {p:?}: must not end with '/'"));
+    }
+    Ok(())
+}

@@ -144,7 +144,22 @@ pub fn set_live<C: Clone>(
             live.join(", ")
         ));
     };
-    let text = format!("{} = {value}", k.key);
+    let (reader, sink) = live_reader(section, k.key, value)?;
+    let mut copy = config.clone();
+    (k.read)(&reader, &mut copy);
+    live_result(&sink)?;
+    *config = copy;
+    Ok(())
+}
+
+/// A reader of one section holding only `key = value` (a TOML literal), for a live change
+/// read with the same getters as the scene file; [`live_result`] then gives its error.
+pub fn live_reader(
+    section: &str,
+    key: &str,
+    value: &str,
+) -> Result<(SectionReader, super::ErrorSink), String> {
+    let text = format!("{key} = {value}");
     let (table, syntax) = super::value::parse(&text);
     if let Some(e) = syntax.first() {
         return Err(format!(
@@ -152,19 +167,16 @@ pub fn set_live<C: Clone>(
             e.message
         ));
     }
-    let sink = super::ErrorSink::new(std::rc::Rc::new(super::SourceFile::new(
-        "<live>",
-        text.clone(),
-    )));
+    let sink = super::ErrorSink::new(std::rc::Rc::new(super::SourceFile::new("<live>", text)));
     let reader = SectionReader::new(sink.clone(), section, table, super::Span::default());
-    let mut copy = config.clone();
-    (k.read)(&reader, &mut copy);
+    Ok((reader, sink))
+}
+
+/// The first error a [`live_reader`] recorded, as `` `field`: message ``.
+pub fn live_result(sink: &super::ErrorSink) -> Result<(), String> {
     match sink.take().first() {
         Some(e) => Err(format!("`{}`: {}", e.field, e.message)),
-        None => {
-            *config = copy;
-            Ok(())
-        }
+        None => Ok(()),
     }
 }
 
