@@ -27,6 +27,73 @@ pub struct EngineOptions {
     pub headless: bool,
     /// Rewrite the health report here every second (`--health`).
     pub health_file: Option<PathBuf>,
+    /// Where this app goes on from when it replaces one whose GPU device was lost.
+    pub resume: Option<Resume>,
+    /// Fault injection for tests: destroy the GPU device as frame N begins, so that frame
+    /// runs on a lost device and the installation must recover.
+    pub lose_device_at: Option<u64>,
+}
+
+/// What a rebuilt app keeps of the one it replaces (see [`device_lost`]): the scene
+/// starts again from its initial state, on the clock where the old app stopped, with its
+/// frame numbers, errors and uptime, so limits, frame files and health go on as before.
+#[derive(Clone, Debug)]
+pub struct Resume {
+    /// The first frame of the new app (the frame after the last one run).
+    pub frame: u64,
+    pub sim_time: f64,
+    pub errors: u64,
+    pub last_error: Option<String>,
+    /// GPU devices lost so far in this run.
+    pub device_losses: u64,
+    pub started: std::time::Instant,
+}
+
+impl Resume {
+    /// Where an app that has just finished a frame goes on, after losing its device
+    /// (`why`: the reason, reported as an error).
+    pub fn after(app: &App, why: &str) -> Resume {
+        let world = app.world();
+        let clock = world.resource::<SimClock>();
+        let diag = world.resource::<Diagnostics>();
+        Resume {
+            frame: clock.frame + 1,
+            sim_time: clock.sim_time + clock.frame_dt(),
+            errors: diag.errors + 1,
+            last_error: Some(format!(
+                "GPU device lost at frame {} ({why}): the scene restarted on a new device",
+                clock.frame
+            )),
+            device_losses: diag.device_losses + 1,
+            started: world.resource::<crate::health::Health>().started(),
+        }
+    }
+}
+
+/// Why the app's GPU device was lost, if it has one and it was. A lost device cannot be
+/// used again: the installation then builds the app anew (a new device, pipelines and
+/// buffers, the scene from its start) with [`Resume::after`] and goes on.
+pub fn device_lost(app: &App) -> Option<String> {
+    app.world()
+        .get_resource::<crate::gpu::GpuContext>()
+        .and_then(|ctx| ctx.lost())
+}
+
+/// Destroys the GPU device as frame `lose_device_at` begins (fault injection, for tests).
+fn inject_device_loss(
+    options: Res<EngineOptions>,
+    clock: Res<SimClock>,
+    ctx: Option<Res<crate::gpu::GpuContext>>,
+) {
+    if options.lose_device_at == Some(clock.frame)
+        && let Some(ctx) = ctx
+    {
+        tracing::warn!(
+            "destroying the GPU device at frame {} (--lose-device-at)",
+            clock.frame
+        );
+        ctx.device.destroy();
+    }
 }
 
 impl Default for EngineOptions {
@@ -38,6 +105,8 @@ impl Default for EngineOptions {
             gpu_timing: false,
             headless: true,
             health_file: None,
+            resume: None,
+            lose_device_at: None,
         }
     }
 }
@@ -79,20 +148,38 @@ impl Plugin for EnginePlugin {
             )
                 .chain(),
         );
-        app.insert_resource(SimClock::new(self.common.clock, self.options.clock_mode))
+        let (clock, mut diagnostics, mut health) = (
+            SimClock::new(self.common.clock, self.options.clock_mode),
+            Diagnostics::new(self.options.gpu_timing),
+            crate::health::Health::new(self.options.health_file.clone()),
+        );
+        let clock = match &self.options.resume {
+            None => clock,
+            Some(r) => {
+                diagnostics.resume(r);
+                health.resume(r.started);
+                SimClock::resumed(
+                    self.common.clock,
+                    self.options.clock_mode,
+                    r.frame,
+                    r.sim_time,
+                )
+            }
+        };
+        app.insert_resource(clock)
             .insert_resource(self.common.tank)
             .insert_resource(self.common.info.clone())
             .insert_resource(self.common.output.clone())
             .insert_resource(self.options.clone())
-            .insert_resource(Diagnostics::new(self.options.gpu_timing))
+            .insert_resource(diagnostics)
             .insert_resource(FrameCapture::new(self.options.frames_dir.clone()))
             .init_resource::<FrameImage>()
             .init_resource::<StartupErrors>()
             .insert_resource(crate::supervise::Supervisor::from_env())
-            .insert_resource(crate::health::Health::new(self.options.health_file.clone()));
+            .insert_resource(health);
         app.add_systems(
             Frame,
-            (tick_clock, begin_frame_mark)
+            (tick_clock, begin_frame_mark, inject_device_loss)
                 .chain()
                 .in_set(EngineSet::BeginFrame),
         )
@@ -213,12 +300,17 @@ impl RunLimits {
 pub struct RunOutcome {
     pub frames: u64,
     pub interrupted: bool,
+    /// The run stopped because the GPU device was lost (why): build the app anew and go
+    /// on ([`Resume::after`]).
+    pub device_lost: Option<String>,
 }
 
 /// Runs frames until the limits are reached or `stop` is set (Ctrl-C, SIGTERM). The
 /// frame in flight always completes, so its image and the stats are still written.
+/// A lost GPU device also ends it, with [`RunOutcome::device_lost`] set.
 pub fn run_headless(app: &mut App, limits: RunLimits, stop: &AtomicBool) -> RunOutcome {
     let mut interrupted = false;
+    let mut lost = None;
     loop {
         if stop.load(Ordering::SeqCst) {
             interrupted = true;
@@ -228,9 +320,14 @@ pub fn run_headless(app: &mut App, limits: RunLimits, stop: &AtomicBool) -> RunO
         if limits.reached(app) {
             break;
         }
+        lost = device_lost(app);
+        if lost.is_some() {
+            break;
+        }
     }
     RunOutcome {
         frames: app.world().resource::<Diagnostics>().frames,
         interrupted,
+        device_lost: lost,
     }
 }

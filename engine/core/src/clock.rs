@@ -87,6 +87,17 @@ impl SimClock {
         }
     }
 
+    /// A clock that goes on from frame `frame` at `sim_time` seconds (an app rebuilt
+    /// mid-run: its first frame is `frame`, as if no frame had been lost).
+    pub fn resumed(settings: ClockSettings, mode: ClockMode, frame: u64, sim_time: f64) -> Self {
+        SimClock {
+            frame,
+            sim_time,
+            wall: sim_time,
+            ..SimClock::new(settings, mode)
+        }
+    }
+
     /// How far simulated time is behind the wall clock (s): 0 in lockstep, where every
     /// frame is one fixed step whatever it takes.
     pub fn lag(&self) -> f64 {

@@ -75,6 +75,8 @@ pub struct Diagnostics {
     pub last_error: Option<String>,
     /// Errors reported so far.
     pub errors: u64,
+    /// GPU devices lost (and replaced) so far in this run.
+    pub device_losses: u64,
     /// One status line per plugin (shown in the HUD), e.g. the camera's or the sound's.
     pub status: BTreeMap<&'static str, String>,
     marks: [Option<Instant>; 6],
@@ -96,6 +98,7 @@ impl Default for Diagnostics {
             counts: BTreeMap::new(),
             last_error: None,
             errors: 0,
+            device_losses: 0,
             status: BTreeMap::new(),
             marks: [None; 6],
             started: Instant::now(),
@@ -110,6 +113,15 @@ impl Diagnostics {
             gpu_timing,
             ..Default::default()
         }
+    }
+
+    /// Goes on from an app that lost its GPU device: frame count, errors, uptime.
+    pub fn resume(&mut self, r: &crate::app::Resume) {
+        self.frames = r.frame;
+        self.errors = r.errors;
+        self.last_error = r.last_error.clone();
+        self.device_losses = r.device_losses;
+        self.started = r.started;
     }
 
     pub fn record(&mut self, name: &str, value: f64) {
@@ -200,6 +212,8 @@ impl Diagnostics {
             "gpu_pass_ms": gpu,
             "values": values,
             "counts": self.counts,
+            "errors": self.errors,
+            "device_losses": self.device_losses,
         })
     }
 
@@ -215,6 +229,12 @@ impl Diagnostics {
             ms(self.percentile(0.95)),
             ms(self.frame_cpu.max)
         );
+        if self.device_losses > 0 {
+            s += &format!(
+                "GPU device lost {} time(s); the figures below are since the last restart\n",
+                self.device_losses
+            );
+        }
         s += &format!(
             "{:<44} {:>10} {:>10} {:>10}\n",
             "phase / system (CPU)", "mean ms", "max ms", "calls"

@@ -36,6 +36,8 @@ pub struct GpuContext {
     pub profiler: Arc<Mutex<GpuProfiler>>,
     /// What went to and came back from this device, and how often the CPU waited for it.
     pub counters: Arc<GpuCounters>,
+    /// Set by wgpu's device-lost callback (a driver reset, a GPU hang, an unplugged GPU).
+    lost: Arc<Mutex<Option<String>>>,
 }
 
 /// Transfers and waits on one device, counted where they happen: every blocking readback
@@ -205,6 +207,21 @@ impl GpuContext {
             };
             tracing::error!("GPU error: {what}");
         }));
+        // A lost device cannot be used again: the callback only records why, and the
+        // installation rebuilds the app on a new device (`app::device_lost`).
+        let lost: Arc<Mutex<Option<String>>> = Arc::default();
+        {
+            let lost = lost.clone();
+            device.set_device_lost_callback(move |reason, message| {
+                let why = if message.is_empty() {
+                    format!("{reason:?}")
+                } else {
+                    format!("{reason:?}: {message}")
+                };
+                tracing::error!("GPU device lost ({why})");
+                *lost.lock().unwrap_or_else(|p| p.into_inner()) = Some(why);
+            });
+        }
         let profiler = GpuProfiler::new(&device, &queue, features.contains(wanted));
         Ok(GpuContext {
             instance,
@@ -214,7 +231,15 @@ impl GpuContext {
             info,
             profiler: Arc::new(Mutex::new(profiler)),
             counters: Arc::default(),
+            lost,
         })
+    }
+
+    /// Why the device was lost, if it was. Polls the device first without waiting, which
+    /// is where wgpu reports a loss (and a [`destroy`](wgpu::Device::destroy)).
+    pub fn lost(&self) -> Option<String> {
+        let _ = self.device.poll(wgpu::PollType::Poll);
+        self.lost.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
     /// The app's context, created now if no plugin asked before. Plugins call this

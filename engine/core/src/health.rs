@@ -30,6 +30,8 @@ pub struct HealthReport {
     /// The camera: `None` without the stereo effect, else whether its points arrive.
     pub camera: Option<bool>,
     pub uptime_s: f64,
+    /// GPU devices lost (and replaced) so far.
+    pub device_losses: u64,
 }
 
 /// The latest report, and where it goes.
@@ -59,6 +61,16 @@ impl Health {
         }
     }
 
+    /// When the run began (kept across an app rebuilt after a lost GPU device).
+    pub fn started(&self) -> Instant {
+        self.started
+    }
+
+    /// Goes on with the uptime of the app this one replaces.
+    pub fn resume(&mut self, started: Instant) {
+        self.started = started;
+    }
+
     /// Renews the report when a period has passed (`now`); writes the file.
     pub fn update(&mut self, clock: &SimClock, diag: &Diagnostics, now: Instant) {
         let (t0, f0) = *self.last.get_or_insert((self.started, 0));
@@ -79,6 +91,7 @@ impl Health {
                 .map(str::to_string),
             camera: self.camera,
             uptime_s: now.duration_since(self.started).as_secs_f64(),
+            device_losses: diag.device_losses,
         };
         self.last = Some((now, clock.frame));
         self.serial += 1;
@@ -100,7 +113,7 @@ impl Health {
     pub fn line(&self) -> String {
         let h = &self.latest;
         let up = h.uptime_s as u64;
-        format!(
+        let mut line = format!(
             "up {}h{:02}m{:02}s   lag {:.1} s   errors {}   camera {}",
             up / 3600,
             up / 60 % 60,
@@ -112,7 +125,11 @@ impl Health {
                 Some(true) => "seen",
                 Some(false) => "MISSING",
             }
-        )
+        );
+        if h.device_losses > 0 {
+            line += &format!("   GPU lost {}", h.device_losses);
+        }
+        line
     }
 }
 

@@ -6,7 +6,7 @@
 
 use clap::{Parser, Subcommand};
 use noctiluca::registry;
-use noctiluca_engine::app::{EngineOptions, RunLimits, run_headless};
+use noctiluca_engine::app::{EngineOptions, Resume, RunLimits, run_headless};
 use noctiluca_engine::clock::ClockMode;
 use noctiluca_engine::diagnostics::Diagnostics;
 use noctiluca_engine::frame::FrameCapture;
@@ -102,6 +102,76 @@ struct RunArgs {
     /// Export every N-th frame only (with --export).
     #[arg(long, value_name = "N", default_value_t = 1, requires = "export")]
     export_every: u64,
+    /// Fault injection for tests: destroy the GPU device as frame N begins (the run must
+    /// rebuild on a new device and go on).
+    #[arg(long, value_name = "N", hide = true)]
+    lose_device_at: Option<u64>,
+}
+
+/// Rebuilding the app after lost GPU devices, within bounds: a device lost again and
+/// again (a GPU that is gone, a driver that keeps resetting) ends the run with an error,
+/// for systemd to restart the service, rather than looping.
+#[derive(Default)]
+struct Recovery {
+    losses: Vec<std::time::Instant>,
+}
+
+impl Recovery {
+    /// More losses than this within [`Recovery::WINDOW`] give up.
+    const MAX_LOSSES: usize = 3;
+    const WINDOW: std::time::Duration = std::time::Duration::from_secs(60);
+    /// Attempts to open a new device per loss, this far apart.
+    const ATTEMPTS: u32 = 5;
+    const RETRY: std::time::Duration = std::time::Duration::from_secs(2);
+
+    fn rebuild(
+        &mut self,
+        resume: Resume,
+        build: &mut impl FnMut(Resume) -> Result<noctiluca_engine::bevy_app::App, Vec<String>>,
+    ) -> Result<noctiluca_engine::bevy_app::App, String> {
+        let now = std::time::Instant::now();
+        self.losses
+            .retain(|t| now.duration_since(*t) < Self::WINDOW);
+        self.losses.push(now);
+        if self.losses.len() > Self::MAX_LOSSES {
+            return Err(format!(
+                "the GPU device was lost {} times within {} s; giving up",
+                self.losses.len(),
+                Self::WINDOW.as_secs()
+            ));
+        }
+        tracing::warn!(
+            "GPU device lost at frame {}: building the scene again on a new device",
+            resume.frame.saturating_sub(1)
+        );
+        let mut last = Vec::new();
+        for attempt in 1..=Self::ATTEMPTS {
+            match build(resume.clone()) {
+                Ok(app) => {
+                    tracing::info!(
+                        "the scene runs again on a new device (frame {})",
+                        resume.frame
+                    );
+                    return Ok(app);
+                }
+                Err(errors) => {
+                    tracing::error!(
+                        "rebuild {attempt} of {} failed: {}",
+                        Self::ATTEMPTS,
+                        errors.join("; ")
+                    );
+                    last = errors;
+                    if attempt < Self::ATTEMPTS {
+                        std::thread::sleep(Self::RETRY);
+                    }
+                }
+            }
+        }
+        Err(format!(
+            "cannot rebuild after the lost GPU device: {}",
+            last.join("; ")
+        ))
+    }
 }
 
 fn main() -> ExitCode {
@@ -249,13 +319,18 @@ fn has_display() -> bool {
 
 fn run(args: RunArgs) -> ExitCode {
     let reg = registry();
-    let plan = match ScenePlan::load(&args.scene, &reg) {
+    // The scene as read at start: a rebuild after a lost GPU device builds this same scene.
+    let plan = match ScenePlan::read(&args.scene).and_then(|s| {
+        let plan = ScenePlan::parse(s.clone(), &reg)?;
+        Ok((s, plan))
+    }) {
         Ok(p) => p,
         Err(errors) => {
             eprintln!("{errors}");
             return ExitCode::from(2);
         }
     };
+    let (source, plan) = plan;
     let headless = args.headless || !has_display();
     if !args.headless && headless {
         tracing::info!("no display found (DISPLAY and WAYLAND_DISPLAY unset): running headless");
@@ -275,6 +350,8 @@ fn run(args: RunArgs) -> ExitCode {
         gpu_timing: args.stats.is_some(),
         headless,
         health_file: args.health.clone(),
+        resume: None,
+        lose_device_at: args.lose_device_at,
     };
     let limits = RunLimits {
         frames: args.frames,
@@ -290,11 +367,26 @@ fn run(args: RunArgs) -> ExitCode {
         },
         None => None,
     };
-    let mut app = match plan.build_app_with(options, |app| {
-        if let Some(p) = export {
-            app.add_plugins(p);
-        }
-    }) {
+    let build_with = |plan: ScenePlan, options: EngineOptions| {
+        let export = export.clone();
+        plan.build_app_with(options, move |app| {
+            if let Some(p) = export {
+                app.add_plugins(p);
+            }
+        })
+    };
+    // After a lost device: the same scene on a new device, going on from `resume`.
+    let mut rebuild = |resume: Resume| {
+        let plan = ScenePlan::parse(source.clone(), &reg).map_err(|e| vec![e.to_string()])?;
+        let options = EngineOptions {
+            resume: Some(resume),
+            // A fault injected once, not again on the new device.
+            lose_device_at: None,
+            ..options.clone()
+        };
+        build_with(plan, options)
+    };
+    let mut app = match build_with(plan, options.clone()) {
         Ok(app) => app,
         Err(errors) => {
             for e in errors {
@@ -315,9 +407,27 @@ fn run(args: RunArgs) -> ExitCode {
         }
     }
     let outcome = if headless {
-        run_headless(&mut app, limits, &stop)
+        let mut recovery = Recovery::default();
+        loop {
+            let outcome = run_headless(&mut app, limits, &stop);
+            let Some(why) = outcome.device_lost else {
+                break outcome;
+            };
+            let resume = Resume::after(&app, &why);
+            // The old app goes first: its sockets, shared memory and device are freed.
+            drop(app);
+            app = match recovery.rebuild(resume, &mut rebuild) {
+                Ok(app) => app,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(1);
+                }
+            };
+        }
     } else {
-        match noctiluca_render::window::run_windowed(app, limits, stop.clone()) {
+        let mut recovery = Recovery::default();
+        let mut recover = |resume: Resume| recovery.rebuild(resume, &mut rebuild);
+        match noctiluca_render::window::run_windowed(app, limits, stop.clone(), &mut recover) {
             Ok((a, o)) => {
                 app = a;
                 o

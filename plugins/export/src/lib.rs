@@ -33,6 +33,7 @@ use noctiluca_signals::{Emission, ParticleLight};
 use noctiluca_sph::Water;
 
 /// Writes every `every`-th frame's particles to `dir` (created if missing).
+#[derive(Clone)]
 pub struct ExportPlugin {
     pub dir: PathBuf,
     pub every: u64,

@@ -973,7 +973,8 @@ impl Renderer {
         });
         image.width = self.width;
         image.height = self.height;
-        image.frame = Some(frame);
+        // A readback that failed (a lost device) gives no image, not a broken one.
+        image.frame = (image.rgba.len() == row * self.height as usize).then_some(frame);
     }
 }
 

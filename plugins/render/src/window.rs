@@ -3,7 +3,7 @@
 //! the debug views, F11 for fullscreen, Esc to quit.
 
 use crate::Renderer;
-use noctiluca_engine::app::{RunLimits, RunOutcome};
+use noctiluca_engine::app::{Resume, RunLimits, RunOutcome, device_lost};
 use noctiluca_engine::bevy_app::App;
 use noctiluca_engine::bevy_ecs::prelude::*;
 use noctiluca_engine::diagnostics::Diagnostics;
@@ -26,8 +26,12 @@ pub struct PresentTarget {
     pub format: wgpu::TextureFormat,
 }
 
-struct Runner {
+/// Builds the app anew after its GPU device was lost, going on from `Resume`.
+pub type Rebuild<'a> = &'a mut dyn FnMut(Resume) -> Result<App, String>;
+
+struct Runner<'a> {
     app: Option<App>,
+    rebuild: Rebuild<'a>,
     limits: RunLimits,
     stop: Arc<AtomicBool>,
     window: Option<Arc<Window>>,
@@ -38,11 +42,13 @@ struct Runner {
     cursor: (f64, f64),
 }
 
-/// Runs the app in a window until closed, Esc, the limits, or `stop`.
+/// Runs the app in a window until closed, Esc, the limits, or `stop`. When the GPU device
+/// is lost, `rebuild` makes the app anew, and the window goes on drawing it.
 pub fn run_windowed(
     app: App,
     limits: RunLimits,
     stop: Arc<AtomicBool>,
+    rebuild: Rebuild<'_>,
 ) -> Result<(App, RunOutcome), String> {
     if !app.world().contains_resource::<Renderer>() {
         return Err(
@@ -55,6 +61,7 @@ pub fn run_windowed(
     app.world_mut().resource_mut::<Renderer>().hud_visible = true;
     let mut runner = Runner {
         app: Some(app),
+        rebuild,
         limits,
         stop,
         window: None,
@@ -77,11 +84,12 @@ pub fn run_windowed(
         RunOutcome {
             frames,
             interrupted: runner.interrupted,
+            device_lost: None,
         },
     ))
 }
 
-impl Runner {
+impl Runner<'_> {
     fn app(&mut self) -> &mut App {
         self.app.as_mut().expect("app")
     }
@@ -125,6 +133,11 @@ impl Runner {
         app.world_mut().remove_resource::<PresentTarget>();
         let ctx = self.app().world().resource::<GpuContext>().clone();
         ctx.queue.present(texture);
+        drop(ctx);
+        if let Some(why) = device_lost(self.app()) {
+            self.recover(event_loop, &why);
+            return;
+        }
         if self.stop.load(Ordering::SeqCst) {
             self.interrupted = true;
             event_loop.exit();
@@ -167,9 +180,79 @@ impl Runner {
             cam.eye = cam.target + offset * (1.0 - zoom * 0.1).clamp(0.2, 5.0);
         }
     }
+
+    /// Draws into `window` with the app's device: a surface, configured to its size.
+    fn attach(&mut self, window: &Arc<Window>) -> Result<(), String> {
+        let vsync = self.app().world().resource::<Renderer>().settings.vsync;
+        let ctx = self.app().world().resource::<GpuContext>().clone();
+        let surface = ctx
+            .instance
+            .create_surface(window.clone())
+            .map_err(|e| format!("cannot draw into the window: {e}"))?;
+        let caps = surface.get_capabilities(&ctx.adapter);
+        let Some(format) = caps
+            .formats
+            .iter()
+            .copied()
+            .find(|f| f.is_srgb())
+            .or(caps.formats.first().copied())
+        else {
+            return Err(format!(
+                "the GPU `{}` cannot present to this window",
+                ctx.info.name
+            ));
+        };
+        let size = window.inner_size();
+        let config = wgpu::SurfaceConfiguration {
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            format,
+            width: size.width.max(1),
+            height: size.height.max(1),
+            present_mode: if vsync {
+                wgpu::PresentMode::AutoVsync
+            } else {
+                wgpu::PresentMode::AutoNoVsync
+            },
+            desired_maximum_frame_latency: 2,
+            alpha_mode: caps.alpha_modes[0],
+            view_formats: vec![],
+            color_space: wgpu::SurfaceColorSpace::Auto,
+        };
+        surface.configure(&ctx.device, &config);
+        tracing::info!("window {}×{} ({format:?})", config.width, config.height);
+        self.surface = Some((surface, config));
+        self.configure(size.width, size.height);
+        Ok(())
+    }
+
+    /// The device was lost: the same scene on a new device, in the same window.
+    fn recover(&mut self, event_loop: &ActiveEventLoop, why: &str) {
+        let resume = Resume::after(self.app(), why);
+        let hud = self.app().world().resource::<Renderer>().hud_visible;
+        // The surface belongs to the old device's instance; both go before the new app.
+        self.surface = None;
+        self.app = None;
+        match (self.rebuild)(resume) {
+            Ok(mut app) => {
+                app.world_mut().resource_mut::<Renderer>().hud_visible = hud;
+                self.app = Some(app);
+            }
+            Err(e) => {
+                self.error = Some(e);
+                event_loop.exit();
+                return;
+            }
+        }
+        if let Some(window) = self.window.clone()
+            && let Err(e) = self.attach(&window)
+        {
+            self.error = Some(e);
+            event_loop.exit();
+        }
+    }
 }
 
-impl ApplicationHandler for Runner {
+impl ApplicationHandler for Runner<'_> {
     fn resumed(&mut self, event_loop: &ActiveEventLoop) {
         if self.window.is_some() {
             return;
@@ -197,51 +280,11 @@ impl ApplicationHandler for Runner {
                 return;
             }
         };
-        let ctx = self.app().world().resource::<GpuContext>().clone();
-        let surface = match ctx.instance.create_surface(window.clone()) {
-            Ok(s) => s,
-            Err(e) => {
-                self.error = Some(format!("cannot draw into the window: {e}"));
-                event_loop.exit();
-                return;
-            }
-        };
-        let caps = surface.get_capabilities(&ctx.adapter);
-        let Some(format) = caps
-            .formats
-            .iter()
-            .copied()
-            .find(|f| f.is_srgb())
-            .or(caps.formats.first().copied())
-        else {
-            self.error = Some(format!(
-                "the GPU `{}` cannot present to this window",
-                ctx.info.name
-            ));
+        self.window = Some(window.clone());
+        if let Err(e) = self.attach(&window) {
+            self.error = Some(e);
             event_loop.exit();
-            return;
-        };
-        let size = window.inner_size();
-        let config = wgpu::SurfaceConfiguration {
-            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
-            format,
-            width: size.width.max(1),
-            height: size.height.max(1),
-            present_mode: if settings.vsync {
-                wgpu::PresentMode::AutoVsync
-            } else {
-                wgpu::PresentMode::AutoNoVsync
-            },
-            desired_maximum_frame_latency: 2,
-            alpha_mode: caps.alpha_modes[0],
-            view_formats: vec![],
-            color_space: wgpu::SurfaceColorSpace::Auto,
-        };
-        surface.configure(&ctx.device, &config);
-        tracing::info!("window {}×{} ({format:?})", config.width, config.height);
-        self.surface = Some((surface, config));
-        self.window = Some(window);
-        self.configure(size.width, size.height);
+        }
     }
 
     fn window_event(&mut self, event_loop: &ActiveEventLoop, _id: WindowId, event: WindowEvent) {

@@ -405,8 +405,8 @@ impl Sound {
 }
 
 impl Sound {
-    /// Sends the health report (`/health fps lag errors camera uptime`, camera −1 without
-    /// the stereo effect, 0 missing, 1 seen), once per report.
+    /// Sends the health report (`/health fps lag errors camera uptime device_losses`,
+    /// camera −1 without the stereo effect, 0 missing, 1 seen), once per report.
     pub fn send_health(&mut self, h: &noctiluca_engine::health::HealthReport) {
         let message = OscPacket::Message(OscMessage {
             addr: format!("{}/health", self.config.prefix),
@@ -420,6 +420,7 @@ impl Sound {
                     Some(true) => 1,
                 }),
                 OscType::Float(h.uptime_s as f32),
+                OscType::Int(h.device_losses.min(i32::MAX as u64) as i32),
             ],
         });
         // A bundle of its own, as every packet the sound sends.

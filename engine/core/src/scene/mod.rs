@@ -178,16 +178,21 @@ impl std::fmt::Debug for ScenePlan {
 impl ScenePlan {
     /// Reads and validates a scene file; all errors of the file come back at once.
     pub fn load(path: &Path, registry: &EffectRegistry) -> Result<ScenePlan, SceneErrors> {
-        match SourceFile::read(path) {
-            Ok(source) => Self::parse(source, registry),
-            Err(e) => Err(SceneErrors(vec![SceneError {
+        Self::parse(Self::read(path)?, registry)
+    }
+
+    /// Reads a scene file (within the size limit) for [`ScenePlan::parse`]; the
+    /// installation keeps it to build the same scene again after a lost GPU device.
+    pub fn read(path: &Path) -> Result<SourceFile, SceneErrors> {
+        SourceFile::read(path).map_err(|e| {
+            SceneErrors(vec![SceneError {
                 file: path.to_path_buf(),
                 line: 0,
                 column: 0,
                 field: String::new(),
                 message: format!("cannot read the scene file: {e}"),
-            }])),
-        }
+            }])
+        })
     }
 
     /// Validates scene text (`path` only names it in messages).

@@ -22,7 +22,7 @@ impl From<std::ops::Range<usize>> for Span {
 pub const MAX_SCENE_BYTES: u64 = 1 << 20;
 
 /// One scene file: its path, its text and where its lines start.
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 pub struct SourceFile {
     pub path: PathBuf,
     pub text: String,
