@@ -331,6 +331,13 @@ fn run(args: RunArgs) -> ExitCode {
         }
     };
     let (source, plan) = plan;
+    // An engine or capture killed with -9 leaves its shared memory behind until some
+    // iceoryx2 node removes it: this one does, whether or not the scene uses a camera.
+    match noctiluca_stereo::contract::remove_stale_nodes("") {
+        Ok(0) => {}
+        Ok(n) => tracing::info!("removed the shared memory of {n} dead iceoryx2 node(s)"),
+        Err(e) => tracing::debug!("no iceoryx2 clean-up: {e}"),
+    }
     let headless = args.headless || !has_display();
     if !args.headless && headless {
         tracing::info!("no display found (DISPLAY and WAYLAND_DISPLAY unset): running headless");

@@ -384,14 +384,15 @@ fn calibrate_draws_the_cameras_points_over_the_tank() {
         &scene,
         format!(
             "effects = [\"water\", \"stereo\"]\n[tank]\nmax = [1.2, 0.8, 0.4]\n[water]\nspacing = 0.05\n\
-             [stereo]\nservice = {service:?}\n[stereo.calibration]\ntranslation = [0.1, 0.0, 0.0]\n"
+             [stereo]\nservice = {service:?}\ndomain = \"noctiluca-test-calibrate\"\n\
+             [stereo.calibration]\ntranslation = [0.1, 0.0, 0.0]\n"
         ),
     )
     .unwrap();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let (s, svc) = (stop.clone(), service.clone());
     let publisher = std::thread::spawn(move || {
-        let mut p = CapturePublisher::new(&svc, "", 3, 30.0).unwrap();
+        let mut p = CapturePublisher::new(&svc, "noctiluca-test-calibrate", 3, 30.0).unwrap();
         let mut src = Synthetic::new(Script::Stir, 2000, 1);
         let mut buf = Vec::new();
         let t0 = std::time::Instant::now();
@@ -828,4 +829,81 @@ fn health_is_reported_every_second_to_a_file_and_over_osc() {
         matches!(last.as_slice(), [rosc::OscType::Float(fps), rosc::OscType::Float(_), rosc::OscType::Int(_), rosc::OscType::Int(0), rosc::OscType::Float(up)] if *fps > 1.0 && *up >= 1.0),
         "{last:?}"
     );
+}
+
+/// The files of iceoryx2's default domain in /dev/shm (`iox2_` and a hash).
+fn default_domain_files() -> std::collections::BTreeSet<String> {
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(Result::ok)
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| {
+            n.strip_prefix("iox2_")
+                .is_some_and(|r| r.len() > 40 && r.as_bytes()[40] == b'_')
+        })
+        .collect()
+}
+
+/// An engine killed with -9 leaves its iceoryx2 node and service in /dev/shm; the next
+/// start removes them, even of a scene without the stereo effect. (The only test of this
+/// file in iceoryx2's default domain: the others have domains of their own.)
+#[test]
+fn a_start_removes_the_shared_memory_a_killed_engine_left() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("stereo.toml");
+    let service = format!("noctiluca/test/{}/killed", std::process::id());
+    std::fs::write(
+        &scene,
+        format!(
+            "effects = [\"water\", \"stereo\"]\n[tank]\nmax = [0.4, 0.4, 0.2]\n\
+             [water]\nspacing = 0.04\n[stereo]\nservice = {service:?}\n"
+        ),
+    )
+    .unwrap();
+    let before = default_domain_files();
+    let mut engine = noctiluca()
+        .args(["run", scene.to_str().unwrap(), "--out"])
+        .arg(dir.path().join("frames"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let left = loop {
+        let new: Vec<String> = default_domain_files()
+            .difference(&before)
+            .cloned()
+            .collect();
+        if !new.is_empty() {
+            break new;
+        }
+        assert!(
+            t0.elapsed().as_secs() < 60,
+            "the engine made no iceoryx2 files"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    engine.kill().unwrap(); // SIGKILL
+    engine.wait().unwrap();
+    assert!(left.iter().all(|f| Path::new("/dev/shm").join(f).exists()));
+
+    let water = small_scene(dir.path());
+    let out = noctiluca()
+        .args(["run", water.to_str().unwrap(), "--frames", "1", "--out"])
+        .arg(dir.path().join("frames2"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", show(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("removed the shared memory of 1 dead iceoryx2 node(s)"),
+        "{}",
+        show(&out)
+    );
+    let still: Vec<_> = left
+        .iter()
+        .filter(|f| Path::new("/dev/shm").join(f).exists())
+        .collect();
+    assert!(still.is_empty(), "left behind: {still:?}");
 }

@@ -126,25 +126,54 @@ pub fn domain_prefix(domain: &str) -> String {
 /// the host program owns SIGINT/SIGTERM), after removing what dead processes left behind
 /// (a `kill -9`ed capture keeps its entry).
 pub fn node(name: &str, domain: &str) -> Result<Node<Ipc>, String> {
+    let node = open_node(name, domain)?;
+    node.try_cleanup_dead_nodes();
+    Ok(node)
+}
+
+/// Removes what dead processes left in `domain`'s shared memory (`""`: the default
+/// domain): the nodes of an engine or capture killed with -9, and the segments of their
+/// services. Returns how many dead nodes were removed. The installation calls it at start
+/// whatever its effects, so a crash never leaves memory behind for long.
+pub fn remove_stale_nodes(domain: &str) -> Result<u64, String> {
+    let config = domain_config(domain)?;
+    let mut removed = 0;
+    Node::<Ipc>::list(&config, |state| {
+        if let NodeState::Dead(view) = state
+            && view.try_remove_stale_resources().is_ok()
+        {
+            removed += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| format!("cannot list the iceoryx2 nodes: {e:?}"))?;
+    Ok(removed)
+}
+
+/// iceoryx2's configuration for `domain` (its files named `iox2_<domain>_…`).
+fn domain_config(domain: &str) -> Result<Config, String> {
     // iceoryx2 reports its own defaults (no config file) as warnings; keep errors only.
     set_log_level(LogLevel::Error);
-    let node_name: NodeName = name
-        .try_into()
-        .map_err(|e| format!("node name {name:?}: {e:?}"))?;
     let mut config = Config::global_config().clone();
     if !domain.is_empty() {
         check_domain(domain)?;
         config.global.prefix = FileName::new(domain_prefix(domain).as_bytes())
             .map_err(|e| format!("domain {domain:?}: {e:?}"))?;
     }
-    let node = NodeBuilder::new()
+    Ok(config)
+}
+
+fn open_node(name: &str, domain: &str) -> Result<Node<Ipc>, String> {
+    let config = domain_config(domain)?;
+    let node_name: NodeName = name
+        .try_into()
+        .map_err(|e| format!("node name {name:?}: {e:?}"))?;
+    NodeBuilder::new()
         .name(&node_name)
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
-        .map_err(|e| format!("cannot create iceoryx2 node: {e:?} (is /dev/shm writable?)"))?;
-    node.try_cleanup_dead_nodes();
-    Ok(node)
+        .map_err(|e| format!("cannot create iceoryx2 node: {e:?} (is /dev/shm writable?)"))
 }
 
 /// Nanoseconds since the Unix epoch now (the clock of [`FrameHeader::capture_ns`]).

@@ -443,3 +443,44 @@ fn a_recording_replays_into_the_engine() {
     let _ = replay.wait();
     assert!(seen, "{:?}", app.world().resource::<Stereo>().counts);
 }
+
+/// The files of iceoryx2 `domain` in /dev/shm, with their sizes.
+fn shm_files(domain: &str) -> std::collections::BTreeMap<String, u64> {
+    let prefix = format!("iox2_{domain}_");
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(Result::ok)
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let size = e.metadata().ok()?.len();
+            name.starts_with(&prefix).then_some((name, size))
+        })
+        .collect()
+}
+
+/// A capture killed with -9 leaves its node and its service's segments (tens of MB) in
+/// /dev/shm; `remove_stale_nodes`, which the installation runs at start, removes them.
+#[test]
+fn shared_memory_left_by_a_killed_capture_is_removed() {
+    let domain = "noctiluca-test-stale";
+    // Whatever an earlier, interrupted run of this test left.
+    noctiluca_stereo::contract::remove_stale_nodes(domain).unwrap();
+    let before = shm_files(domain);
+    let capture = Capture::start(&service("stale"), &["--domain", domain]);
+    let t0 = Instant::now();
+    while shm_files(domain).values().sum::<u64>() < 1 << 20 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "no segment appeared"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let running = shm_files(domain);
+    capture.kill9();
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(shm_files(domain), running, "nothing goes by itself");
+    let removed = noctiluca_stereo::contract::remove_stale_nodes(domain).unwrap();
+    assert_eq!(removed, 1);
+    assert_eq!(shm_files(domain), before);
+}
