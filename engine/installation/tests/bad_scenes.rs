@@ -51,6 +51,41 @@ fn memory_a_scene_implies_is_bounded_at_check() {
         ),
         &["`water.spacing`", "in the tank's walls", "at most 4000000"],
     );
+    // Props sampled at the water's spacing: one far too large a prop, and many props
+    // each of which fits but that together exceed the budget.
+    let props_at = |spacing: f32, props: &str| {
+        format!(
+            "effects = [\"water\", \"props\"]\n[tank]\nmax = [4, 4, 4]\n\
+             [water]\nspacing = {spacing}\n[[water.block]]\nmax = [0.1, 0.1, 0.1]\n{props}"
+        )
+    };
+    let props = |props: &str| props_at(0.02, props);
+    refused(
+        d,
+        "big_prop.toml",
+        &props_at(0.01, "[[props.prop]]\nshape = \"ball\"\nradius = 1.9\n"),
+        &[
+            "`props.prop[0].shape`",
+            "prop `prop0` spans",
+            "cells of the water's 0.01 m spacing",
+        ],
+    );
+    let many: String = (0..40)
+        .map(|_| "[[props.prop]]\nshape = \"ball\"\nradius = 1\n".to_string())
+        .collect();
+    let (code, out) = check(d, "many_props.toml", &props(&many));
+    assert_eq!(code, Some(2), "{out}");
+    // Said once, at the prop that takes the scene past the budget, with what it holds.
+    assert_eq!(out.matches("error:").count(), 1, "{out}");
+    for says in [
+        "`props.prop[",
+        "water, ",
+        "in the tank's walls",
+        "in prop `prop0`",
+        "at most 4000000 in all",
+    ] {
+        assert!(out.contains(says), "no {says:?} in:\n{out}");
+    }
     // Bounds beyond any tank, and infinite in f32.
     for v in ["1e30", "1e39"] {
         refused(

@@ -10,7 +10,7 @@ use noctiluca_signals::{PropImpact, PropSurfaces, Touch, TrackedHands};
 use noctiluca_sph::{Water, WaterBuilder, WaterSet};
 
 use crate::path::{Interpolation, Keyframe, KeyframePath, Repeat};
-use crate::shape::{PropShape, load_mesh_points};
+use crate::shape::{self, PropShape, load_mesh_points};
 use crate::world::{HandTarget, MassSpec, PropKind, PropSpec, Props, PropsConfig};
 
 /// System sets of the props plugin.
@@ -447,6 +447,28 @@ impl Effect for PropsPlugin {
             let spec = read_prop(scene, p, i);
             if let Err(e) = inside_the_tank(&spec, &scene.tank) {
                 p.error("position", e);
+            }
+            // Sampled at the water's spacing (read first: props require water).
+            let spacing = p.sink().particles().spacing;
+            if let Some((s, h)) = spacing {
+                let layers = shape::boundary_layers(s, h);
+                let (cells, particles) = shape::boundary_estimate(&spec.shape, s, layers);
+                let claimed = p
+                    .sink()
+                    .particles()
+                    .claim(format!("in prop `{}`", spec.name), particles);
+                if cells > shape::MAX_PROP_LATTICE_CELLS {
+                    p.error(
+                        "shape",
+                        format!(
+                            "prop `{}` spans {cells:.3e} cells of the water's {s} m spacing; at most {:.0e} (a smaller prop or a larger spacing)",
+                            spec.name,
+                            shape::MAX_PROP_LATTICE_CELLS
+                        ),
+                    );
+                } else if let Err(e) = claimed {
+                    p.error("shape", format!("prop `{}`: the scene has {e}", spec.name));
+                }
             }
             if props.iter().any(|q: &PropSpec| q.name == spec.name) {
                 p.error("name", format!("a second prop called {:?}", spec.name));

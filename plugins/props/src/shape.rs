@@ -112,6 +112,57 @@ pub fn sample_boundary(shape: &dyn Shape, s: f32, layers: u32) -> Vec<Vec3> {
     pts
 }
 
+/// The layers of boundary particles under a prop's surface for water of spacing `s` and
+/// support radius `h`: ⌈h/s⌉, so a fluid particle at the surface has full support.
+pub fn boundary_layers(s: f32, h: f32) -> u32 {
+    (h / s - 1e-4).ceil().max(1.0) as u32
+}
+
+/// Beyond this many lattice cells in one prop's box [`sample_boundary`] would take
+/// seconds at start (it visits each): a prop far larger than the water's spacing.
+pub const MAX_PROP_LATTICE_CELLS: f64 = 32e6;
+
+/// What [`sample_boundary`] will make of `shape` at spacing `s` with `layers`, known
+/// before sampling (in f64, as a bad scene may overflow any integer): the lattice cells of
+/// its box it visits, and at most about how many boundary particles it keeps, a shell
+/// `layers + 1` cells deep under the surface (for a hull, the box's surface, which is
+/// larger than any convex shape's inside it).
+pub fn boundary_estimate(shape: &PropShape, s: f32, layers: u32) -> (f64, f64) {
+    use std::f64::consts::PI;
+    let Ok(shared) = shape.to_shared() else {
+        return (0.0, 0.0);
+    };
+    let aabb = shared.compute_local_aabb();
+    let size = (aabb.maxs - aabb.mins).as_dvec3();
+    let s = s as f64;
+    let n = (size / s).ceil().max(glam::DVec3::ONE);
+    let cells = n.x * n.y * n.z;
+    let area = match *shape {
+        PropShape::Ball { radius } => 4.0 * PI * (radius as f64).powi(2),
+        PropShape::Cuboid { half_extents: h } => {
+            let h = h.as_dvec3();
+            8.0 * (h.x * h.y + h.y * h.z + h.z * h.x)
+        }
+        PropShape::Capsule {
+            half_height,
+            radius,
+        } => {
+            let (h, r) = (half_height as f64, radius as f64);
+            4.0 * PI * r * r + 4.0 * PI * r * h
+        }
+        PropShape::Cylinder {
+            half_height,
+            radius,
+        } => {
+            let (h, r) = (half_height as f64, radius as f64);
+            2.0 * PI * r * r + 4.0 * PI * r * h
+        }
+        PropShape::Hull { .. } => 2.0 * (size.x * size.y + size.y * size.z + size.z * size.x),
+    };
+    let shell = area * (layers as f64 + 1.0) / (s * s);
+    (cells, shell.min(cells).max(1.0))
+}
+
 /// The largest mesh file read.
 pub const MAX_MESH_BYTES: u64 = 32 << 20;
 /// Vertices a mesh may declare at most.
@@ -287,6 +338,47 @@ mod tests {
             "{} cells, {expect} expected",
             pts.len()
         );
+    }
+
+    #[test]
+    fn the_estimate_before_sampling_bounds_what_sampling_makes() {
+        let s = 0.01;
+        let layers = boundary_layers(s, 2.0 * s);
+        let hull = PropShape::Hull {
+            points: (0..64)
+                .map(|i| {
+                    let (a, b) = (i as f32 * 0.7, i as f32 * 1.3);
+                    Vec3::new(a.cos() * b.sin(), b.cos(), a.sin() * b.sin()) * 0.08
+                })
+                .collect(),
+        };
+        for shape in [
+            PropShape::Ball { radius: 0.1 },
+            PropShape::Cuboid {
+                half_extents: Vec3::new(0.2, 0.05, 0.1),
+            },
+            PropShape::Cuboid {
+                half_extents: Vec3::new(0.003, 0.1, 0.05),
+            },
+            PropShape::Capsule {
+                half_height: 0.1,
+                radius: 0.03,
+            },
+            PropShape::Cylinder {
+                half_height: 0.02,
+                radius: 0.15,
+            },
+            hull,
+        ] {
+            let sampled = sample_boundary(&*shape.to_shared().unwrap().0, s, layers).len() as f64;
+            let (cells, estimate) = boundary_estimate(&shape, s, layers);
+            assert!(estimate >= sampled, "{shape:?}: {estimate} < {sampled}");
+            assert!(
+                estimate <= 4.0 * sampled,
+                "{shape:?}: {estimate} ≫ {sampled}"
+            );
+            assert!(cells >= estimate);
+        }
     }
 
     #[test]

@@ -183,7 +183,7 @@ impl Props {
     ) -> Result<Props, String> {
         let params = water.params().clone();
         let s = params.spacing;
-        let layers = (params.support_radius() / s - 1e-4).ceil().max(1.0) as u32;
+        let layers = shape::boundary_layers(s, params.support_radius());
         let mut world = PhysicsWorld::new();
         world.gravity = params.gravity;
         add_tank_walls(&mut world, tank);

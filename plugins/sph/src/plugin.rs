@@ -302,9 +302,8 @@ const SOLVERS: &[(&str, SolverKind)] = &[
 
 const BACKENDS: &[(&str, Backend)] = &[("cpu", Backend::Cpu), ("gpu", Backend::Gpu)];
 
-/// Beyond this a scene is almost surely a typo (a spacing in mm for a tank in m): water,
-/// wall and prop particles together.
-pub const MAX_PARTICLES: u64 = 4_000_000;
+/// Water, wall and prop particles together, at most (the scene's budget).
+pub use noctiluca_engine::scene::MAX_PARTICLES;
 
 /// Beyond this many particle-substeps a frame a scene is warned at load, with its cost:
 /// on a 2-core CPU (about 10 M a second) half a second a frame.
@@ -313,7 +312,10 @@ pub const MAX_CPU_PARTICLE_STEPS_PER_FRAME: f64 = 5e6;
 pub const MAX_GPU_PARTICLE_STEPS_PER_FRAME: f64 = 2e8;
 
 /// Neighbour-grid cells at most (the fluid's grid over the tank and the walls' over the
-/// padded tank, one cell per support radius; 8 bytes a cell each).
+/// padded tank, one cell per support radius; 8 bytes a cell each). With
+/// [`MAX_PARTICLES`] it keeps every GPU buffer of the solver within the 128 MiB that
+/// every adapter binds (WebGPU's minimum), so a scene `check` passes fits any GPU; the
+/// GPU backend still holds its buffers against the adapter's own limits at start.
 pub const MAX_GRID_CELLS: u64 = 32_000_000;
 
 /// The wall particles [`crate::boundary::BoundarySet::tank`] will place and the cells of
@@ -476,12 +478,20 @@ impl Effect for SphPlugin {
             }
         }
         let (walls, cells) = wall_particles_and_cells(&tank, &config.params);
-        if estimate + walls > MAX_PARTICLES as f64 {
+        let claimed = {
+            let mut budget = r.sink().particles();
+            budget.spacing = Some((config.params.spacing, config.params.support_radius()));
+            budget.claim_all([
+                ("water".to_string(), estimate),
+                ("in the tank's walls".to_string(), walls),
+            ])
+        };
+        if let Err(e) = claimed {
             r.error(
                 "spacing",
                 format!(
-                    "spacing {} m gives about {:.0} water particles and {:.0} in the tank's walls; at most {MAX_PARTICLES} in all (use a larger spacing or a smaller tank)",
-                    config.params.spacing, estimate, walls
+                    "spacing {} m gives {e} (use a larger spacing or a smaller tank)",
+                    config.params.spacing
                 ),
             );
         } else if cells > MAX_GRID_CELLS as f64 {

@@ -433,3 +433,18 @@ fn gpu_densities_belong_to_their_particles_after_advance() {
         "a density belongs to another particle: off by {worst} kg/m³"
     );
 }
+
+/// What `check` lets through (water and walls within `MAX_PARTICLES`, grids within
+/// `MAX_GRID_CELLS`) fits in the storage buffers of any GPU: WebGPU's minimum binding size,
+/// which every adapter offers.
+#[test]
+fn every_scene_check_passes_fits_the_smallest_gpu() {
+    use noctiluca_sph::plugin::{MAX_GRID_CELLS, MAX_PARTICLES};
+    let most = noctiluca_sph::gpu::largest_binding(
+        MAX_PARTICLES as f64,
+        MAX_PARTICLES as f64,
+        MAX_GRID_CELLS as f64,
+    );
+    let minimum = noctiluca_engine::wgpu::Limits::default().max_storage_buffer_binding_size as f64;
+    assert!(most <= minimum, "{most} > {minimum}");
+}

@@ -18,7 +18,7 @@ mod source;
 mod value;
 
 pub use error::{SceneError, SceneErrors};
-pub use reader::{Bounds, ErrorSink, SectionReader, did_you_mean};
+pub use reader::{Bounds, ErrorSink, MAX_PARTICLES, ParticleBudget, SectionReader, did_you_mean};
 pub use schema::{Key, KeyDoc};
 pub use source::{SourceFile, Span};
 pub use value::{Spanned, Table, Value};

@@ -12,12 +12,71 @@ use glam::Vec3;
 use std::cell::RefCell;
 use std::rc::Rc;
 
-/// Where errors of one file are collected.
+/// Where errors of one file are collected, with the scene's [`ParticleBudget`].
 #[derive(Clone)]
 pub struct ErrorSink {
     source: Rc<SourceFile>,
     errors: Rc<RefCell<Vec<(usize, SceneError)>>>,
     warnings: Rc<RefCell<Vec<(usize, SceneError)>>>,
+    budget: Rc<RefCell<ParticleBudget>>,
+}
+
+/// The particles (and so the memory) a whole scene will allocate: beyond this it is almost
+/// surely a typo (a spacing in mm for a tank in m).
+pub const MAX_PARTICLES: u64 = 4_000_000;
+
+/// What the scene's effects will allocate in particles, claimed by each as it reads its
+/// section (prerequisites first, so a prop sampled at the water's spacing finds it here),
+/// against [`MAX_PARTICLES`] for the scene as a whole.
+#[derive(Clone, Debug, Default)]
+pub struct ParticleBudget {
+    /// The particle spacing of the water and its kernel's support radius (m), for effects
+    /// that sample particles of their own at it.
+    pub spacing: Option<(f32, f32)>,
+    claims: Vec<(String, f64)>,
+    exceeded: bool,
+}
+
+impl ParticleBudget {
+    /// Claims about `n` particles for `what`. The claim that takes the scene past
+    /// [`MAX_PARTICLES`] gets an `Err` saying what the scene claims in all (that one only:
+    /// the scene is reported once).
+    pub fn claim(&mut self, what: impl Into<String>, n: f64) -> Result<(), String> {
+        self.claim_all([(what.into(), n)])
+    }
+
+    /// Several claims at once (one effect's kinds of particles), reported together.
+    pub fn claim_all(
+        &mut self,
+        claims: impl IntoIterator<Item = (String, f64)>,
+    ) -> Result<(), String> {
+        self.claims.extend(claims);
+        let total: f64 = self.claims.iter().map(|(_, n)| n).sum();
+        if total <= MAX_PARTICLES as f64 || self.exceeded {
+            return Ok(());
+        }
+        self.exceeded = true;
+        const SHOWN: usize = 4;
+        let mut parts: Vec<String> = self
+            .claims
+            .iter()
+            .take(SHOWN)
+            .map(|(what, n)| format!("{n:.0} {what}"))
+            .collect();
+        if self.claims.len() > SHOWN {
+            let rest: f64 = self.claims[SHOWN..].iter().map(|(_, n)| n).sum();
+            parts.push(format!("{rest:.0} in {} more", self.claims.len() - SHOWN));
+        }
+        Err(format!(
+            "about {total:.0} particles ({}); at most {MAX_PARTICLES} in all",
+            parts.join(", ")
+        ))
+    }
+
+    /// Particles claimed so far.
+    pub fn claimed(&self) -> f64 {
+        self.claims.iter().map(|(_, n)| n).sum()
+    }
 }
 
 impl ErrorSink {
@@ -26,7 +85,13 @@ impl ErrorSink {
             source,
             errors: Rc::default(),
             warnings: Rc::default(),
+            budget: Rc::default(),
         }
+    }
+
+    /// The scene's particle budget, shared by every section of the file.
+    pub fn particles(&self) -> std::cell::RefMut<'_, ParticleBudget> {
+        self.budget.borrow_mut()
     }
 
     pub fn source(&self) -> &SourceFile {

@@ -16,6 +16,14 @@ const USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
     .union(wgpu::BufferUsages::COPY_SRC)
     .union(wgpu::BufferUsages::COPY_DST);
 
+/// The largest storage buffer the solver binds for `particles` fluid particles,
+/// `boundary` boundary particles and `cells` cells of its largest grid (bytes, in f64 as
+/// a bad scene may overflow any integer): the 16-byte-per-particle arrays or a grid's
+/// cell starts. Held against the adapter's limits before anything is created.
+pub fn largest_binding(particles: f64, boundary: f64, cells: f64) -> f64 {
+    (particles.max(boundary) * 16.0).max((cells + 1.0) * 4.0)
+}
+
 /// A storage buffer holding `bytes`.
 fn init(device: &wgpu::Device, label: &str, bytes: &[u8]) -> wgpu::Buffer {
     // Zero-sized bindings are invalid: pad empty sets to one element.

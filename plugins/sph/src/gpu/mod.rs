@@ -30,6 +30,7 @@
 
 mod bodies;
 mod buffers;
+pub use buffers::largest_binding;
 mod density;
 mod density_error;
 mod derived;
@@ -181,6 +182,31 @@ pub struct GpuSolver {
     timer: Option<timing::PassTimer>,
 }
 
+/// Whether the solver's buffers for `n` water and `nb` boundary particles in grids of up
+/// to `cells` cells fit the `adapter`'s `limits`; else what they need and what it allows.
+fn fits_buffers(
+    limits: &wgpu::Limits,
+    adapter: &str,
+    n: u32,
+    nb: u32,
+    cells: u32,
+) -> Result<(), String> {
+    let biggest = buffers::largest_binding(n as f64, nb as f64, cells as f64);
+    let allowed = limits
+        .max_storage_buffer_binding_size
+        .min(limits.max_buffer_size);
+    if biggest <= allowed as f64 {
+        return Ok(());
+    }
+    Err(format!(
+        "{n} water and {nb} boundary particles in grids of up to {cells} cells need \
+         {:.1} MiB in one buffer; the GPU `{adapter}` allows {:.1} MiB (use a larger \
+         `water.spacing`, a smaller tank, or `water.backend = \"cpu\"`)",
+        biggest / 1048576.0,
+        allowed as f64 / 1048576.0
+    ))
+}
+
 impl GpuSolver {
     pub fn new(
         ctx: &GpuContext,
@@ -206,15 +232,9 @@ impl GpuSolver {
         let n = cpu.len() as u32;
         let boundary = cpu.boundary();
         let nb = boundary.len() as u32;
-        let limits = device.limits();
-        let biggest = (n.max(nb) as u64) * 16;
-        if biggest > limits.max_storage_buffer_binding_size {
-            return Err(format!(
-                "{n} particles need {biggest} bytes per buffer; the GPU allows {}",
-                limits.max_storage_buffer_binding_size
-            ));
-        }
         let p = Params::new(cpu);
+        let cells = p.grid.cells.max(boundary.grid.cell_start.len() as u32);
+        fits_buffers(&device.limits(), &ctx.info.name, n, nb, cells)?;
         let (initial, dt0) = plan::initial_state(cpu);
         let buffers = Buffers::new(device, cpu, &p, &initial);
         let shared_layout = shared_layout(device);
@@ -689,5 +709,32 @@ impl GpuSolver {
         let nb = self.nb as u64;
         let cells = self.cells as u64;
         n * Self::bytes_per_particle() as u64 + nb * 16 * 3 + cells * 4 * 3
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn buffers_beyond_the_adapters_limits_are_refused_with_what_they_need() {
+        let small = wgpu::Limits {
+            max_storage_buffer_binding_size: 1 << 20,
+            ..wgpu::Limits::default()
+        };
+        assert!(fits_buffers(&small, "tiny", 65_536, 1_000, 1_000).is_ok());
+        let e = fits_buffers(&small, "tiny", 65_537, 1_000, 1_000).unwrap_err();
+        assert!(
+            e.contains("1.0 MiB in one buffer") && e.contains("`tiny` allows 1.0 MiB"),
+            "{e}"
+        );
+        // The grid's cell starts, 4 bytes a cell.
+        assert!(fits_buffers(&small, "tiny", 10, 10, 300_000).is_err());
+        // The smaller of the binding and the buffer size limits.
+        let short = wgpu::Limits {
+            max_buffer_size: 1 << 16,
+            ..wgpu::Limits::default()
+        };
+        assert!(fits_buffers(&short, "short", 8_192, 0, 0).is_err());
     }
 }
