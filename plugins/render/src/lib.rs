@@ -5,6 +5,7 @@
 //! With the GPU water backend the splats read the simulation's buffers directly;
 //! with the CPU backend the positions are uploaded once per frame.
 
+mod awake;
 pub mod hud;
 mod renderer;
 pub mod window;

@@ -9,7 +9,7 @@ use noctiluca_engine::bevy_ecs::prelude::*;
 use noctiluca_engine::diagnostics::Diagnostics;
 use noctiluca_engine::glam::Vec3;
 use noctiluca_engine::gpu::GpuContext;
-use noctiluca_engine::scene::SceneInfo;
+use noctiluca_engine::scene::{OutputSettings, SceneInfo};
 use noctiluca_engine::wgpu;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -40,6 +40,7 @@ struct Runner<'a> {
     interrupted: bool,
     drag: Option<(MouseButton, (f64, f64))>,
     cursor: (f64, f64),
+    awake: Option<crate::awake::KeepAwake>,
 }
 
 /// Runs the app in a window until closed, Esc, the limits, or `stop`. When the GPU device
@@ -70,6 +71,7 @@ pub fn run_windowed(
         interrupted: false,
         drag: None,
         cursor: (0.0, 0.0),
+        awake: None,
     };
     event_loop
         .run_app(&mut runner)
@@ -266,10 +268,16 @@ impl ApplicationHandler for Runner<'_> {
                 r.size(),
             )
         };
+        let output = self.app().world().resource::<OutputSettings>().clone();
         let mut attrs = Window::default_attributes()
             .with_title(title)
             .with_inner_size(winit::dpi::PhysicalSize::new(w, h));
-        if settings.fullscreen {
+        if !output.monitor.is_empty() {
+            attrs = attrs.with_fullscreen(Some(Fullscreen::Borderless(named_monitor(
+                event_loop,
+                &output.monitor,
+            ))));
+        } else if settings.fullscreen {
             attrs = attrs.with_fullscreen(Some(Fullscreen::Borderless(None)));
         }
         let window = match event_loop.create_window(attrs) {
@@ -280,6 +288,12 @@ impl ApplicationHandler for Runner<'_> {
                 return;
             }
         };
+        if output.hide_cursor {
+            window.set_cursor_visible(false);
+        }
+        if output.keep_awake {
+            self.awake = crate::awake::KeepAwake::start();
+        }
         self.window = Some(window.clone());
         if let Err(e) = self.attach(&window) {
             self.error = Some(e);
@@ -341,6 +355,9 @@ impl ApplicationHandler for Runner<'_> {
     }
 
     fn about_to_wait(&mut self, event_loop: &ActiveEventLoop) {
+        if let Some(awake) = &mut self.awake {
+            awake.tick(std::time::Instant::now());
+        }
         if self.stop.load(Ordering::SeqCst) {
             self.interrupted = true;
             event_loop.exit();
@@ -348,6 +365,43 @@ impl ApplicationHandler for Runner<'_> {
         }
         if let Some(w) = &self.window {
             w.request_redraw();
+        }
+    }
+}
+
+/// The monitor called `name`, listing the monitors in the log; an unknown name is warned
+/// with the names there are, and the window goes on the primary monitor instead (`None`:
+/// the current one).
+fn named_monitor(
+    event_loop: &ActiveEventLoop,
+    name: &str,
+) -> Option<winit::monitor::MonitorHandle> {
+    let monitors: Vec<_> = event_loop.available_monitors().collect();
+    let describe = |m: &winit::monitor::MonitorHandle| {
+        let size = m.size();
+        format!(
+            "{} {}×{}",
+            m.name().unwrap_or_else(|| "(unnamed)".into()),
+            size.width,
+            size.height
+        )
+    };
+    let list = monitors.iter().map(describe).collect::<Vec<_>>().join(", ");
+    tracing::info!("monitors: {list}");
+    match monitors.iter().find(|m| m.name().as_deref() == Some(name)) {
+        Some(m) => {
+            tracing::info!("fullscreen on monitor {}", describe(m));
+            Some(m.clone())
+        }
+        None => {
+            let fallback = event_loop
+                .primary_monitor()
+                .or_else(|| monitors.first().cloned());
+            tracing::warn!(
+                "[output] monitor {name:?} is not connected (monitors: {list}); fullscreen on {}",
+                fallback.as_ref().map_or("the current one".into(), describe)
+            );
+            fallback
         }
     }
 }

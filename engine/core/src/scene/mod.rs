@@ -58,11 +58,17 @@ impl Default for Tank {
     }
 }
 
-/// Where and how big the output frames are.
+/// Where and how big the output frames are, and how a window takes the display.
 #[derive(Resource, Clone, Debug, PartialEq)]
 pub struct OutputSettings {
     pub width: u32,
     pub height: u32,
+    /// The monitor a window goes fullscreen on, as the system names it (`""`: none named).
+    pub monitor: String,
+    /// Hide the mouse cursor over the window.
+    pub hide_cursor: bool,
+    /// Keep the display from blanking (the screen saver and power saving) while running.
+    pub keep_awake: bool,
 }
 
 impl Default for OutputSettings {
@@ -70,6 +76,9 @@ impl Default for OutputSettings {
         OutputSettings {
             width: 640,
             height: 360,
+            monitor: String::new(),
+            hide_cursor: false,
+            keep_awake: true,
         }
     }
 }
@@ -124,6 +133,9 @@ const TANK_KEYS: &[Key<Tank>] = &[
 const OUTPUT_KEYS: &[Key<OutputSettings>] = &[
     crate::key!(u32 "width" => width, 16..=8192, "px", "frame width (a window's initial size)"),
     crate::key!(u32 "height" => height, 16..=8192, "px", "frame height"),
+    crate::key!(string "monitor" => monitor, "", "a window opens fullscreen on this monitor (its name, e.g. `HDMI-1`; the window's log lists them); unknown: the primary"),
+    crate::key!(bool "hide_cursor" => hide_cursor, "", "hide the mouse cursor over the window"),
+    crate::key!(bool "keep_awake" => keep_awake, "", "keep the display from blanking while a window runs (X11: screen saver and DPMS)"),
 ];
 
 /// The sections the engine reads, documented as the effects' are: `(section, rows)`, the
