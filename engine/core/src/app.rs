@@ -70,6 +70,14 @@ impl Resume {
     }
 }
 
+/// Outside the opening hours, how long to wait before the next frame (a frame at
+/// `[hours] closed_fps`); `None` while open.
+pub fn closed_pause(app: &App) -> Option<std::time::Duration> {
+    let opening = app.world().get_resource::<crate::hours::Opening>()?;
+    (!opening.open)
+        .then(|| std::time::Duration::from_secs_f64(1.0 / opening.hours.closed_fps.max(0.1)))
+}
+
 /// Why the app's GPU device was lost, if it has one and it was. A lost device cannot be
 /// used again: the installation then builds the app anew (a new device, pipelines and
 /// buffers, the scene from its start) with [`Resume::after`] and goes on.
@@ -144,10 +152,15 @@ impl Plugin for EnginePlugin {
                 Phase::Effects,
                 Phase::Output,
                 Phase::Render,
+                EngineSet::Report,
                 EngineSet::EndFrame,
             )
                 .chain(),
         );
+        // Outside the opening hours no phase runs: the scene idles dark.
+        for phase in Phase::ALL {
+            app.configure_sets(Frame, phase.run_if(crate::hours::scene_open));
+        }
         let (clock, mut diagnostics, mut health) = (
             SimClock::new(self.common.clock, self.options.clock_mode),
             Diagnostics::new(self.options.gpu_timing),
@@ -176,10 +189,16 @@ impl Plugin for EnginePlugin {
             .init_resource::<FrameImage>()
             .init_resource::<StartupErrors>()
             .insert_resource(crate::supervise::Supervisor::from_env())
-            .insert_resource(health);
+            .insert_resource(health)
+            .insert_resource(crate::hours::Opening::new(self.common.hours.clone()));
         app.add_systems(
             Frame,
-            (tick_clock, begin_frame_mark, inject_device_loss)
+            (
+                crate::hours::update_opening,
+                tick_clock,
+                begin_frame_mark,
+                inject_device_loss,
+            )
                 .chain()
                 .in_set(EngineSet::BeginFrame),
         )
@@ -323,6 +342,9 @@ pub fn run_headless(app: &mut App, limits: RunLimits, stop: &AtomicBool) -> RunO
         lost = device_lost(app);
         if lost.is_some() {
             break;
+        }
+        if let Some(pause) = closed_pause(app) {
+            std::thread::sleep(pause);
         }
     }
     RunOutcome {

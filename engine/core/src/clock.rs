@@ -112,6 +112,18 @@ impl SimClock {
         self.steps_this_frame as f64 * self.settings.fixed_dt
     }
 
+    /// Begins a frame outside the opening hours: simulated time stands still, and so does
+    /// the wall time it keeps pace with, so the scene resumes where it stopped, not behind.
+    pub fn begin_closed_frame(&mut self) {
+        if self.started {
+            self.sim_time += self.frame_dt();
+            self.frame += 1;
+        }
+        self.started = true;
+        self.steps_this_frame = 0;
+        self.accumulator = 0.0;
+    }
+
     /// Begins a frame given the wall time elapsed since the last one.
     pub fn begin_frame(&mut self, wall_elapsed: f64) {
         if self.started {
@@ -140,11 +152,15 @@ impl SimClock {
 }
 
 /// First system of every frame.
-pub(crate) fn tick_clock(mut clock: ResMut<SimClock>) {
+pub(crate) fn tick_clock(mut clock: ResMut<SimClock>, opening: Res<crate::hours::Opening>) {
     let now = Instant::now();
     let elapsed = clock.last.map_or(0.0, |t| (now - t).as_secs_f64());
     clock.last = Some(now);
-    clock.begin_frame(elapsed);
+    if opening.open {
+        clock.begin_frame(elapsed);
+    } else {
+        clock.begin_closed_frame();
+    }
 }
 
 #[cfg(test)]

@@ -32,6 +32,8 @@ pub struct HealthReport {
     pub uptime_s: f64,
     /// GPU devices lost (and replaced) so far.
     pub device_losses: u64,
+    /// Within the opening hours (`[hours]`); closed, the scene idles dark.
+    pub open: bool,
 }
 
 /// The latest report, and where it goes.
@@ -72,7 +74,7 @@ impl Health {
     }
 
     /// Renews the report when a period has passed (`now`); writes the file.
-    pub fn update(&mut self, clock: &SimClock, diag: &Diagnostics, now: Instant) {
+    pub fn update(&mut self, clock: &SimClock, diag: &Diagnostics, open: bool, now: Instant) {
         let (t0, f0) = *self.last.get_or_insert((self.started, 0));
         let span = now.duration_since(t0);
         if span < PERIOD && self.serial > 0 {
@@ -92,6 +94,7 @@ impl Health {
             camera: self.camera,
             uptime_s: now.duration_since(self.started).as_secs_f64(),
             device_losses: diag.device_losses,
+            open,
         };
         self.last = Some((now, clock.frame));
         self.serial += 1;
@@ -129,6 +132,9 @@ impl Health {
         if h.device_losses > 0 {
             line += &format!("   GPU lost {}", h.device_losses);
         }
+        if !h.open {
+            line += "   CLOSED";
+        }
         line
     }
 }
@@ -137,6 +143,7 @@ pub(crate) fn update_health(
     mut health: ResMut<Health>,
     clock: Res<SimClock>,
     diag: Res<Diagnostics>,
+    opening: Res<crate::hours::Opening>,
 ) {
-    health.update(&clock, &diag, Instant::now());
+    health.update(&clock, &diag, opening.open, Instant::now());
 }

@@ -16,6 +16,7 @@ pub mod effect;
 pub mod frame;
 pub mod gpu;
 pub mod health;
+pub mod hours;
 pub mod logging;
 pub mod phase;
 pub mod runtime_dir;
@@ -36,7 +37,7 @@ pub mod prelude {
     pub use crate::effect::{Effect, EffectRegistry};
     pub use crate::frame::{FrameCapture, FrameImage};
     pub use crate::gpu::GpuContext;
-    pub use crate::phase::{Frame, Phase};
+    pub use crate::phase::{EngineSet, Frame, Phase};
     pub use crate::scene::{Bounds, SceneCommon, ScenePlan, SectionReader, Tank};
     pub use bevy_app::{App, Plugin};
     pub use bevy_ecs::prelude::*;

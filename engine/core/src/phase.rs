@@ -47,5 +47,8 @@ impl Phase {
 #[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum EngineSet {
     BeginFrame,
+    /// After the phases, in every frame, even while the scene is closed (outside its
+    /// opening hours the phases do not run): reports such as the health's.
+    Report,
     EndFrame,
 }

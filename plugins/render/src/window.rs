@@ -3,7 +3,7 @@
 //! the debug views, F11 for fullscreen, Esc to quit.
 
 use crate::Renderer;
-use noctiluca_engine::app::{Resume, RunLimits, RunOutcome, device_lost};
+use noctiluca_engine::app::{Resume, RunLimits, RunOutcome, closed_pause, device_lost};
 use noctiluca_engine::bevy_app::App;
 use noctiluca_engine::bevy_ecs::prelude::*;
 use noctiluca_engine::diagnostics::Diagnostics;
@@ -15,7 +15,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use winit::application::ApplicationHandler;
 use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
-use winit::event_loop::{ActiveEventLoop, EventLoop};
+use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
 use winit::keyboard::{Key, NamedKey};
 use winit::window::{Fullscreen, Window, WindowId};
 
@@ -41,6 +41,9 @@ struct Runner<'a> {
     drag: Option<(MouseButton, (f64, f64))>,
     cursor: (f64, f64),
     awake: Option<crate::awake::KeepAwake>,
+    /// Outside the opening hours: the wait between frames.
+    closed_pause: Option<std::time::Duration>,
+    last_frame: std::time::Instant,
 }
 
 /// Runs the app in a window until closed, Esc, the limits, or `stop`. When the GPU device
@@ -72,6 +75,8 @@ pub fn run_windowed(
         drag: None,
         cursor: (0.0, 0.0),
         awake: None,
+        closed_pause: None,
+        last_frame: std::time::Instant::now(),
     };
     event_loop
         .run_app(&mut runner)
@@ -132,8 +137,31 @@ impl Runner<'_> {
         app.world_mut()
             .insert_resource(PresentTarget { view, format });
         app.update();
-        app.world_mut().remove_resource::<PresentTarget>();
+        let target = app.world_mut().remove_resource::<PresentTarget>();
         let ctx = self.app().world().resource::<GpuContext>().clone();
+        // Outside the opening hours nothing draws: the screen is black, a frame at
+        // `closed_fps`.
+        self.closed_pause = closed_pause(self.app());
+        if self.closed_pause.is_some()
+            && let Some(target) = target
+        {
+            let mut enc = ctx.device.create_command_encoder(&Default::default());
+            enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("closed: black"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &target.view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                ..Default::default()
+            });
+            ctx.queue.submit([enc.finish()]);
+        }
+        self.last_frame = std::time::Instant::now();
         ctx.queue.present(texture);
         drop(ctx);
         if let Some(why) = device_lost(self.app()) {
@@ -363,6 +391,14 @@ impl ApplicationHandler for Runner<'_> {
             event_loop.exit();
             return;
         }
+        if let Some(pause) = self.closed_pause {
+            let due = self.last_frame + pause;
+            if std::time::Instant::now() < due {
+                event_loop.set_control_flow(ControlFlow::WaitUntil(due));
+                return;
+            }
+        }
+        event_loop.set_control_flow(ControlFlow::Poll);
         if let Some(w) = &self.window {
             w.request_redraw();
         }

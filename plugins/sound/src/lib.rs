@@ -405,8 +405,9 @@ impl Sound {
 }
 
 impl Sound {
-    /// Sends the health report (`/health fps lag errors camera uptime device_losses`,
-    /// camera −1 without the stereo effect, 0 missing, 1 seen), once per report.
+    /// Sends the health report (`/health fps lag errors camera uptime device_losses open`,
+    /// camera −1 without the stereo effect, 0 missing, 1 seen; open 0 outside the opening
+    /// hours), once per report.
     pub fn send_health(&mut self, h: &noctiluca_engine::health::HealthReport) {
         let message = OscPacket::Message(OscMessage {
             addr: format!("{}/health", self.config.prefix),
@@ -421,6 +422,7 @@ impl Sound {
                 }),
                 OscType::Float(h.uptime_s as f32),
                 OscType::Int(h.device_losses.min(i32::MAX as u64) as i32),
+                OscType::Int(h.open as i32),
             ],
         });
         // A bundle of its own, as every packet the sound sends.
@@ -598,7 +600,8 @@ impl Plugin for SoundPlugin {
                         ask_for_light.in_set(Phase::Simulate),
                         send_sound.in_set(SoundSet::Send).in_set(Phase::Output),
                         send_impacts.in_set(SoundSet::Send).in_set(Phase::Output),
-                        send_health.in_set(SoundSet::Send).in_set(Phase::Output),
+                        // Also while closed (outside the opening hours).
+                        send_health.in_set(EngineSet::Report),
                     ),
                 );
             }

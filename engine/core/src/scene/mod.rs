@@ -114,6 +114,7 @@ pub struct SceneCommon {
     pub tank: Tank,
     pub clock: ClockSettings,
     pub output: OutputSettings,
+    pub hours: crate::hours::OpeningHours,
 }
 
 /// The scene's top-level keys (`effects` is read in code: it names the sections that follow).
@@ -161,6 +162,30 @@ pub fn common_keys() -> Vec<(&'static str, Vec<KeyDoc>)> {
         (
             "output",
             schema::doc_rows(OUTPUT_KEYS, &OutputSettings::default()),
+        ),
+        (
+            "hours",
+            vec![
+                KeyDoc::other(
+                    "open",
+                    "a list of \"HH:MM-HH:MM\" (or HH:MM:SS)",
+                    "the opening hours, local time (none: always open); a period past midnight belongs to the day it opens on",
+                ),
+                KeyDoc::other(
+                    "days",
+                    "a list of mon … sun",
+                    "the days it opens (none: every day)",
+                ),
+                KeyDoc {
+                    unit: "Hz".into(),
+                    default: "`1`".into(),
+                    ..KeyDoc::other(
+                        "closed_fps",
+                        "a number in [0.1, 30]",
+                        "frames a second while closed (dark: only the watchdog and the health report go on)",
+                    )
+                },
+            ],
         ),
     ]
 }
@@ -245,6 +270,9 @@ impl ScenePlan {
         let mut output = OutputSettings::default();
         out_r.read_keys(OUTPUT_KEYS, &mut output);
         out_r.finish();
+        let hours_r = top.table("hours");
+        let hours = crate::hours::OpeningHours::read(&hours_r);
+        hours_r.finish();
 
         // Effects: known names, no duplicates, prerequisites present.
         let requested = top.string_list("effects");
@@ -300,6 +328,7 @@ impl ScenePlan {
             tank,
             clock,
             output,
+            hours,
         };
 
         // Each requested effect reads its own section, prerequisites first.

@@ -246,7 +246,7 @@ impl SectionReader {
         &self.sink
     }
 
-    fn field(&self, key: &str) -> String {
+    pub fn field(&self, key: &str) -> String {
         if self.path.is_empty() {
             key.to_string()
         } else {
