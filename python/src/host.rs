@@ -182,6 +182,9 @@ pub struct PatternHost {
     arrays: Option<Box<FrameArrays>>,
     fallback: GlowParams,
     time: f64,
+    /// Events of loads that finished while a frame hook was waited for, reported by the
+    /// next [`PatternHost::update`] (a frame's outcome carries only its hook's own).
+    pending: Vec<HostEvent>,
 }
 
 /// How long an interrupted frame hook is given to end and report where it was.
@@ -303,6 +306,7 @@ impl PatternHost {
             arrays: Some(Box::default()),
             fallback: GlowParams::default(),
             time: 0.0,
+            pending: Vec::new(),
         };
         let mut events = Vec::new();
         match std::fs::read_to_string(path) {
@@ -371,7 +375,7 @@ impl PatternHost {
     /// the simulation time in seconds.
     pub fn update(&mut self, time: f64) -> Vec<HostEvent> {
         self.time = time;
-        let mut events = Vec::new();
+        let mut events = std::mem::take(&mut self.pending);
         self.drain(&mut events, None);
         if let Some((_, started, _)) = self.loading
             && started.elapsed() > self.config.load_budget
@@ -412,8 +416,10 @@ impl PatternHost {
         arrays: &mut FrameArrays,
         touches: &[TouchEvent],
     ) -> HookOutcome {
+        let mut pending = std::mem::take(&mut self.pending);
+        self.drain(&mut pending, None);
+        self.pending = pending;
         let mut events = Vec::new();
-        self.drain(&mut events, None);
         let Some(a) = &self.active else {
             return HookOutcome::None;
         };
@@ -453,7 +459,7 @@ impl PatternHost {
                         }
                     };
                 }
-                Ok(other) => self.handle(other, &mut events),
+                Ok(other) => self.handle_later(other),
                 Err(RecvTimeoutError::Timeout) => {
                     self.interrupt();
                     let e = self.overrun(arrays);
@@ -489,7 +495,6 @@ impl PatternHost {
             traceback: String::new(),
         };
         let deadline = Instant::now() + OVERRUN_GRACE;
-        let mut events = Vec::new();
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.recv(Some(left)) {
@@ -507,7 +512,7 @@ impl PatternHost {
                     return e;
                 }
                 // (A load cannot be in flight: frames are not sent while one is.)
-                Ok(other) => self.handle(other, &mut events),
+                Ok(other) => self.handle_later(other),
                 Err(_) => {
                     e.message.push_str(
                         "; it is still running (inside a call Python cannot interrupt), and no hook runs until it returns",
@@ -586,6 +591,13 @@ impl PatternHost {
             self.handle(r, events);
             next = self.recv(None).ok();
         }
+    }
+
+    /// [`handle`](Self::handle), its events kept for the next update.
+    fn handle_later(&mut self, reply: Reply) {
+        let mut events = Vec::new();
+        self.handle(reply, &mut events);
+        self.pending.append(&mut events);
     }
 
     fn handle(&mut self, reply: Reply, events: &mut Vec<HostEvent>) {

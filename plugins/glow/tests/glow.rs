@@ -502,3 +502,65 @@ fn a_reload_to_a_failing_pattern_never_shows_its_colours() {
         assert_eq!(g.pattern().unwrap().name, "good");
     }
 }
+
+/// A pattern with a frame hook is reloaded to a file that does not load (a syntax error),
+/// then to a good one: the failed load is reported as a fault with its line, though its
+/// reply arrives while the engine waits for a frame hook, and the good one becomes active.
+#[test]
+fn a_failed_reload_of_a_pattern_with_a_frame_hook_is_reported() {
+    let hook = |name: &str| {
+        format!(
+            "import noctiluca as nl\npattern = nl.Pattern('{name}', colour='#ff0000')\n\
+             @pattern.on_frame\ndef f(frame):\n    frame.color[:] = (0.0, 1.0, 0.0)\n"
+        )
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let pat = dir.path().join("p.py");
+    std::fs::write(&pat, hook("first")).unwrap();
+    let (mut w, _) = water(Backend::Cpu, Vec3::new(0.1, 0.1, 0.1));
+    let mut g = Glow::new(
+        &GlowConfig {
+            params: GlowParams::default(),
+            pattern: Some(pat.clone()),
+            host: HostConfig {
+                reload_interval: std::time::Duration::from_millis(10),
+                hook_budget: std::time::Duration::from_secs(2),
+                ..HostConfig::default()
+            },
+        },
+        &w,
+    )
+    .expect("glow");
+    let dt = 1.0 / 60.0;
+    let mut t = 0.0;
+    let mut until = |w: &mut Water, g: &mut Glow, done: &dyn Fn(&Glow) -> bool| {
+        let t0 = std::time::Instant::now();
+        while !done(g) && t0.elapsed() < std::time::Duration::from_secs(10) {
+            g.prepare(w, t);
+            w.advance(dt);
+            g.update(w, &[], t, dt);
+            t += dt as f64;
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+    };
+    let three = std::cell::Cell::new(0);
+    until(&mut w, &mut g, &|_| {
+        three.set(three.get() + 1);
+        three.get() > 3
+    });
+    std::fs::write(&pat, hook("second") + "x = (\n").unwrap();
+    until(&mut w, &mut g, &|g| g.faults() > 0);
+    assert_eq!(g.faults(), 1, "the failed reload was not reported");
+    let fault = g.last_fault().unwrap().to_string();
+    assert!(
+        fault.contains("p.py:6") && fault.contains("SyntaxError"),
+        "{fault}"
+    );
+    assert_eq!(g.pattern().unwrap().name, "first");
+    std::fs::write(&pat, hook("third")).unwrap();
+    until(&mut w, &mut g, &|g| {
+        g.pattern().is_some_and(|p| p.name == "third")
+    });
+    assert_eq!(g.pattern().unwrap().name, "third");
+    assert_eq!(g.faults(), 1);
+}
