@@ -66,6 +66,8 @@ pub struct Diagnostics {
     pub gpu_timing: bool,
     pub frames: u64,
     pub frame_cpu: Stat,
+    /// The CPU time of the last frame (s).
+    pub last_frame_s: f64,
     frame_samples: Vec<f32>,
     pub phases: [Stat; 5],
     pub gpu_passes: BTreeMap<&'static str, Stat>,
@@ -91,6 +93,7 @@ impl Default for Diagnostics {
             gpu_timing: false,
             frames: 0,
             frame_cpu: Stat::default(),
+            last_frame_s: 0.0,
             frame_samples: Vec::new(),
             phases: Default::default(),
             gpu_passes: BTreeMap::new(),
@@ -326,6 +329,7 @@ pub(crate) fn end_frame_mark(world: &mut World) {
     if let (Some(a), Some(b)) = (d.marks[0], d.marks[5]) {
         let t = (b - a).as_secs_f64();
         d.frame_cpu.add(t);
+        d.last_frame_s = t;
         if d.frame_samples.len() < 1 << 20 {
             d.frame_samples.push(t as f32);
         }

@@ -34,6 +34,10 @@ pub struct HealthReport {
     pub device_losses: u64,
     /// Within the opening hours (`[hours]`); closed, the scene idles dark.
     pub open: bool,
+    /// CPU time per frame over the last period (ms): median, 99th percentile, longest.
+    pub frame_ms_p50: f64,
+    pub frame_ms_p99: f64,
+    pub frame_ms_max: f64,
 }
 
 /// The latest report, and where it goes.
@@ -48,7 +52,12 @@ pub struct Health {
     /// Bumped with each new report (consumers send once per report).
     pub serial: u64,
     write_failed: bool,
+    /// Frame times (s) since the last report.
+    period: Vec<f32>,
 }
+
+/// Frame times kept per period at most (a period is a second: far above any frame rate).
+const MAX_PERIOD_FRAMES: usize = 100_000;
 
 impl Health {
     pub fn new(file: Option<PathBuf>) -> Self {
@@ -60,6 +69,7 @@ impl Health {
             latest: HealthReport::default(),
             serial: 0,
             write_failed: false,
+            period: Vec::new(),
         }
     }
 
@@ -76,10 +86,24 @@ impl Health {
     /// Renews the report when a period has passed (`now`); writes the file.
     pub fn update(&mut self, clock: &SimClock, diag: &Diagnostics, open: bool, now: Instant) {
         let (t0, f0) = *self.last.get_or_insert((self.started, 0));
+        if diag.frames > 0 && self.period.len() < MAX_PERIOD_FRAMES {
+            self.period.push(diag.last_frame_s as f32);
+        }
         let span = now.duration_since(t0);
         if span < PERIOD && self.serial > 0 {
             return;
         }
+        self.period.sort_by(f32::total_cmp);
+        let at = |q: f64| {
+            let n = self.period.len();
+            (n > 0).then(|| self.period[((n - 1) as f64 * q).round() as usize] as f64 * 1e3)
+        };
+        let (p50, p99, max) = (
+            at(0.5).unwrap_or(0.0),
+            at(0.99).unwrap_or(0.0),
+            at(1.0).unwrap_or(0.0),
+        );
+        self.period.clear();
         self.latest = HealthReport {
             fps: (clock.frame - f0) as f64 / span.as_secs_f64().max(1e-9),
             frame: clock.frame,
@@ -95,6 +119,9 @@ impl Health {
             uptime_s: now.duration_since(self.started).as_secs_f64(),
             device_losses: diag.device_losses,
             open,
+            frame_ms_p50: p50,
+            frame_ms_p99: p99,
+            frame_ms_max: max,
         };
         self.last = Some((now, clock.frame));
         self.serial += 1;
