@@ -826,7 +826,7 @@ fn health_is_reported_every_second_to_a_file_and_over_osc() {
     assert!(seen.len() >= 2, "{} health messages", seen.len());
     let last = seen.last().unwrap();
     assert!(
-        matches!(last.as_slice(), [rosc::OscType::Float(fps), rosc::OscType::Float(_), rosc::OscType::Int(_), rosc::OscType::Int(0), rosc::OscType::Float(up)] if *fps > 1.0 && *up >= 1.0),
+        matches!(last.as_slice(), [rosc::OscType::Float(fps), rosc::OscType::Float(_), rosc::OscType::Int(_), rosc::OscType::Int(0), rosc::OscType::Float(up), rosc::OscType::Int(0), rosc::OscType::Int(1)] if *fps > 1.0 && *up >= 1.0),
         "{last:?}"
     );
 }

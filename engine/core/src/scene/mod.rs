@@ -178,7 +178,7 @@ pub fn common_keys() -> Vec<(&'static str, Vec<KeyDoc>)> {
                 ),
                 KeyDoc {
                     unit: "Hz".into(),
-                    default: "`1`".into(),
+                    default: "1".into(),
                     ..KeyDoc::other(
                         "closed_fps",
                         "a number in [0.1, 30]",
