@@ -613,6 +613,8 @@ impl Glow {
 /// The light levels, budgets and declarative colours of `u` for every particle id, as a
 /// hook receives them (`arrays` sized for `states`).
 fn declarative_colours(states: &[FlashState], u: &GlowUniform, a: &mut FrameArrays) {
+    // A hook stuck past its budget keeps the arrays it was lent: these are then new.
+    a.resize(states.len());
     for (i, s) in states.iter().enumerate() {
         let l = model::level(s, u);
         a.light[i] = l;

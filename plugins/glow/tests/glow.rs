@@ -564,3 +564,51 @@ fn a_failed_reload_of_a_pattern_with_a_frame_hook_is_reported() {
     assert_eq!(g.pattern().unwrap().name, "third");
     assert_eq!(g.faults(), 1);
 }
+
+/// A frame hook blocked where Python cannot interrupt it (inside `time.sleep`) overruns
+/// its budget and keeps the frame's arrays: the glow goes on with the declarative colours
+/// of the pattern, frame after frame, and never indexes the arrays it no longer has.
+#[test]
+fn a_hook_stuck_past_its_budget_leaves_the_declarative_colours() {
+    let dir = tempfile::tempdir().unwrap();
+    let pat = dir.path().join("p.py");
+    std::fs::write(
+        &pat,
+        "import time\nimport noctiluca as nl\n\
+         pattern = nl.Pattern('stuck', colour='#ff0000', ambient=1.0, brightness=0.0)\n\
+         @pattern.on_frame\ndef f(frame):\n    time.sleep(0.6)\n",
+    )
+    .unwrap();
+    for backend in [Backend::Cpu, Backend::Gpu] {
+        let (mut w, _) = water(backend, Vec3::new(0.1, 0.1, 0.1));
+        let mut g = Glow::new(
+            &GlowConfig {
+                params: GlowParams::default(),
+                pattern: Some(pat.clone()),
+                host: HostConfig {
+                    hook_budget: std::time::Duration::from_millis(20),
+                    ..HostConfig::default()
+                },
+            },
+            &w,
+        )
+        .expect("glow");
+        let dt = 1.0 / 60.0;
+        for frame in 0..6 {
+            let t = frame as f64 * dt as f64;
+            g.prepare(&mut w, t);
+            w.advance(dt);
+            g.update(&mut w, &[], t, dt);
+            let e = g.read_emission();
+            assert!(
+                e.iter()
+                    .all(|c| (*c - Vec3::X.extend(1.0)).abs().max_element() < 1e-5),
+                "{backend:?}, frame {frame}: {:?}",
+                e[0]
+            );
+        }
+        assert!(g.faults() >= 1, "{backend:?}: the overrun was not reported");
+        // Let the sleeping hook return before the next backend's interpreter work.
+        std::thread::sleep(std::time::Duration::from_millis(700));
+    }
+}
