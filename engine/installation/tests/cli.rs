@@ -1,28 +1,13 @@
 //! The installation binary end to end: exit codes, headless frames, stats, signals.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+mod common;
 
-fn noctiluca() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_noctiluca"));
-    // Headless whatever the developer's session has.
-    c.env_remove("DISPLAY")
-        .env_remove("WAYLAND_DISPLAY")
-        .env_remove("RUST_LOG");
-    c
-}
+use common::{Xvfb, noctiluca, show};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn show(out: &Output) -> String {
-    format!(
-        "status {:?}\n--- stdout\n{}\n--- stderr\n{}",
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    )
 }
 
 /// A small, fast scene: few particles, small frames.
@@ -280,39 +265,15 @@ fn effects_lists_what_scenes_can_ask_for() {
 /// Skipped, saying so, where Xvfb is not installed (`.ci/setup` installs it).
 #[test]
 fn run_opens_a_window_when_a_display_exists() {
-    if Command::new("Xvfb")
-        .arg("-help")
-        .stderr(Stdio::null())
-        .status()
-        .is_err()
-    {
-        eprintln!("skipped: Xvfb is not installed");
-        return;
-    }
-    let display = format!(":{}", 100 + std::process::id() % 800);
-    let mut xvfb = Command::new("Xvfb")
-        .args([
-            display.as_str(),
-            "-screen",
-            "0",
-            "800x600x24",
-            "-nolisten",
-            "tcp",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let Some(x) = Xvfb::start(0) else { return };
     let dir = tempfile::tempdir().unwrap();
     let scene = small_scene(dir.path());
     let out = noctiluca()
-        .env("DISPLAY", &display)
+        .env("DISPLAY", &x.display)
         .args(["run", scene.to_str().unwrap(), "--frames", "3"])
         .output()
         .unwrap();
-    xvfb.kill().ok();
-    xvfb.wait().ok();
+    drop(x);
     assert!(out.status.success(), "{}", show(&out));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("window 64×48"), "{}", show(&out));

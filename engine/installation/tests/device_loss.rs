@@ -2,25 +2,10 @@
 //! builds the scene again on a new device and goes on, headless and in a window. The loss
 //! is injected by destroying the device on lavapipe (`run --lose-device-at N`, hidden).
 
+mod common;
+
+use common::{Xvfb, noctiluca, show};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-
-fn noctiluca() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_noctiluca"));
-    c.env_remove("DISPLAY")
-        .env_remove("WAYLAND_DISPLAY")
-        .env_remove("RUST_LOG");
-    c
-}
-
-fn show(out: &Output) -> String {
-    format!(
-        "status {:?}\n--- stdout\n{}\n--- stderr\n{}",
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    )
-}
 
 /// Water on the GPU backend, drawn: every GPU plugin of a scene without patterns.
 fn gpu_scene(dir: &Path) -> PathBuf {
@@ -139,35 +124,18 @@ fn a_lost_device_restarts_the_scene_on_a_new_device_and_the_run_goes_on() {
 /// window, and frames presented again. Skipped, saying so, without Xvfb.
 #[test]
 fn a_lost_device_in_a_window_draws_on_in_the_same_window() {
-    if Command::new("Xvfb")
-        .arg("-help")
-        .stderr(Stdio::null())
-        .status()
-        .is_err()
-    {
-        eprintln!("skipped: Xvfb is not installed");
-        return;
-    }
-    let display = format!(":{}", 100 + (std::process::id() + 400) % 800);
-    let mut xvfb = Command::new("Xvfb")
-        .args([&display, "-screen", "0", "800x600x24", "-nolisten", "tcp"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let Some(x) = Xvfb::start(400) else { return };
     let dir = tempfile::tempdir().unwrap();
     let scene = gpu_scene(dir.path());
     let stats = dir.path().join("stats.json");
     let out = noctiluca()
-        .env("DISPLAY", &display)
+        .env("DISPLAY", &x.display)
         .args(["run", scene.to_str().unwrap(), "--frames", "8"])
         .args(["--lose-device-at", "3", "--stats"])
         .arg(&stats)
         .output()
         .unwrap();
-    xvfb.kill().ok();
-    xvfb.wait().ok();
+    drop(x);
     assert!(out.status.success(), "{}", show(&out));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(

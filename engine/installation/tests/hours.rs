@@ -2,24 +2,9 @@
 //! simulated time standing still, and resumes on time where it stopped (not behind the
 //! clock); bad hours are refused at `check`.
 
-use std::process::{Command, Output};
+mod common;
 
-fn show(out: &Output) -> String {
-    format!(
-        "status {:?}\n--- stdout\n{}\n--- stderr\n{}",
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    )
-}
-
-fn noctiluca() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_noctiluca"));
-    c.env_remove("DISPLAY")
-        .env_remove("WAYLAND_DISPLAY")
-        .env_remove("RUST_LOG");
-    c
-}
+use common::{noctiluca, show};
 
 /// The local time of day `offset` seconds from now, as `[hours]` writes it.
 fn at(offset: i64) -> String {

@@ -2,53 +2,15 @@
 //! installation runs and may blank again after it; a monitor named is looked up, and an
 //! unknown one is said with the monitors there are. Skipped, saying so, without Xvfb.
 
+mod common;
+
+use common::{Xvfb, show};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use x11rb::connection::Connection;
 use x11rb::protocol::screensaver::{ConnectionExt as _, State};
 use x11rb::protocol::xproto::{Blanking, ConnectionExt as _, Exposures, ScreenSaver};
-
-fn show(out: &Output) -> String {
-    format!(
-        "status {:?}\n--- stdout\n{}\n--- stderr\n{}",
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    )
-}
-
-struct Xvfb(Child, String);
-
-impl Xvfb {
-    fn start(offset: u32) -> Option<Xvfb> {
-        if Command::new("Xvfb")
-            .arg("-help")
-            .stderr(Stdio::null())
-            .status()
-            .is_err()
-        {
-            eprintln!("skipped: Xvfb is not installed");
-            return None;
-        }
-        let display = format!(":{}", 100 + (std::process::id() + offset) % 800);
-        let child = Command::new("Xvfb")
-            .args([&display, "-screen", "0", "800x600x24", "-nolisten", "tcp"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        std::thread::sleep(Duration::from_millis(1500));
-        Some(Xvfb(child, display))
-    }
-}
-
-impl Drop for Xvfb {
-    fn drop(&mut self) {
-        self.0.kill().ok();
-        self.0.wait().ok();
-    }
-}
 
 fn scene(dir: &Path, output: &str) -> PathBuf {
     let p = dir.join("window.toml");
@@ -64,11 +26,10 @@ fn scene(dir: &Path, output: &str) -> PathBuf {
     p
 }
 
+/// The binary on `display`.
 fn noctiluca(display: &str) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_noctiluca"));
-    c.env("DISPLAY", display)
-        .env_remove("WAYLAND_DISPLAY")
-        .env_remove("RUST_LOG");
+    let mut c = common::noctiluca();
+    c.env("DISPLAY", display);
     c
 }
 
@@ -93,7 +54,7 @@ fn wait_for_saver(conn: &impl Connection, root: u32, on: bool, limit: Duration) 
 #[test]
 fn a_window_keeps_the_display_awake_while_it_runs() {
     let Some(x) = Xvfb::start(500) else { return };
-    let (conn, screen) = x11rb::connect(Some(&x.1)).unwrap();
+    let (conn, screen) = x11rb::connect(Some(&x.display)).unwrap();
     let root = conn.setup().roots[screen].root;
     // A screen saver that starts after 1 s without input.
     conn.set_screen_saver(1, 0, Blanking::DEFAULT, Exposures::DEFAULT)
@@ -106,7 +67,7 @@ fn a_window_keeps_the_display_awake_while_it_runs() {
     );
 
     let dir = tempfile::tempdir().unwrap();
-    let mut run = noctiluca(&x.1)
+    let mut run = noctiluca(&x.display)
         .args([
             "run",
             scene(dir.path(), "").to_str().unwrap(),
@@ -153,14 +114,14 @@ fn a_window_keeps_the_display_awake_while_it_runs() {
 #[test]
 fn keep_awake_off_leaves_the_display_to_its_own_settings() {
     let Some(x) = Xvfb::start(600) else { return };
-    let (conn, screen) = x11rb::connect(Some(&x.1)).unwrap();
+    let (conn, screen) = x11rb::connect(Some(&x.display)).unwrap();
     let root = conn.setup().roots[screen].root;
     conn.set_screen_saver(1, 0, Blanking::DEFAULT, Exposures::DEFAULT)
         .unwrap()
         .check()
         .unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let mut run = noctiluca(&x.1)
+    let mut run = noctiluca(&x.display)
         .args([
             "run",
             scene(dir.path(), "keep_awake = false").to_str().unwrap(),
@@ -180,7 +141,7 @@ fn keep_awake_off_leaves_the_display_to_its_own_settings() {
 fn an_unknown_monitor_is_said_with_the_monitors_there_are() {
     let Some(x) = Xvfb::start(700) else { return };
     let dir = tempfile::tempdir().unwrap();
-    let out = noctiluca(&x.1)
+    let out = noctiluca(&x.display)
         .args([
             "run",
             scene(dir.path(), "monitor = \"HDMI-9\"\nhide_cursor = true")
@@ -198,7 +159,7 @@ fn an_unknown_monitor_is_said_with_the_monitors_there_are() {
         show(&out)
     );
     // Xvfb's one monitor is called "screen": named, the window goes fullscreen on it.
-    let out = noctiluca(&x.1)
+    let out = noctiluca(&x.display)
         .args([
             "run",
             scene(dir.path(), "monitor = \"screen\"").to_str().unwrap(),
