@@ -9,7 +9,9 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::PyTraverseError;
 use pyo3::exceptions::{PyAttributeError, PyTimeoutError, PyTypeError, PyValueError};
+use pyo3::gc::PyVisit;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString, PyTuple};
 
@@ -120,6 +122,24 @@ pub struct PyPattern {
 
 #[pymethods]
 impl PyPattern {
+    /// The garbage collector's view of a pattern: its hooks (and a transition's target)
+    /// refer back to it through their module's globals, a cycle only the collector can
+    /// free. Without this every hot reload would keep the old module alive for good.
+    fn __traverse__(&self, visit: PyVisit<'_>) -> Result<(), PyTraverseError> {
+        visit.call(&self.on_frame)?;
+        visit.call(&self.on_touch)?;
+        if let Some(t) = &self.next {
+            visit.call(&t.target)?;
+        }
+        Ok(())
+    }
+
+    fn __clear__(&mut self) {
+        self.on_frame = None;
+        self.on_touch = None;
+        self.next = None;
+    }
+
     /// `Pattern("name", threshold=0.1, decay=0.2, colour=Ramp(...), ...)`; every keyword is
     /// one of `noctiluca.PARAMETERS`, `colour`, `shear` or `touch`.
     #[new]
@@ -701,6 +721,12 @@ pub fn load_source<'py>(
         }
     }
     let module = PyModule::from_code(py, &code, &file, &name)?;
+    // `from_code` registers the module in `sys.modules`, where every reload of a running
+    // installation would stay for good; it lives as long as its pattern instead (the
+    // pattern's functions hold its globals).
+    py.import("sys")?
+        .getattr("modules")?
+        .call_method1("pop", (name.to_string_lossy().as_ref(), py.None()))?;
     let p = module.getattr("pattern").map_err(|_| {
         PyAttributeError::new_err(format!(
             "{}: defines no `pattern` (write `pattern = noctiluca.Pattern(...)` at module level)",

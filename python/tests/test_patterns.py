@@ -177,3 +177,30 @@ def test_load_reports_a_file_without_a_pattern(tmp_path: Path) -> None:
     f.write_text("x = 1\n")
     with pytest.raises(AttributeError, match="defines no `pattern`"):
         nl.load(f)
+
+
+def test_loads_leave_no_module_behind_and_their_hooks_still_run(tmp_path: Path) -> None:
+    """A running installation reloads its pattern at every edit: each load's module lives
+    as long as its pattern, not in sys.modules for good; the hooks keep their globals."""
+    import gc
+    import sys
+
+    f = tmp_path / "p.py"
+    f.write_text(
+        "import sys, weakref\nimport noctiluca as nl\n"
+        "class Marker:\n    pass\nMARK = Marker()\nsys._noctiluca_marks.append(weakref.ref(MARK))\n"
+        "SCALE = 0.5\npattern = nl.Pattern('p', colour='#ffffff')\n"
+        "@pattern.on_frame\ndef paint(frame):\n    frame.color = frame.color * 0.0 + SCALE\n"
+    )
+    sys._noctiluca_marks = []
+    before = {k for k in sys.modules if k.startswith("noctiluca_pattern_")}
+    for _ in range(20):
+        p = nl.load(f)
+    assert {k for k in sys.modules if k.startswith("noctiluca_pattern_")} == before
+    gc.collect()
+    alive = sum(r() is not None for r in sys._noctiluca_marks)
+    assert alive == 1, f"{alive} of 20 loaded modules are still alive"
+    # The last one's hook still finds its module's globals.
+    frame = synthetic()
+    p.run_frame(frame)
+    assert np.allclose(np.asarray(frame.color), 0.5)

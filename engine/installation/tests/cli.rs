@@ -838,10 +838,10 @@ fn a_start_removes_the_shared_memory_a_killed_engine_left() {
         if !new.is_empty() {
             break new;
         }
-        assert!(
-            t0.elapsed().as_secs() < 60,
-            "the engine made no iceoryx2 files"
-        );
+        if t0.elapsed().as_secs() >= 60 {
+            engine.kill().ok();
+            panic!("the engine made no iceoryx2 files");
+        }
         std::thread::sleep(std::time::Duration::from_millis(100));
     };
     std::thread::sleep(std::time::Duration::from_millis(500));
