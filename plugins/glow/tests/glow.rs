@@ -598,7 +598,7 @@ fn a_hook_stuck_past_its_budget_leaves_the_declarative_colours() {
             let t = frame as f64 * dt as f64;
             g.prepare(&mut w, t);
             w.advance(dt);
-            g.update(&mut w, &[], t, dt);
+            g.update(&w, &[], t, dt);
             let e = g.read_emission();
             assert!(
                 e.iter()
