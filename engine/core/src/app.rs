@@ -65,7 +65,7 @@ impl Resume {
                 clock.frame
             )),
             device_losses: diag.device_losses + 1,
-            started: world.resource::<crate::health::Health>().started(),
+            started: diag.started(),
         }
     }
 }
@@ -161,16 +161,11 @@ impl Plugin for EnginePlugin {
         for phase in Phase::ALL {
             app.configure_sets(Frame, phase.run_if(crate::hours::scene_open));
         }
-        let (clock, mut diagnostics, mut health) = (
-            SimClock::new(self.common.clock, self.options.clock_mode),
-            Diagnostics::new(self.options.gpu_timing),
-            crate::health::Health::new(self.options.health_file.clone()),
-        );
+        let mut diagnostics = Diagnostics::new(self.options.gpu_timing);
         let clock = match &self.options.resume {
-            None => clock,
+            None => SimClock::new(self.common.clock, self.options.clock_mode),
             Some(r) => {
                 diagnostics.resume(r);
-                health.resume(r.started);
                 SimClock::resumed(
                     self.common.clock,
                     self.options.clock_mode,
@@ -189,7 +184,7 @@ impl Plugin for EnginePlugin {
             .init_resource::<FrameImage>()
             .init_resource::<StartupErrors>()
             .insert_resource(crate::supervise::Supervisor::from_env())
-            .insert_resource(health)
+            .insert_resource(crate::health::Health::new(self.options.health_file.clone()))
             .insert_resource(crate::hours::Opening::new(self.common.hours.clone()));
         app.add_systems(
             Frame,

@@ -115,23 +115,27 @@ impl SimClock {
     /// Begins a frame outside the opening hours: simulated time stands still, and so does
     /// the wall time it keeps pace with, so the scene resumes where it stopped, not behind.
     pub fn begin_closed_frame(&mut self) {
-        if self.started {
-            self.sim_time += self.frame_dt();
-            self.frame += 1;
-        }
-        self.started = true;
+        self.end_last_frame();
         self.steps_this_frame = 0;
         self.accumulator = 0.0;
     }
 
-    /// Begins a frame given the wall time elapsed since the last one.
-    pub fn begin_frame(&mut self, wall_elapsed: f64) {
-        if self.started {
+    /// Counts the frame before this one as done (none before the first).
+    fn end_last_frame(&mut self) -> bool {
+        let had = self.started;
+        if had {
             self.sim_time += self.frame_dt();
             self.frame += 1;
-            self.wall += wall_elapsed.max(0.0);
         }
         self.started = true;
+        had
+    }
+
+    /// Begins a frame given the wall time elapsed since the last one.
+    pub fn begin_frame(&mut self, wall_elapsed: f64) {
+        if self.end_last_frame() {
+            self.wall += wall_elapsed.max(0.0);
+        }
         self.steps_this_frame = match self.mode {
             ClockMode::Lockstep => 1,
             ClockMode::Realtime => {

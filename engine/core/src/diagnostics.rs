@@ -118,6 +118,12 @@ impl Diagnostics {
         }
     }
 
+    /// When the run began (kept across an app rebuilt after a lost GPU device): the
+    /// health's uptime.
+    pub fn started(&self) -> Instant {
+        self.started
+    }
+
     /// Goes on from an app that lost its GPU device: frame count, errors, uptime.
     pub fn resume(&mut self, r: &crate::app::Resume) {
         self.frames = r.frame;

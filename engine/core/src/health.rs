@@ -43,7 +43,6 @@ pub struct HealthReport {
 /// The latest report, and where it goes.
 #[derive(Resource, Debug)]
 pub struct Health {
-    started: Instant,
     file: Option<PathBuf>,
     last: Option<(Instant, u64)>,
     /// Set by the stereo effect each frame.
@@ -62,7 +61,6 @@ const MAX_PERIOD_FRAMES: usize = 100_000;
 impl Health {
     pub fn new(file: Option<PathBuf>) -> Self {
         Health {
-            started: Instant::now(),
             file,
             last: None,
             camera: None,
@@ -73,19 +71,9 @@ impl Health {
         }
     }
 
-    /// When the run began (kept across an app rebuilt after a lost GPU device).
-    pub fn started(&self) -> Instant {
-        self.started
-    }
-
-    /// Goes on with the uptime of the app this one replaces.
-    pub fn resume(&mut self, started: Instant) {
-        self.started = started;
-    }
-
     /// Renews the report when a period has passed (`now`); writes the file.
     pub fn update(&mut self, clock: &SimClock, diag: &Diagnostics, open: bool, now: Instant) {
-        let (t0, f0) = *self.last.get_or_insert((self.started, 0));
+        let (t0, f0) = *self.last.get_or_insert((diag.started(), 0));
         if diag.frames > 0 && self.period.len() < MAX_PERIOD_FRAMES {
             self.period.push(diag.last_frame_s as f32);
         }
@@ -116,7 +104,7 @@ impl Health {
                 .and_then(|e| e.lines().next())
                 .map(str::to_string),
             camera: self.camera,
-            uptime_s: now.duration_since(self.started).as_secs_f64(),
+            uptime_s: now.duration_since(diag.started()).as_secs_f64(),
             device_losses: diag.device_losses,
             open,
             frame_ms_p50: p50,

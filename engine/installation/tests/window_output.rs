@@ -51,16 +51,22 @@ fn wait_for_saver(conn: &impl Connection, root: u32, on: bool, limit: Duration) 
     false
 }
 
-#[test]
-fn a_window_keeps_the_display_awake_while_it_runs() {
-    let Some(x) = Xvfb::start(500) else { return };
+/// A connection to `x`, whose screen saver now starts after 1 s without input, and its
+/// root window.
+fn one_second_saver(x: &Xvfb) -> (x11rb::rust_connection::RustConnection, u32) {
     let (conn, screen) = x11rb::connect(Some(&x.display)).unwrap();
     let root = conn.setup().roots[screen].root;
-    // A screen saver that starts after 1 s without input.
     conn.set_screen_saver(1, 0, Blanking::DEFAULT, Exposures::DEFAULT)
         .unwrap()
         .check()
         .unwrap();
+    (conn, root)
+}
+
+#[test]
+fn a_window_keeps_the_display_awake_while_it_runs() {
+    let Some(x) = Xvfb::start(500) else { return };
+    let (conn, root) = one_second_saver(&x);
     assert!(
         wait_for_saver(&conn, root, true, Duration::from_secs(5)),
         "the saver never started"
@@ -114,12 +120,7 @@ fn a_window_keeps_the_display_awake_while_it_runs() {
 #[test]
 fn keep_awake_off_leaves_the_display_to_its_own_settings() {
     let Some(x) = Xvfb::start(600) else { return };
-    let (conn, screen) = x11rb::connect(Some(&x.display)).unwrap();
-    let root = conn.setup().roots[screen].root;
-    conn.set_screen_saver(1, 0, Blanking::DEFAULT, Exposures::DEFAULT)
-        .unwrap()
-        .check()
-        .unwrap();
+    let (conn, root) = one_second_saver(&x);
     let dir = tempfile::tempdir().unwrap();
     let mut run = noctiluca(&x.display)
         .args([

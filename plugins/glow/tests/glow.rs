@@ -52,6 +52,19 @@ fn glow(params: GlowParams, water: &Water) -> Glow {
     .expect("glow")
 }
 
+/// A glow running the pattern file `pattern` with the host's `host` settings.
+fn glow_with_pattern(pattern: &std::path::Path, host: HostConfig, water: &Water) -> Glow {
+    Glow::new(
+        &GlowConfig {
+            params: GlowParams::default(),
+            pattern: Some(pattern.to_path_buf()),
+            host,
+        },
+        water,
+    )
+    .expect("glow")
+}
+
 /// Runs `frames` frames; `touches(f)` gives frame f's touches.
 fn run(water: &mut Water, glow: &mut Glow, frames: u32, touches: impl Fn(u32) -> Vec<Touch>) {
     let dt = 1.0 / 60.0;
@@ -449,19 +462,15 @@ fn a_reload_to_a_failing_pattern_never_shows_its_colours() {
         let pat = dir.path().join("p.py");
         std::fs::write(&pat, good).unwrap();
         let (mut w, _) = water(backend, Vec3::new(0.1, 0.1, 0.1));
-        let mut g = Glow::new(
-            &GlowConfig {
-                params: GlowParams::default(),
-                pattern: Some(pat.clone()),
-                host: HostConfig {
-                    reload_interval: std::time::Duration::from_millis(10),
-                    hook_budget: std::time::Duration::from_secs(2),
-                    ..HostConfig::default()
-                },
+        let mut g = glow_with_pattern(
+            &pat,
+            HostConfig {
+                reload_interval: std::time::Duration::from_millis(10),
+                hook_budget: std::time::Duration::from_secs(2),
+                ..HostConfig::default()
             },
             &w,
-        )
-        .expect("glow");
+        );
         let dt = 1.0 / 60.0;
         let mut frame = 0u32;
         let mut step = |w: &mut Water, g: &mut Glow| {
@@ -518,19 +527,15 @@ fn a_failed_reload_of_a_pattern_with_a_frame_hook_is_reported() {
     let pat = dir.path().join("p.py");
     std::fs::write(&pat, hook("first")).unwrap();
     let (mut w, _) = water(Backend::Cpu, Vec3::new(0.1, 0.1, 0.1));
-    let mut g = Glow::new(
-        &GlowConfig {
-            params: GlowParams::default(),
-            pattern: Some(pat.clone()),
-            host: HostConfig {
-                reload_interval: std::time::Duration::from_millis(10),
-                hook_budget: std::time::Duration::from_secs(2),
-                ..HostConfig::default()
-            },
+    let mut g = glow_with_pattern(
+        &pat,
+        HostConfig {
+            reload_interval: std::time::Duration::from_millis(10),
+            hook_budget: std::time::Duration::from_secs(2),
+            ..HostConfig::default()
         },
         &w,
-    )
-    .expect("glow");
+    );
     let dt = 1.0 / 60.0;
     let mut t = 0.0;
     let mut until = |w: &mut Water, g: &mut Glow, done: &dyn Fn(&Glow) -> bool| {
@@ -581,18 +586,14 @@ fn a_hook_stuck_past_its_budget_leaves_the_declarative_colours() {
     .unwrap();
     for backend in [Backend::Cpu, Backend::Gpu] {
         let (mut w, _) = water(backend, Vec3::new(0.1, 0.1, 0.1));
-        let mut g = Glow::new(
-            &GlowConfig {
-                params: GlowParams::default(),
-                pattern: Some(pat.clone()),
-                host: HostConfig {
-                    hook_budget: std::time::Duration::from_millis(20),
-                    ..HostConfig::default()
-                },
+        let mut g = glow_with_pattern(
+            &pat,
+            HostConfig {
+                hook_budget: std::time::Duration::from_millis(20),
+                ..HostConfig::default()
             },
             &w,
-        )
-        .expect("glow");
+        );
         let dt = 1.0 / 60.0;
         for frame in 0..6 {
             let t = frame as f64 * dt as f64;

@@ -449,8 +449,8 @@ impl Effect for PropsPlugin {
                 p.error("position", e);
             }
             // Sampled at the water's spacing (read first: props require water).
-            let spacing = p.sink().particles().spacing;
-            if let Some((s, h)) = spacing {
+            let sampling = p.sink().particles().water_sampling;
+            if let Some((s, h)) = sampling {
                 let layers = shape::boundary_layers(s, h);
                 let (cells, particles) = shape::boundary_estimate(&spec.shape, s, layers);
                 let claimed = p

@@ -480,7 +480,7 @@ impl Effect for SphPlugin {
         let (walls, cells) = wall_particles_and_cells(&tank, &config.params);
         let claimed = {
             let mut budget = r.sink().particles();
-            budget.spacing = Some((config.params.spacing, config.params.support_radius()));
+            budget.water_sampling = Some((config.params.spacing, config.params.support_radius()));
             budget.claim_all([
                 ("water".to_string(), estimate),
                 ("in the tank's walls".to_string(), walls),

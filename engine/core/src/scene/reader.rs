@@ -32,7 +32,7 @@ pub const MAX_PARTICLES: u64 = 4_000_000;
 pub struct ParticleBudget {
     /// The particle spacing of the water and its kernel's support radius (m), for effects
     /// that sample particles of their own at it.
-    pub spacing: Option<(f32, f32)>,
+    pub water_sampling: Option<(f32, f32)>,
     claims: Vec<(String, f64)>,
     exceeded: bool,
 }
@@ -71,11 +71,6 @@ impl ParticleBudget {
             "about {total:.0} particles ({}); at most {MAX_PARTICLES} in all",
             parts.join(", ")
         ))
-    }
-
-    /// Particles claimed so far.
-    pub fn claimed(&self) -> f64 {
-        self.claims.iter().map(|(_, n)| n).sum()
     }
 }
 
