@@ -113,9 +113,10 @@ pub fn sample_boundary(shape: &dyn Shape, s: f32, layers: u32) -> Vec<Vec3> {
 }
 
 /// The layers of boundary particles under a prop's surface for water of spacing `s` and
-/// support radius `h`: ⌈h/s⌉, so a fluid particle at the surface has full support.
+/// support radius `h`: ⌈h/s⌉ as for the tank's walls, so a fluid particle at the surface
+/// has full support.
 pub fn boundary_layers(s: f32, h: f32) -> u32 {
-    (h / s - 1e-4).ceil().max(1.0) as u32
+    noctiluca_sph::boundary::layers(s as f64, h as f64) as u32
 }
 
 /// Beyond this many lattice cells in one prop's box [`sample_boundary`] would take

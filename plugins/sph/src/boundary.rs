@@ -123,8 +123,13 @@ struct Body {
 /// wall surface has complete support. In f64, so a scene's estimate cannot overflow.
 pub fn tank_lattice(ext: glam::DVec3, spacing: f64, h: f64) -> (glam::DVec3, f64) {
     let n = (ext / spacing).round().max(glam::DVec3::ONE);
-    let layers = (h / spacing - 1e-4).ceil().max(1.0);
-    (n, layers)
+    (n, layers(spacing, h))
+}
+
+/// Layers of boundary particles under a solid's surface, L = ⌈h/s⌉, for a lattice of
+/// spacing `spacing` and support radius `h`: the tank's walls and the props' shells.
+pub fn layers(spacing: f64, h: f64) -> f64 {
+    (h / spacing - 1e-4).ceil().max(1.0)
 }
 
 /// How many particles [`BoundarySet::tank`] places, and the padding of its grid (m).
