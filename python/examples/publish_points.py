@@ -5,83 +5,20 @@ A capture program in Python: here a synthetic hand circling in the water; replac
 
     python3 python/examples/publish_points.py --frames 300
 
-The layouts, type names and service settings below are the contract (README, "Stereo
-contract"); they must match the engine's exactly.
+The layouts, type names and service settings are the contract (README, "Stereo contract"):
+`python/capture/noctiluca_capture/contract.py` declares them, as the engine's must match.
 """
 import argparse
-import ctypes
 import math
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
-import iceoryx2 as iox2
 
-
-class StereoPoint(ctypes.Structure):
-    """One point, camera coordinates in metres; confidence 0…1."""
-
-    _fields_ = [
-        ("x", ctypes.c_float),
-        ("y", ctypes.c_float),
-        ("z", ctypes.c_float),
-        ("confidence", ctypes.c_float),
-    ]
-
-    @staticmethod
-    def type_name() -> str:
-        return "noctiluca::StereoPoint"
-
-
-class StereoFrameHeader(ctypes.Structure):
-    _fields_ = [
-        ("version", ctypes.c_uint32),      # 1
-        ("sensor_id", ctypes.c_uint32),
-        ("frame", ctypes.c_uint64),
-        ("capture_ns", ctypes.c_uint64),   # ns since the Unix epoch
-        ("point_count", ctypes.c_uint32),  # = number of points in the payload
-        ("flags", ctypes.c_uint32),        # 1: confidence is valid
-        ("nominal_fps", ctypes.c_float),
-        ("reserved", ctypes.c_uint32),
-    ]
-
-    @staticmethod
-    def type_name() -> str:
-        return "noctiluca::StereoFrameHeader"
-
-
-def open_publisher(service: str, max_points: int, domain: str = ""):
-    # A domain (the scene's stereo.domain) keeps installations on one machine apart: its
-    # nodes' files carry the prefix iox2_<domain>_.
-    config = iox2.config.default()
-    if domain:
-        config.global_cfg.prefix = iox2.FileName.new(f"iox2_{domain}_")
-    node = (
-        iox2.NodeBuilder.new()
-        .config(config)
-        .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
-        .create(iox2.ServiceType.Ipc)
-    )
-    node.try_cleanup_dead_nodes()
-    svc = (
-        node.service_builder(iox2.ServiceName.new(service))
-        .publish_subscribe(iox2.Slice[StereoPoint])
-        .user_header(StereoFrameHeader)
-        .max_publishers(4)
-        .max_subscribers(4)
-        .subscriber_max_buffer_size(2)
-        .history_size(1)
-        .subscriber_max_borrowed_samples(8)
-        .enable_safe_overflow(True)
-        .max_nodes(16)
-        .open_or_create()
-    )
-    publisher = (
-        svc.publisher_builder()
-        .initial_max_slice_len(max_points)
-        .allocation_strategy(iox2.AllocationStrategy.PowerOfTwo)
-        .create()
-    )
-    return node, svc, publisher
+# The contract's types and calls live in the stereo capture package beside this folder.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "capture"))
+from noctiluca_capture.contract import open_publisher, send_frame  # noqa: E402
 
 
 def frame_points(t: float, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -109,14 +46,8 @@ def main() -> None:
             pts = frame_points(time.monotonic() - start, a.points, rng)
             if a.bad_every and k % a.bad_every == 0:
                 pts[:10, 0] = np.nan
-            sample = publisher.loan_slice_uninit(len(pts))
-            h = sample.user_header().contents
-            h.version, h.sensor_id, h.frame = 1, a.sensor_id, k
-            h.capture_ns, h.point_count, h.flags = time.time_ns(), len(pts), 1
-            h.nominal_fps = a.fps
-            # One copy of the whole frame into shared memory.
-            ctypes.memmove(sample.payload_ptr, pts.ctypes.data, pts.nbytes)
-            sample.assume_init().send()
+            send_frame(publisher, pts, sensor_id=a.sensor_id, frame=k, capture_ns=time.time_ns(),
+                       nominal_fps=a.fps)
             time.sleep(max(0.0, start + (k + 1) / a.fps - time.monotonic()))
     finally:
         # Drop the ports before the node (docs/pitfalls.md).

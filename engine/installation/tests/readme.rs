@@ -34,14 +34,16 @@ fn every_effect_documents_its_keys() {
     }
 }
 
-/// The README's Python publisher makes the calls `python/examples/publish_points.py` makes
-/// (that example is what `the_python_publisher_example_reaches_the_engine` runs): the same
-/// service settings, and slices loaned in points, never bytes.
+/// The README's Python publisher makes the calls the Python contract module makes
+/// (`python/capture/noctiluca_capture/contract.py`, which the example publisher that
+/// `the_python_publisher_example_reaches_the_engine` runs and the stereo camera program
+/// both use): the same service settings, and slices loaned in points, never bytes.
 #[test]
 fn the_readme_python_publisher_is_the_tested_example() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
-    let example = std::fs::read_to_string(root.join("python/examples/publish_points.py")).unwrap();
+    let example =
+        std::fs::read_to_string(root.join("python/capture/noctiluca_capture/contract.py")).unwrap();
     let begin = readme.find("<!-- stereo-python:begin -->").expect("marker");
     let end = readme.find("<!-- stereo-python:end -->").expect("marker");
     let snippet = &readme[begin..end];

@@ -190,7 +190,7 @@ mod tests {
 
     #[test]
     fn layouts_match_the_documented_c_structs() {
-        // The README's table and python/examples/publish_points.py declare these.
+        // The README's table and python/capture/noctiluca_capture/contract.py declare these.
         assert_eq!(std::mem::size_of::<Point>(), 16);
         assert_eq!(std::mem::align_of::<Point>(), 4);
         assert_eq!(std::mem::size_of::<FrameHeader>(), 40);
