@@ -32,17 +32,25 @@ fn engine(dir: &Path, service: &str) -> App {
 
 /// As [`engine`], in iceoryx2 `domain`.
 fn engine_in(dir: &Path, service: &str, domain: &str) -> App {
+    let domain = if domain.is_empty() {
+        String::new()
+    } else {
+        format!("domain = {domain:?}\n")
+    };
+    engine_with(dir, service, &domain)
+}
+
+/// As [`engine`], with `extra` TOML at the end of the `[stereo]` table.
+fn engine_with(dir: &Path, service: &str, extra: &str) -> App {
     let text = format!(
         "name = \"stereo\"\neffects = [\"water\", \"stereo\"]\n[tank]\nmax = [1.2, 0.4, 0.4]\n\
          [water]\nspacing = 0.03\n[[water.block]]\nmax = [1.2, 0.24, 0.4]\n\
-         [stereo]\nservice = {service:?}\nfade = 0.4\n{}",
-        if domain.is_empty() {
-            String::new()
-        } else {
-            format!("domain = {domain:?}\n")
-        }
+         [stereo]\nservice = {service:?}\nfade = 0.4\n{extra}"
     );
-    let path = dir.join(format!("stereo{domain}.toml"));
+    // A file of its own per engine (two engines of a test may share a folder).
+    static SCENES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = SCENES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let path = dir.join(format!("stereo{n}.toml"));
     std::fs::write(&path, text).unwrap();
     let plan = ScenePlan::load(&path, &registry()).unwrap_or_else(|e| panic!("{e}"));
     plan.build_app(EngineOptions::default())
@@ -264,7 +272,7 @@ fn the_python_publisher_example_reaches_the_engine() {
     let mut app = engine(dir.path(), &svc);
     let script =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/examples/publish_points.py");
-    let mut child = Command::new(std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into()))
+    let mut child = Command::new(python())
         .arg(&script)
         .args([
             "--service",
@@ -322,7 +330,7 @@ fn two_domains_on_one_machine_share_nothing() {
     );
     let script =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/examples/publish_points.py");
-    let mut child = Command::new(std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into()))
+    let mut child = Command::new(python())
         .arg(&script)
         .args(["--service", &svc, "--domain", &db, "--frames", "600"])
         .stderr(Stdio::piped())
@@ -483,4 +491,116 @@ fn shared_memory_left_by_a_killed_capture_is_removed() {
     let removed = noctiluca_stereo::contract::remove_stale_nodes(domain).unwrap();
     assert_eq!(removed, 1);
     assert_eq!(shm_files(domain), before);
+}
+
+/// The stereo camera program (`python/capture/noctiluca-stereo`: OpenCV's semi-global
+/// matcher on a rendered camera pair, a ball circling 1 m in front of a textured wall)
+/// reaches the engine. Once it has learned the wall as background it sends the ball alone,
+/// and the engine finds one hand in the water, where the calibration (the camera 1.16 m
+/// over the tank's floor, looking down) puts the ball.
+#[test]
+fn the_stereo_camera_program_reaches_the_engine() {
+    let dir = tempfile::tempdir().unwrap();
+    let svc = service("stereo-camera");
+    let calibration =
+        "[stereo.calibration]\nrotation_deg = [90.0, 0.0, 0.0]\ntranslation = [0.6, 1.16, 0.2]\n";
+    let mut app = engine_with(dir.path(), &svc, calibration);
+    let program =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/capture/noctiluca-stereo");
+    let mut child = Command::new(python())
+        .arg(&program)
+        .args(["stereo", "--synthetic", "--size", "320x240", "--step", "2"])
+        .args([
+            "--learn-frames",
+            "4",
+            "--synthetic-frames",
+            "8",
+            "--fps",
+            "20",
+        ])
+        .args(["--service", &svc, "--seconds", "90"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python3");
+    let (seen, _) = run_until(&mut app, Duration::from_secs(60), |a| {
+        regions(a) > 0 && a.world().resource::<Stereo>().counts.frames > 10
+    });
+    let _ = child.kill();
+    let out = child.wait_with_output().unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    let s = app.world().resource::<Stereo>();
+    assert!(seen, "{:?}; the capture said: {said}", s.counts);
+    assert!(
+        said.contains("learning the background over 4 frames"),
+        "{said}"
+    );
+    let c = s.counts;
+    assert_eq!(c.frames_dropped, 0, "{c:?}");
+    // Foreground only: the wall 2 m away would land a metre under the tank's floor.
+    assert!(c.outside_tank * 20 < c.points, "{c:?}");
+    // One ball: the largest region holds nearly all the points (a stray cell of matcher
+    // noise may make a second, small one).
+    let all = s.grid().regions();
+    let r = *all.iter().max_by_key(|r| r.points).expect("a region");
+    let total: u32 = all.iter().map(|r| r.points).sum();
+    assert!(r.points * 10 > total * 9, "{all:?}");
+    // The ball's centre orbits (0.6 ± 0.15, 0.16 ± 0.15, 0.25 ± 0.05) in the tank; the
+    // camera sees its upper half.
+    assert!(
+        (r.centroid - Vec3::new(0.6, 0.2, 0.25)).length() < 0.25,
+        "{r:?}"
+    );
+}
+
+/// The rotation the alignment writes (`noctiluca_capture.align.rotation_xyz`, about x, then
+/// y, then z) is the one the engine reads (`Calibration::from_degrees`).
+#[test]
+fn the_python_alignment_and_the_engine_turn_points_alike() {
+    use noctiluca_stereo::ingest::Calibration;
+    let cases = [
+        ([90.0, 0.0, 0.0], [0.6, 1.2, 0.2], 1.0),
+        ([-119.0, -4.2, -179.0], [0.58, 1.29, 0.91], 1.0),
+        ([12.0, 34.0, 56.0], [0.0, 0.0, 0.0], 0.001),
+    ];
+    let points = [[0.0, 0.0, 1.0], [0.3, -0.2, 0.8], [1.0, 2.0, 3.0]];
+    let script = format!(
+        "import sys; sys.path.insert(0, {:?})\n\
+         from noctiluca_capture.align import TankCalibration\n\
+         for r, t, s in {cases:?}:\n    \
+         for p in TankCalibration(r, t, s).apply({points:?}):\n        print(*p)",
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../python/capture")
+            .display()
+    );
+    let out = Command::new(python())
+        .args(["-c", &script])
+        .output()
+        .expect("python3");
+    assert!(
+        out.status.success(),
+        "{script}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut lines = text.lines();
+    for (r, t, s) in cases {
+        let cal = Calibration::from_degrees(Vec3::from(r), Vec3::from(t), s);
+        for p in points {
+            let py: Vec<f32> = lines
+                .next()
+                .expect("a line per point")
+                .split(' ')
+                .map(|x| x.parse().unwrap())
+                .collect();
+            let rust = cal.apply(Vec3::from(p));
+            assert!(
+                (rust - Vec3::new(py[0], py[1], py[2])).length() < 1e-5,
+                "{r:?} {t:?} {s}: {p:?} → Rust {rust}, Python {py:?}"
+            );
+        }
+    }
+}
+
+fn python() -> String {
+    std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into())
 }
