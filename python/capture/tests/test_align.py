@@ -126,3 +126,26 @@ def test_write_scene_adds_or_replaces_a_sensor_table_and_refuses_what_it_cannot_
     with pytest.raises(AlignError, match="not valid TOML"):
         write_scene(scene, cal, None, "c")
     assert scene.read_text() == "[stereo\n", "a scene that cannot be edited is left as it was"
+
+
+def test_with_a_stereo_calibration_the_board_is_found_in_the_rectified_left_camera(tmp_path, capsys):
+    """The stereo source's points are in the rectified left camera (p_rect = R1 p_left):
+    the calibration align writes maps that frame into the tank."""
+    from noctiluca_capture.calibration import StereoCalibration
+
+    K = np.array([[640.0, 0, 322.0], [0, 641.0, 236.0], [0, 0, 1]])
+    D = np.array([-0.06, 0.015, 0.0004, -0.0002, 0.0])
+    stereo = StereoCalibration.from_pair((640, 480), K, D, K, D, rotation_xyz([1.0, -6.0, 0.5]),
+                                         np.array([-0.08, 0.002, 0.001]))
+    assert angle_deg(stereo.R1, np.eye(3)) > 2, "a rectification that turns the left camera"
+    cam, img = tank_view((0.6, 1.3, 0.9), (0.55, 0.0, 0.2), (0.45, 0.0, 0.06), (90, 0, 0), K=K, D=D)
+    cv2.imwrite(str(tmp_path / "left.png"), img)
+    stereo.save(tmp_path / "stereo.json")
+    scene = tmp_path / "scene.toml"
+    scene.write_text(SCENE)
+    assert main(["align", "--calibration", str(tmp_path / "stereo.json"), "--image", str(tmp_path / "left.png"),
+                 "--board-origin", "0.45,0,0.06", "--scene", str(scene)]) == 0, capsys.readouterr()
+    c = tomllib.loads(scene.read_text())["stereo"]["calibration"]
+    # Rectification turns the camera about its optical centre: the centre stays put.
+    assert np.linalg.norm(np.array(c["translation"]) - cam.position) < 0.01
+    assert angle_deg(rotation_xyz(c["rotation_deg"]), cam.rotation @ stereo.R1.T) < 1.0
