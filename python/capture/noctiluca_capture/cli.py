@@ -231,13 +231,14 @@ def cmd_stereo(a) -> int:
             if got is None:
                 break
             left, right, t_ns = got
+            learning = pipeline.background is not None and not pipeline.background.learned
             try:
                 pts = pipeline.process(left, right)
             except ValueError as e:  # images that do not fit the calibration
                 print(f"error: {e}", file=sys.stderr)
                 code = 2
                 break
-            if pipeline.background and not pipeline.background.learned:
+            if learning:
                 continue
             publisher.send(pts, t_ns)
             window_n += 1
@@ -433,9 +434,10 @@ translation = [0.6, 1.2, 0.2]
 
 def _add_source(p, calibration=True):
     g = p.add_argument_group("source (one of)")
-    g.add_argument("--left", help="left camera: /dev/videoN or an index")
-    g.add_argument("--right", help="right camera: /dev/videoN or an index")
-    g.add_argument("--side-by-side", metavar="DEVICE", help="one camera whose frame holds both views, left half left")
+    g.add_argument("--left", help="left camera: /dev/videoN, an index, or a video file recorded from it")
+    g.add_argument("--right", help="right camera, as --left")
+    g.add_argument("--side-by-side", metavar="DEVICE",
+                   help="one camera whose frame holds both views, left half left (or a video file of it)")
     g.add_argument("--pairs", metavar="DIR", help="replay the images DIR/left/NAME, DIR/right/NAME (looping)")
     g.add_argument("--synthetic", action="store_true", help="a rendered pair watching a ball circle (no camera needed)")
     p.add_argument("--size", metavar="WxH", help="each camera's image size (side by side: each half's)")

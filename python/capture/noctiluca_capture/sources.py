@@ -16,9 +16,21 @@ class SourceError(Exception):
     """A camera or folder that cannot be used; the message says which and why."""
 
 
+def is_file(device: str) -> bool:
+    """A video file (a recording replayed), not a camera: neither /dev/… nor an index."""
+    return not (device.isdigit() or device.startswith("/dev/"))
+
+
 def _open(device: str, size: tuple[int, int] | None, fps: float | None) -> cv2.VideoCapture:
+    if is_file(device):
+        if not Path(device).is_file():
+            raise SourceError(f"{device}: no such video file (a camera is /dev/videoN or its index)")
+        cap = cv2.VideoCapture(device)
+        if not cap.isOpened():
+            raise SourceError(f"{device}: not a video OpenCV can read")
+        return cap
     spec: int | str = int(device) if device.isdigit() else device
-    if isinstance(spec, str) and spec.startswith("/dev/") and not Path(spec).exists():
+    if isinstance(spec, str) and not Path(spec).exists():
         raise SourceError(f"{device}: no such device (`v4l2-ctl --list-devices` lists the cameras)")
     cap = cv2.VideoCapture(spec, cv2.CAP_V4L2)
     if not cap.isOpened():
@@ -37,8 +49,9 @@ def _grey(img: np.ndarray) -> np.ndarray:
 
 
 class TwoCameras:
-    """Two V4L2 cameras. Both are grabbed first and decoded after, so the pair is as close
-    in time as two unsynchronised cameras allow (cameras with a sync cable do better)."""
+    """Two V4L2 cameras (or two video files recorded from them, which end). Both are
+    grabbed first and decoded after, so the pair is as close in time as two unsynchronised
+    cameras allow (cameras with a sync cable do better)."""
 
     def __init__(self, left: str, right: str, size=None, fps=None):
         self.names = (left, right)
@@ -48,6 +61,8 @@ class TwoCameras:
         t = time.time_ns()
         for cap, name in zip(self.caps, self.names):
             if not cap.grab():
+                if is_file(name):
+                    return None
                 raise SourceError(f"{name}: the camera stopped delivering frames")
         frames = []
         for cap, name in zip(self.caps, self.names):
@@ -64,7 +79,7 @@ class TwoCameras:
 
 class SideBySide:
     """One camera whose frame holds the left view in its left half and the right in its right
-    (most USB stereo cameras)."""
+    (most USB stereo cameras), or a video file recorded from one."""
 
     def __init__(self, device: str, size=None, fps=None):
         self.name = device
@@ -74,6 +89,8 @@ class SideBySide:
         t = time.time_ns()
         ok, img = self.cap.read()
         if not ok:
+            if is_file(self.name):
+                return None
             raise SourceError(f"{self.name}: the camera stopped delivering frames")
         img = _grey(img)
         half = img.shape[1] // 2

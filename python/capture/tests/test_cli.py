@@ -50,3 +50,67 @@ def test_board_writes_a_printable_board_that_align_finds(tmp_path, capsys):
     code = main(["align", "--intrinsics", f"2000,2000,{img.shape[1] / 2},{img.shape[0] / 2}", "--image", str(tmp_path / "b.png")])
     assert code == 0
     assert "board: 24 corners" in capsys.readouterr().out
+
+
+def _synthetic_views(frames=6, empty=3):
+    from noctiluca_capture.sources import SyntheticPair
+    return SyntheticPair(size=(320, 240), f=300.0, frames=frames, empty_frames=empty, fps=0)
+
+
+def test_a_side_by_side_recording_is_split_into_the_two_views_and_ends_cleanly(tmp_path, capsys):
+    from noctiluca_capture.sources import SideBySide
+    src = _synthetic_views()
+    video = tmp_path / "sbs.mkv"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), 30, (640, 240), False)
+    for a, b in src.views:
+        w.write(np.hstack([a, b]))
+    w.release()
+    replay = SideBySide(str(video))
+    for a, b in src.views:
+        left, right, _ = replay.read()
+        np.testing.assert_array_equal(left, a)
+        np.testing.assert_array_equal(right, b)
+    assert replay.read() is None, "a recording ends; a camera that stops is an error"
+    StereoCalibration.ideal(300.0, (320, 240), 0.1).save(tmp_path / "cal.json")
+    code = main(["stereo", "--side-by-side", str(video), "--calibration", str(tmp_path / "cal.json"),
+                 "--learn-frames", "3", "--domain", "clitest", "--step", "1"])
+    for f in Path("/dev/shm").glob("iox2_clitest_*"):
+        f.unlink(missing_ok=True)
+    assert code == 0
+    # 9 frames: 3 to learn the wall, 6 with the ball sent.
+    assert "stereo: 6 frames sent" in capsys.readouterr().err
+
+
+def test_two_recorded_cameras_replay_as_a_pair(tmp_path):
+    from noctiluca_capture.sources import TwoCameras
+    src = _synthetic_views(frames=2, empty=1)
+    for side, k in (("l", 0), ("r", 1)):
+        w = cv2.VideoWriter(str(tmp_path / f"{side}.mkv"), cv2.VideoWriter_fourcc(*"FFV1"), 30, (320, 240), False)
+        for v in src.views:
+            w.write(v[k])
+        w.release()
+    pair = TwoCameras(str(tmp_path / "l.mkv"), str(tmp_path / "r.mkv"))
+    for a, b in src.views:
+        left, right, t = pair.read()
+        np.testing.assert_array_equal(left, a)
+        np.testing.assert_array_equal(right, b)
+        assert t > 0
+    assert pair.read() is None
+
+
+def test_collect_keeps_the_pairs_where_both_cameras_see_the_board(tmp_path, capsys):
+    from test_calibration import views
+    pairs = views(count=3)
+    for side in ("left", "right"):
+        (tmp_path / "in" / side).mkdir(parents=True)
+    blank = np.full((480, 640), 128, np.uint8)
+    for k, (a, b) in enumerate([pairs[0], (blank, pairs[1][1]), pairs[1], pairs[2]]):
+        cv2.imwrite(str(tmp_path / "in" / "left" / f"{k}.png"), a)
+        cv2.imwrite(str(tmp_path / "in" / "right" / f"{k}.png"), b)
+    code = main(["collect", "--pairs", str(tmp_path / "in"), "--board", "9x6", "--square", "0.03",
+                 "--count", "3", "--every", "0", "--out", str(tmp_path / "out")])
+    assert code == 0
+    assert "3 pairs" in capsys.readouterr().out
+    saved = sorted(p.name for p in (tmp_path / "out" / "left").iterdir())
+    assert saved == ["000.png", "001.png", "002.png"]
+    np.testing.assert_array_equal(cv2.imread(str(tmp_path / "out" / "left" / "001.png"), 0), pairs[1][0])
