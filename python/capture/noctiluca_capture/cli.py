@@ -32,7 +32,7 @@ from .calibration import CalibrationError, Checkerboard, StereoCalibration, cali
 from .contract import DEFAULT_SERVICE, Publisher
 from .matcher import MODES, MatchSettings, StereoMatcher
 from .pipeline import StereoPipeline
-from .sources import PairFolder, SideBySide, SourceError, SyntheticPair, TwoCameras
+from .sources import OneCamera, PairFolder, SideBySide, SourceError, SyntheticPair, TwoCameras
 
 
 class UsageError(Exception):
@@ -266,25 +266,15 @@ def cmd_stereo(a) -> int:
 
 def _one_image(a, cal: StereoCalibration | None):
     """The image the board is found in, and the intrinsics of the frame the points are in."""
+    size = _size(a.size) if a.size else None
     if a.image:
-        img = read_grey(Path(a.image))
-        where = a.image
-    elif a.device or a.side_by_side:
-        src = SideBySide(a.side_by_side) if a.side_by_side else None
-        if src is None:
-            from .sources import _open
-            cap = _open(a.device, _size(a.size) if a.size else None, None)
-            for _ in range(5):  # let the exposure settle
-                ok, img = cap.read()
-            cap.release()
-            if not ok:
-                raise SourceError(f"{a.device}: no frame")
-            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
-        else:
-            for _ in range(5):
-                img, _, _ = src.read()
-            src.close()
-        where = a.device or a.side_by_side
+        img, where = read_grey(Path(a.image)), a.image
+    elif a.side_by_side:
+        src = SideBySide(a.side_by_side, (2 * size[0], size[1]) if size else None)
+        img, where = _settled(src), a.side_by_side
+    elif a.device:
+        src = OneCamera(a.device, size)
+        img, where = _settled(src), a.device
     else:
         raise UsageError("give the board's image: --image FILE, --device DEVICE (a depth camera's infrared or colour node) or --side-by-side DEVICE")
     if cal is not None:
@@ -300,6 +290,18 @@ def _one_image(a, cal: StereoCalibration | None):
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
     D = np.array(_floats(a.distortion, 5, "--distortion")) if a.distortion else np.zeros(5)
     return img, K, D, where
+
+
+def _settled(src):
+    """A camera's fifth frame (the exposure settles), its left view for a stereo source."""
+    try:
+        for _ in range(5):
+            got = src.read()
+            if got is None:
+                raise SourceError("the recording ended before a frame")
+        return got[0]
+    finally:
+        src.close()
 
 
 def cmd_align(a) -> int:

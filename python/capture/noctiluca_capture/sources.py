@@ -77,9 +77,8 @@ class TwoCameras:
             c.release()
 
 
-class SideBySide:
-    """One camera whose frame holds the left view in its left half and the right in its right
-    (most USB stereo cameras), or a video file recorded from one."""
+class OneCamera:
+    """One camera's grey frames as (frame, None, capture_ns): what `align` reads a board from."""
 
     def __init__(self, device: str, size=None, fps=None):
         self.name = device
@@ -92,12 +91,23 @@ class SideBySide:
             if is_file(self.name):
                 return None
             raise SourceError(f"{self.name}: the camera stopped delivering frames")
-        img = _grey(img)
-        half = img.shape[1] // 2
-        return img[:, :half], img[:, half:2 * half], t
+        return _grey(img), None, t
 
     def close(self):
         self.cap.release()
+
+
+class SideBySide(OneCamera):
+    """One camera whose frame holds the left view in its left half and the right in its right
+    (most USB stereo cameras), or a video file recorded from one."""
+
+    def read(self):
+        got = super().read()
+        if got is None:
+            return None
+        img, _, t = got
+        half = img.shape[1] // 2
+        return img[:, :half], img[:, half:2 * half], t
 
 
 class PairFolder:

@@ -149,3 +149,24 @@ def test_with_a_stereo_calibration_the_board_is_found_in_the_rectified_left_came
     # Rectification turns the camera about its optical centre: the centre stays put.
     assert np.linalg.norm(np.array(c["translation"]) - cam.position) < 0.01
     assert angle_deg(rotation_xyz(c["rotation_deg"]), cam.rotation @ stereo.R1.T) < 1.0
+
+
+@pytest.mark.parametrize("source", ["--device", "--side-by-side"])
+def test_align_takes_its_image_from_a_camera(tmp_path, capsys, source):
+    """A camera (here a recording of one: the same code path past the open) gives the board's
+    image: its fifth frame, and the left half of a side-by-side frame."""
+    cam, img = tank_view((0.6, 1.3, 0.9), (0.55, 0.0, 0.2), (0.45, 0.0, 0.06), (90, 0, 0))
+    frame = img if source == "--device" else np.hstack([img, np.zeros_like(img)])
+    video = tmp_path / "camera.mkv"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), 30, frame.shape[::-1], False)
+    for _ in range(6):
+        w.write(frame)
+    w.release()
+    k = cam.K
+    code = main(["align", "--intrinsics", f"{k[0, 0]},{k[1, 1]},{k[0, 2]},{k[1, 2]}", source, str(video),
+                 "--board-origin", "0.45,0,0.06"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "board: 24 corners" in out, out
+    at = out.split("camera: at [")[1].split("]")[0]
+    assert np.linalg.norm(np.array([float(v) for v in at.split(",")]) - cam.position) < 0.01, out
