@@ -39,8 +39,11 @@ class Camera:
         uu, vv = np.meshgrid(u, v)
         pix = np.stack([uu.ravel(), vv.ravel()], axis=1).reshape(-1, 1, 2)
         if np.any(self.D):
-            norm = cv2.undistortPoints(pix, self.K, self.D, criteria=(
-                cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-10))
+            crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-10)
+            if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4
+                norm = cv2.undistortPointsIter(pix, self.K, self.D, None, None, crit)
+            else:  # OpenCV 5 takes the criteria in undistortPoints
+                norm = cv2.undistortPoints(pix, self.K, self.D, criteria=crit)
         else:
             k = self.K
             norm = (pix - [k[0, 2], k[1, 2]]) / [k[0, 0], k[1, 1]]
