@@ -41,7 +41,8 @@ pub(crate) struct RealtimeBench {
     #[arg(long, value_delimiter = ',', default_values_t = [4])]
     pbf_iterations: Vec<u32>,
     /// Also run SPlisHSPlasH's DFSPH (bench/peers/splishsplash_bench.py, PyPI
-    /// pysplishsplash) with its own adaptive step, at each tolerance.
+    /// pysplishsplash) with its own adaptive step, and salva3d's DFSPH (bench/peers/salva,
+    /// when built there) stepped by the same CFL rule, at each tolerance.
     #[arg(long)]
     peers: bool,
     /// CPU threads of the peer (OMP_NUM_THREADS; default: this process's rayon threads).
@@ -203,6 +204,19 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
                 Err(e) => eprintln!("warning: SPlisHSPlasH not run: {e}"),
             }
         }
+        for &t in &a.tolerance {
+            match salva(a.n, a.sim_time, t, peer_threads) {
+                Ok(row) => {
+                    eprintln!(
+                        "  salva3d dfsph{}: {:.2} wall s per simulated s",
+                        describe(Some(t), None),
+                        row.wall_per_sim()
+                    );
+                    rows.push(row);
+                }
+                Err(e) => eprintln!("warning: salva3d not run: {e}"),
+            }
+        }
     }
     print_table(&rows);
     if let Some(path) = &a.json {
@@ -291,27 +305,14 @@ fn splishsplash(n: u32, sim_time: f32, tolerance: f32, threads: usize) -> Result
         "/../../bench/peers/splishsplash_bench.py"
     );
     let python = std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into());
-    let out = Command::new(&python)
-        .arg(script)
+    let mut cmd = Command::new(&python);
+    cmd.arg(script)
         .args(["--n", &n.to_string(), "--solver", "dfsph"])
         .args(["--threads", &threads.to_string()])
         .args(["--sim-time", &sim_time.to_string()])
         .args(["--max-error", &(tolerance * 100.0).to_string()])
-        .args(["--max-error-v", &(tolerance * 100.0).to_string()])
-        .output()
-        .map_err(|e| format!("cannot run {python} {script}: {e}"))?;
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let line = stdout
-        .lines()
-        .rev()
-        .find(|l| l.starts_with('{'))
-        .ok_or_else(|| {
-            let err = String::from_utf8_lossy(&out.stderr);
-            let tail: String = err.lines().rev().take(3).collect::<Vec<_>>().join(" | ");
-            format!("{script} printed no result ({})", tail)
-        })?;
-    let v: Value =
-        serde_json::from_str(line).map_err(|e| format!("{script}: unreadable result: {e}"))?;
+        .args(["--max-error-v", &(tolerance * 100.0).to_string()]);
+    let v = peer_result(cmd, script)?;
     let num = |k: &str| v.get(k).and_then(Value::as_f64);
     let substeps = num("substeps").unwrap_or(0.0) as u64;
     let iterations = match (
@@ -335,6 +336,64 @@ fn splishsplash(n: u32, sim_time: f32, tolerance: f32, threads: usize) -> Result
         sim_s: num("sim_time_s").unwrap_or(f64::NAN),
         substeps,
         iterations,
+        max_iterations: None,
+        v_max: num("max_speed").unwrap_or(f64::NAN),
+        density_error: None,
+        finite: v.get("finite").and_then(Value::as_bool).unwrap_or(false),
+    })
+}
+
+/// The JSON line a peer prints last on stdout.
+fn peer_result(mut cmd: Command, what: &str) -> Result<Value, String> {
+    let out = cmd
+        .output()
+        .map_err(|e| format!("cannot run {what}: {e}"))?;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout
+        .lines()
+        .rev()
+        .find(|l| l.starts_with('{'))
+        .ok_or_else(|| {
+            let err = String::from_utf8_lossy(&out.stderr);
+            let tail: String = err.lines().rev().take(3).collect::<Vec<_>>().join(" | ");
+            format!("{what} printed no result ({tail})")
+        })?;
+    serde_json::from_str(line).map_err(|e| format!("{what}: unreadable result: {e}"))
+}
+
+/// salva3d's DFSPH over the same simulated time (bench/peers/salva, built there). Its own
+/// adaptive step is disabled in the crate, so the peer steps it by SPlisHSPlasH's CFL rule
+/// (0.5 · 0.4 · 2r / v_max, 0.1–5 ms); its divergence tolerance is 10 % as in the
+/// fixed-step comparison (bench/peers/README.md).
+fn salva(n: u32, sim_time: f32, tolerance: f32, threads: usize) -> Result<Row, String> {
+    let bin = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../bench/peers/salva/target/release/salva-peer-bench"
+    );
+    if !std::path::Path::new(bin).exists() {
+        return Err("not built: cd bench/peers/salva && cargo build --release".into());
+    }
+    let mut cmd = Command::new(bin);
+    cmd.args(["--n", &n.to_string(), "--solver", "dfsph"])
+        .args(["--threads", &threads.to_string()])
+        .args(["--sim-time", &sim_time.to_string()])
+        .args(["--max-density-error", &tolerance.to_string()]);
+    let v = peer_result(cmd, bin)?;
+    let num = |k: &str| v.get(k).and_then(Value::as_f64);
+    Ok(Row {
+        simulator: format!(
+            "salva3d {}",
+            v.get("version").and_then(Value::as_str).unwrap_or("?")
+        ),
+        backend: format!("cpu ×{threads}"),
+        solver: "dfsph".into(),
+        tolerance: Some(tolerance),
+        warm_start: None,
+        particles: num("particles").unwrap_or(0.0) as usize,
+        wall_s: num("wall_s").unwrap_or(f64::NAN),
+        sim_s: num("sim_time_s").unwrap_or(f64::NAN),
+        substeps: num("substeps").unwrap_or(0.0) as u64,
+        iterations: None,
         max_iterations: None,
         v_max: num("max_speed").unwrap_or(f64::NAN),
         density_error: None,

@@ -40,6 +40,12 @@ struct Args {
     min_iter: usize,
     max_iter: usize,
     viscosity: f32,
+    /// Run the first `sim_time` simulated seconds with an adaptive step instead of
+    /// `warmup` + `steps` fixed ones.
+    sim_time: Option<f64>,
+    cfl: f32,
+    dt_min: f32,
+    dt_max: f32,
 }
 
 fn usage() -> ! {
@@ -47,7 +53,8 @@ fn usage() -> ! {
         "usage: salva-peer-bench [--n 17] [--steps 100] [--warmup 20] [--threads 2] \
          [--dt SECONDS] [--solver dfsph|iisph] [--boundary-layers 1] \
          [--max-density-error 0.001] [--max-divergence-error 0.1] [--min-iter 2] \
-         [--max-iter 100] [--viscosity 0.01]"
+         [--max-iter 100] [--viscosity 0.01] [--sim-time T [--cfl 0.5] [--dt-min 0.0001] \
+         [--dt-max 0.005]]"
     );
     std::process::exit(2)
 }
@@ -64,7 +71,9 @@ fn parse_args() -> Args {
         n: 17,
         steps: 100,
         warmup: 20,
-        threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        threads: std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
         dt: None,
         solver: Solver::Dfsph,
         boundary_layers: 1,
@@ -73,6 +82,10 @@ fn parse_args() -> Args {
         min_iter: 2,
         max_iter: 100,
         viscosity: 0.01,
+        sim_time: None,
+        cfl: 0.5,
+        dt_min: 1e-4,
+        dt_max: 5e-3,
     };
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
@@ -101,6 +114,10 @@ fn parse_args() -> Args {
             "--min-iter" => a.min_iter = num(key, &val),
             "--max-iter" => a.max_iter = num(key, &val),
             "--viscosity" => a.viscosity = num(key, &val),
+            "--sim-time" => a.sim_time = Some(num(key, &val)),
+            "--cfl" => a.cfl = num(key, &val),
+            "--dt-min" => a.dt_min = num(key, &val),
+            "--dt-max" => a.dt_max = num(key, &val),
             _ => usage(),
         }
         i += 2;
@@ -141,7 +158,8 @@ fn tank_particles(n: usize, r: f64, layers: usize) -> Vec<Vector3<f32>> {
     for i in (1 - l)..=(mx + l) {
         for j in (1 - l)..=(my + l) {
             for k in (1 - l)..=(mz + l) {
-                let inside = (1..=mx).contains(&i) && (1..=my).contains(&j) && (1..=mz).contains(&k);
+                let inside =
+                    (1..=mx).contains(&i) && (1..=my).contains(&j) && (1..=mz).contains(&k);
                 if !inside {
                     out.push(Vector3::new(
                         (-r + 2.0 * r * i as f64) as f32,
@@ -218,11 +236,29 @@ fn main() {
     let _ = world.add_fluid(fluid);
     let _ = world.add_boundary(Boundary::new(boundary_pos, InteractionGroups::default()));
 
+    let steps = match args.sim_time {
+        Some(t) => format!("adaptive dt over {t} s"),
+        None => format!("dt={dt:.6} warmup={} steps={}", args.warmup, args.steps),
+    };
     eprintln!(
         "salva3d 0.11.0 {solver_name}: n={n} fluid={nfluid} boundary={nboundary} r={r:.6} h={h:.6} \
-         dt={dt:.6} threads={} parallel={parallel} warmup={} steps={}",
-        args.threads, args.warmup, args.steps
+         threads={} parallel={parallel} {steps}",
+        args.threads
     );
+
+    if let Some(t_end) = args.sim_time {
+        adaptive(
+            &mut world,
+            &args,
+            t_end,
+            r,
+            gravity,
+            nfluid,
+            nboundary,
+            solver_name,
+        );
+        return;
+    }
 
     // Each LiquidWorld::step(dt) is exactly one substep in salva 0.11 (its TimestepManager
     // returns the whole step; adaptive CFL substepping is disabled in the crate).
@@ -269,5 +305,61 @@ fn main() {
         args.threads,
         wall_s / substeps as f64,
         vsum / nfluid as f64
+    );
+}
+
+/// The first `t_end` simulated seconds with an adaptive step chosen here, since salva's own
+/// is disabled: SPlisHSPlasH's CFL rule, dt = cfl · 0.4 · 2r / v_max (its `cflMethod` 1,
+/// the diameter 2r), clamped to [dt_min, dt_max], with v_max the fastest fluid particle
+/// after the previous step (dt_max at rest). The step never passes `t_end`.
+#[allow(clippy::too_many_arguments)]
+fn adaptive(
+    world: &mut LiquidWorld,
+    args: &Args,
+    t_end: f64,
+    r: f32,
+    gravity: Vector3<f32>,
+    nfluid: usize,
+    nboundary: usize,
+    solver_name: &str,
+) {
+    let fastest = |w: &LiquidWorld| {
+        let f = w.fluids().iter().next().unwrap().1;
+        f.velocities.iter().map(|v| v.norm()).fold(0.0f32, f32::max)
+    };
+    let (mut t, mut substeps, mut dt_sum) = (0.0f64, 0usize, 0.0f64);
+    let t0 = Instant::now();
+    while t < t_end - 1e-9 {
+        let v = fastest(world);
+        let cfl_dt = if v > 0.0 {
+            args.cfl * 0.4 * 2.0 * r / v
+        } else {
+            args.dt_max
+        };
+        let dt = cfl_dt
+            .clamp(args.dt_min, args.dt_max)
+            .min((t_end - t) as f32);
+        world.step(dt, &gravity);
+        substeps += world.counters.nsubsteps.max(1);
+        t += dt as f64;
+        dt_sum += dt as f64;
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    let f = world.fluids().iter().next().unwrap().1;
+    let finite = f
+        .positions
+        .iter()
+        .zip(f.velocities.iter())
+        .all(|(p, v)| p.iter().all(|x| x.is_finite()) && v.iter().all(|x| x.is_finite()));
+    let vmax = fastest(world);
+    eprintln!(
+        "salva3d 0.11.0 {solver_name} adaptive: {substeps} substeps over {t:.4} s in {wall_s:.3} s wall; max|v|={vmax:.3} m/s; finite={finite}"
+    );
+    println!(
+        "{{\"peer\":\"salva3d\",\"version\":\"0.11.0\",\"solver\":\"{solver_name}\",\"particles\":{nfluid},\
+         \"boundary_particles\":{nboundary},\"substeps\":{substeps},\"mean_dt\":{:.6},\"threads\":{},\
+         \"precision\":\"f32\",\"wall_s\":{wall_s:.6},\"sim_time_s\":{t:.6},\"max_speed\":{vmax:.4},\"finite\":{finite}}}",
+        dt_sum / substeps.max(1) as f64,
+        args.threads
     );
 }
