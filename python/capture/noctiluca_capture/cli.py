@@ -29,9 +29,9 @@ import numpy as np
 from .align import AlignError, CharucoSpec, board_pose, camera_to_tank, write_scene
 from .background import Background
 from .calibration import CalibrationError, Checkerboard, StereoCalibration, calibrate, pair_files, read_grey
-from .contract import DEFAULT_SERVICE, Publisher
+from .contract import DEFAULT_SERVICE, ContractError, Publisher
 from .matcher import MODES, MatchSettings, StereoMatcher
-from .pipeline import StereoPipeline
+from .pipeline import StageTimes, StereoPipeline
 from .sources import OneCamera, PairFolder, SideBySide, SourceError, SyntheticPair, TwoCameras
 
 
@@ -252,6 +252,7 @@ def cmd_stereo(a) -> int:
                               f"{ms['rectify']:.1f}, match {ms['match']:.1f}, background {ms['background']:.1f}, "
                               f"points {ms['points']:.1f} ms)")
                 window_t, window_n, window_pts, window_lat = now, 0, 0, 0.0
+                pipeline.times = StageTimes()
     except SourceError as e:
         print(f"error: {e}", file=sys.stderr)
         code = 1
@@ -343,7 +344,7 @@ def cmd_bench(a) -> int:
         for _ in range(a.learn_frames):
             left, right, _ = src.read()
             pipeline.process(left, right)
-        pipeline.times = type(pipeline.times)()
+        pipeline.times = StageTimes()
         n_pts = 0
         t0 = time.perf_counter()
         for _ in range(a.frames):
@@ -550,5 +551,8 @@ def main(argv=None) -> int:
     except (UsageError, CalibrationError, AlignError, SourceError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except ContractError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 0

@@ -17,6 +17,11 @@ MAX_POINTS = 1 << 20
 DEFAULT_SERVICE = "noctiluca/stereo/points"
 
 
+class ContractError(Exception):
+    """iceoryx2 refused the service (another program opened it with other settings, or the
+    shared memory is full); the message says which service."""
+
+
 class StereoPoint(ctypes.Structure):
     """One point, camera coordinates in metres (x right, y down, z forward); confidence 0…1."""
 
@@ -56,6 +61,14 @@ def open_publisher(service: str, max_points: int, domain: str = ""):
     nodes' files carry the prefix `iox2_<domain>_`. Drop the publisher and the service
     before the node (docs/pitfalls.md).
     """
+    try:
+        return _open_publisher(service, max_points, domain)
+    except Exception as e:  # the binding raises its own exception types
+        where = f" in domain {domain!r}" if domain else ""
+        raise ContractError(f"service {service!r}{where}: iceoryx2 refused it: {e!r}") from e
+
+
+def _open_publisher(service: str, max_points: int, domain: str):
     import iceoryx2 as iox2
 
     config = iox2.config.default()

@@ -114,3 +114,12 @@ def test_collect_keeps_the_pairs_where_both_cameras_see_the_board(tmp_path, caps
     saved = sorted(p.name for p in (tmp_path / "out" / "left").iterdir())
     assert saved == ["000.png", "001.png", "002.png"]
     np.testing.assert_array_equal(cv2.imread(str(tmp_path / "out" / "left" / "001.png"), 0), pairs[1][0])
+
+
+def test_a_service_iceoryx2_refuses_exits_1_and_names_it(capsys):
+    code = main(["stereo", "--synthetic", "--size", "64x48", "--step", "1", "--synthetic-frames", "1", "--learn-frames", "1",
+                 "--service", "bad\x00name", "--domain", "clitest"])
+    for f in Path("/dev/shm").glob("iox2_clitest_*"):
+        f.unlink(missing_ok=True)
+    assert code == 1
+    assert "service 'bad\\x00name' in domain 'clitest': iceoryx2 refused it" in capsys.readouterr().err
