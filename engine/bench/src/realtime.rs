@@ -191,30 +191,20 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
     }
     if a.peers {
         let peer_threads = a.peer_threads.unwrap_or(threads);
-        for &t in &a.tolerance {
-            match splishsplash(a.n, a.sim_time, t, peer_threads) {
-                Ok(row) => {
-                    eprintln!(
-                        "  SPlisHSPlasH dfsph{}: {:.2} wall s per simulated s",
-                        describe(Some(t), None),
-                        row.wall_per_sim()
-                    );
-                    rows.push(row);
+        let peers: [(&str, PeerRun); 2] = [("SPlisHSPlasH", splishsplash), ("salva3d", salva)];
+        for (name, run) in peers {
+            for &t in &a.tolerance {
+                match run(a.n, a.sim_time, t, peer_threads) {
+                    Ok(row) => {
+                        eprintln!(
+                            "  {name} dfsph{}: {:.2} wall s per simulated s",
+                            describe(Some(t), None),
+                            row.wall_per_sim()
+                        );
+                        rows.push(row);
+                    }
+                    Err(e) => eprintln!("warning: {name} not run: {e}"),
                 }
-                Err(e) => eprintln!("warning: SPlisHSPlasH not run: {e}"),
-            }
-        }
-        for &t in &a.tolerance {
-            match salva(a.n, a.sim_time, t, peer_threads) {
-                Ok(row) => {
-                    eprintln!(
-                        "  salva3d dfsph{}: {:.2} wall s per simulated s",
-                        describe(Some(t), None),
-                        row.wall_per_sim()
-                    );
-                    rows.push(row);
-                }
-                Err(e) => eprintln!("warning: salva3d not run: {e}"),
             }
         }
     }
@@ -296,6 +286,10 @@ fn run_case(
         finite,
     })
 }
+
+/// A peer's DFSPH over the first simulated seconds: (lattice n, simulated s, tolerance,
+/// threads) → its row.
+type PeerRun = fn(u32, f32, f32, usize) -> Result<Row, String>;
 
 /// SPlisHSPlasH's DFSPH over the same simulated time, with its own adaptive step (CFL 0.5,
 /// 0.1–5 ms), through the peer script.

@@ -28,6 +28,15 @@ class CalibrationError(Exception):
     """Bad calibration input or file: the message says which file and what."""
 
 
+def parse_pair(text: str, what: str, expected: str, error=ValueError) -> tuple[int, int]:
+    """Two integers written AxB (a board, an image size); `error` says what was expected."""
+    try:
+        a, b = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise error(f"{what} {text!r}: expected {expected}")
+    return a, b
+
+
 @dataclass
 class Checkerboard:
     """A printed checkerboard: `inner` = (columns, rows) of inner corners, `square` in m."""
@@ -37,10 +46,7 @@ class Checkerboard:
 
     @staticmethod
     def parse(text: str, square: float) -> "Checkerboard":
-        try:
-            c, r = (int(x) for x in text.lower().split("x"))
-        except ValueError:
-            raise CalibrationError(f"board {text!r}: expected inner corners as COLUMNSxROWS, e.g. 9x6")
+        c, r = parse_pair(text, "board", "inner corners as COLUMNSxROWS, e.g. 9x6", CalibrationError)
         if not (2 <= c <= 64 and 2 <= r <= 64):
             raise CalibrationError(f"board {text!r}: inner corners must be 2…64 each way")
         if not (0 < square <= 1):

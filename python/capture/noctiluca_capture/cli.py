@@ -28,7 +28,8 @@ import numpy as np
 
 from .align import AlignError, CharucoSpec, board_pose, camera_to_tank, write_scene
 from .background import Background
-from .calibration import CalibrationError, Checkerboard, StereoCalibration, calibrate, pair_files, read_grey
+from .calibration import (CalibrationError, Checkerboard, StereoCalibration, calibrate, pair_files, parse_pair,
+                          read_grey)
 from .contract import DEFAULT_SERVICE, ContractError, Publisher
 from .matcher import MODES, MatchSettings, StereoMatcher
 from .pipeline import StageTimes, StereoPipeline
@@ -50,21 +51,14 @@ def _floats(text: str, n: int, what: str) -> list[float]:
 
 
 def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise UsageError(f"size {text!r}: expected WIDTHxHEIGHT, e.g. 640x480")
+    w, h = parse_pair(text, "size", "WIDTHxHEIGHT, e.g. 640x480", UsageError)
     if not (16 <= w <= 8192 and 16 <= h <= 8192):
         raise UsageError(f"size {text!r}: 16…8192 pixels each way")
     return w, h
 
 
 def _pair(text: str, what: str) -> tuple[int, int]:
-    try:
-        a, b = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise UsageError(f"{what} {text!r}: expected COLUMNSxROWS, e.g. 5x7")
-    return a, b
+    return parse_pair(text, what, "COLUMNSxROWS, e.g. 7x5", UsageError)
 
 
 def _say(quiet: bool, msg: str) -> None:
