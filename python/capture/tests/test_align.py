@@ -1,5 +1,6 @@
 """Camera-to-tank alignment from a synthetic view of a ChArUco board at a known place."""
 import math
+from pathlib import Path
 import tomllib
 
 import cv2
@@ -170,3 +171,18 @@ def test_align_takes_its_image_from_a_camera(tmp_path, capsys, source):
     assert "board: 24 corners" in out, out
     at = out.split("camera: at [")[1].split("]")[0]
     assert np.linalg.norm(np.array([float(v) for v in at.split(",")]) - cam.position) < 0.01, out
+
+
+def test_the_shipped_stereo_scene_takes_an_alignment_and_keeps_the_rest(tmp_path):
+    shipped = Path(__file__).resolve().parents[3] / "scenes" / "stereo.toml"
+    scene = tmp_path / "stereo.toml"
+    scene.write_text(shipped.read_text())
+    before = tomllib.loads(scene.read_text())
+    cal = TankCalibration(np.array([100.0, -2.5, 1.0]), np.array([0.6, 1.25, 0.9]))
+    assert "replaced [stereo.calibration]" in write_scene(scene, cal, None, "aligned")
+    after = tomllib.loads(scene.read_text())
+    assert after["stereo"]["calibration"] == {"rotation_deg": [100.0, -2.5, 1.0], "translation": [0.6, 1.25, 0.9],
+                                              "scale": 1.0}
+    after["stereo"].pop("calibration")
+    before["stereo"].pop("calibration")
+    assert after == before
