@@ -65,6 +65,16 @@ fn glow_with_pattern(pattern: &std::path::Path, host: HostConfig, water: &Water)
     .expect("glow")
 }
 
+/// A host that looks for changes to the pattern file every 10 ms and gives hooks 2 s (the
+/// reload tests: edits are seen at once, and a slow CI machine does not interrupt a hook).
+fn quick_reloads() -> HostConfig {
+    HostConfig {
+        reload_interval: std::time::Duration::from_millis(10),
+        hook_budget: std::time::Duration::from_secs(2),
+        ..HostConfig::default()
+    }
+}
+
 /// Runs `frames` frames; `touches(f)` gives frame f's touches.
 fn run(water: &mut Water, glow: &mut Glow, frames: u32, touches: impl Fn(u32) -> Vec<Touch>) {
     let dt = 1.0 / 60.0;
@@ -462,15 +472,7 @@ fn a_reload_to_a_failing_pattern_never_shows_its_colours() {
         let pat = dir.path().join("p.py");
         std::fs::write(&pat, good).unwrap();
         let (mut w, _) = water(backend, Vec3::new(0.1, 0.1, 0.1));
-        let mut g = glow_with_pattern(
-            &pat,
-            HostConfig {
-                reload_interval: std::time::Duration::from_millis(10),
-                hook_budget: std::time::Duration::from_secs(2),
-                ..HostConfig::default()
-            },
-            &w,
-        );
+        let mut g = glow_with_pattern(&pat, quick_reloads(), &w);
         let dt = 1.0 / 60.0;
         let mut frame = 0u32;
         let mut step = |w: &mut Water, g: &mut Glow| {
@@ -527,15 +529,7 @@ fn a_failed_reload_of_a_pattern_with_a_frame_hook_is_reported() {
     let pat = dir.path().join("p.py");
     std::fs::write(&pat, hook("first")).unwrap();
     let (mut w, _) = water(Backend::Cpu, Vec3::new(0.1, 0.1, 0.1));
-    let mut g = glow_with_pattern(
-        &pat,
-        HostConfig {
-            reload_interval: std::time::Duration::from_millis(10),
-            hook_budget: std::time::Duration::from_secs(2),
-            ..HostConfig::default()
-        },
-        &w,
-    );
+    let mut g = glow_with_pattern(&pat, quick_reloads(), &w);
     let dt = 1.0 / 60.0;
     let mut t = 0.0;
     let mut until = |w: &mut Water, g: &mut Glow, done: &dyn Fn(&Glow) -> bool| {

@@ -62,8 +62,10 @@ class Background:
         # Isolated pixels are noise, not a hand.
         fore = cv2.morphologyEx(fore.astype(np.uint8), cv2.MORPH_OPEN, self._kernel).astype(bool)
         back = valid & ~fore
-        bg[back] += self.refresh_rate * (disparity[back] - np.nan_to_num(bg[back]))
-        newly = back & ~np.isfinite(bg)
+        known = np.isfinite(bg)
+        follow = back & known
+        bg[follow] += self.refresh_rate * (disparity[follow] - bg[follow])
+        newly = back & ~known  # matched where no background was known, and not foreground
         bg[newly] = disparity[newly]
         self._age[fore] += 1
         self._age[~fore] = 0
