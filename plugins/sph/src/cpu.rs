@@ -568,12 +568,16 @@ impl CpuSolver {
                     let (js, gs) = lists.fluid.row(i);
                     for (&j, g) in js.iter().zip(gs) {
                         let j = j as usize;
-                        add(vel[j].truncate() - vi, *g, c.m / rho[j]);
+                        add(vel[j].truncate() - vi, g.truncate(), c.m / rho[j]);
                     }
                     let (bs, gs) = lists.boundary.row(i);
                     for (&b, g) in bs.iter().zip(gs) {
                         let b = b as usize;
-                        add(c.b.velocities[b].truncate() - vi, *g, c.b.psi[b] / rho0);
+                        add(
+                            c.b.velocities[b].truncate() - vi,
+                            g.truncate(),
+                            c.b.psi[b] / rho0,
+                        );
                     }
                 } else {
                     c.fluid(xi, |j, x, r| {
@@ -802,27 +806,26 @@ impl CpuSolver {
         let (kc, m) = (self.kc, self.mass);
         // Below this, α_i = 0: a particle with no neighbours cannot be corrected.
         let alpha_eps = 1e-6 * (m * kc.cubic_l * kc.inv_h).powi(2);
-        let (pos, b, lists) = (&self.pos, &self.boundary, &self.lists);
+        let (b, lists) = (&self.boundary, &self.lists);
         self.density
             .par_iter_mut()
             .zip(self.alpha.par_iter_mut())
             .zip(self.neighbours.par_iter_mut())
             .enumerate()
             .for_each(|(i, ((rho, alpha), nb))| {
-                let xi = pos[i].truncate();
                 let (mut d, mut g_sum, mut g2) = (0.0, Vec3::ZERO, 0.0);
                 let (js, gs) = lists.fluid.row(i);
-                for (&j, g) in js.iter().zip(gs) {
-                    d += m * kc.cubic((xi - pos[j as usize].truncate()).length());
-                    let g = *g * m;
+                for g in gs {
+                    d += m * g.w;
+                    let g = g.truncate() * m;
                     g_sum += g;
                     g2 += g.length_squared();
                 }
                 let (bs, gs) = lists.boundary.row(i);
                 for (&k, g) in bs.iter().zip(gs) {
                     let k = k as usize;
-                    d += b.psi[k] * kc.cubic((xi - b.positions[k].truncate()).length());
-                    g_sum += *g * b.psi[k];
+                    d += b.psi[k] * g.w;
+                    g_sum += g.truncate() * b.psi[k];
                 }
                 *rho = d;
                 *nb = (js.len() + bs.len()) as u32;
@@ -1006,7 +1009,7 @@ impl CpuSolver {
                             x,
                             x.length(),
                             c.kc.h2,
-                            *grad,
+                            grad.truncate(),
                         );
                     }
                 }
@@ -1140,13 +1143,13 @@ impl CpuSolver {
                         let mut drho = 0.0;
                         let (js, gs) = lists.fluid.row(i);
                         for (&j, g) in js.iter().zip(gs) {
-                            drho += c.m * (vi - vel[j as usize].truncate()).dot(*g);
+                            drho += c.m * (vi - vel[j as usize].truncate()).dot(g.truncate());
                         }
                         let (bs, gs) = lists.boundary.row(i);
                         for (&b, g) in bs.iter().zip(gs) {
                             let b = b as usize;
                             let vib = vi - c.b.velocities[b].truncate();
-                            drho += c.b.psi[b] * vib.dot(*g);
+                            drho += c.b.psi[b] * vib.dot(g.truncate());
                         }
                         let e = if divergence {
                             // Only compression is corrected, and not at a sparse free surface
@@ -1195,12 +1198,12 @@ impl CpuSolver {
                         let mut dv = Vec3::ZERO;
                         let (js, gs) = lists.fluid.row(i);
                         for (&j, g) in js.iter().zip(gs) {
-                            dv += *g * (c.m * (ki + kap[j as usize]));
+                            dv += g.truncate() * (c.m * (ki + kap[j as usize]));
                         }
                         if ki != 0.0 {
                             let (bs, gs) = lists.boundary.row(i);
                             for (&b, g) in bs.iter().zip(gs) {
-                                dv += *g * (c.b.psi[b as usize] * mir * ki);
+                                dv += g.truncate() * (c.b.psi[b as usize] * mir * ki);
                             }
                         }
                         *v -= (dv * dt).extend(0.0);

@@ -143,6 +143,32 @@ impl KernelConstants {
         };
         grad_q * d
     }
+
+    /// W_cubic and ∇W_cubic of one pair at once, without branches (the neighbour rows
+    /// evaluate it for every pair; a branch on q ≤ ½ mispredicts often). `d` = x_i − x_j,
+    /// `r` = |d|. For q ≤ ½ the gradient l·q(3q − 2)·d/(r h) is l(3q − 2)·d/h², which needs
+    /// no 1/r and is 0 at r = 0; for ½ < q < 1 it is −l(1 − q)²·d/(r h). Equal to
+    /// [`Self::cubic`] and [`Self::cubic_grad`] to rounding.
+    #[inline]
+    pub fn cubic_pair(&self, d: Vec3, r: f32) -> (f32, Vec3) {
+        let q = r * self.inv_h;
+        let f = (1.0 - q).max(0.0);
+        let q2 = q * q;
+        let inner = q <= 0.5;
+        let w = self.cubic_k
+            * if inner {
+                6.0 * q2 * q - 6.0 * q2 + 1.0
+            } else {
+                2.0 * f * f * f
+            };
+        let g = self.cubic_l
+            * if inner {
+                (3.0 * q - 2.0) * self.inv_h * self.inv_h
+            } else {
+                -f * f * self.inv_h / r.max(f32::MIN_POSITIVE)
+            };
+        (w, d * g)
+    }
 }
 
 #[cfg(test)]
@@ -175,6 +201,29 @@ mod tests {
                 assert!((i - 1.0).abs() < 1e-3, "{name} h={h}: integral {i}");
             }
         }
+    }
+
+    #[test]
+    fn the_branch_free_pair_equals_the_kernel_and_its_gradient() {
+        let k = KernelConstants::new(0.05);
+        let dir = Vec3::new(0.6, -0.48, 0.64);
+        for step in 0..=120 {
+            let r = step as f32 / 100.0 * k.h;
+            let d = dir * r;
+            let (w, g) = k.cubic_pair(d, r);
+            let (w0, g0) = (k.cubic(r), k.cubic_grad(d, r));
+            assert!(
+                (w - w0).abs() <= 1e-6 * k.cubic_k,
+                "W at q={}: {w} vs {w0}",
+                r / k.h
+            );
+            assert!(
+                (g - g0).length() <= 1e-6 * k.cubic_l / k.h,
+                "∇W at q={}: {g:?} vs {g0:?}",
+                r / k.h
+            );
+        }
+        assert_eq!(k.cubic_pair(Vec3::ZERO, 0.0), (k.cubic_k, Vec3::ZERO));
     }
 
     #[test]

@@ -8,7 +8,8 @@
 //! - [`timestep`]  adaptive time step (CFL, viscous, force conditions)
 //! - [`setup`]     initial particle lattices (blocks, the reference dam break)
 //! - [`backend`]   the [`SphBackend`] trait both backends implement, and [`new_backend`]
-//! - [`cpu`]       the CPU reference backend (rayon); `neighbours`: its DFSPH neighbour lists
+//! - [`cpu`]       the CPU reference backend (rayon); `neighbours`: its neighbour rows for
+//!   DFSPH and PBF, `pairs`: their per-pair loops four at a time
 //! - [`gpu`]       the GPU backend (wgpu compute, one pass per `shaders/sph/*.wgsl`)
 //! - [`validation`] cases with known answers and their error measures (accuracy report, tests)
 //! - [`plugin`]    the `water` effect: scene section, [`Water`] resource, systems
@@ -21,6 +22,7 @@ pub mod gpu;
 pub mod grid;
 pub mod kernels;
 mod neighbours;
+mod pairs;
 pub mod params;
 pub mod plugin;
 pub mod setup;

@@ -5,142 +5,161 @@
 //! about 6 candidates for every neighbour within the support radius, and evaluates the
 //! kernel gradient afresh. Positions do not move during the solves (only velocities do), so
 //! the neighbours and their kernel gradients ∇W_ij hold for all of a substep's iterations:
-//! they are found once after the density pass and kept here, in compressed rows (the row
-//! of particle i is `start[i]..start[i + 1]`), in the order the grid walk visits them, so
-//! sums over a row add in the same order as sums over the walk.
+//! they are found once after the density pass and kept here, one row per particle, in the
+//! order the grid walk visits them, so sums over a row add in the same order as sums over
+//! the walk.
 //!
 //! PBF (`cpu/pbf.rs`) keeps the rows of the predicted positions for all its iterations, but
 //! its positions move between them: [`NeighbourLists::refresh`] re-evaluates ∇W_ij and
 //! W_ij of every pair at the new positions, once per iteration, for both of its passes.
 //!
-//! Memory: 20 bytes per neighbour pair (index, gradient and kernel value), about 750 bytes
-//! per fluid particle at rest density (~33 fluid neighbours and, near walls, boundary
-//! neighbours), half as much again as headroom. The buffers grow when a substep has more
-//! pairs than they hold and never shrink.
+//! Storage: the particles (slot order) are split into chunks of [`CHUNK`]; each chunk keeps
+//! its rows in buffers of its own, filled in one grid walk by one task (no counting walk
+//! first, and no shared buffer to split). 20 bytes per neighbour pair (index, then gradient
+//! and kernel value in one `Vec4`), about 750 bytes per fluid particle at rest density (~33 fluid neighbours
+//! and, near walls, boundary neighbours). A chunk's buffers are sized with headroom at the
+//! first build, grow when a substep has more pairs than they hold, and never shrink.
 
 use crate::boundary::BoundarySet;
 use crate::grid::UniformGrid;
 use crate::kernels::KernelConstants;
-use glam::{Vec3, Vec4};
+use crate::pairs::{self, Columns};
+use glam::Vec4;
 use rayon::prelude::*;
 
-/// One set of rows: the neighbours of each particle in one particle set (fluid or
-/// boundary) and ∇W_ij and W_ij (cubic spline) for each.
+/// Particles per chunk: the unit of storage and of parallel work.
+const CHUNK: usize = 128;
+
+/// The rows of one chunk of particles: row k is `start[k]..start[k + 1]`.
 #[derive(Default)]
-pub(crate) struct Rows {
-    /// n + 1 offsets.
+struct Chunk {
     start: Vec<u32>,
     index: Vec<u32>,
-    grad: Vec<Vec3>,
-    value: Vec<f32>,
+    /// (∇W_ij, W_ij) per pair.
+    kernel: Vec<Vec4>,
+}
+
+impl Chunk {
+    #[inline]
+    fn range(&self, k: usize) -> std::ops::Range<usize> {
+        self.start[k] as usize..self.start[k + 1] as usize
+    }
+
+    fn bytes(&self) -> usize {
+        self.start.capacity() * 4 + self.index.capacity() * 4 + self.kernel.capacity() * 16
+    }
+}
+
+/// One set of rows: the neighbours of each particle in one particle set (fluid or
+/// boundary) and, for each, ∇W_ij (xyz) and W_ij (w) of the cubic spline.
+#[derive(Default)]
+pub(crate) struct Rows {
+    chunks: Vec<Chunk>,
 }
 
 impl Rows {
-    /// Particle i's neighbours (slots in their set) and gradients ∇W(x_i − x_j).
+    /// Particle i's neighbours (slots in their set) and (∇W(x_i − x_j), W(|x_i − x_j|)).
     #[inline]
-    pub(crate) fn row(&self, i: usize) -> (&[u32], &[Vec3]) {
-        let r = self.start[i] as usize..self.start[i + 1] as usize;
-        (&self.index[r.clone()], &self.grad[r])
-    }
-
-    /// The row of particle i with the kernel values: (neighbours, ∇W_ij, W_ij).
-    #[inline]
-    pub(crate) fn row_with_values(&self, i: usize) -> (&[u32], &[Vec3], &[f32]) {
-        let r = self.start[i] as usize..self.start[i + 1] as usize;
-        (
-            &self.index[r.clone()],
-            &self.grad[r.clone()],
-            &self.value[r],
-        )
+    pub(crate) fn row(&self, i: usize) -> (&[u32], &[Vec4]) {
+        let c = &self.chunks[i / CHUNK];
+        let r = c.range(i % CHUNK);
+        (&c.index[r.clone()], &c.kernel[r])
     }
 
     pub(crate) fn bytes(&self) -> usize {
-        self.start.capacity() * 4
-            + self.index.capacity() * 4
-            + self.grad.capacity() * 12
-            + self.value.capacity() * 4
+        self.chunks.capacity() * std::mem::size_of::<Chunk>()
+            + self.chunks.iter().map(Chunk::bytes).sum::<usize>()
     }
 
-    /// ∇W_ij and W_ij of every pair again, for particles at `pos` and neighbours at `set`.
+    /// The kernel of every pair again, for particles at `pos` and neighbours at `set`.
     fn refresh(&mut self, pos: &[Vec4], set: &[Vec4], kc: &KernelConstants) {
-        let rows = RowWriter::new(&mut self.index, &mut self.grad, &mut self.value);
-        let start = &self.start;
-        pos.par_iter().enumerate().for_each(|(i, x)| {
-            let (lo, hi) = (start[i] as usize, start[i + 1] as usize);
-            // SAFETY: rows of distinct particles are disjoint ranges of the buffers (the
-            // offsets increase), and each particle's row is taken once.
-            let (index, grad, value) = unsafe { rows.row(lo..hi) };
-            let xi = x.truncate();
-            for k in 0..index.len() {
-                let d = xi - set[index[k] as usize].truncate();
-                let r = d.length();
-                grad[k] = kc.cubic_grad(d, r);
-                value[k] = kc.cubic(r);
-            }
-        });
+        self.chunks
+            .par_iter_mut()
+            .zip(pos.par_chunks(CHUNK))
+            .for_each(|(c, xs)| {
+                for (k, x) in xs.iter().enumerate() {
+                    let r = c.range(k);
+                    pairs::row_kernels(
+                        kc,
+                        x.truncate(),
+                        set,
+                        &c.index[r.clone()],
+                        &mut c.kernel[r],
+                    );
+                }
+            });
     }
 
-    /// Finds the rows of the `n` particles at `pos` (slot order) among `set` through its
-    /// `grid`: a counting walk, a prefix sum, and a filling walk.
-    fn build(&mut self, pos: &[Vec4], grid: &UniformGrid, set: &[Vec4], kc: &KernelConstants) {
-        let n = pos.len();
-        let h = kc.h;
-        self.start.resize(n + 1, 0);
-        self.start[0] = 0;
-        self.start[1..]
+    /// Finds the rows of the particles at `pos` (slot order) among `set` through its `grid`,
+    /// one walk per chunk. At the first build each chunk reserves half as much again as it
+    /// found, and at least `min_row` pairs per particle: a falling column packs its
+    /// neighbourhoods closer at the floor, and a surface chunk may later lie in the bulk or
+    /// at a wall.
+    fn build(
+        &mut self,
+        pos: &[Vec4],
+        grid: &UniformGrid,
+        set: &[Vec4],
+        cols: &Columns,
+        kc: &KernelConstants,
+        min_row: usize,
+    ) {
+        let chunks = pos.len().div_ceil(CHUNK);
+        if self.chunks.len() != chunks {
+            self.chunks.resize_with(chunks, Chunk::default);
+        }
+        self.chunks
             .par_iter_mut()
-            .zip(pos.par_iter())
-            .for_each(|(count, x)| {
-                let mut c = 0u32;
-                grid.for_each_neighbor(x.truncate(), set, h, |_, _, _| c += 1);
-                *count = c;
-            });
-        for i in 0..n {
-            self.start[i + 1] += self.start[i];
-        }
-        let pairs = self.start[n] as usize;
-        if self.index.len() < pairs {
-            // Amortised growth: the water rarely holds more pairs than it did before.
-            // Half as much again at the first build (the water at rest): a falling column
-            // packs its neighbourhoods closer at the floor, and the growth allocates; a
-            // quarter more at every later growth.
-            let want = if self.index.is_empty() {
-                pairs + pairs / 2
-            } else {
-                pairs + pairs / 4
-            };
-            self.index.resize(want, 0);
-            self.grad.resize(want, Vec3::ZERO);
-            self.value.resize(want, 0.0);
-        }
-        let rows = RowWriter::new(&mut self.index, &mut self.grad, &mut self.value);
-        let start = &self.start;
-        pos.par_iter().enumerate().for_each(|(i, x)| {
-            let (lo, hi) = (start[i] as usize, start[i + 1] as usize);
-            // SAFETY: row i is `start[i]..start[i + 1]`; the rows of a prefix sum are
-            // disjoint and lie inside the buffers (resized above to at least start[n]), and
-            // each row is written by its own particle's task only.
-            let (index, grad, value) = unsafe { rows.row(lo..hi) };
-            let mut k = 0;
-            grid.for_each_neighbor(x.truncate(), set, h, |j, d, r| {
-                // The same walk as the count above, so exactly `hi − lo` entries.
-                if k < index.len() {
-                    index[k] = j as u32;
-                    grad[k] = kc.cubic_grad(d, r);
-                    value[k] = kc.cubic(r);
+            .zip(pos.par_chunks(CHUNK))
+            .for_each(|(c, xs)| {
+                let first = c.start.capacity() == 0;
+                c.start.clear();
+                c.index.clear();
+                c.start.push(0);
+                for x in xs {
+                    let xi = x.truncate();
+                    grid.for_each_candidate_range(xi, |range| {
+                        pairs::within(xi, cols, range, kc.h2, &mut c.index)
+                    });
+                    c.start.push(c.index.len() as u32);
                 }
-                k += 1;
+                let n_pairs = c.index.len();
+                if first {
+                    let want = (n_pairs + n_pairs / 2).max(xs.len() * min_row);
+                    c.start.reserve(CHUNK + 1 - c.start.len());
+                    c.index.reserve(want - n_pairs);
+                    c.kernel.reserve(want);
+                }
+                c.kernel.resize(n_pairs, Vec4::ZERO);
+                for (k, x) in xs.iter().enumerate() {
+                    let r = c.range(k);
+                    pairs::row_kernels(
+                        kc,
+                        x.truncate(),
+                        set,
+                        &c.index[r.clone()],
+                        &mut c.kernel[r],
+                    );
+                }
             });
-            debug_assert_eq!(k, hi - lo);
-        });
     }
 }
+
+/// The least pairs per particle a chunk reserves for its fluid rows: ~33 neighbours at rest
+/// density and room for compression.
+const FLUID_ROW: usize = 48;
+/// The same for the boundary rows: a particle in a corner of the tank sees about 24 wall
+/// particles.
+const BOUNDARY_ROW: usize = 24;
 
 /// The fluid and boundary neighbours of every fluid particle for the current substep.
 #[derive(Default)]
 pub(crate) struct NeighbourLists {
     pub fluid: Rows,
     pub boundary: Rows,
+    /// The positions of both sets as columns, for the walk.
+    fluid_cols: Columns,
+    boundary_cols: Columns,
 }
 
 impl NeighbourLists {
@@ -153,8 +172,13 @@ impl NeighbourLists {
         b: &BoundarySet,
         kc: &KernelConstants,
     ) {
-        self.fluid.build(pos, grid, pos, kc);
-        self.boundary.build(pos, &b.grid, &b.positions, kc);
+        self.fluid_cols.fill(pos);
+        self.boundary_cols.fill(&b.positions);
+        let cols = &self.fluid_cols;
+        self.fluid.build(pos, grid, pos, cols, kc, FLUID_ROW);
+        let cols = &self.boundary_cols;
+        self.boundary
+            .build(pos, &b.grid, &b.positions, cols, kc, BOUNDARY_ROW);
     }
 
     /// The kernel at the particles' new positions `pos` (same rows; PBF's iterations).
@@ -164,50 +188,9 @@ impl NeighbourLists {
     }
 
     pub(crate) fn bytes(&self) -> usize {
-        self.fluid.bytes() + self.boundary.bytes()
-    }
-}
-
-/// Disjoint rows of the two buffers of a [`Rows`], written in parallel.
-struct RowWriter {
-    index: *mut u32,
-    grad: *mut Vec3,
-    value: *mut f32,
-    len: usize,
-}
-
-// SAFETY: the writer only hands out rows that its callers keep disjoint (see `row`); the
-// buffers outlive it (it is built from `&mut` borrows that last for the filling walk).
-unsafe impl Send for RowWriter {}
-unsafe impl Sync for RowWriter {}
-
-impl RowWriter {
-    fn new(index: &mut [u32], grad: &mut [Vec3], value: &mut [f32]) -> Self {
-        assert!(index.len() == grad.len() && index.len() == value.len());
-        Self {
-            index: index.as_mut_ptr(),
-            grad: grad.as_mut_ptr(),
-            value: value.as_mut_ptr(),
-            len: index.len(),
-        }
-    }
-
-    /// # Safety
-    /// `r` lies inside the buffers and no other live row overlaps it.
-    #[allow(clippy::mut_from_ref)]
-    unsafe fn row(&self, r: std::ops::Range<usize>) -> (&mut [u32], &mut [Vec3], &mut [f32]) {
-        assert!(
-            r.start <= r.end && r.end <= self.len,
-            "row {r:?} of {}",
-            self.len
-        );
-        // SAFETY: in bounds (checked above) and, by the caller's promise, not aliased.
-        unsafe {
-            (
-                std::slice::from_raw_parts_mut(self.index.add(r.start), r.len()),
-                std::slice::from_raw_parts_mut(self.grad.add(r.start), r.len()),
-                std::slice::from_raw_parts_mut(self.value.add(r.start), r.len()),
-            )
-        }
+        self.fluid.bytes()
+            + self.boundary.bytes()
+            + self.fluid_cols.bytes()
+            + self.boundary_cols.bytes()
     }
 }

@@ -33,7 +33,7 @@
 use super::{CpuSolver, SubstepStats, mirror};
 use crate::kernels::KernelConstants;
 use crate::params::SolverKind;
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 use rayon::prelude::*;
 
 /// Δq of the artificial pressure, as a fraction of the support radius (Macklin & Müller 2013
@@ -141,12 +141,12 @@ impl CpuSolver {
             .zip(self.neighbours.par_iter_mut())
             .enumerate()
             .for_each(|(i, (rho, nb))| {
-                let (_, _, ws) = lists.fluid.row_with_values(i);
-                let (ks, _, wb) = lists.boundary.row_with_values(i);
-                let d: f32 = ws.iter().sum::<f32>() * m
+                let (_, ws) = lists.fluid.row(i);
+                let (ks, wb) = lists.boundary.row(i);
+                let d: f32 = ws.iter().map(|g| g.w).sum::<f32>() * m
                     + ks.iter()
                         .zip(wb)
-                        .map(|(&k, w)| b.psi[k as usize] * w)
+                        .map(|(&k, g)| b.psi[k as usize] * g.w)
                         .sum::<f32>();
                 *rho = d;
                 *nb = (ws.len() + wb.len()) as u32;
@@ -167,20 +167,21 @@ impl CpuSolver {
             .zip(self.kappa_sum.par_iter_mut())
             .enumerate()
             .map(|(i, ((rho, lambda), lsum))| {
-                let (mut d, mut grad_i, mut g2) = (0.0, Vec3::ZERO, 0.0);
-                let (_, gs, ws) = lists.fluid.row_with_values(i);
-                for (g, w) in gs.iter().zip(ws) {
-                    d += m * w;
-                    let g = *g * m;
-                    grad_i += g;
-                    g2 += g.length_squared();
+                // Σ_j (∇W_ij, W_ij) in one Vec4, and Σ_j |∇W_ij|²; the mass after the sums.
+                let (mut fluid, mut sq) = (Vec4::ZERO, Vec4::ZERO);
+                let (_, gs) = lists.fluid.row(i);
+                for g in gs {
+                    fluid += *g;
+                    sq += *g * *g;
                 }
-                let (ks, gs, ws) = lists.boundary.row_with_values(i);
-                for ((&k, g), w) in ks.iter().zip(gs).zip(ws) {
-                    let psi = b.psi[k as usize];
-                    d += psi * w;
-                    grad_i += *g * psi;
+                let g2 = sq.x + sq.y + sq.z;
+                let mut walls = Vec4::ZERO;
+                let (ks, gs) = lists.boundary.row(i);
+                for (&k, g) in ks.iter().zip(gs) {
+                    walls += *g * b.psi[k as usize];
                 }
+                let sum = fluid * m + walls;
+                let (d, grad_i, g2) = (sum.w, sum.truncate(), g2 * m * m);
                 *rho = d;
                 let c = (d / rho0 - 1.0).max(0.0);
                 let denom = (grad_i.length_squared() + g2) / (rho0 * rho0) + eps;
@@ -203,20 +204,22 @@ impl CpuSolver {
             let (b, lists, lam) = (&self.boundary, &self.lists, &self.p_rho2);
             self.accel.par_iter_mut().enumerate().for_each(|(i, out)| {
                 let li = lam[i];
-                let mut dx = Vec3::ZERO;
-                let (js, gs, ws) = lists.fluid.row_with_values(i);
-                for ((&j, g), w) in js.iter().zip(gs).zip(ws) {
-                    let w = w * pc.inv_w_dq;
+                // Four-wide: the w lane sums nothing of use.
+                let mut dx = Vec4::ZERO;
+                let (js, gs) = lists.fluid.row(i);
+                for (&j, g) in js.iter().zip(gs) {
+                    let w = g.w * pc.inv_w_dq;
                     let s_corr = -pc.tensile * (w * w) * (w * w);
-                    dx += *g * (m * (li + lam[j as usize] + s_corr));
+                    dx += *g * (li + lam[j as usize] + s_corr);
                 }
+                dx *= m;
                 if li != 0.0 {
                     let (ks, gs) = lists.boundary.row(i);
                     for (&k, g) in ks.iter().zip(gs) {
                         dx += *g * (b.psi[k as usize] * mir * li);
                     }
                 }
-                *out = (dx * inv_rho0).extend(0.0);
+                *out = (dx.truncate() * inv_rho0).extend(0.0);
             });
         }
         let (lo, hi) = self.tank_interior();
@@ -243,10 +246,10 @@ impl CpuSolver {
         self.accel.par_iter_mut().enumerate().for_each(|(i, out)| {
             let vi = vel[i].truncate();
             let mut dv = Vec3::ZERO;
-            let (js, _, ws) = lists.fluid.row_with_values(i);
-            for (&j, w) in js.iter().zip(ws) {
+            let (js, ws) = lists.fluid.row(i);
+            for (&j, g) in js.iter().zip(ws) {
                 let j = j as usize;
-                dv += (vel[j].truncate() - vi) * (m / rho[j] * w);
+                dv += (vel[j].truncate() - vi) * (m / rho[j] * g.w);
             }
             *out = (vi + dv * c).extend(0.0);
         });
@@ -264,7 +267,7 @@ impl CpuSolver {
                 let (js, gs) = lists.fluid.row(i);
                 for (&j, g) in js.iter().zip(gs) {
                     let j = j as usize;
-                    w += (vel[j].truncate() - vi).cross(-*g) * (m / rho[j]);
+                    w += (vel[j].truncate() - vi).cross(-g.truncate()) * (m / rho[j]);
                 }
                 *out = w.extend(0.0);
             });
@@ -277,7 +280,7 @@ impl CpuSolver {
             let (js, gs) = lists.fluid.row(i);
             for (&j, g) in js.iter().zip(gs) {
                 let j = j as usize;
-                eta += *g * ((omega[j].truncate().length() - wl) * m / rho[j]);
+                eta += g.truncate() * ((omega[j].truncate().length() - wl) * m / rho[j]);
             }
             let n = eta.normalize_or_zero();
             *out = (vel[i].truncate() + n.cross(wi) * (eps * dt)).extend(0.0);

@@ -1,0 +1,384 @@
+//! The two per-pair loops the neighbour rows spend their time in, four pairs at a time:
+//! the distance test of the grid walk ([`within`]) and the cubic kernel of a row
+//! ([`row_kernels`]). On x86_64 they use SSE2 (part of the x86_64 baseline, so no feature
+//! detection); elsewhere, and for the last pairs of a row, the scalar form. Both forms do
+//! the same operations in the same order, so they give the same bits
+//! (`the_four_wide_forms_equal_the_scalar_ones`).
+//!
+//! Positions are `Vec4` (xyz, w ignored). Four of them load as the rows of a 4×4 matrix;
+//! its transpose gives x, y and z of four pairs in three registers.
+
+use crate::kernels::KernelConstants;
+use glam::{Vec3, Vec4};
+
+/// (∇W_ij, W_ij) of the cubic spline (Monaghan 1992) for d = x_i − x_j, r² = |d|²:
+/// [`KernelConstants::cubic_pair`], whose operations the four-wide form repeats in order.
+#[inline]
+fn kernel(kc: &KernelConstants, d: Vec3, r2: f32) -> Vec4 {
+    let (w, g) = kc.cubic_pair(d, r2.sqrt());
+    g.extend(w)
+}
+
+#[inline]
+fn r2_of(d: Vec3) -> f32 {
+    d.x * d.x + d.y * d.y + d.z * d.z
+}
+
+/// `out[k]` = (∇W_ij, W_ij) for the pair of the particle at `xi` with `set[index[k]]`.
+pub(crate) fn row_kernels(
+    kc: &KernelConstants,
+    xi: Vec3,
+    set: &[Vec4],
+    index: &[u32],
+    out: &mut [Vec4],
+) {
+    assert_eq!(index.len(), out.len());
+    // SAFETY: SSE2 is part of the x86_64 baseline (module docs of `sse`).
+    #[cfg(target_arch = "x86_64")]
+    let done = unsafe { sse::row_kernels(kc, xi, set, index, out) };
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = 0;
+    for (o, &j) in out[done..].iter_mut().zip(&index[done..]) {
+        let d = xi - set[j as usize].truncate();
+        *o = kernel(kc, d, r2_of(d));
+    }
+}
+
+/// A particle set's positions as three columns (x, y, z), for the grid walk's distance
+/// test: four consecutive candidates load as one register per axis. Kept between substeps,
+/// so refilling it allocates nothing once the set has stopped growing.
+#[derive(Default)]
+pub(crate) struct Columns {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+}
+
+impl Columns {
+    pub(crate) fn fill(&mut self, set: &[Vec4]) {
+        for c in [&mut self.x, &mut self.y, &mut self.z] {
+            c.clear();
+        }
+        self.x.extend(set.iter().map(|p| p.x));
+        self.y.extend(set.iter().map(|p| p.y));
+        self.z.extend(set.iter().map(|p| p.z));
+    }
+
+    pub(crate) fn bytes(&self) -> usize {
+        (self.x.capacity() + self.y.capacity() + self.z.capacity()) * 4
+    }
+
+    #[inline]
+    fn at(&self, s: usize) -> Vec3 {
+        Vec3::new(self.x[s], self.y[s], self.z[s])
+    }
+}
+
+/// Appends to `out`, in order, the slots s of `range` with |p − set[s]|² < `r2`.
+pub(crate) fn within(
+    p: Vec3,
+    set: &Columns,
+    range: std::ops::Range<usize>,
+    r2: f32,
+    out: &mut Vec<u32>,
+) {
+    // SAFETY: as in `row_kernels`.
+    #[cfg(target_arch = "x86_64")]
+    let done = unsafe { sse::within(p, set, range.clone(), r2, out) };
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = 0;
+    for s in range.start + done..range.end {
+        if r2_of(p - set.at(s)) < r2 {
+            out.push(s as u32);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod sse {
+    //! Every function here is `#[target_feature(enable = "sse2")]`, so the intrinsics are
+    //! safe to call inside; SSE2 is part of the x86_64 baseline, so calling the two entry
+    //! points is sound on every x86_64 target.
+    use super::*;
+    use std::arch::x86_64::*;
+
+    /// Groups of four candidates compacted at a time by `within`.
+    const BLOCK_GROUPS: usize = 16;
+
+    /// For a 4-bit mask of hits, the lanes that hit, in order (then padding).
+    const LANES: [[u8; 4]; 16] = {
+        let mut t = [[0u8; 4]; 16];
+        let mut m = 0;
+        while m < 16 {
+            let mut n = 0;
+            let mut lane = 0;
+            while lane < 4 {
+                if m & (1 << lane) != 0 {
+                    t[m][n] = lane as u8;
+                    n += 1;
+                }
+                lane += 1;
+            }
+            m += 1;
+        }
+        t
+    };
+
+    /// The number of hits of each 4-bit mask.
+    const HITS: [u8; 16] = [0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4];
+
+    /// The 4×4 transpose of rows a, b, c, d (Intel's `_MM_TRANSPOSE4_PS`).
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn transpose(a: __m128, b: __m128, c: __m128, d: __m128) -> [__m128; 4] {
+        let t0 = _mm_unpacklo_ps(a, b);
+        let t1 = _mm_unpacklo_ps(c, d);
+        let t2 = _mm_unpackhi_ps(a, b);
+        let t3 = _mm_unpackhi_ps(c, d);
+        [
+            _mm_movelh_ps(t0, t1),
+            _mm_movehl_ps(t1, t0),
+            _mm_movelh_ps(t2, t3),
+            _mm_movehl_ps(t3, t2),
+        ]
+    }
+
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn select(mask: __m128, a: __m128, b: __m128) -> __m128 {
+        _mm_or_ps(_mm_and_ps(mask, a), _mm_andnot_ps(mask, b))
+    }
+
+    /// d = xi − x_j of four pairs as x, y, z registers, and r².
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn differences(xi: [__m128; 3], x: [Vec4; 4]) -> ([__m128; 3], __m128) {
+        let [px, py, pz, _] = transpose(x[0].into(), x[1].into(), x[2].into(), x[3].into());
+        let dx = _mm_sub_ps(xi[0], px);
+        let dy = _mm_sub_ps(xi[1], py);
+        let dz = _mm_sub_ps(xi[2], pz);
+        let r2 = _mm_add_ps(
+            _mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)),
+            _mm_mul_ps(dz, dz),
+        );
+        ([dx, dy, dz], r2)
+    }
+
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn splat3(v: Vec3) -> [__m128; 3] {
+        [_mm_set1_ps(v.x), _mm_set1_ps(v.y), _mm_set1_ps(v.z)]
+    }
+
+    /// (∇W_ij, W_ij) of four pairs of the particle at `p` (splat) with the particles at `x`.
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn kernels4(kc: &KernelConstants, p: [__m128; 3], x: [Vec4; 4]) -> [__m128; 4] {
+        let one = _mm_set1_ps(1.0);
+        let two = _mm_set1_ps(2.0);
+        let six = _mm_set1_ps(6.0);
+        let inv_h = _mm_set1_ps(kc.inv_h);
+        let zero = _mm_setzero_ps();
+        let ([dx, dy, dz], r2) = differences(p, x);
+        let r = _mm_sqrt_ps(r2);
+        let q = _mm_mul_ps(r, inv_h);
+        let f = _mm_max_ps(_mm_sub_ps(one, q), zero);
+        let q2 = _mm_mul_ps(q, q);
+        let inner = _mm_cmple_ps(q, _mm_set1_ps(0.5));
+        let six_q2 = _mm_mul_ps(six, q2);
+        let w_in = _mm_add_ps(_mm_sub_ps(_mm_mul_ps(six_q2, q), six_q2), one);
+        let w_out = _mm_mul_ps(_mm_mul_ps(_mm_mul_ps(two, f), f), f);
+        let g_in = _mm_mul_ps(
+            _mm_mul_ps(_mm_sub_ps(_mm_mul_ps(_mm_set1_ps(3.0), q), two), inv_h),
+            inv_h,
+        );
+        let neg_f = _mm_xor_ps(f, _mm_set1_ps(-0.0));
+        let g_out = _mm_div_ps(
+            _mm_mul_ps(_mm_mul_ps(neg_f, f), inv_h),
+            _mm_max_ps(r, _mm_set1_ps(f32::MIN_POSITIVE)),
+        );
+        let g = _mm_mul_ps(_mm_set1_ps(kc.cubic_l), select(inner, g_in, g_out));
+        let w = _mm_mul_ps(_mm_set1_ps(kc.cubic_k), select(inner, w_in, w_out));
+        transpose(_mm_mul_ps(dx, g), _mm_mul_ps(dy, g), _mm_mul_ps(dz, g), w)
+    }
+
+    /// The four-wide [`super::row_kernels`] over the whole row; returns how many pairs it
+    /// did (all of them). A row whose length is not a multiple of four ends with the group
+    /// of its last four pairs, which overlaps the one before and writes the same values
+    /// again; a row shorter than four repeats its last pair.
+    #[target_feature(enable = "sse2")]
+    pub(super) fn row_kernels(
+        kc: &KernelConstants,
+        xi: Vec3,
+        set: &[Vec4],
+        index: &[u32],
+        out: &mut [Vec4],
+    ) -> usize {
+        let p = splat3(xi);
+        let n = index.len();
+        let at = |k: usize| set[index[k] as usize];
+        let mut put = |k: usize, x: [Vec4; 4], lanes: usize| {
+            let v = kernels4(kc, p, x);
+            for (o, r) in out[k..k + lanes].iter_mut().zip(v) {
+                *o = Vec4::from(r);
+            }
+        };
+        if n < 4 {
+            if n > 0 {
+                let x = [at(0), at(1.min(n - 1)), at(2.min(n - 1)), at(n - 1)];
+                put(0, x, n);
+            }
+            return n;
+        }
+        let mut k = 0;
+        while k + 4 <= n {
+            put(k, [at(k), at(k + 1), at(k + 2), at(k + 3)], 4);
+            k += 4;
+        }
+        if k < n {
+            let k = n - 4;
+            put(k, [at(k), at(k + 1), at(k + 2), at(k + 3)], 4);
+        }
+        n
+    }
+
+    /// The four-wide [`super::within`] over the candidates in `range`; returns how many it
+    /// tested (all, unless a short range lies at the very start of `set`). A range whose
+    /// length is not a multiple of four ends with the group of its last four slots, the
+    /// lanes tested before masked out.
+    #[target_feature(enable = "sse2")]
+    pub(super) fn within(
+        p: Vec3,
+        set: &Columns,
+        range: std::ops::Range<usize>,
+        r2: f32,
+        out: &mut Vec<u32>,
+    ) -> usize {
+        let [px, py, pz] = splat3(p);
+        let lim = _mm_set1_ps(r2);
+        let (start, end) = (range.start, range.end);
+        let (xs, ys, zs) = (&set.x[..end], &set.y[..end], &set.z[..end]);
+        let load = |c: &[f32], s: usize| {
+            let c: &[f32; 4] = c[s..s + 4].try_into().expect("four lanes");
+            // SAFETY: `c` is four f32 in bounds; `_mm_loadu_ps` needs no alignment.
+            unsafe { _mm_loadu_ps(c.as_ptr()) }
+        };
+        let test = |s: usize| {
+            let dx = _mm_sub_ps(px, load(xs, s));
+            let dy = _mm_sub_ps(py, load(ys, s));
+            let dz = _mm_sub_ps(pz, load(zs, s));
+            let d2 = _mm_add_ps(
+                _mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)),
+                _mm_mul_ps(dz, dz),
+            );
+            _mm_movemask_ps(_mm_cmplt_ps(d2, lim)) as usize & 15
+        };
+        // Compaction without a branch per hit: all four lanes are written, in the order of
+        // the hits (`LANES`), and the count advances by the number of hits. A block of
+        // groups goes to `hits` on the stack, then to `out` at once.
+        let mut hits = [0u32; 4 * BLOCK_GROUPS + 4];
+        let mut n = 0;
+        let emit = |hits: &mut [u32], n: &mut usize, base: usize, m: usize| {
+            let lanes = LANES[m];
+            for t in 0..4 {
+                hits[*n + t] = (base + lanes[t] as usize) as u32;
+            }
+            *n += HITS[m] as usize;
+        };
+        let mut s = start;
+        while s + 4 <= end {
+            emit(&mut hits, &mut n, s, test(s));
+            s += 4;
+            if n > 4 * BLOCK_GROUPS - 4 {
+                out.extend_from_slice(&hits[..n]);
+                n = 0;
+            }
+        }
+        let mut tested = s - start;
+        if s < end && end >= 4 {
+            // Lanes t < 4 − rem were tested above (or lie before the range).
+            let rem = end - s;
+            let m = test(end - 4) & (0xF << (4 - rem)) & 0xF;
+            emit(&mut hits, &mut n, end - 4, m);
+            tested = end - start;
+        }
+        out.extend_from_slice(&hits[..n]);
+        tested
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn points(n: usize, seed: u64, scale: f32) -> Vec<Vec4> {
+        let mut s = seed;
+        let mut f = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        (0..n)
+            .map(|_| Vec4::new(f() * scale, f() * scale, f() * scale, f()))
+            .collect()
+    }
+
+    #[test]
+    fn the_four_wide_forms_equal_the_scalar_ones() {
+        let kc = KernelConstants::new(0.05);
+        let mut set = points(203, 7, 0.12);
+        let mut cols = Columns::default();
+        cols.fill(&set);
+        let xi = Vec3::new(0.06, 0.05, 0.07);
+        // Ranges of every length mod 4, short ones, and ones at both ends of the set.
+        for range in [
+            3..200,
+            0..203,
+            0..2,
+            0..3,
+            1..4,
+            5..6,
+            199..203,
+            201..203,
+            10..10,
+            17..42,
+        ] {
+            let mut found = vec![7];
+            within(xi, &cols, range.clone(), kc.h2, &mut found);
+            let expect: Vec<u32> = std::iter::once(7)
+                .chain(range.clone().map(|s| s as u32))
+                .skip(1)
+                .filter(|&s| r2_of(xi - set[s as usize].truncate()) < kc.h2)
+                .collect();
+            assert_eq!(&found[1..], &expect[..], "{range:?}");
+            assert_eq!(found[0], 7, "appends");
+        }
+        let mut found = Vec::new();
+        within(xi, &cols, 0..203, kc.h2, &mut found);
+        assert!(
+            found.len() > 12,
+            "the test needs neighbours: {}",
+            found.len()
+        );
+        // The particle itself (r = 0) is among the pairs.
+        set.push(xi.extend(0.0));
+        found.insert(5, set.len() as u32 - 1);
+        for len in (0..=9).chain([found.len()]) {
+            let index = &found[..len];
+            let mut out = vec![Vec4::NAN; len];
+            row_kernels(&kc, xi, &set, index, &mut out);
+            for (o, &j) in out.iter().zip(index) {
+                let d = xi - set[j as usize].truncate();
+                assert_eq!(
+                    *o,
+                    kernel(&kc, d, r2_of(d)),
+                    "pair with {j} in a row of {len}"
+                );
+            }
+        }
+        let mut out = vec![Vec4::NAN; 6];
+        row_kernels(&kc, xi, &set, &found[..6], &mut out);
+        assert_eq!(out[5], Vec4::new(0.0, 0.0, 0.0, kc.cubic_k));
+    }
+}
