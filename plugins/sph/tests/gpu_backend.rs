@@ -277,6 +277,49 @@ fn gpu_adaptive_frames_cover_the_frame_time_and_conserve_particles() {
 }
 
 /// Speed and shear rate, computed only on request, agree with the CPU's.
+/// PBF's density error is that of the state its iterations leave, on both backends: the
+/// GPU's reported error is the mean compression of its own densities at the frame's end, and
+/// follows the CPU's.
+#[test]
+fn gpu_pbf_reports_the_density_error_of_the_corrected_state_like_the_cpu() {
+    let ctx = gpu();
+    let (params, tank, pts) = scene(SolverKind::Pbf);
+    let rho0 = params.rest_density;
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
+    let mut gpu = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
+    // One substep a frame (the default `dt_max`, 1/240 s), through the column's first
+    // contact with the floor: a frame's error is then that of its one substep.
+    for _ in 0..24 {
+        cpu.advance(1.0 / 240.0);
+        gpu.advance(1.0 / 240.0);
+    }
+    let g = gpu.sync();
+    let c = cpu.last_report();
+    assert_eq!((c.substeps, g.substeps), (1, 1));
+    let compression = |d: &[f32]| {
+        d.iter()
+            .map(|&r| ((r - rho0).max(0.0) / rho0) as f64)
+            .sum::<f64>()
+            / d.len() as f64
+    };
+    let own = compression(&gpu.read_densities()) as f32;
+    assert!(own > 1e-4, "the column is compressed at the floor: {own}");
+    assert!(
+        (g.max_density_error - own).abs() < 1e-3 * own,
+        "the GPU reports {} for densities of {own}",
+        g.max_density_error
+    );
+    let cpu_own = compression(cpu.densities()) as f32;
+    assert!((c.max_density_error - cpu_own).abs() < 1e-6, "CPU");
+    assert!(
+        (g.max_density_error - c.max_density_error).abs() < 0.05 * c.max_density_error,
+        "GPU {} vs CPU {}",
+        g.max_density_error,
+        c.max_density_error
+    );
+}
+
 #[test]
 fn gpu_flow_statistics_are_reduced_on_the_gpu_and_follow_the_cpu() {
     use noctiluca_sph::FlowStats;

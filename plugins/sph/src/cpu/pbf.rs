@@ -17,8 +17,11 @@
 //!    from it: [`super::mirror`]), s_corr,ij = −k λ_ref (W_ij/W(Δq))⁴, Δq = 0.2h (eq. 13);
 //!    (c) x*_i += Δx_i, v_i += Δx_i/dt (so that v_i = (x*_i − x_i)/dt at the end, line 21
 //!    of Algorithm 1, without keeping x_i), clamped into the tank.
-//! 4. **XSPH**: v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (eq. 17).
-//! 5. **vorticity confinement** (`vorticity` > 0): ω_i = Σ_j (m/ρ_j)(v_j − v_i) × (−∇W_ij),
+//! 4. **the corrected state**: ρ_i and C_i at the final x*. The mean C_i is the substep's
+//!    density error: the error of the water the substep leaves, not the higher one its
+//!    last iteration set out to correct. These ρ_j are the ones of XSPH and vorticity.
+//! 5. **XSPH**: v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (eq. 17).
+//! 6. **vorticity confinement** (`vorticity` > 0): ω_i = Σ_j (m/ρ_j)(v_j − v_i) × (−∇W_ij),
 //!    η_i = Σ_j (m/ρ_j)(|ω_j| − |ω_i|)∇W_ij, v_i += dt ε (η_i/|η_i| × ω_i) (eqs. 15–16).
 //!
 //! The paper writes ρ0 λ with unit masses; with masses m = ρ0·spacing³, ∇_j C_i carries m/ρ0
@@ -93,17 +96,18 @@ impl CpuSolver {
         // 2. Neighbours of the predicted positions.
         self.sort_and_density();
         self.kappa_sum.fill(0.0);
-        let mut err = 0.0;
         for it in 0..self.params.pbf_iterations {
             if it > 0 {
                 self.lists.refresh(&self.pos, &self.boundary, &self.kc);
             }
-            err = self.pbf_lambda();
+            self.pbf_lambda();
             clamped += self.pbf_correct(dt);
         }
-        if self.params.xsph > 0.0 || self.params.vorticity > 0.0 {
-            self.lists.refresh(&self.pos, &self.boundary, &self.kc);
-        }
+        // The state the iterations leave: its densities are the substep's density error
+        // (and the ρ_j of XSPH and vorticity), its kernel values theirs.
+        self.lists.refresh(&self.pos, &self.boundary, &self.kc);
+        self.pbf_density_pass();
+        let err = self.mean_compression();
         if self.params.xsph > 0.0 {
             self.xsph();
         }
@@ -154,19 +158,18 @@ impl CpuSolver {
     }
 
     /// 3(a): densities, constraints and λ_i (into `p_rho2`) at the current positions; adds λ_i
-    /// to `kappa_sum`. Returns the mean C_i.
-    fn pbf_lambda(&mut self) -> f32 {
+    /// to `kappa_sum`.
+    fn pbf_lambda(&mut self) {
         let m = self.mass;
         let rho0 = self.params.rest_density;
         let eps = self.pbf.eps;
         let (b, lists) = (&self.boundary, &self.lists);
-        let sum: f64 = self
-            .density
+        self.density
             .par_iter_mut()
             .zip(self.p_rho2.par_iter_mut())
             .zip(self.kappa_sum.par_iter_mut())
             .enumerate()
-            .map(|(i, ((rho, lambda), lsum))| {
+            .for_each(|(i, ((rho, lambda), lsum))| {
                 // Σ_j (∇W_ij, W_ij) in one Vec4, and Σ_j |∇W_ij|²; the mass after the sums.
                 let (mut fluid, mut sq) = (Vec4::ZERO, Vec4::ZERO);
                 let (_, gs) = lists.fluid.row(i);
@@ -187,10 +190,7 @@ impl CpuSolver {
                 let denom = (grad_i.length_squared() + g2) / (rho0 * rho0) + eps;
                 *lambda = if denom > 0.0 { -c / denom } else { 0.0 };
                 *lsum += *lambda;
-                c as f64
-            })
-            .sum();
-        (sum / self.len().max(1) as f64) as f32
+            });
     }
 
     /// 3(b)–(c): Δx_i from the λ of the particle and its neighbours, applied to x* and v.
@@ -239,7 +239,7 @@ impl CpuSolver {
             .sum()
     }
 
-    /// 4: XSPH, v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij, Jacobi (the blend into `accel`).
+    /// 5: XSPH, v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij, Jacobi (the blend into `accel`).
     fn xsph(&mut self) {
         let (m, c) = (self.mass, self.params.xsph);
         let (vel, rho, lists) = (&self.vel, &self.density, &self.lists);
@@ -256,7 +256,7 @@ impl CpuSolver {
         std::mem::swap(&mut self.vel, &mut self.accel);
     }
 
-    /// 5: vorticity confinement (module docs); ω into `tmp4`, the new velocities into `accel`.
+    /// 6: vorticity confinement (module docs); ω into `tmp4`, the new velocities into `accel`.
     fn vorticity_confinement(&mut self, dt: f32) {
         let (m, eps) = (self.mass, self.params.vorticity);
         {

@@ -605,16 +605,15 @@ impl GpuSolver {
         timing::segment("pbf");
         let g = Some(&p.groups[c]);
         let iterations = self.params.pbf_iterations;
-        for it in 0..iterations {
+        for _ in 0..iterations {
             dispatch(pass, &p.lambda, sh, g, n);
-            if it + 1 == iterations {
-                // The report's density error: the mean C_i the last iteration corrects.
-                dispatch(pass, &self.density_error.mode_report, sh, None, 1);
-                self.density_error.record(pass, sh, self.n);
-            }
             dispatch(pass, &p.delta, sh, g, n);
             dispatch(pass, &p.apply, sh, g, n);
         }
+        // The report's density error: the mean C_i of the state the iterations leave.
+        dispatch(pass, &p.density, sh, g, n);
+        dispatch(pass, &self.density_error.mode_report, sh, None, 1);
+        self.density_error.record(pass, sh, self.n);
         if self.params.xsph > 0.0 {
             dispatch(pass, &p.xsph, sh, g, n);
             dispatch(pass, &p.take_velocity, sh, g, n);
