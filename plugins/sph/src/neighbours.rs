@@ -10,8 +10,9 @@
 //! the walk.
 //!
 //! PBF (`cpu/pbf.rs`) keeps the rows of the predicted positions for all its iterations, but
-//! its positions move between them: [`NeighbourLists::refresh`] re-evaluates ∇W_ij and
-//! W_ij of every pair at the new positions, once per iteration, for both of its passes.
+//! its positions move between them: [`NeighbourLists::map`] re-evaluates ∇W_ij and W_ij
+//! of every pair at the new positions, once per iteration, for both of its passes, and
+//! hands each row on while it is in cache.
 //!
 //! Storage: the particles (slot order) are split into chunks of [`CHUNK`]; each chunk keeps
 //! its rows in buffers of its own, filled in one grid walk by one task (no counting walk
@@ -86,6 +87,34 @@ impl Rows {
                         &c.index[r.clone()],
                         &mut c.kernel[r],
                     );
+                }
+            });
+    }
+
+    /// For every particle i (at `pos`, slot order): its row's kernel re-evaluated first when
+    /// `refresh`, then `out[i] = f(i, neighbours, kernel)` while the row is in cache.
+    fn map<T: Send>(
+        &mut self,
+        pos: &[Vec4],
+        set: &[Vec4],
+        kc: &KernelConstants,
+        refresh: bool,
+        out: &mut [T],
+        f: impl Fn(usize, &[u32], &[Vec4]) -> T + Sync,
+    ) {
+        self.chunks
+            .par_iter_mut()
+            .zip(pos.par_chunks(CHUNK))
+            .zip(out.par_chunks_mut(CHUNK))
+            .enumerate()
+            .for_each(|(ci, ((c, xs), os))| {
+                for (k, (x, o)) in xs.iter().zip(os).enumerate() {
+                    let r = c.range(k);
+                    if refresh {
+                        let (index, kernel) = (&c.index[r.clone()], &mut c.kernel[r.clone()]);
+                        pairs::row_kernels(kc, x.truncate(), set, index, kernel);
+                    }
+                    *o = f(ci * CHUNK + k, &c.index[r.clone()], &c.kernel[r]);
                 }
             });
     }
@@ -181,10 +210,25 @@ impl NeighbourLists {
             .build(pos, &b.grid, &b.positions, cols, kc, BOUNDARY_ROW);
     }
 
-    /// The kernel at the particles' new positions `pos` (same rows; PBF's iterations).
-    pub(crate) fn refresh(&mut self, pos: &[Vec4], b: &BoundarySet, kc: &KernelConstants) {
-        self.fluid.refresh(pos, pos, kc);
-        self.boundary.refresh(pos, &b.positions, kc);
+    /// `out[i] = f(i, fluid row, boundary row)` for every fluid particle i at `pos`, with
+    /// the kernel of both rows re-evaluated there first when `refresh` (PBF's iterations:
+    /// the fluid row is summed while it is in cache).
+    pub(crate) fn map<T: Send>(
+        &mut self,
+        pos: &[Vec4],
+        b: &BoundarySet,
+        kc: &KernelConstants,
+        refresh: bool,
+        out: &mut [T],
+        f: impl Fn(usize, (&[u32], &[Vec4]), (&[u32], &[Vec4])) -> T + Sync,
+    ) {
+        if refresh {
+            self.boundary.refresh(pos, &b.positions, kc);
+        }
+        let walls = &self.boundary;
+        self.fluid.map(pos, pos, kc, refresh, out, |i, js, gs| {
+            f(i, (js, gs), walls.row(i))
+        });
     }
 
     pub(crate) fn bytes(&self) -> usize {

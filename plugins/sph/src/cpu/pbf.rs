@@ -5,7 +5,8 @@
 //! 1. **predict**: v_i += dt g, the velocity inputs; x*_i = x_i + dt v_i (clamped into the tank).
 //! 2. **grid + lists** on x*: the neighbour rows (fluid and walls) stay fixed for the
 //!    iterations; W_ij and ∇W_ij are re-evaluated at the moving positions once per iteration
-//!    (`NeighbourLists::refresh`), for both of its passes.
+//!    (`NeighbourLists::map`, which sums the λ of (a) in the same pass), for both of its
+//!    passes.
 //! 3. **iterate** `pbf_iterations` times (Jacobi):
 //!    (a) ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib, C_i = max(ρ_i/ρ0 − 1, 0) (eq. 1; only compression
 //!    is corrected, as SPlisHSPlasH's `TimeStepPBF`: a free surface's sparse neighbourhood
@@ -97,16 +98,14 @@ impl CpuSolver {
         self.sort_and_density();
         self.kappa_sum.fill(0.0);
         for it in 0..self.params.pbf_iterations {
-            if it > 0 {
-                self.lists.refresh(&self.pos, &self.boundary, &self.kc);
-            }
-            self.pbf_lambda();
+            // The rows' kernel is that of x* at the first iteration, re-evaluated at the
+            // moved positions at every later one.
+            self.pbf_lambda(it > 0);
             clamped += self.pbf_correct(dt);
         }
         // The state the iterations leave: its densities are the substep's density error
         // (and the ρ_j of XSPH and vorticity), its kernel values theirs.
-        self.lists.refresh(&self.pos, &self.boundary, &self.kc);
-        self.pbf_density_pass();
+        self.pbf_density(true);
         let err = self.mean_compression();
         if self.params.xsph > 0.0 {
             self.xsph();
@@ -135,66 +134,76 @@ impl CpuSolver {
         }
     }
 
-    /// ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib over the rows just built (in slot order, for the
-    /// report, the derived fields and the first iteration's check) and the neighbour count.
+    /// ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib over the rows just built (for the report, the derived
+    /// fields and the first iteration's check) and the neighbour count.
     pub(super) fn pbf_density_pass(&mut self) {
-        let m = self.mass;
-        let (b, lists) = (&self.boundary, &self.lists);
-        self.density
+        self.pbf_density(false);
+        let lists = &self.lists;
+        self.neighbours
             .par_iter_mut()
-            .zip(self.neighbours.par_iter_mut())
             .enumerate()
-            .for_each(|(i, (rho, nb))| {
-                let (_, ws) = lists.fluid.row(i);
-                let (ks, wb) = lists.boundary.row(i);
-                let d: f32 = ws.iter().map(|g| g.w).sum::<f32>() * m
-                    + ks.iter()
-                        .zip(wb)
-                        .map(|(&k, g)| b.psi[k as usize] * g.w)
-                        .sum::<f32>();
-                *rho = d;
-                *nb = (ws.len() + wb.len()) as u32;
+            .for_each(|(i, nb)| {
+                *nb = (lists.fluid.row(i).0.len() + lists.boundary.row(i).0.len()) as u32
             });
     }
 
-    /// 3(a): densities, constraints and λ_i (into `p_rho2`) at the current positions; adds λ_i
-    /// to `kappa_sum`.
-    fn pbf_lambda(&mut self) {
+    /// ρ_i over the rows, their kernel re-evaluated at the current positions first when
+    /// `refresh`.
+    fn pbf_density(&mut self, refresh: bool) {
+        let m = self.mass;
+        let b = &self.boundary;
+        self.lists.map(
+            &self.pos,
+            b,
+            &self.kc,
+            refresh,
+            &mut self.density,
+            |_, (_, ws), (ks, wb)| {
+                ws.iter().map(|g| g.w).sum::<f32>() * m
+                    + ks.iter()
+                        .zip(wb)
+                        .map(|(&k, g)| b.psi[k as usize] * g.w)
+                        .sum::<f32>()
+            },
+        );
+    }
+
+    /// 3(a): C_i and λ_i (into `p_rho2`) at the current positions, the rows' kernel
+    /// re-evaluated there first when `refresh`.
+    fn pbf_lambda(&mut self, refresh: bool) {
         let m = self.mass;
         let rho0 = self.params.rest_density;
         let eps = self.pbf.eps;
-        let (b, lists) = (&self.boundary, &self.lists);
-        self.density
-            .par_iter_mut()
-            .zip(self.p_rho2.par_iter_mut())
-            .zip(self.kappa_sum.par_iter_mut())
-            .enumerate()
-            .for_each(|(i, ((rho, lambda), lsum))| {
+        let b = &self.boundary;
+        self.lists.map(
+            &self.pos,
+            b,
+            &self.kc,
+            refresh,
+            &mut self.p_rho2,
+            |_, (_, gs), (ks, gb)| {
                 // Σ_j (∇W_ij, W_ij) in one Vec4, and Σ_j |∇W_ij|²; the mass after the sums.
                 let (mut fluid, mut sq) = (Vec4::ZERO, Vec4::ZERO);
-                let (_, gs) = lists.fluid.row(i);
                 for g in gs {
                     fluid += *g;
                     sq += *g * *g;
                 }
                 let g2 = sq.x + sq.y + sq.z;
                 let mut walls = Vec4::ZERO;
-                let (ks, gs) = lists.boundary.row(i);
-                for (&k, g) in ks.iter().zip(gs) {
+                for (&k, g) in ks.iter().zip(gb) {
                     walls += *g * b.psi[k as usize];
                 }
                 let sum = fluid * m + walls;
                 let (d, grad_i, g2) = (sum.w, sum.truncate(), g2 * m * m);
-                *rho = d;
                 let c = (d / rho0 - 1.0).max(0.0);
                 let denom = (grad_i.length_squared() + g2) / (rho0 * rho0) + eps;
-                *lambda = if denom > 0.0 { -c / denom } else { 0.0 };
-                *lsum += *lambda;
-            });
+                if denom > 0.0 { -c / denom } else { 0.0 }
+            },
+        );
     }
 
-    /// 3(b)–(c): Δx_i from the λ of the particle and its neighbours, applied to x* and v.
-    /// Returns how many particles were clamped back into the tank.
+    /// 3(b)–(c): Δx_i from the λ of the particle and its neighbours, applied to x* and v;
+    /// λ_i added to `kappa_sum`. Returns how many particles were clamped back into the tank.
     fn pbf_correct(&mut self, dt: f32) -> u32 {
         let m = self.mass;
         let inv_rho0 = 1.0 / self.params.rest_density;
@@ -202,25 +211,30 @@ impl CpuSolver {
         let mir = mirror(SolverKind::Pbf);
         {
             let (b, lists, lam) = (&self.boundary, &self.lists, &self.p_rho2);
-            self.accel.par_iter_mut().enumerate().for_each(|(i, out)| {
-                let li = lam[i];
-                // Four-wide: the w lane sums nothing of use.
-                let mut dx = Vec4::ZERO;
-                let (js, gs) = lists.fluid.row(i);
-                for (&j, g) in js.iter().zip(gs) {
-                    let w = g.w * pc.inv_w_dq;
-                    let s_corr = -pc.tensile * (w * w) * (w * w);
-                    dx += *g * (li + lam[j as usize] + s_corr);
-                }
-                dx *= m;
-                if li != 0.0 {
-                    let (ks, gs) = lists.boundary.row(i);
-                    for (&k, g) in ks.iter().zip(gs) {
-                        dx += *g * (b.psi[k as usize] * mir * li);
+            self.accel
+                .par_iter_mut()
+                .zip(self.kappa_sum.par_iter_mut())
+                .enumerate()
+                .for_each(|(i, (out, lsum))| {
+                    let li = lam[i];
+                    *lsum += li;
+                    // Four-wide: the w lane sums nothing of use.
+                    let mut dx = Vec4::ZERO;
+                    let (js, gs) = lists.fluid.row(i);
+                    for (&j, g) in js.iter().zip(gs) {
+                        let w = g.w * pc.inv_w_dq;
+                        let s_corr = -pc.tensile * (w * w) * (w * w);
+                        dx += *g * (li + lam[j as usize] + s_corr);
                     }
-                }
-                *out = (dx.truncate() * inv_rho0).extend(0.0);
-            });
+                    dx *= m;
+                    if li != 0.0 {
+                        let (ks, gs) = lists.boundary.row(i);
+                        for (&k, g) in ks.iter().zip(gs) {
+                            dx += *g * (b.psi[k as usize] * mir * li);
+                        }
+                    }
+                    *out = (dx.truncate() * inv_rho0).extend(0.0);
+                });
         }
         let (lo, hi) = self.tank_interior();
         let inv_dt = 1.0 / dt;
