@@ -79,7 +79,7 @@ struct ViscosityUniform {
 // The time-step conditions (timestep.rs) and what plan needs besides.
 struct DtConditions {
     cfl: f32,                // CFL λ
-    viscous: f32,            // viscous factor
+    viscous: f32,            // viscous factor × the solver's coefficient C (timestep.rs)
     force: f32,              // force factor
     dt_max: f32,
     sound_speed: f32,        // c0

@@ -58,7 +58,7 @@ fn plan() {
     let speed = c + v_max;
     if speed > 0.0 { let c = cond.cfl * h / speed; if c > 0.0 && c < dt { dt = c; } }
     let nu = max(params.viscosity.kinematic, params.viscosity.boundary);
-    if nu > 0.0 { let c = cond.viscous * 0.125 * h * h / nu; if c > 0.0 && c < dt { dt = c; } }
+    if nu > 0.0 { let c = cond.viscous * h * h / nu; if c > 0.0 && c < dt { dt = c; } }
     if a_max > 0.0 { let c = cond.force * sqrt(h / a_max); if c > 0.0 && c < dt { dt = c; } }
     let n = max(ceil(step.remaining / dt * (1.0 - LIMIT_SLACK)), 1.0);
     if n <= f32(left) {

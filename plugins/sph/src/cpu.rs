@@ -1282,3 +1282,52 @@ impl CpuSolver {
             });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::timestep::viscous_dt_coefficient;
+
+    /// The viscous condition keeps forward Euler on Monaghan's viscosity stable: on the rest
+    /// lattice (spacing h/2, V_j = spacing³) the velocity mode that alternates from one
+    /// lattice plane to the next, v_j = (−1)^{j_x} v, is the one that decays fastest; one
+    /// step of the default condition's dt must shrink it (|1 − dt ν λ| < 1), and the rule
+    /// applied to the support radius (0.125 h²/ν at the factor ½) must not.
+    #[test]
+    fn the_monaghan_viscosity_is_stable_at_its_step() {
+        let (s, nu) = (0.01f32, 0.01f32);
+        let kc = KernelConstants::new(2.0 * s);
+        let (h, vol) = (kc.h, s * s * s);
+        let mut a = Vec3::ZERO;
+        for i in -2i32..=2 {
+            for j in -2i32..=2 {
+                for k in -2i32..=2 {
+                    let x = Vec3::new(i as f32, j as f32, k as f32) * s;
+                    let r = x.length();
+                    if r == 0.0 || r >= h {
+                        continue;
+                    }
+                    // x_ij = x_i − x_j with i at the origin; v_i = X, v_j = ±X.
+                    let vij = Vec3::X * (1.0 - if i % 2 == 0 { 1.0 } else { -1.0 });
+                    a += visc_monaghan(nu, vol, vij, -x, r, kc.h2, kc.cubic_grad(-x, r));
+                }
+            }
+        }
+        // a = −ν λ v_i along x.
+        let lambda = -a.x / nu;
+        assert!(lambda > 0.0 && a.y.abs() < 1e-3 * a.x.abs(), "{a:?}");
+        assert!(
+            (lambda * h * h - 57.0).abs() < 0.5,
+            "λ h² = {}",
+            lambda * h * h
+        );
+        let p = SphParams::default();
+        let dt = p.viscous_dt_factor * viscous_dt_coefficient(SolverKind::Dfsph) * h * h / nu;
+        assert!(
+            (1.0 - dt * nu * lambda).abs() < 1.0,
+            "dt {dt} grows the mode"
+        );
+        let old = p.viscous_dt_factor * 0.125 * h * h / nu;
+        assert!((1.0 - old * nu * lambda).abs() > 1.0);
+    }
+}

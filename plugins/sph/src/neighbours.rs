@@ -16,10 +16,11 @@
 //!
 //! Storage: the particles (slot order) are split into chunks of [`CHUNK`]; each chunk keeps
 //! its rows in buffers of its own, filled in one grid walk by one task (no counting walk
-//! first, and no shared buffer to split). 20 bytes per neighbour pair (index, then gradient
-//! and kernel value in one `Vec4`), about 750 bytes per fluid particle at rest density (~33 fluid neighbours
-//! and, near walls, boundary neighbours). A chunk's buffers are sized with headroom at the
-//! first build, grow when a substep has more pairs than they hold, and never shrink.
+//! first, and no shared buffer to split). 20 bytes per neighbour pair (the index, then
+//! gradient and kernel value in one `Vec4`): ~33 fluid neighbours at rest density and,
+//! near walls, boundary neighbours. A chunk's buffers are sized with headroom at the first
+//! build (at least [`FLUID_ROW`] and [`BOUNDARY_ROW`] pairs per particle, about 1.4 kB),
+//! grow when a substep has more pairs than they hold, and never shrink.
 
 use crate::boundary::BoundarySet;
 use crate::grid::UniformGrid;

@@ -93,7 +93,8 @@ pub struct SphParams {
     pub speed_of_sound: f32,
     /// CFL number λ: dt ≤ λ h / (c + v_max).
     pub cfl_factor: f32,
-    /// Scales the viscous condition dt ≤ factor · 0.125 h²/ν.
+    /// Scales the viscous condition dt ≤ factor · C h²/ν (C of the solver's viscosity:
+    /// [`crate::timestep::viscous_dt_coefficient`]).
     pub viscous_dt_factor: f32,
     /// Force condition dt ≤ factor · √(h / a_max) (Monaghan 1992).
     pub force_dt_factor: f32,
@@ -155,8 +156,8 @@ impl Default for SphParams {
             tait_gamma: 7.0,
             speed_of_sound: 0.0,
             cfl_factor: 0.4,
-            // The explicit visc-Laplacian update is stable for dt < h²/(15ν) ≈ 0.067 h²/ν
-            // (Σ m/ρ ∇²W_visc ≈ 15/h²), i.e. about half of 0.125 h²/ν.
+            // Half of C h²/ν: the explicit viscosity update is stable below 0.067 h²/ν
+            // (mueller2003) and 0.035 h²/ν (wcsph, dfsph; `viscous_dt_coefficient`).
             viscous_dt_factor: 0.5,
             force_dt_factor: 0.25,
             dt_max: 1.0 / 240.0,
@@ -267,7 +268,7 @@ impl SphParams {
             w.push((
                 "viscous_dt_factor",
                 format!(
-                    "{} lets dt exceed h²/(15ν), where the explicit viscosity update is unstable (≤ 0.53 is safe)",
+                    "{} lets dt exceed the explicit viscosity update's stable step (h²/(15ν) for mueller2003, 0.035 h²/ν for wcsph and dfsph; ≤ 0.53 is safe)",
                     self.viscous_dt_factor
                 ),
             ));

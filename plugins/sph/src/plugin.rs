@@ -348,7 +348,7 @@ const KEYS: &[Key<WaterConfig>] = &[
     key!(f32 "tait_gamma" => params.tait_gamma, Bounds::between(1.0, 10.0), "", "wcsph: Tait exponent γ"),
     key!(f32 "speed_of_sound" => params.speed_of_sound, Bounds::between(0.0, 1e5), "m/s", "wcsph: speed of sound c0 (0: 10·√(2gH) from the fluid height)"),
     key!(f32 "cfl" => params.cfl_factor, Bounds::above_to(0.0, 1.0), "", "CFL number λ: dt ≤ λ h / (c + v_max) (pbf: 1 unless given)"),
-    key!(f32 "viscous_dt_factor" => params.viscous_dt_factor, Bounds::above_to(0.0, 1.0), "", "viscous condition dt ≤ factor · 0.125 h²/ν"),
+    key!(f32 "viscous_dt_factor" => params.viscous_dt_factor, Bounds::above_to(0.0, 1.0), "", "viscous condition dt ≤ factor · C h²/ν (C: 0.125 mueller2003, 0.0625 wcsph and dfsph)"),
     key!(f32 "force_dt_factor" => params.force_dt_factor, Bounds::above_to(0.0, 1.0), "", "force condition dt ≤ factor · √(h / a_max)"),
     key!(f32 "dt_max" => params.dt_max, Bounds::above_to(0.0, 1.0), "s", "largest substep (pbf: 1/120 s unless given)"),
     key!(u32 "max_substeps" => params.max_substeps_per_frame, 1..=100_000, "", "substeps per frame at most (beyond: the frame simulates less time)"),

@@ -3,8 +3,9 @@
 //! dt = min of
 //! - CFL (Monaghan 1992; Becker & Teschner 2007 §5): λ h / (c + v_max), c the sound speed
 //!   (0 for the incompressible DFSPH, where the condition is the particle-motion one λ h / v_max);
-//! - viscous (Monaghan 1992, Morris et al. 1997): factor · 0.125 h² / ν (not for `pbf`, whose
-//!   XSPH smoothing is a blend, not an explicit diffusion step);
+//! - viscous: factor · C h² / ν with the coefficient C of the solver's viscosity
+//!   ([`viscous_dt_coefficient`]; not for `pbf`, whose XSPH smoothing is a blend, not an
+//!   explicit diffusion step);
 //! - force (Monaghan 1992): factor · √(h / a_max);
 //! - `dt_max`.
 
@@ -34,9 +35,10 @@ pub fn adaptive_dt(params: &SphParams, h: f32, c: f32, v_max: f32, a_max: f32) -
         consider(params.cfl_factor * h / speed, DtLimit::Cfl);
     }
     let nu = params.kinematic_viscosity.max(params.boundary_viscosity);
-    if nu > 0.0 && params.solver != SolverKind::Pbf {
+    let coefficient = viscous_dt_coefficient(params.solver);
+    if nu > 0.0 && coefficient > 0.0 {
         consider(
-            params.viscous_dt_factor * 0.125 * h * h / nu,
+            params.viscous_dt_factor * coefficient * h * h / nu,
             DtLimit::Viscous,
         );
     }
@@ -44,6 +46,30 @@ pub fn adaptive_dt(params: &SphParams, h: f32, c: f32, v_max: f32, a_max: f32) -
         consider(params.force_dt_factor * (h / a_max).sqrt(), DtLimit::Force);
     }
     best
+}
+
+/// C of the viscous condition dt ≤ factor · C h²/ν (h the support radius), 0 where the
+/// solver has no explicit viscosity (pbf).
+///
+/// Forward Euler on dv/dt = −ν L v is stable while dt ν λ_max ≤ 2, λ_max the largest
+/// eigenvalue of the discrete operator L on the rest lattice (spacing h/2):
+/// - mueller2003, the visc-kernel Laplacian (Müller et al. 2003 eq. 22): λ_max h² ≈ 15 ·
+///   2, so dt < h²/(15ν) ≈ 0.067 h²/ν; C = 0.125 (Monaghan 1992's rule as written), 0.0625
+///   at the default factor ½.
+/// - wcsph and dfsph, Monaghan's viscosity 2(d+2)ν Σ_j V_j (v_ij·x_ij)/(r² + 0.01h²)∇W_ij
+///   with the cubic spline: the mode that alternates from one lattice plane to the next has
+///   λ_max h² = 57.0, so dt < 0.035 h²/ν (`the_monaghan_viscosity_is_stable_at_its_step`).
+///   Monaghan's and Morris et al. 1997's 0.125 h_s²/ν is for the smoothing length h_s, half
+///   our support radius: 0.03125 h²/ν, which C = 0.0625 gives at the default factor ½. With
+///   0.125 h²/ν (the rule applied to the support radius) the step was 1.8× the stable one:
+///   where the viscous condition set the step, a head-on collision of two blobs gained 42 %
+///   kinetic energy (the accuracy report's drift case, dfsph at level 3).
+pub fn viscous_dt_coefficient(solver: SolverKind) -> f32 {
+    match solver {
+        SolverKind::Mueller2003 => 0.125,
+        SolverKind::Wcsph | SolverKind::Dfsph => 0.0625,
+        SolverKind::Pbf => 0.0,
+    }
 }
 
 /// How far a substep may exceed its limit rather than add a substep: the limits are
@@ -88,14 +114,14 @@ mod tests {
         let (dt, why) = adaptive_dt(&p, h, 40.0, 0.0, 0.0);
         assert_eq!(why, DtLimit::Cfl);
         assert!((dt - 5e-4).abs() < 1e-8);
-        // Viscous: 0.5·0.125·0.0025/1 = 1.5625e-4.
+        // Viscous (wcsph): 0.5·0.0625·0.0025/1 = 7.8125e-5.
         let pv = SphParams {
             kinematic_viscosity: 1.0,
             ..p.clone()
         };
         let (dt, why) = adaptive_dt(&pv, h, 40.0, 0.0, 0.0);
         assert_eq!(why, DtLimit::Viscous);
-        assert!((dt - 1.5625e-4).abs() < 1e-9);
+        assert!((dt - 7.8125e-5).abs() < 1e-9);
         // Force: 0.25·√(0.05/1e4) = 5.59e-4 vs CFL with v = 10: 0.02/50 = 4e-4 → CFL.
         let (dt, why) = adaptive_dt(&p, h, 40.0, 10.0, 1e4);
         assert_eq!(why, DtLimit::Cfl);

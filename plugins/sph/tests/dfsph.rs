@@ -64,3 +64,31 @@ fn the_warm_start_needs_fewer_iterations_for_the_same_water() {
         "front at {warm_front} m warm, {cold_front} m cold"
     );
 }
+
+/// The accuracy report's drift case at its finest level (11,664 particles): two blobs meet
+/// head-on without gravity, and the collision may only dissipate kinetic energy. Its ν =
+/// 0.01 m²/s makes the viscous condition set DFSPH's step; with that step at 0.125 h²/ν ×
+/// ½ (1.8× the stable one for Monaghan's viscosity, `timestep::viscous_dt_coefficient`)
+/// the collision gained 42 % kinetic energy.
+#[test]
+fn colliding_blobs_lose_kinetic_energy_at_the_finest_level() {
+    use noctiluca_sph::validation::{self, Observer};
+    let (case, mut drift) = validation::drift(SolverKind::Dfsph, 3, 1.0);
+    let sc = &case.scenario;
+    let mut backend = sc.backend(noctiluca_sph::Backend::Cpu, None).unwrap();
+    let mut t = 0.0;
+    drift.frame(t, &backend.snapshot());
+    while t < case.duration - 1e-4 {
+        backend.advance(case.frame);
+        t += case.frame;
+        drift.frame(t, &backend.snapshot());
+    }
+    eprintln!(
+        "energy growth {:.2e}, end {:.3} of the start, momentum drift {:.2e}",
+        drift.energy_growth(),
+        drift.energy_end_over_start(),
+        drift.momentum_drift()
+    );
+    assert!(drift.energy_growth() < 1e-3, "{}", drift.energy_growth());
+    assert!(drift.energy_end_over_start() < 0.9);
+}

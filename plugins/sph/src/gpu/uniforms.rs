@@ -199,7 +199,8 @@ impl Params {
             },
             dt_conditions: DtConditions {
                 cfl: params.cfl_factor,
-                viscous: params.viscous_dt_factor,
+                viscous: params.viscous_dt_factor
+                    * crate::timestep::viscous_dt_coefficient(params.solver),
                 force: params.force_dt_factor,
                 dt_max: params.dt_max,
                 sound_speed,
