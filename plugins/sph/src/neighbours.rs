@@ -75,21 +75,8 @@ impl Rows {
 
     /// The kernel of every pair again, for particles at `pos` and neighbours at `set`.
     fn refresh(&mut self, pos: &[Vec4], set: &[Vec4], kc: &KernelConstants) {
-        self.chunks
-            .par_iter_mut()
-            .zip(pos.par_chunks(CHUNK))
-            .for_each(|(c, xs)| {
-                for (k, x) in xs.iter().enumerate() {
-                    let r = c.range(k);
-                    pairs::row_kernels(
-                        kc,
-                        x.truncate(),
-                        set,
-                        &c.index[r.clone()],
-                        &mut c.kernel[r],
-                    );
-                }
-            });
+        // A Vec of () allocates nothing.
+        self.map(pos, set, kc, true, &mut vec![(); pos.len()], |_, _, _| ());
     }
 
     /// For every particle i (at `pos`, slot order): its row's kernel re-evaluated first when
