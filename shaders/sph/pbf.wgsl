@@ -136,45 +136,6 @@ fn pbf_apply(@builtin(global_invocation_id) gid: vec3<u32>) {
     vel[i] = vec4<f32>(c.v, 0.0);
 }
 
-// The state the iterations leave: ρ_i, the neighbour count and C_i at the corrected
-// positions (the substep's density error, and the ρ_j of XSPH and vorticity).
-@compute @workgroup_size(WG)
-fn pbf_density(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if !live(i) { return; }
-    let xi = pos[i].xyz;
-    let h2 = params.kernel.h2;
-    var d = 0.0;
-    var count = 0u;
-    let fr = rows_around(xi, params.grid);
-    for (var row = 0u; row < fr.count; row++) {
-        let slots = fluid_row(fr, row);
-        for (var j = slots.x; j < slots.y; j++) {
-            let x = xi - pos[j].xyz;
-            let r2 = dot(x, x);
-            if r2 < h2 {
-                d += params.fluid.mass * cubic(sqrt(r2));
-                count += 1u;
-            }
-        }
-    }
-    let br = rows_around(xi, params.boundary_grid);
-    for (var row = 0u; row < br.count; row++) {
-        let slots = boundary_row(br, row);
-        for (var k = slots.x; k < slots.y; k++) {
-            let x = xi - bpos[k].xyz;
-            let r2 = dot(x, x);
-            if r2 < h2 {
-                d += bpos[k].w * cubic(sqrt(r2));
-                count += 1u;
-            }
-        }
-    }
-    let c = max(d / params.fluid.rest_density - 1.0, 0.0);
-    scal[i] = vec4<f32>(d, scal[i].yzw);
-    aux[i] = vec4<f32>(f32(count), c, aux[i].z, aux[i].w);
-}
-
 // 4. XSPH: the new velocity v_i + c Σ_j (m/ρ_j)(v_j − v_i) W_ij into accel.xyz.
 @compute @workgroup_size(WG)
 fn pbf_xsph(@builtin(global_invocation_id) gid: vec3<u32>) {

@@ -13,9 +13,6 @@
 
 use glam::{UVec3, Vec3, Vec4};
 
-/// Candidates compacted at a time by [`UniformGrid::for_each_neighbor`] (a stack buffer).
-const WALK_BLOCK: usize = 64;
-
 /// A uniform grid over a box, with preallocated buffers for `capacity` particles.
 #[derive(Clone, Debug)]
 pub struct UniformGrid {
@@ -159,25 +156,13 @@ impl UniformGrid {
         mut f: impl FnMut(usize, Vec3, f32),
     ) {
         let r2 = radius * radius;
-        // Branch-free: about one candidate in six is a neighbour, so a test-and-branch per
-        // candidate mispredicts often. Each block of candidates is compacted into `hits`
-        // first (the index is always written, the count advances only for a neighbour),
-        // then the neighbours are visited in the same order.
-        let mut hits = [0u32; WALK_BLOCK];
         self.for_each_candidate_range(p, |range| {
-            let mut s = range.start;
-            while s < range.end {
-                let e = (s + WALK_BLOCK).min(range.end);
-                let mut n = 0;
-                for (j, x) in sorted_positions[s..e].iter().enumerate() {
-                    hits[n] = (s + j) as u32;
-                    n += ((p - x.truncate()).length_squared() < r2) as usize;
+            for j in range {
+                let d = p - sorted_positions[j].truncate();
+                let d2 = d.length_squared();
+                if d2 < r2 {
+                    f(j, d, d2.sqrt());
                 }
-                for &j in &hits[..n] {
-                    let d = p - sorted_positions[j as usize].truncate();
-                    f(j as usize, d, d.length_squared().sqrt());
-                }
-                s = e;
             }
         });
     }

@@ -111,44 +111,26 @@ impl KernelConstants {
     }
 
     /// Cubic spline (Monaghan 1992; SPlisHSPlasH `CubicKernel`), q = r/h:
-    /// W = k(6q³ − 6q² + 1) for q ≤ ½, W = 2k(1 − q)³ for ½ < q ≤ 1, k = 8/(π h³).
+    /// W = k(6q³ − 6q² + 1) for q ≤ ½, W = 2k(1 − q)³ for ½ < q ≤ 1, k = 8/(π h³)
+    /// ([`Self::cubic_pair`]'s value).
     #[inline]
     pub fn cubic(&self, r: f32) -> f32 {
-        let q = r * self.inv_h;
-        if q >= 1.0 {
-            0.0
-        } else if q <= 0.5 {
-            let q2 = q * q;
-            self.cubic_k * (6.0 * q2 * q - 6.0 * q2 + 1.0)
-        } else {
-            let f = 1.0 - q;
-            self.cubic_k * 2.0 * f * f * f
-        }
+        self.cubic_pair(Vec3::ZERO, r).0
     }
 
     /// ∇W_cubic(r) = l·q(3q − 2)·r̂/h for q ≤ ½, −l(1 − q)²·r̂/h for ½ < q ≤ 1,
-    /// l = 48/(π h³) (derivative of [`Self::cubic`]). `r` is x_i − x_j; zero at r = 0.
+    /// l = 48/(π h³) (derivative of [`Self::cubic`]; [`Self::cubic_pair`]'s gradient). `r` is
+    /// x_i − x_j, `len` = |r|; zero at r = 0 and for |r| ≥ h.
     #[inline]
     pub fn cubic_grad(&self, r: Vec3, len: f32) -> Vec3 {
-        if len >= self.h || len <= R_EPS_REL * self.h {
-            return Vec3::ZERO;
-        }
-        let q = len * self.inv_h;
-        let grad_q = r * (self.inv_h / len);
-        let d = if q <= 0.5 {
-            self.cubic_l * q * (3.0 * q - 2.0)
-        } else {
-            let f = 1.0 - q;
-            -self.cubic_l * f * f
-        };
-        grad_q * d
+        self.cubic_pair(r, len).1
     }
 
     /// W_cubic and ∇W_cubic of one pair at once, without branches (the neighbour rows
-    /// evaluate it for every pair; a branch on q ≤ ½ mispredicts often). `d` = x_i − x_j,
-    /// `r` = |d|. For q ≤ ½ the gradient l·q(3q − 2)·d/(r h) is l(3q − 2)·d/h², which needs
-    /// no 1/r and is 0 at r = 0; for ½ < q < 1 it is −l(1 − q)²·d/(r h). Equal to
-    /// [`Self::cubic`] and [`Self::cubic_grad`] to rounding.
+    /// evaluate it for every pair, four at a time in `pairs.rs`; a branch on q ≤ ½
+    /// mispredicts often). `d` = x_i − x_j, `r` = |d|. For q ≤ ½ the gradient
+    /// l·q(3q − 2)·d/(r h) is l(3q − 2)·d/h², which needs no 1/r and is 0 at r = 0; for
+    /// ½ < q < 1 it is −l(1 − q)²·d/(r h); both vanish for q ≥ 1.
     #[inline]
     pub fn cubic_pair(&self, d: Vec3, r: f32) -> (f32, Vec3) {
         let q = r * self.inv_h;
@@ -204,23 +186,30 @@ mod tests {
     }
 
     #[test]
-    fn the_branch_free_pair_equals_the_kernel_and_its_gradient() {
+    fn the_branch_free_pair_equals_the_piecewise_spline() {
+        // The definitions as Monaghan 1992 writes them (support h), in f64.
         let k = KernelConstants::new(0.05);
+        let (h, ck, cl) = (k.h as f64, k.cubic_k as f64, k.cubic_l as f64);
+        let w_ref = |q: f64| match q {
+            q if q <= 0.5 => ck * (6.0 * q * q * q - 6.0 * q * q + 1.0),
+            q if q < 1.0 => 2.0 * ck * (1.0 - q).powi(3),
+            _ => 0.0,
+        };
+        let dw_ref = |q: f64| match q {
+            q if q <= 0.5 => cl * q * (3.0 * q - 2.0) / h,
+            q if q < 1.0 => -cl * (1.0 - q).powi(2) / h,
+            _ => 0.0,
+        };
         let dir = Vec3::new(0.6, -0.48, 0.64);
         for step in 0..=120 {
             let r = step as f32 / 100.0 * k.h;
-            let d = dir * r;
-            let (w, g) = k.cubic_pair(d, r);
-            let (w0, g0) = (k.cubic(r), k.cubic_grad(d, r));
+            let q = r as f64 / h;
+            let (w, g) = k.cubic_pair(dir * r, r);
+            assert!((w as f64 - w_ref(q)).abs() <= 1e-6 * ck, "W at q={q}: {w}");
+            let g_ref = dir.as_dvec3() * dw_ref(q);
             assert!(
-                (w - w0).abs() <= 1e-6 * k.cubic_k,
-                "W at q={}: {w} vs {w0}",
-                r / k.h
-            );
-            assert!(
-                (g - g0).length() <= 1e-6 * k.cubic_l / k.h,
-                "∇W at q={}: {g:?} vs {g0:?}",
-                r / k.h
+                (g.as_dvec3() - g_ref).length() <= 1e-6 * cl / h,
+                "∇W at q={q}: {g:?} vs {g_ref:?}"
             );
         }
         assert_eq!(k.cubic_pair(Vec3::ZERO, 0.0), (k.cubic_k, Vec3::ZERO));

@@ -19,11 +19,6 @@ fn kernel(kc: &KernelConstants, d: Vec3, r2: f32) -> Vec4 {
     g.extend(w)
 }
 
-#[inline]
-fn r2_of(d: Vec3) -> f32 {
-    d.x * d.x + d.y * d.y + d.z * d.z
-}
-
 /// `out[k]` = (∇W_ij, W_ij) for the pair of the particle at `xi` with `set[index[k]]`.
 pub(crate) fn row_kernels(
     kc: &KernelConstants,
@@ -40,7 +35,7 @@ pub(crate) fn row_kernels(
     let done = 0;
     for (o, &j) in out[done..].iter_mut().zip(&index[done..]) {
         let d = xi - set[j as usize].truncate();
-        *o = kernel(kc, d, r2_of(d));
+        *o = kernel(kc, d, d.length_squared());
     }
 }
 
@@ -88,7 +83,7 @@ pub(crate) fn within(
     #[cfg(not(target_arch = "x86_64"))]
     let done = 0;
     for s in range.start + done..range.end {
-        if r2_of(p - set.at(s)) < r2 {
+        if (p - set.at(s)).length_squared() < r2 {
             out.push(s as u32);
         }
     }
@@ -349,7 +344,7 @@ mod tests {
             let expect: Vec<u32> = std::iter::once(7)
                 .chain(range.clone().map(|s| s as u32))
                 .skip(1)
-                .filter(|&s| r2_of(xi - set[s as usize].truncate()) < kc.h2)
+                .filter(|&s| (xi - set[s as usize].truncate()).length_squared() < kc.h2)
                 .collect();
             assert_eq!(&found[1..], &expect[..], "{range:?}");
             assert_eq!(found[0], 7, "appends");
@@ -372,7 +367,7 @@ mod tests {
                 let d = xi - set[j as usize].truncate();
                 assert_eq!(
                     *o,
-                    kernel(&kc, d, r2_of(d)),
+                    kernel(&kc, d, d.length_squared()),
                     "pair with {j} in a row of {len}"
                 );
             }

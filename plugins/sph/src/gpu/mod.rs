@@ -610,8 +610,15 @@ impl GpuSolver {
             dispatch(pass, &p.delta, sh, g, n);
             dispatch(pass, &p.apply, sh, g, n);
         }
-        // The report's density error: the mean C_i of the state the iterations leave.
-        dispatch(pass, &p.density, sh, g, n);
+        // The report's density error: the mean C_i of the state the iterations leave, from
+        // the density pass of the other solvers (ρ, the neighbour count, C_i).
+        dispatch(
+            pass,
+            &self.density.density,
+            sh,
+            Some(&self.density.groups[c]),
+            n,
+        );
         dispatch(pass, &self.density_error.mode_report, sh, None, 1);
         self.density_error.record(pass, sh, self.n);
         if self.params.xsph > 0.0 {

@@ -1,6 +1,6 @@
 //! Position-based fluids (Macklin & Müller 2013; `shaders/sph/pbf.wgsl`; cpu/pbf.rs): the
 //! prediction before the sort, then per iteration λ, Δx and its application, then the
-//! density of the corrected state (the substep's density error), XSPH,
+//! density of the corrected state (the density pass's, the substep's density error), XSPH,
 //! vorticity confinement when asked for, and the substep's end (equivalent pressure,
 //! fastest particle, iteration count).
 
@@ -21,8 +21,6 @@ pub struct PbfPass {
     pub lambda: wgpu::ComputePipeline,
     pub delta: wgpu::ComputePipeline,
     pub apply: wgpu::ComputePipeline,
-    /// ρ, the neighbour count and C at the corrected positions.
-    pub density: wgpu::ComputePipeline,
     pub xsph: wgpu::ComputePipeline,
     /// The velocity the XSPH pass left in `accel` becomes the particle's.
     pub take_velocity: wgpu::ComputePipeline,
@@ -66,7 +64,6 @@ impl PbfPass {
             lambda: make("pbf_lambda"),
             delta: make("pbf_delta"),
             apply: make("pbf_apply"),
-            density: make("pbf_density"),
             xsph: make("pbf_xsph"),
             take_velocity: make("pbf_take_velocity"),
             vorticity: make("pbf_vorticity"),
