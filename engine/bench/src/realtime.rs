@@ -308,7 +308,6 @@ fn splishsplash(n: u32, sim_time: f32, tolerance: f32, threads: usize) -> Result
         .args(["--max-error-v", &(tolerance * 100.0).to_string()]);
     let v = peer_result(cmd, script)?;
     let num = |k: &str| v.get(k).and_then(Value::as_f64);
-    let substeps = num("substeps").unwrap_or(0.0) as u64;
     let iterations = match (
         num("mean_pressure_iterations"),
         num("mean_divergence_iterations"),
@@ -317,24 +316,34 @@ fn splishsplash(n: u32, sim_time: f32, tolerance: f32, threads: usize) -> Result
         _ => None,
     };
     Ok(Row {
+        warm_start: Some(true),
+        iterations,
+        ..peer_row(&v, "SPlisHSPlasH", threads, tolerance)
+    })
+}
+
+/// A peer's row from its JSON result: what both peers report alike.
+fn peer_row(v: &Value, name: &str, threads: usize, tolerance: f32) -> Row {
+    let num = |k: &str| v.get(k).and_then(Value::as_f64);
+    Row {
         simulator: format!(
-            "SPlisHSPlasH {}",
+            "{name} {}",
             v.get("version").and_then(Value::as_str).unwrap_or("?")
         ),
         backend: format!("cpu ×{threads}"),
         solver: "dfsph".into(),
         tolerance: Some(tolerance),
-        warm_start: Some(true),
+        warm_start: None,
         particles: num("particles").unwrap_or(0.0) as usize,
         wall_s: num("wall_s").unwrap_or(f64::NAN),
         sim_s: num("sim_time_s").unwrap_or(f64::NAN),
-        substeps,
-        iterations,
+        substeps: num("substeps").unwrap_or(0.0) as u64,
+        iterations: None,
         max_iterations: None,
         v_max: num("max_speed").unwrap_or(f64::NAN),
         density_error: None,
         finite: v.get("finite").and_then(Value::as_bool).unwrap_or(false),
-    })
+    }
 }
 
 /// The JSON line a peer prints last on stdout.
@@ -373,26 +382,7 @@ fn salva(n: u32, sim_time: f32, tolerance: f32, threads: usize) -> Result<Row, S
         .args(["--sim-time", &sim_time.to_string()])
         .args(["--max-density-error", &tolerance.to_string()]);
     let v = peer_result(cmd, bin)?;
-    let num = |k: &str| v.get(k).and_then(Value::as_f64);
-    Ok(Row {
-        simulator: format!(
-            "salva3d {}",
-            v.get("version").and_then(Value::as_str).unwrap_or("?")
-        ),
-        backend: format!("cpu ×{threads}"),
-        solver: "dfsph".into(),
-        tolerance: Some(tolerance),
-        warm_start: None,
-        particles: num("particles").unwrap_or(0.0) as usize,
-        wall_s: num("wall_s").unwrap_or(f64::NAN),
-        sim_s: num("sim_time_s").unwrap_or(f64::NAN),
-        substeps: num("substeps").unwrap_or(0.0) as u64,
-        iterations: None,
-        max_iterations: None,
-        v_max: num("max_speed").unwrap_or(f64::NAN),
-        density_error: None,
-        finite: v.get("finite").and_then(Value::as_bool).unwrap_or(false),
-    })
+    Ok(peer_row(&v, "salva3d", threads, tolerance))
 }
 
 fn print_table(rows: &[Row]) {
