@@ -85,7 +85,7 @@ struct DtConditions {
     sound_speed: f32,        // c0
     time_epsilon: f32,       // remaining time below this counts as none
     max_substeps: u32,       // per frame
-    _pad0: u32,
+    approach: f32,           // pbf: pbf_approach × spacing (m), 0 = off (timestep.rs)
 };
 
 // The pressure solve: equation of state options, walls, the DFSPH iteration.
@@ -160,6 +160,7 @@ struct StepState {
     flow_energy_sum: f32,    // Σ½|v|²
     flow_speed_max: f32,     // max |v|
     flow_valid: u32,         // 1: the flow fields are this frame's
+    v_approach_bits: atomic<u32>, // pbf: the fastest approach of two neighbours, last substep
 };
 
 // ---------------------------------------------------------------- shared bind group (0)
@@ -306,9 +307,10 @@ fn input_blend(rate: f32, dt: f32) -> f32 {
     return 1.0 - exp(-min(max(rate, 0.0) * dt, 80.0));
 }
 
-// Non-negative IEEE floats order like their bit patterns, so atomicMax on the bits
-// is a float maximum (NaN is left out).
+// Positive IEEE floats order like their bit patterns, so atomicMax on the bits is a
+// float maximum. NaN and −0 (which compares ≥ 0 but whose bits, 0x80000000, exceed every
+// positive float's) count as 0.
 fn float_bits(x: f32) -> u32 {
-    if x == x && x >= 0.0 { return bitcast<u32>(min(x, 3.0e38)); }
+    if x > 0.0 { return bitcast<u32>(min(x, 3.0e38)); }
     return 0u;
 }

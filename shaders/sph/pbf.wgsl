@@ -136,7 +136,8 @@ fn pbf_apply(@builtin(global_invocation_id) gid: vec3<u32>) {
     vel[i] = vec4<f32>(c.v, 0.0);
 }
 
-// 4. XSPH: the new velocity v_i + c Σ_j (m/ρ_j)(v_j − v_i) W_ij into accel.xyz.
+// 4. XSPH: the new velocity v_i + c Σ_j (m/ρ_j)(v_j − v_i) W_ij into accel.xyz, and the
+// fastest approach of two neighbours, max (v_j − v_i)·x̂_ij, for the next plan.
 @compute @workgroup_size(WG)
 fn pbf_xsph(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
@@ -146,16 +147,23 @@ fn pbf_xsph(@builtin(global_invocation_id) gid: vec3<u32>) {
     let m = params.fluid.mass;
     let h2 = params.kernel.h2;
     var dv = vec3<f32>(0.0);
+    var approach = 0.0;
     let fr = rows_around(xi, params.grid);
     for (var row = 0u; row < fr.count; row++) {
         let slots = fluid_row(fr, row);
         for (var j = slots.x; j < slots.y; j++) {
             let x = xi - pos[j].xyz;
             let r2 = dot(x, x);
-            if r2 < h2 { dv += (vel[j].xyz - vi) * (m / scal[j].x * cubic(sqrt(r2))); }
+            if r2 < h2 {
+                let r = sqrt(r2);
+                let vji = vel[j].xyz - vi;
+                dv += vji * (m / scal[j].x * cubic(r));
+                if r > 0.0 { approach = max(approach, dot(vji, x) / r); }
+            }
         }
     }
     accel[i] = vec4<f32>(vi + dv * params.pbf.xsph, accel[i].w);
+    atomicMax(&step.v_approach_bits, float_bits(approach));
 }
 
 // The velocity of the pass before (accel.xyz) becomes the particle's.

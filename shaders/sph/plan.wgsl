@@ -25,6 +25,7 @@ override LIMIT_SLACK: f32 = 0.0;
 fn plan() {
     let v_max = bitcast<f32>(atomicLoad(&step.v_max_bits));
     let a_max = bitcast<f32>(atomicLoad(&step.a_max_bits));
+    let v_approach = bitcast<f32>(atomicLoad(&step.v_approach_bits));
     let rho_max = bitcast<f32>(atomicLoad(&step.rho_max_bits));
     step.v_max_prev = v_max;
     step.a_max_prev = a_max;
@@ -60,6 +61,7 @@ fn plan() {
     let nu = max(params.viscosity.kinematic, params.viscosity.boundary);
     if nu > 0.0 { let c = cond.viscous * h * h / nu; if c > 0.0 && c < dt { dt = c; } }
     if a_max > 0.0 { let c = cond.force * sqrt(h / a_max); if c > 0.0 && c < dt { dt = c; } }
+    if v_approach > 0.0 { let c = cond.approach / v_approach; if c > 0.0 && c < dt { dt = c; } }
     let n = max(ceil(step.remaining / dt * (1.0 - LIMIT_SLACK)), 1.0);
     if n <= f32(left) {
         dt = step.remaining / n;
@@ -79,4 +81,5 @@ fn commit_dt(dt: f32) {
     atomicStore(&step.v_max_bits, 0u);
     atomicStore(&step.a_max_bits, 0u);
     atomicStore(&step.rho_max_bits, 0u);
+    atomicStore(&step.v_approach_bits, 0u);
 }

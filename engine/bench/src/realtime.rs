@@ -40,6 +40,13 @@ pub(crate) struct RealtimeBench {
     /// PBF constraint iterations per substep, one case each.
     #[arg(long, value_delimiter = ',', default_values_t = [4])]
     pbf_iterations: Vec<u32>,
+    /// PBF's approach condition (`pbf_approach`, spacings per substep; 0: off), one case
+    /// each (default: the solver's).
+    #[arg(long, value_delimiter = ',')]
+    pbf_approach: Vec<f32>,
+    /// PBF's relaxation ε (`pbf_relaxation`), one case each (default: the solver's).
+    #[arg(long, value_delimiter = ',')]
+    pbf_relaxation: Vec<f32>,
     /// Also run SPlisHSPlasH's DFSPH (bench/peers/splishsplash_bench.py, PyPI
     /// pysplishsplash) with its own adaptive step, and salva3d's DFSPH (bench/peers/salva,
     /// when built there) stepped by the same CFL rule, at each tolerance.
@@ -58,6 +65,8 @@ struct Row {
     simulator: String,
     backend: String,
     solver: String,
+    /// PBF settings given beside the iterations (`--pbf-approach`, `--pbf-relaxation`).
+    settings: String,
     tolerance: Option<f32>,
     warm_start: Option<bool>,
     particles: usize,
@@ -90,6 +99,7 @@ impl Row {
             "simulator": self.simulator,
             "backend": self.backend,
             "solver": self.solver,
+            "settings": self.settings,
             "density_tolerance": self.tolerance,
             "warm_start": self.warm_start,
             "particles": self.particles,
@@ -132,46 +142,40 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
     );
     let mut rows = Vec::new();
     for &solver in &a.solver {
-        let dfsph = solver.kind() == SolverKind::Dfsph;
-        let tolerances: Vec<Option<f32>> = if dfsph {
-            a.tolerance.iter().map(|&t| Some(t)).collect()
-        } else {
-            vec![None]
-        };
-        let warm: Vec<Option<bool>> = if dfsph {
-            a.warm_start.iter().map(|&w| Some(w)).collect()
-        } else {
-            vec![None]
-        };
-        let pbf_iterations: Vec<Option<u32>> = if solver.kind() == SolverKind::Pbf {
-            a.pbf_iterations.iter().map(|&i| Some(i)).collect()
-        } else {
-            vec![None]
-        };
-        let mut variants = Vec::new();
-        for &tolerance in &tolerances {
-            for &warm_start in &warm {
-                for &iterations in &pbf_iterations {
-                    variants.push((tolerance, warm_start, iterations));
-                }
-            }
-        }
-        for (tolerance, warm_start, iterations) in variants {
+        let (dfsph, pbf) = (
+            solver.kind() == SolverKind::Dfsph,
+            solver.kind() == SolverKind::Pbf,
+        );
+        let mut variants = vec![Variant::default()];
+        vary(&mut variants, dfsph, &a.tolerance, |v, &t| {
+            v.tolerance = Some(t)
+        });
+        vary(&mut variants, dfsph, &a.warm_start, |v, &w| {
+            v.warm_start = Some(w)
+        });
+        vary(&mut variants, pbf, &a.pbf_iterations, |v, &i| {
+            v.iterations = Some(i)
+        });
+        vary(&mut variants, pbf, &a.pbf_approach, |v, &k| {
+            v.approach = Some(k)
+        });
+        vary(&mut variants, pbf, &a.pbf_relaxation, |v, &e| {
+            v.relaxation = Some(e)
+        });
+        for variant in variants {
+            let Variant {
+                tolerance,
+                warm_start,
+                ..
+            } = variant;
             for &backend in &a.backend {
                 let mut sc = Scenario::dam_break(a.n, solver.kind());
-                if let Some(t) = tolerance {
-                    sc.params.density_tolerance = t;
-                }
-                if let Some(w) = warm_start {
-                    sc.params.warm_start = w;
-                }
-                if let Some(i) = iterations {
-                    sc.params.pbf_iterations = i;
-                }
+                variant.apply(&mut sc.params);
                 match run_case(&sc, backend.kind(), gpu.as_ref(), a.sim_time) {
                     Ok(mut row) => {
                         row.tolerance = tolerance;
                         row.warm_start = warm_start;
+                        row.settings = variant.pbf_label();
                         eprintln!(
                             "  {} {}{}: {:.2} wall s per simulated s",
                             row.backend,
@@ -224,6 +228,60 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
     ExitCode::SUCCESS
 }
 
+/// One case of a solver: the settings given on the command line (`None`: the solver's).
+#[derive(Clone, Copy, Default)]
+struct Variant {
+    tolerance: Option<f32>,
+    warm_start: Option<bool>,
+    iterations: Option<u32>,
+    approach: Option<f32>,
+    relaxation: Option<f32>,
+}
+
+impl Variant {
+    fn apply(&self, p: &mut noctiluca_sph::SphParams) {
+        p.density_tolerance = self.tolerance.unwrap_or(p.density_tolerance);
+        p.warm_start = self.warm_start.unwrap_or(p.warm_start);
+        p.pbf_iterations = self.iterations.unwrap_or(p.pbf_iterations);
+        p.pbf_approach = self.approach.unwrap_or(p.pbf_approach);
+        p.pbf_relaxation = self.relaxation.unwrap_or(p.pbf_relaxation);
+    }
+
+    /// The PBF settings given beside the iterations, for the solver column.
+    fn pbf_label(&self) -> String {
+        let mut s = String::new();
+        if let Some(k) = self.approach {
+            s += &format!(" approach {k}");
+        }
+        if let Some(e) = self.relaxation {
+            s += &format!(" ε {e}");
+        }
+        s
+    }
+}
+
+/// Every variant once for each of `values`, set by `set`, when `applies` (else unchanged).
+fn vary<T>(
+    variants: &mut Vec<Variant>,
+    applies: bool,
+    values: &[T],
+    set: impl Fn(&mut Variant, &T),
+) {
+    if !applies || values.is_empty() {
+        return;
+    }
+    *variants = variants
+        .iter()
+        .flat_map(|v| {
+            values.iter().map(|x| {
+                let mut v = *v;
+                set(&mut v, x);
+                v
+            })
+        })
+        .collect();
+}
+
 fn describe(tolerance: Option<f32>, warm_start: Option<bool>) -> String {
     let mut s = String::new();
     if let Some(t) = tolerance {
@@ -273,6 +331,7 @@ fn run_case(
         simulator: "noctiluca".into(),
         backend: backend.as_str().into(),
         solver: sc.params.solver.as_str().into(),
+        settings: String::new(),
         tolerance: None,
         warm_start: None,
         particles: sc.positions.len(),
@@ -332,6 +391,7 @@ fn peer_row(v: &Value, name: &str, threads: usize, tolerance: f32) -> Row {
         ),
         backend: format!("cpu ×{threads}"),
         solver: "dfsph".into(),
+        settings: String::new(),
         tolerance: Some(tolerance),
         warm_start: None,
         particles: num("particles").unwrap_or(0.0) as usize,
@@ -386,8 +446,13 @@ fn salva(n: u32, sim_time: f32, tolerance: f32, threads: usize) -> Result<Row, S
 }
 
 fn print_table(rows: &[Row]) {
+    let label = |r: &Row| format!("{}{}", r.solver, r.settings);
+    let w = rows
+        .iter()
+        .map(|r| label(r).chars().count())
+        .fold(7, usize::max);
     println!(
-        "{:<20} {:<8} {:<7} {:>6} {:>5} {:>9} {:>8} {:>10} {:>9} {:>8} {:>9} {:>13} {:>12} {:>8}",
+        "{:<20} {:<8} {:<w$} {:>6} {:>5} {:>9} {:>8} {:>10} {:>9} {:>8} {:>9} {:>13} {:>12} {:>8}",
         "simulator",
         "backend",
         "solver",
@@ -406,10 +471,10 @@ fn print_table(rows: &[Row]) {
     for r in rows {
         let opt = |v: Option<String>| v.unwrap_or_else(|| "—".into());
         println!(
-            "{:<20} {:<8} {:<7} {:>6} {:>5} {:>9} {:>8} {:>10.3} {:>9} {:>8} {:>9.2} {:>13} {:>12.3e} {:>8.2}",
+            "{:<20} {:<8} {:<w$} {:>6} {:>5} {:>9} {:>8} {:>10.3} {:>9} {:>8} {:>9.2} {:>13} {:>12.3e} {:>8.2}",
             r.simulator,
             r.backend,
-            r.solver,
+            label(r),
             opt(r.tolerance.map(|t| format!("{}", t * 100.0))),
             opt(r
                 .warm_start
@@ -441,7 +506,7 @@ fn print_table(rows: &[Row]) {
             println!(
                 "{} {}{}: {:.2}× SPlisHSPlasH's DFSPH{} per simulated second",
                 r.backend,
-                r.solver,
+                label(r),
                 describe(r.tolerance, r.warm_start),
                 r.wall_per_sim() / peer.wall_per_sim(),
                 describe(peer.tolerance, None)

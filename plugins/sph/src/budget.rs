@@ -13,7 +13,7 @@
 //! 2. then PBF's iterations, one at a time down to [`MIN_PBF_ITERATIONS`], or DFSPH's
 //!    tolerance, doubled up to [`MAX_TOLERANCE`] (1 %, beyond which the water bounces).
 //!
-//! `dt_max` and the viscous and force conditions stay as they are. When the cost has been
+//! `dt_max` and the viscous, force and approach conditions stay as they are. When the cost has been
 //! under half the share for [`RECOVER_FRAMES`] frames it climbs back one rung. At the last
 //! rung and still over the share it warns once; simulated time then falls behind (the
 //! clock drops what it cannot cover). The rung and what it gave up go to the HUD and

@@ -297,6 +297,8 @@ pub struct CpuSolver {
     shear: Vec<f32>,
 
     v_max: f32,
+    /// PBF: the fastest approach of two fluid neighbours in the last substep (m/s).
+    v_approach: f32,
     a_max: f32,
     /// Largest density at the last density pass (kg/m³), for the Tait sound speed.
     rho_max: f32,
@@ -375,6 +377,7 @@ impl CpuSolver {
             speed: Vec::new(),
             shear: Vec::new(),
             v_max: 0.0,
+            v_approach: 0.0,
             a_max: params.gravity.length(),
             rho_max: params.rest_density,
             time: 0.0,
@@ -462,7 +465,8 @@ impl CpuSolver {
         } else {
             self.sound_speed
         };
-        adaptive_dt(&self.params, self.kc.h, c, self.v_max, self.a_max).0
+        let (v, a, u) = (self.v_max, self.a_max, self.v_approach);
+        adaptive_dt(&self.params, self.kc.h, c, v, a, u).0
     }
 
     /// Adds a rigid body (a prop) sampled by boundary particles at `local_points` (body

@@ -124,6 +124,14 @@ pub struct SphParams {
     /// Müller 2013 eq. 13), k in units of the λ of a fully compressed particle (k = 0.001:
     /// the push of 0.1 % compression at r = Δq). Keeps particles from clumping.
     pub pbf_tensile: f32,
+    /// PBF: how far two fluid neighbours may close in on each other in one substep, in
+    /// particle spacings: dt ≤ `pbf_approach`·spacing / u, u the fastest approach speed
+    /// −(v_i − v_j)·x̂_ij between neighbours of the last substep (`timestep::adaptive_dt`).
+    /// A collision of two bodies of water that closes in by a spacing or more in one
+    /// substep leaves overlaps its projection throws apart faster than they met: the
+    /// accuracy report's head-on blobs gained 25–46 % kinetic energy at the real-time step.
+    /// 0 turns the condition off.
+    pub pbf_approach: f32,
     /// PBF: XSPH viscosity c in v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (Schechter & Bridson
     /// 2012; Macklin & Müller 2013 eq. 17), per substep.
     pub xsph: f32,
@@ -169,6 +177,7 @@ impl Default for SphParams {
             pbf_iterations: 4,
             pbf_relaxation: 0.01,
             pbf_tensile: 0.001,
+            pbf_approach: PBF_APPROACH,
             xsph: 0.01,
             vorticity: 0.0,
             clamp_negative_pressure: true,
@@ -181,6 +190,12 @@ impl Default for SphParams {
 /// PBF's dt cap when none is given: two substeps per 60 Hz frame, its real-time setting
 /// (Macklin & Müller 2013 run 2–4 substeps per frame). The SPH solvers keep `dt_max` 1/240 s.
 pub const PBF_DT_MAX: f32 = 1.0 / 120.0;
+
+/// PBF's [`SphParams::pbf_approach`] when none is given: a spacing per substep. With the
+/// default 4 iterations the accuracy report's head-on blobs keep their kinetic energy at
+/// levels 2 and 3 (growth 0 and 0.5 %, against 46 % and 25 % without the condition); with
+/// 3 iterations they need 0.5.
+pub const PBF_APPROACH: f32 = 1.0;
 
 /// PBF's CFL number when none is given: a particle may cross the support radius in a
 /// substep (its neighbour rows are found at the predicted positions), the largest
@@ -370,6 +385,7 @@ impl SphParams {
         }
         nonneg("pbf_relaxation", self.pbf_relaxation)?;
         nonneg("pbf_tensile", self.pbf_tensile)?;
+        nonneg("pbf_approach", self.pbf_approach)?;
         nonneg("xsph", self.xsph)?;
         if self.xsph > 1.0 {
             return Err(format!("xsph must be <= 1 (got {})", self.xsph));

@@ -7,6 +7,11 @@
 //!   ([`viscous_dt_coefficient`]; not for `pbf`, whose XSPH smoothing is a blend, not an
 //!   explicit diffusion step);
 //! - force (Monaghan 1992): factor · √(h / a_max);
+//! - approach (`pbf` only, [`SphParams::pbf_approach`]): k · spacing / u, u the fastest
+//!   speed at which two fluid neighbours closed in on each other in the last substep. A
+//!   position projection resolves in one substep the overlap a collision made in it; when
+//!   that overlap is a particle spacing or more, it throws the particles apart faster than
+//!   they met (the head-on blobs of the accuracy report gained up to 46 % kinetic energy);
 //! - `dt_max`.
 
 use crate::params::{SolverKind, SphParams};
@@ -17,13 +22,22 @@ pub enum DtLimit {
     Cfl,
     Viscous,
     Force,
+    Approach,
     Max,
 }
 
 /// The adaptive step for support radius `h`, sound speed `c` (m/s), the fastest particle
-/// speed `v_max` and the largest acceleration `a_max` (both ≥ 0; non-finite input yields the
-/// smallest positive candidate that is finite, never NaN).
-pub fn adaptive_dt(params: &SphParams, h: f32, c: f32, v_max: f32, a_max: f32) -> (f32, DtLimit) {
+/// speed `v_max`, the largest acceleration `a_max` and the fastest approach of two
+/// neighbours `v_approach` (all ≥ 0; non-finite input yields the smallest positive
+/// candidate that is finite, never NaN).
+pub fn adaptive_dt(
+    params: &SphParams,
+    h: f32,
+    c: f32,
+    v_max: f32,
+    a_max: f32,
+    v_approach: f32,
+) -> (f32, DtLimit) {
     let mut best = (params.dt_max, DtLimit::Max);
     let mut consider = |dt: f32, why: DtLimit| {
         if dt.is_finite() && dt > 0.0 && dt < best.0 {
@@ -44,6 +58,12 @@ pub fn adaptive_dt(params: &SphParams, h: f32, c: f32, v_max: f32, a_max: f32) -
     }
     if a_max > 0.0 {
         consider(params.force_dt_factor * (h / a_max).sqrt(), DtLimit::Force);
+    }
+    if params.solver == SolverKind::Pbf && v_approach > 0.0 {
+        consider(
+            params.pbf_approach * params.spacing / v_approach,
+            DtLimit::Approach,
+        );
     }
     best
 }
@@ -102,6 +122,33 @@ mod tests {
     use super::*;
 
     #[test]
+    fn pbf_limits_how_far_neighbours_close_in_per_substep() {
+        let p = SphParams::for_solver(SolverKind::Pbf);
+        let h = p.support_radius();
+        // Nothing approaching: the cap.
+        assert_eq!(adaptive_dt(&p, h, 0.0, 1.0, 0.0, 0.0).1, DtLimit::Max);
+        // Neighbours closing in at 4 m/s: a spacing in spacing/4 s.
+        let (dt, why) = adaptive_dt(&p, h, 0.0, 4.0, 0.0, 4.0);
+        assert_eq!(why, DtLimit::Approach);
+        assert!((dt - p.pbf_approach * p.spacing / 4.0).abs() < 1e-9);
+        // Off at 0, and only for pbf.
+        let off = SphParams {
+            pbf_approach: 0.0,
+            ..p.clone()
+        };
+        assert_ne!(
+            adaptive_dt(&off, h, 0.0, 4.0, 0.0, 4.0).1,
+            DtLimit::Approach
+        );
+        let dfsph = SphParams::for_solver(SolverKind::Dfsph);
+        let h = dfsph.support_radius();
+        assert_ne!(
+            adaptive_dt(&dfsph, h, 0.0, 4.0, 0.0, 40.0).1,
+            DtLimit::Approach
+        );
+    }
+
+    #[test]
     fn conditions_pick_the_smallest() {
         let p = SphParams {
             kinematic_viscosity: 0.0,
@@ -109,9 +156,12 @@ mod tests {
         };
         let h = 0.05;
         // Fluid at rest, no force: dt_max.
-        assert_eq!(adaptive_dt(&p, h, 0.0, 0.0, 0.0), (p.dt_max, DtLimit::Max));
+        assert_eq!(
+            adaptive_dt(&p, h, 0.0, 0.0, 0.0, 0.0),
+            (p.dt_max, DtLimit::Max)
+        );
         // Sound speed 40 m/s: CFL 0.4·0.05/40 = 5e-4.
-        let (dt, why) = adaptive_dt(&p, h, 40.0, 0.0, 0.0);
+        let (dt, why) = adaptive_dt(&p, h, 40.0, 0.0, 0.0, 0.0);
         assert_eq!(why, DtLimit::Cfl);
         assert!((dt - 5e-4).abs() < 1e-8);
         // Viscous (wcsph): 0.5·0.0625·0.0025/1 = 7.8125e-5.
@@ -119,18 +169,18 @@ mod tests {
             kinematic_viscosity: 1.0,
             ..p.clone()
         };
-        let (dt, why) = adaptive_dt(&pv, h, 40.0, 0.0, 0.0);
+        let (dt, why) = adaptive_dt(&pv, h, 40.0, 0.0, 0.0, 0.0);
         assert_eq!(why, DtLimit::Viscous);
         assert!((dt - 7.8125e-5).abs() < 1e-9);
         // Force: 0.25·√(0.05/1e4) = 5.59e-4 vs CFL with v = 10: 0.02/50 = 4e-4 → CFL.
-        let (dt, why) = adaptive_dt(&p, h, 40.0, 10.0, 1e4);
+        let (dt, why) = adaptive_dt(&p, h, 40.0, 10.0, 1e4, 0.0);
         assert_eq!(why, DtLimit::Cfl);
         assert!((dt - 4e-4).abs() < 1e-8);
-        let (dt, why) = adaptive_dt(&p, h, 0.0, 0.0, 1e6);
+        let (dt, why) = adaptive_dt(&p, h, 0.0, 0.0, 1e6, 0.0);
         assert_eq!(why, DtLimit::Force);
         assert!((dt - 0.25 * (0.05f32 / 1e6).sqrt()).abs() < 1e-9);
         // Non-finite input never produces NaN.
-        let (dt, _) = adaptive_dt(&p, h, 0.0, f32::INFINITY, f32::NAN);
+        let (dt, _) = adaptive_dt(&p, h, 0.0, f32::INFINITY, f32::NAN, 0.0);
         assert!(dt.is_finite() && dt > 0.0);
     }
 

@@ -320,6 +320,51 @@ fn gpu_pbf_reports_the_density_error_of_the_corrected_state_like_the_cpu() {
     );
 }
 
+/// PBF's approach condition (`timestep.rs`) on the GPU: the XSPH pass finds the fastest
+/// approach of two neighbours and `plan` shortens the next substeps by it, as the CPU's
+/// does. The accuracy report's head-on blobs at level 1 (1,024 particles) meet at 1 m/s
+/// after 0.1 s; with 0.3 spacings per substep the condition sets the step from the contact
+/// on.
+#[test]
+fn gpu_pbf_shortens_its_substeps_when_neighbours_close_in_like_the_cpu() {
+    let ctx = gpu();
+    let (case, _) = noctiluca_sph::validation::drift(SolverKind::Pbf, 1, 1.0);
+    let sc = case.scenario;
+    let mut params = sc.params.clone();
+    params.pbf_approach = 0.3;
+    let mut cpu = CpuSolver::new(params.clone(), sc.tank, &sc.positions, &sc.velocities).unwrap();
+    let mut gpu =
+        GpuSolver::new(&ctx, params.clone(), sc.tank, &sc.positions, &sc.velocities).unwrap();
+    let cap = params.dt_max;
+    let mut bound = 0;
+    for frame in 0..12 {
+        let c = cpu.advance(case.frame);
+        gpu.advance(case.frame);
+        let g = gpu.sync();
+        eprintln!(
+            "frame {frame}: CPU {} substeps, dt {:.2e}; GPU {}, {:.2e}",
+            c.substeps, c.dt_min, g.substeps, g.dt_min
+        );
+        if frame < 4 {
+            // Apart: nothing closes in, both take the cap.
+            assert!(
+                c.dt_min > 0.99 * cap && g.dt_min > 0.99 * cap,
+                "frame {frame}"
+            );
+        }
+        if c.dt_min < 0.9 * cap {
+            bound += 1;
+            assert!(
+                (g.dt_min - c.dt_min).abs() < 0.1 * c.dt_min,
+                "frame {frame}: GPU dt {} vs CPU {}",
+                g.dt_min,
+                c.dt_min
+            );
+        }
+    }
+    assert!(bound >= 3, "the condition set the step in {bound} frames");
+}
+
 #[test]
 fn gpu_flow_statistics_are_reduced_on_the_gpu_and_follow_the_cpu() {
     use noctiluca_sph::FlowStats;

@@ -92,3 +92,38 @@ fn more_iterations_leave_the_water_less_compressed() {
         eight.max_density_error
     );
 }
+
+/// The accuracy report's drift case at level 2 (3,456 particles): two blobs meet head-on
+/// without gravity at 1 m/s, and the collision may only dissipate kinetic energy. At PBF's
+/// real-time step (1/120 s) the blobs close in by a particle spacing in one substep; the
+/// projection then throws them apart faster than they met. The approach condition
+/// (`pbf_approach`, a spacing per substep) keeps the energy; without it the collision gains
+/// tens of per cent. Returns (energy growth, energy at the end over the start).
+fn colliding_blobs(approach: f32) -> (f64, f64) {
+    use noctiluca_sph::validation::{self, Observer};
+    let (mut case, mut drift) = validation::drift(SolverKind::Pbf, 2, 1.0);
+    case.scenario.params.pbf_approach = approach;
+    let mut backend = case
+        .scenario
+        .backend(noctiluca_sph::Backend::Cpu, None)
+        .unwrap();
+    let mut t = 0.0;
+    drift.frame(t, &backend.snapshot());
+    while t < case.duration - 1e-4 {
+        backend.advance(case.frame);
+        t += case.frame;
+        drift.frame(t, &backend.snapshot());
+    }
+    (drift.energy_growth(), drift.energy_end_over_start())
+}
+
+#[test]
+fn colliding_blobs_keep_their_energy_when_neighbours_may_close_in_a_spacing_per_substep() {
+    let (growth, end) = colliding_blobs(noctiluca_sph::params::PBF_APPROACH);
+    eprintln!("with the approach condition: growth {growth:.2e}, end {end:.3}");
+    assert!(growth < 1e-3, "energy growth {growth}");
+    assert!(end < 0.9, "the collision dissipates: {end}");
+    let (growth, _) = colliding_blobs(0.0);
+    eprintln!("without: growth {growth:.2e}");
+    assert!(growth > 0.1, "the case no longer shows the gain: {growth}");
+}

@@ -21,7 +21,9 @@
 //! 4. **the corrected state**: ρ_i and C_i at the final x*. The mean C_i is the substep's
 //!    density error: the error of the water the substep leaves, not the higher one its
 //!    last iteration set out to correct. These ρ_j are the ones of XSPH and vorticity.
-//! 5. **XSPH**: v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (eq. 17).
+//! 5. **XSPH**: v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (eq. 17). The same pass finds the
+//!    fastest approach of two neighbours, u = max_ij (v_j − v_i)·x̂_ij with x̂_ij the unit
+//!    vector from j to i, for the next substep's approach condition (`timestep.rs`).
 //! 6. **vorticity confinement** (`vorticity` > 0): ω_i = Σ_j (m/ρ_j)(v_j − v_i) × (−∇W_ij),
 //!    η_i = Σ_j (m/ρ_j)(|ω_j| − |ω_i|)∇W_ij, v_i += dt ε (η_i/|η_i| × ω_i) (eqs. 15–16).
 //!
@@ -107,9 +109,7 @@ impl CpuSolver {
         // (and the ρ_j of XSPH and vorticity), its kernel values theirs.
         self.pbf_density(true);
         let err = self.mean_compression();
-        if self.params.xsph > 0.0 {
-            self.xsph();
-        }
+        self.xsph();
         if self.params.vorticity > 0.0 {
             self.vorticity_confinement(dt);
         }
@@ -253,20 +253,34 @@ impl CpuSolver {
             .sum()
     }
 
-    /// 5: XSPH, v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij, Jacobi (the blend into `accel`).
+    /// 5: XSPH, v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij, Jacobi (the blend into `accel`), and
+    /// the fastest approach of two neighbours at the velocities before it.
     fn xsph(&mut self) {
         let (m, c) = (self.mass, self.params.xsph);
-        let (vel, rho, lists) = (&self.vel, &self.density, &self.lists);
-        self.accel.par_iter_mut().enumerate().for_each(|(i, out)| {
-            let vi = vel[i].truncate();
-            let mut dv = Vec3::ZERO;
-            let (js, ws) = lists.fluid.row(i);
-            for (&j, g) in js.iter().zip(ws) {
-                let j = j as usize;
-                dv += (vel[j].truncate() - vi) * (m / rho[j] * g.w);
-            }
-            *out = (vi + dv * c).extend(0.0);
-        });
+        let (pos, vel, rho, lists) = (&self.pos, &self.vel, &self.density, &self.lists);
+        self.v_approach = self
+            .accel
+            .par_iter_mut()
+            .enumerate()
+            .map(|(i, out)| {
+                let (xi, vi) = (pos[i].truncate(), vel[i].truncate());
+                let (mut dv, mut approach) = (Vec3::ZERO, 0.0f32);
+                let (js, ws) = lists.fluid.row(i);
+                for (&j, g) in js.iter().zip(ws) {
+                    let j = j as usize;
+                    let vji = vel[j].truncate() - vi;
+                    dv += vji * (m / rho[j] * g.w);
+                    // (v_j − v_i)·(x_i − x_j) > 0: j comes closer to i.
+                    let d = xi - pos[j].truncate();
+                    let r = d.length();
+                    if r > 0.0 {
+                        approach = approach.max(vji.dot(d) / r);
+                    }
+                }
+                *out = (vi + dv * c).extend(0.0);
+                approach
+            })
+            .reduce(|| 0.0, f32::max);
         std::mem::swap(&mut self.vel, &mut self.accel);
     }
 

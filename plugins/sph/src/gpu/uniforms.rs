@@ -86,7 +86,8 @@ pub(crate) struct DtConditions {
     pub time_epsilon: f32,
     /// Per frame.
     pub max_substeps: u32,
-    pub _pad0: u32,
+    /// pbf: `pbf_approach` × spacing (m), the approach condition's numerator; 0: off.
+    pub approach: f32,
 }
 
 /// The pressure solve: equation of state options, walls, the DFSPH iteration.
@@ -206,7 +207,11 @@ impl Params {
                 sound_speed,
                 time_epsilon: 0.0,
                 max_substeps: params.max_substeps_per_frame,
-                _pad0: 0,
+                approach: if params.solver == crate::params::SolverKind::Pbf {
+                    params.pbf_approach * params.spacing
+                } else {
+                    0.0
+                },
             },
             solve: SolveUniform {
                 density_tolerance: params.density_tolerance,
@@ -287,6 +292,7 @@ pub(crate) struct StepState {
     pub flow_energy_sum: f32,
     pub flow_speed_max: f32,
     pub flow_valid: u32,
+    pub v_approach_bits: u32,
 }
 
 /// A velocity input (`struct GpuVelocityInput` in inputs.wgsl).
@@ -421,7 +427,7 @@ mirrored! {
     KernelConstants { h, h2, inv_h, poly6, spiky, visc_lap, cubic_k, cubic_l },
     FluidUniform { gravity, mass, rest_density, stiffness, tait_b, tait_gamma },
     ViscosityUniform { kinematic, boundary, _pad0, _pad1 },
-    DtConditions { cfl, viscous, force, dt_max, sound_speed, time_epsilon, max_substeps, _pad0 },
+    DtConditions { cfl, viscous, force, dt_max, sound_speed, time_epsilon, max_substeps, approach },
     SolveUniform {
         density_tolerance, alpha_threshold, min_iterations, max_iterations,
         clamp_negative_pressure, wall_mirror, _pad0, _pad1,
@@ -433,7 +439,7 @@ mirrored! {
         frame_dt, remaining, dt, simulated, dt_min, dt_max, max_density_error, last_error,
         substeps, iterations, max_it_substep, it, converged, solve_mode, v_max_bits, a_max_bits,
         clamped, grid_clamped, v_max_prev, a_max_prev, fixed_dt, rho_max_bits,
-        flow_speed_sum, flow_energy_sum, flow_speed_max, flow_valid,
+        flow_speed_sum, flow_energy_sum, flow_speed_max, flow_valid, v_approach_bits,
     },
     GpuVelocityInput { center_radius, velocity_rate },
     BodyGpu { position, rotation, linear, angular },
