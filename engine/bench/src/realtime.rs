@@ -247,14 +247,21 @@ impl Variant {
         p.pbf_relaxation = self.relaxation.unwrap_or(p.pbf_relaxation);
     }
 
-    /// The PBF settings given beside the iterations, for the solver column.
+    /// The PBF settings given beside the iterations, for the solver column (and the
+    /// iterations, where another setting is given, to tell the ratios apart).
     fn pbf_label(&self) -> String {
         let mut s = String::new();
+        if let (Some(i), true) = (
+            self.iterations,
+            self.approach.is_some() || self.relaxation.is_some(),
+        ) {
+            s += &format!(" {i} it");
+        }
         if let Some(k) = self.approach {
-            s += &format!(" approach {k}");
+            s += &format!(", approach {k}");
         }
         if let Some(e) = self.relaxation {
-            s += &format!(" ε {e}");
+            s += &format!(", ε {e}");
         }
         s
     }
