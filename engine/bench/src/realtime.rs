@@ -163,24 +163,19 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
             v.relaxation = Some(e)
         });
         for variant in variants {
-            let Variant {
-                tolerance,
-                warm_start,
-                ..
-            } = variant;
             for &backend in &a.backend {
                 let mut sc = Scenario::dam_break(a.n, solver.kind());
                 variant.apply(&mut sc.params);
                 match run_case(&sc, backend.kind(), gpu.as_ref(), a.sim_time) {
                     Ok(mut row) => {
-                        row.tolerance = tolerance;
-                        row.warm_start = warm_start;
+                        row.tolerance = variant.tolerance;
+                        row.warm_start = variant.warm_start;
                         row.settings = variant.pbf_label();
                         eprintln!(
                             "  {} {}{}: {:.2} wall s per simulated s",
                             row.backend,
                             row.solver,
-                            describe(tolerance, warm_start),
+                            describe(variant.tolerance, variant.warm_start),
                             row.wall_per_sim()
                         );
                         rows.push(row);

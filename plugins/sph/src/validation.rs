@@ -41,6 +41,23 @@ pub struct Case {
     pub observe_from: f32,
 }
 
+impl Case {
+    /// Runs the case to its end on the CPU backend, frame by frame, showing `obs` the
+    /// initial state and every frame (the report's runner, `bench accuracy`, times the
+    /// frames and shows only those from `observe_from`).
+    pub fn observe_on_cpu(&self, obs: &mut dyn Observer) -> Result<(), String> {
+        let mut water = self.scenario.backend(crate::Backend::Cpu, None)?;
+        let mut t = 0.0;
+        obs.frame(t, &water.snapshot());
+        while t < self.duration - 1e-4 {
+            water.advance(self.frame);
+            t += self.frame;
+            obs.frame(t, &water.snapshot());
+        }
+        Ok(())
+    }
+}
+
 /// What a case observes each frame, and its error at the end.
 pub trait Observer {
     /// The state at simulated time `t` (s), after a frame.

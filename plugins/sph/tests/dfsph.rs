@@ -72,17 +72,8 @@ fn the_warm_start_needs_fewer_iterations_for_the_same_water() {
 /// the collision gained 42 % kinetic energy.
 #[test]
 fn colliding_blobs_lose_kinetic_energy_at_the_finest_level() {
-    use noctiluca_sph::validation::{self, Observer};
-    let (case, mut drift) = validation::drift(SolverKind::Dfsph, 3, 1.0);
-    let sc = &case.scenario;
-    let mut backend = sc.backend(noctiluca_sph::Backend::Cpu, None).unwrap();
-    let mut t = 0.0;
-    drift.frame(t, &backend.snapshot());
-    while t < case.duration - 1e-4 {
-        backend.advance(case.frame);
-        t += case.frame;
-        drift.frame(t, &backend.snapshot());
-    }
+    let (case, mut drift) = noctiluca_sph::validation::drift(SolverKind::Dfsph, 3, 1.0);
+    case.observe_on_cpu(&mut drift).unwrap();
     eprintln!(
         "energy growth {:.2e}, end {:.3} of the start, momentum drift {:.2e}",
         drift.energy_growth(),

@@ -100,20 +100,9 @@ fn more_iterations_leave_the_water_less_compressed() {
 /// (`pbf_approach`, a spacing per substep) keeps the energy; without it the collision gains
 /// tens of per cent. Returns (energy growth, energy at the end over the start).
 fn colliding_blobs(approach: f32) -> (f64, f64) {
-    use noctiluca_sph::validation::{self, Observer};
-    let (mut case, mut drift) = validation::drift(SolverKind::Pbf, 2, 1.0);
+    let (mut case, mut drift) = noctiluca_sph::validation::drift(SolverKind::Pbf, 2, 1.0);
     case.scenario.params.pbf_approach = approach;
-    let mut backend = case
-        .scenario
-        .backend(noctiluca_sph::Backend::Cpu, None)
-        .unwrap();
-    let mut t = 0.0;
-    drift.frame(t, &backend.snapshot());
-    while t < case.duration - 1e-4 {
-        backend.advance(case.frame);
-        t += case.frame;
-        drift.frame(t, &backend.snapshot());
-    }
+    case.observe_on_cpu(&mut drift).unwrap();
     (drift.energy_growth(), drift.energy_end_over_start())
 }
 
