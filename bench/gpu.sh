@@ -37,7 +37,7 @@ trap 'rm -rf "$tmp"' EXIT
 if [ "$smoke" = 1 ]; then
   # n²(2n+2) particles: 6 → 504, 8 → 1,152.
   sph_n=6,8; sph_steps=4; particles=2000; frames=3; points=3000
-  # The default scene itself (6,144 particles), switched to the GPU.
+  # The default scene itself (3,380 particles), switched to the GPU.
   sed 's/^backend = "cpu"/backend = "gpu"/' scenes/default.toml > "$tmp/scene.toml"
   scene_frames=3
 else

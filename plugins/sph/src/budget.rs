@@ -149,12 +149,18 @@ impl FrameBudget {
             }
             if !self.warned {
                 self.warned = true;
-                return Some(Change::CannotKeepUp(format!(
-                    "the water cannot keep up with the clock: at its cheapest stable settings ({}) it takes {:.2} s per simulated second, over its share of {:.2}; simulated time falls behind (fewer particles, a larger spacing or the GPU backend keep up)",
-                    self.describe(),
-                    self.cost,
-                    self.share
-                )));
+                let (at, cost, share) = (self.describe(), self.cost, self.share);
+                const CURE: &str = "fewer particles, a larger spacing or the GPU backend keep up";
+                return Some(Change::CannotKeepUp(if cost >= 1.0 {
+                    format!(
+                        "the water cannot keep up with the clock: at its cheapest stable settings ({at}) it takes {cost:.2} s per simulated second; simulated time falls behind ({CURE})"
+                    )
+                } else {
+                    format!(
+                        "the water takes more than its share of the wall clock: at its cheapest stable settings ({at}) it takes {cost:.2} s per simulated second, over its share of {share:.2}; simulated time falls behind unless the rest of the frame fits in the other {:.2} ({CURE})",
+                        1.0 - cost
+                    )
+                }));
             }
         } else if self.cost < 0.5 * self.share && self.rung > 0 {
             self.over = 0;
@@ -262,12 +268,35 @@ mod tests {
         let rungs = b.rungs().len();
         assert_eq!(b.rung(), rungs - 1);
         assert_eq!(changes.len(), rungs, "{changes:?}");
-        assert!(matches!(changes.last(), Some(Change::CannotKeepUp(_))));
+        assert!(
+            matches!(changes.last(), Some(Change::CannotKeepUp(w)) if w.contains("cannot keep up with the clock")),
+            "{changes:?}"
+        );
         assert!(
             b.describe().contains("CFL 0.60 (asked 0.40)"),
             "{}",
             b.describe()
         );
+    }
+
+    #[test]
+    fn a_water_over_its_share_but_under_the_clock_says_what_is_left_for_the_rest() {
+        let p = params(SolverKind::Pbf);
+        let mut b = FrameBudget::new(&p, 0.6);
+        let mut warnings = Vec::new();
+        for _ in 0..100 {
+            // 14 ms of water per 16.7 ms frame: 0.84 s per simulated second.
+            if let Some(Change::CannotKeepUp(w)) = b.observe(0.014, 1.0 / 60.0) {
+                warnings.push(w);
+            }
+        }
+        assert_eq!(warnings.len(), 1, "{warnings:?}");
+        let w = &warnings[0];
+        assert!(
+            w.contains("more than its share") && w.contains("other 0.16"),
+            "{w}"
+        );
+        assert!(!w.contains("cannot keep up"), "{w}");
     }
 
     #[test]
