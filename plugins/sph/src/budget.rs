@@ -10,12 +10,13 @@
 //!
 //! 1. the CFL number, halfway and then all the way to [`SphParams::max_stable_cfl`] (fewer
 //!    substeps where the CFL condition sets the step);
-//! 2. then PBF's iterations, one at a time down to [`MIN_PBF_ITERATIONS`], or DFSPH's
+//! 2. then PBF's iterations, one at a time down to [`MIN_PBF_ITERATIONS`] (4: at PBF's
+//!    defaults, CFL 1 and 4 iterations, there is nothing to give up), or DFSPH's
 //!    tolerance, doubled up to [`MAX_TOLERANCE`] (1 %, beyond which the water bounces).
 //!
 //! `dt_max` and the viscous, force and approach conditions stay as they are. When the cost has been
 //! under half the share for [`RECOVER_FRAMES`] frames it climbs back one rung. At the last
-//! rung and still over the share it warns once; simulated time then falls behind (the
+//! rung and still over the share for [`WARN_FRAMES`] frames it warns once; simulated time then falls behind (the
 //! clock drops what it cannot cover). The rung and what it gave up go to the HUD and
 //! `--stats` (plugin.rs `step_water`).
 //!
@@ -24,14 +25,22 @@
 
 use crate::params::{SolverKind, SphParams};
 
-/// PBF keeps at least this many iterations. The default scene over 3 s (180 frames):
-/// with 4 iterations the fastest particle reached 5.1 m/s and the worst mean compression
-/// 2.6 %; with 3, 6.8 m/s and 3.9 %; with 2, jets of 37 m/s and 7 %.
-pub const MIN_PBF_ITERATIONS: u32 = 3;
+/// PBF keeps at least this many iterations, the fewest that stay stable at the default
+/// approach condition ([`crate::params::PBF_APPROACH`], a spacing per substep). With 3 the
+/// accuracy report's head-on blobs gain 86 % kinetic energy at level 2 and 49 % at level 3
+/// (4 iterations: none); 3 iterations keep it only at half a spacing per substep, and
+/// there `scenes/default.toml` takes 2.85 substeps a frame against 2.15 at 4 iterations,
+/// the same 8.6 iterations a frame, so that rung would save nothing. (Before the approach
+/// condition, 3 was the floor: the default scene over 3 s reached 6.8 m/s and 3.9 %
+/// compression with 3, jets of 37 m/s and 7 % with 2.)
+pub const MIN_PBF_ITERATIONS: u32 = 4;
 /// DFSPH's loosest tolerance (`SphParams::stability_warnings` warns beyond it).
 pub const MAX_TOLERANCE: f32 = 0.01;
 /// Frames over the share before giving up a rung.
 pub const OVER_FRAMES: u32 = 3;
+/// Frames over the share at the last rung before the warning: a start-up or a splash
+/// passes without one.
+pub const WARN_FRAMES: u32 = 60;
 /// Frames under half the share before taking a rung back.
 pub const RECOVER_FRAMES: u32 = 120;
 
@@ -139,15 +148,15 @@ impl FrameBudget {
         if self.cost > self.share {
             self.under = 0;
             self.over += 1;
-            if self.over < OVER_FRAMES {
-                return None;
-            }
-            self.over = 0;
             if self.rung + 1 < self.rungs.len() {
+                if self.over < OVER_FRAMES {
+                    return None;
+                }
+                self.over = 0;
                 self.rung += 1;
                 return Some(Change::Rung(self.rungs[self.rung]));
             }
-            if !self.warned {
+            if self.over >= WARN_FRAMES && !self.warned {
                 self.warned = true;
                 let (at, cost, share) = (self.describe(), self.cost, self.share);
                 const CURE: &str = "fewer particles, a larger spacing or the GPU backend keep up";
@@ -248,9 +257,16 @@ mod tests {
                 assert!(r.density_tolerance <= MAX_TOLERANCE.max(p.density_tolerance));
             }
         }
-        // pbf (CFL 1, 4 iterations): 4 → 3; dfsph: CFL 0.4 → 0.5 → 0.6, then 0.1 % → 0.2 →
-        // 0.4 → 0.8 → 1 %.
-        assert_eq!(ladder(&params(SolverKind::Pbf)).len(), 2);
+        // pbf (CFL 1, 4 iterations): nothing to give up; asking 6: 6 → 5 → 4. dfsph: CFL
+        // 0.4 → 0.5 → 0.6, then 0.1 % → 0.2 → 0.4 → 0.8 → 1 %.
+        assert_eq!(ladder(&params(SolverKind::Pbf)).len(), 1);
+        let six = SphParams {
+            pbf_iterations: 6,
+            ..params(SolverKind::Pbf)
+        };
+        let rungs = ladder(&six);
+        assert_eq!(rungs.len(), 3);
+        assert_eq!(rungs[2].pbf_iterations, MIN_PBF_ITERATIONS);
         assert_eq!(ladder(&params(SolverKind::Dfsph)).len(), 7);
     }
 
@@ -300,8 +316,27 @@ mod tests {
     }
 
     #[test]
-    fn a_cheap_water_keeps_the_scene_settings_and_recovers_after_a_hitch() {
+    fn a_start_up_over_the_share_passes_without_a_warning() {
         let p = params(SolverKind::Pbf);
+        let mut b = FrameBudget::new(&p, 0.6);
+        // The first frames build the neighbour rows from nothing and catch up.
+        let mut changes: Vec<_> = (0..10)
+            .filter_map(|_| b.observe(0.03, 1.0 / 60.0))
+            .collect();
+        changes.extend((0..300).filter_map(|_| b.observe(0.005, 1.0 / 60.0)));
+        assert!(changes.is_empty(), "{changes:?}");
+        // Over the share for good: one warning, after WARN_FRAMES.
+        let over: Vec<_> = (0..WARN_FRAMES + 10)
+            .map(|_| b.observe(0.03, 1.0 / 60.0))
+            .collect();
+        let at: Vec<_> = (0..over.len()).filter(|&k| over[k].is_some()).collect();
+        assert_eq!(at.len(), 1, "{over:?}");
+        assert!(at[0] as u32 >= WARN_FRAMES - 1, "{at:?}");
+    }
+
+    #[test]
+    fn a_cheap_water_keeps_the_scene_settings_and_recovers_after_a_hitch() {
+        let p = params(SolverKind::Dfsph);
         let mut b = FrameBudget::new(&p, 0.6);
         for _ in 0..200 {
             assert_eq!(b.observe(0.002, 1.0 / 60.0), None);
@@ -312,7 +347,13 @@ mod tests {
             b.observe(0.05, 1.0 / 60.0);
         }
         assert!(b.rung() > 0);
-        for _ in 0..RECOVER_FRAMES * 3 {
+        // The smoothed cost falls within a few frames (and may give up a rung more on the
+        // way); then a rung per RECOVER_FRAMES.
+        for _ in 0..20 {
+            b.observe(0.002, 1.0 / 60.0);
+        }
+        assert!(b.cost() < 0.3, "{}", b.cost());
+        for _ in 0..RECOVER_FRAMES * b.rung() as u32 {
             b.observe(0.002, 1.0 / 60.0);
         }
         assert_eq!(b.rung(), 0, "it climbs back");

@@ -9,14 +9,19 @@ use noctiluca_engine::scene::SourceFile;
 use noctiluca_sph::params::SolverKind;
 use noctiluca_sph::{SphParams, SphPlugin, Water};
 
-/// A shallow tank of water thrown at the far wall, with `solver`, and a share so small that
-/// any water is over it.
+/// A shallow tank of water thrown at the far wall, with `solver` (PBF at 6 iterations, so
+/// that it has iterations to give up), and a share so small that any water is over it.
 fn app(solver: &str, mode: ClockMode) -> App {
     let mut r = EffectRegistry::new();
     r.register::<SphPlugin>();
+    let iterations = if solver == "pbf" {
+        "pbf_iterations = 6\n"
+    } else {
+        ""
+    };
     let text = format!(
         "effects = [\"water\"]\n[tank]\nmax = [0.6, 0.3, 0.2]\n\
-         [water]\nsolver = \"{solver}\"\nspacing = 0.025\nrealtime_share = 0.001\n\
+         [water]\nsolver = \"{solver}\"\nspacing = 0.025\nrealtime_share = 0.001\n{iterations}\
          [[water.block]]\nmax = [0.3, 0.15, 0.2]\nvelocity = [1.0, 0.0, 0.0]\n"
     );
     let plan = ScenePlan::parse(SourceFile::new("budget.toml", &text), &r).unwrap();
@@ -46,7 +51,7 @@ fn water_over_its_share_gives_up_accuracy_within_the_stable_limits() {
                 p.cfl_factor <= SphParams::max_stable_cfl(kind),
                 "{solver}: {p:?}"
             );
-            assert!(p.pbf_iterations >= 3 && p.density_tolerance <= 0.01);
+            assert!(p.pbf_iterations >= 4 && p.density_tolerance <= 0.01);
             // Thrown at 1 m/s from 0.15 m (free fall 1.7 m/s): bounded at the cheap rungs.
             let v = app.world().resource::<Water>().report.v_max;
             assert!(v < 5.0, "{solver}: {v} m/s");
@@ -64,7 +69,7 @@ fn water_over_its_share_gives_up_accuracy_within_the_stable_limits() {
         );
         let p = params(&app);
         match kind {
-            SolverKind::Pbf => assert_eq!(p.pbf_iterations, 3, "{solver}"),
+            SolverKind::Pbf => assert_eq!(p.pbf_iterations, 4, "{solver}"),
             _ => {
                 assert_eq!(p.cfl_factor, SphParams::max_stable_cfl(kind));
                 assert_eq!(p.density_tolerance, 0.01, "{solver}");
