@@ -536,3 +536,40 @@ fn every_scene_check_passes_fits_the_smallest_gpu() {
     let minimum = noctiluca_engine::wgpu::Limits::default().max_storage_buffer_binding_size as f64;
     assert!(most <= minimum, "{most} > {minimum}");
 }
+
+/// The Taylor–Green cell of the accuracy report fills its closed box, so its mean density
+/// creeps above ρ0 and DFSPH's density solve drives it to that mean instead
+/// (`CpuSolver::density_target`; tests/dfsph.rs): the GPU finds the same target, and its
+/// vortex decays as the CPU's without ever gaining energy (a solve for ρ0 took it to 40×).
+#[test]
+fn gpu_dfsph_drives_a_sealed_tank_to_its_mean_density_like_the_cpu() {
+    let ctx = gpu();
+    let (case, _) = noctiluca_sph::validation::viscous_decay(SolverKind::Dfsph, 1, 1.0);
+    let m = case.scenario.params.particle_mass() as f64;
+    let energy = |s: &noctiluca_sph::Snapshot| -> f64 {
+        s.velocities
+            .iter()
+            .map(|v| 0.5 * m * v.truncate().length_squared() as f64)
+            .sum()
+    };
+    let mut cpu = case
+        .scenario
+        .backend(noctiluca_sph::Backend::Cpu, None)
+        .unwrap();
+    let mut gpu = case
+        .scenario
+        .backend(noctiluca_sph::Backend::Gpu, Some(&ctx))
+        .unwrap();
+    let e0 = energy(&cpu.snapshot());
+    let mut t = 0.0;
+    while t < case.duration - 1e-4 {
+        cpu.advance(case.frame);
+        gpu.advance(case.frame);
+        gpu.sync();
+        t += case.frame;
+        let (c, g) = (energy(&cpu.snapshot()) / e0, energy(&gpu.snapshot()) / e0);
+        eprintln!("t {t:.2}: energy CPU {c:.4}, GPU {g:.4} of the start");
+        assert!(g <= 1.001, "t {t}: the GPU's vortex gained energy: {g}");
+        assert!((g - c).abs() < 0.03, "t {t}: GPU {g} against CPU {c}");
+    }
+}
