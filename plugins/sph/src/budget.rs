@@ -14,11 +14,12 @@
 //!    defaults, CFL 1 and 4 iterations, there is nothing to give up), or DFSPH's
 //!    tolerance, doubled up to [`MAX_TOLERANCE`] (1 %, beyond which the water bounces).
 //!
-//! `dt_max` and the viscous, force and approach conditions stay as they are. When the cost has been
-//! under half the share for [`RECOVER_FRAMES`] frames it climbs back one rung. At the last
-//! rung and still over the share for [`WARN_FRAMES`] frames it warns once; simulated time then falls behind (the
-//! clock drops what it cannot cover). The rung and what it gave up go to the HUD and
-//! `--stats` (plugin.rs `step_water`).
+//! `dt_max` and the viscous, force and approach conditions stay as they are. When the cost
+//! has been under half the share for [`RECOVER_FRAMES`] frames it climbs back one rung. At
+//! the last rung and still over the share for [`WARN_FRAMES`] frames it warns once, saying
+//! whether the water alone falls behind the clock or only leaves the rest of the frame too
+//! little; simulated time then falls behind (the clock drops what it cannot cover). The
+//! rung and what it gave up go to the HUD and `--stats` (plugin.rs `step_water`).
 //!
 //! The cost is the wall time of the water's own step. On the GPU backend that call only
 //! records and submits, so the budget sees almost nothing of the GPU's cost there.
