@@ -96,7 +96,7 @@ struct SolveUniform {
     max_iterations: u32,
     clamp_negative_pressure: u32, // mueller2003: 0/1
     wall_mirror: f32,        // fluid–boundary pressure factor (cpu.rs mirror)
-    sealed_density: f32,     // dfsph: SEALED_DENSITY·ρ0; no particle below it = no free surface
+    _pad0: u32,
     _pad1: u32,
 };
 
@@ -147,7 +147,7 @@ struct StepState {
     max_it_substep: u32,
     it: u32,                 // dfsph, current solve
     converged: u32,          // dfsph, current solve
-    solve_mode: u32,         // 0 density error report, 1 divergence solve, 2 density solve, 3 dfsph density target
+    solve_mode: u32,         // 0 density error report, 1 divergence solve, 2 density solve
     v_max_bits: atomic<u32>, // max |v| of the last advect (non-negative f32 bits order as u32)
     a_max_bits: atomic<u32>, // max |a| of the last force pass
     clamped: atomic<u32>,    // particles clamped into the tank, this frame
@@ -161,8 +161,6 @@ struct StepState {
     flow_speed_max: f32,     // max |v|
     flow_valid: u32,         // 1: the flow fields are this frame's
     v_approach_bits: atomic<u32>, // pbf: the fastest approach of two neighbours, last substep
-    free_surface: atomic<u32>, // dfsph: 1 when a particle of this substep is below sealed_density
-    density_target: f32,     // dfsph: what the density solve drives ρ to (cpu.rs density_target)
 };
 
 // ---------------------------------------------------------------- shared bind group (0)

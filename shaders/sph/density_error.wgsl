@@ -1,6 +1,5 @@
 // The mean density error (gpu/density_error.rs): the reduction of the per-particle error,
-// the DFSPH convergence test, the report's maximum, DFSPH's density target (mode 3: aux.y
-// holds ρ/ρ0 − 1 there), and the solve-mode bookkeeping.
+// the DFSPH convergence test, the report's maximum, and the solve-mode bookkeeping.
 // reset_solve and mode_report use only the shared group (0).
 
 // x neighbour count, y per-particle error, z speed, w shear rate
@@ -39,17 +38,6 @@ fn finish_error(@builtin(local_invocation_id) lid: vec3<u32>) {
     if lid.x != 0u || step.dt <= 0.0 { return; }
     let err = red_tmp[0] / f32(max(params.counts.fluid, 1u));
     let mode = step.solve_mode;
-    if mode == 3u {
-        // The DFSPH density target (cpu.rs density_target): the mean density where the
-        // fluid has no free surface and is denser than ρ0, else ρ0.
-        let rho0 = params.fluid.rest_density;
-        if atomicLoad(&step.free_surface) == 0u {
-            step.density_target = rho0 * (1.0 + max(err, 0.0));
-        } else {
-            step.density_target = rho0;
-        }
-        return;
-    }
     if mode == 0u {
         step.max_density_error = max(step.max_density_error, err);
         return;

@@ -48,7 +48,7 @@ fn dfsph_error(i: u32, divergence: bool) -> f32 {
         if aux[i].x < 20.0 { d = 0.0; }
         return d * dt;
     }
-    return max(scal[i].x + dt * drho - step.density_target, 0.0);
+    return max(scal[i].x + dt * drho - params.fluid.rest_density, 0.0);
 }
 
 // (a) κ_i = e_i/dt² · α_i (both solves: the divergence error is Dρ·dt) and the error.
@@ -155,18 +155,11 @@ fn dfsph_update_velocity(@builtin(global_invocation_id) gid: vec3<u32>) {
     accel[i].w += ki;
 }
 
-// The substep's start: a fresh κ sum, and what the density target needs (cpu.rs
-// density_target): ρ_i/ρ0 − 1 for density_error's mean (solve mode 3), and whether any
-// particle is at a free surface.
 @compute @workgroup_size(WG)
 fn dfsph_begin_substep(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
-    if gid.x == 0u { step.solve_mode = 3u; }
     if !live(i) { return; }
     accel[i].w = 0.0;
-    let rho = scal[i].x;
-    aux[i].y = rho / params.fluid.rest_density - 1.0;
-    if rho < params.solve.sealed_density { atomicMax(&step.free_surface, 1u); }
 }
 
 // Equivalent pressure for output and boundary forces: κ ≡ p/ρ² (cpu.rs substep).

@@ -82,5 +82,4 @@ fn commit_dt(dt: f32) {
     atomicStore(&step.a_max_bits, 0u);
     atomicStore(&step.rho_max_bits, 0u);
     atomicStore(&step.v_approach_bits, 0u);
-    atomicStore(&step.free_surface, 0u);
 }

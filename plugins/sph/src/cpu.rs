@@ -25,9 +25,8 @@
 //!    (b) v_i −= dt (Σ_j m (κ_i + κ_j)∇W_ij + Σ_b ψ_b κ_i ∇W_ib).
 //! 5. **non-pressure accel**: a_i = g + viscosity. 6. **predict**: v += dt a; velocity inputs.
 //! 7. **density solve**, repeated: (a) ρ*_i = ρ_i + dt (Σ_j m v_ij·∇W_ij + Σ_b ψ_b v_ib·∇W_ib),
-//!    κ_i = max(ρ*_i − ρ_target, 0)/dt² · α_i, mean error; stop if ≥ min_iterations and
-//!    below tolerance; (b) the same velocity update as 4(b). ρ_target is ρ0, or in a sealed
-//!    tank (no free surface) max(ρ0, ⟨ρ⟩) (`density_target`).
+//!    κ_i = max(ρ*_i − ρ0, 0)/dt² · α_i, mean error; stop if ≥ min_iterations and below
+//!    tolerance; (b) the same velocity update as 4(b).
 //! 8. **advect**: x += dt v; clamp into the tank.
 //!
 //! With `SphParams::warm_start` each DFSPH solve (4 and 7) begins with a warm pass: κ_i is
@@ -174,13 +173,6 @@ fn grad(kc: &KernelConstants, solver: SolverKind, x: Vec3, r: f32) -> Vec3 {
         _ => kc.cubic_grad(x, r),
     }
 }
-
-/// A fluid with no particle below this fraction of ρ0 has no free surface: it fills its
-/// tank ([`CpuSolver::density_target`]). A particle at a free surface misses the
-/// neighbours above it (in the accuracy report's resting columns the surface layer starts
-/// at 0.85–0.87 ρ0, a corner at 0.64 ρ0); one beside a wall does not, the wall's particles
-/// stand in for them (Akinci et al. 2012: the Taylor–Green cell's walls start at 0.99997 ρ0).
-pub const SEALED_DENSITY: f32 = 0.95;
 
 /// Viscosity of Monaghan 2005 ("Smoothed particle hydrodynamics", Rep. Prog. Phys. 68,
 /// eq. 6.14 with α-free form; SPlisHSPlasH `Viscosity_Standard`):
@@ -882,11 +874,10 @@ impl CpuSolver {
             SolverKind::Pbf => unreachable!("pbf has its own substep"),
             SolverKind::Dfsph => {
                 self.kappa_sum.fill(0.0);
-                let target = self.density_target();
-                let (div_it, _) = self.dfsph_solve(dt, true, target);
+                let (div_it, _) = self.dfsph_solve(dt, true);
                 self.nonpressure_accel();
                 self.integrate_velocity(dt);
-                let (dens_it, err) = self.dfsph_solve(dt, false, target);
+                let (dens_it, err) = self.dfsph_solve(dt, false);
                 st.iterations = div_it + dens_it;
                 st.density_iterations = dens_it;
                 st.density_error = err;
@@ -905,29 +896,6 @@ impl CpuSolver {
         }
         st.clamped = self.advect(dt);
         st
-    }
-
-    /// The density DFSPH's density solve drives the fluid to (docs/sph.md, "A sealed
-    /// tank"): ρ0, or the fluid's mean density ⟨ρ⟩ where that is higher and the fluid has
-    /// no free surface (no particle below [`SEALED_DENSITY`]·ρ0). A fluid that fills a
-    /// closed tank cannot change its volume, so no velocity field lowers ⟨ρ⟩; as its
-    /// particles leave their lattice ⟨ρ⟩ creeps above ρ0 (0.09 % within 0.08 s in the
-    /// accuracy report's Taylor–Green cell at level 2), and a solve for ρ0 then never
-    /// converges: its Jacobi iterations push the same uncorrectable compression every
-    /// time, and the kinetic energy jumped 1.5-fold in 20 ms. This is the compatibility
-    /// condition of a pressure equation with walls all round: the mean of its source must
-    /// vanish.
-    fn density_target(&self) -> f32 {
-        let rho0 = self.params.rest_density;
-        let (sum, lowest) = self
-            .density
-            .par_iter()
-            .map(|&r| (r as f64, r))
-            .reduce(|| (0.0, f32::INFINITY), |a, b| (a.0 + b.0, a.1.min(b.1)));
-        if self.is_empty() || lowest < SEALED_DENSITY * rho0 {
-            return rho0;
-        }
-        rho0.max((sum / self.len() as f64) as f32)
     }
 
     /// ⟨max(ρ − ρ0, 0)⟩/ρ0 over the particles.
@@ -1132,11 +1100,8 @@ impl CpuSolver {
     /// by particle id as κ·dt (divergence) and κ·dt² (density), which do not depend on dt.
     /// The warm start is one (a)+(b) pass and is not counted as an iteration.
     ///
-    /// The density solve drives the predicted density to `target` ([`Self::density_target`]);
-    /// the divergence solve does not use it.
-    ///
     /// Returns (iterations, final mean relative density error per step).
-    fn dfsph_solve(&mut self, dt: f32, divergence: bool, target: f32) -> (u32, f32) {
+    fn dfsph_solve(&mut self, dt: f32, divergence: bool) -> (u32, f32) {
         let rho0 = self.params.rest_density;
         let tol = self.params.density_tolerance;
         let (min_it, max_it) = if divergence {
@@ -1197,7 +1162,7 @@ impl CpuSolver {
                             *k = d / dt * alpha[i];
                             d * dt
                         } else {
-                            let e = (rho[i] + dt * drho - target).max(0.0);
+                            let e = (rho[i] + dt * drho - rho0).max(0.0);
                             *k = e / (dt * dt) * alpha[i];
                             e
                         };

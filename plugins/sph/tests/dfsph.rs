@@ -1,10 +1,8 @@
 //! DFSPH's warm start (docs/sph.md): at the same tolerance it needs fewer iterations, and the
-//! water does the same; its collisions only dissipate; a sealed tank's vortex decays at its
-//! viscous rate.
+//! water does the same.
 
 use noctiluca_sph::params::SolverKind;
 use noctiluca_sph::setup::Scenario;
-use noctiluca_sph::validation::{Observer, viscous_decay};
 use noctiluca_sph::{CpuSolver, StepReport};
 
 /// The reference dam break at n = 8 (1,152 particles) for `frames` frames of 1/60 s.
@@ -84,68 +82,4 @@ fn colliding_blobs_lose_kinetic_energy_at_the_finest_level() {
     );
     assert!(drift.energy_growth() < 1e-3, "{}", drift.energy_growth());
     assert!(drift.energy_end_over_start() < 0.9);
-}
-
-/// The kinetic energy after each frame beside a case's own observer.
-struct WithEnergy<O> {
-    inner: O,
-    mass: f32,
-    energy: Vec<f64>,
-}
-
-impl<O: Observer> Observer for WithEnergy<O> {
-    fn frame(&mut self, t: f32, state: &noctiluca_sph::Snapshot) {
-        let m = self.mass as f64;
-        let e = state
-            .velocities
-            .iter()
-            .map(|v| 0.5 * m * v.truncate().length_squared() as f64)
-            .sum();
-        self.energy.push(e);
-        self.inner.frame(t, state);
-    }
-
-    fn error(&self) -> Option<f64> {
-        self.inner.error()
-    }
-}
-
-/// The accuracy report's Taylor–Green cell fills its closed box. As its particles leave
-/// their lattice the mean density creeps above ρ0 (0.09 % by 0.08 s at level 2), and no
-/// velocity field in a closed box can lower it: a density solve for ρ0 ran to its 100
-/// iterations without converging, its pushes took the kinetic energy to 1.5× the start
-/// within 20 ms, and the fitted decay rate went from −0.57 to 1.9× the exact one with the
-/// step. The solve now drives a fluid without a free surface to its mean density
-/// (`CpuSolver::density_target`, docs/sph.md).
-#[test]
-fn a_vortex_filling_a_sealed_tank_decays_at_its_viscous_rate_whatever_the_step() {
-    for (level, dt_factor) in [(1, 0.5), (1, 1.0), (1, 2.0), (2, 1.0)] {
-        let (case, decay) = viscous_decay(SolverKind::Dfsph, level, dt_factor);
-        let mass = case.scenario.params.particle_mass();
-        let mut obs = WithEnergy {
-            inner: decay,
-            mass,
-            energy: Vec::new(),
-        };
-        case.observe_on_cpu(&mut obs).unwrap();
-        let (rate, exact) = (
-            obs.inner.decay_rate().unwrap(),
-            obs.inner.exact_decay_rate(),
-        );
-        let e0 = obs.energy[0];
-        let peak = obs.energy.iter().cloned().fold(0.0, f64::max);
-        eprintln!(
-            "level {level}, dt factor {dt_factor}: decay rate {rate:.2}/s (exact {exact:.2}), peak energy {:.4} of the start",
-            peak / e0
-        );
-        assert!(
-            peak <= e0 * 1.001,
-            "level {level} ×{dt_factor}: {}",
-            peak / e0
-        );
-        assert!(
-            (rate / exact - 1.0).abs() < 0.25,
-            "level {level} ×{dt_factor}: {rate} against {exact}"
-        );
-    }
 }

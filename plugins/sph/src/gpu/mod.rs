@@ -574,8 +574,6 @@ impl GpuSolver {
             SolverKind::Dfsph => {
                 timing::segment("dfsph");
                 dispatch(pass, &self.dfsph.begin_substep, sh, dfsph, n);
-                // The density target (cpu.rs density_target), from the mean of ρ/ρ0 − 1.
-                self.density_error.record(pass, sh, self.n);
                 let d = &self.dfsph;
                 let divergence = [&d.warm_divergence, &d.kappa_divergence, &d.store_divergence];
                 self.record_solve(pass, c, divergence);

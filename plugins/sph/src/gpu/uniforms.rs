@@ -103,8 +103,7 @@ pub(crate) struct SolveUniform {
     pub clamp_negative_pressure: u32,
     /// The fluid–boundary pressure factor ([`crate::cpu::mirror`]).
     pub wall_mirror: f32,
-    /// DFSPH: [`crate::cpu::SEALED_DENSITY`]·ρ0 (kg/m³).
-    pub sealed_density: f32,
+    pub _pad0: u32,
     pub _pad1: u32,
 }
 
@@ -222,7 +221,6 @@ impl Params {
                 max_iterations: params.max_iterations,
                 clamp_negative_pressure: params.clamp_negative_pressure as u32,
                 wall_mirror: crate::cpu::mirror(params.solver),
-                sealed_density: crate::cpu::SEALED_DENSITY * params.rest_density,
                 ..Default::default()
             },
             pbf: {
@@ -295,8 +293,6 @@ pub(crate) struct StepState {
     pub flow_speed_max: f32,
     pub flow_valid: u32,
     pub v_approach_bits: u32,
-    pub free_surface: u32,
-    pub density_target: f32,
 }
 
 /// A velocity input (`struct GpuVelocityInput` in inputs.wgsl).
@@ -434,7 +430,7 @@ mirrored! {
     DtConditions { cfl, viscous, force, dt_max, sound_speed, time_epsilon, max_substeps, approach },
     SolveUniform {
         density_tolerance, alpha_threshold, min_iterations, max_iterations,
-        clamp_negative_pressure, wall_mirror, sealed_density, _pad1,
+        clamp_negative_pressure, wall_mirror, _pad0, _pad1,
     },
     PbfUniform { iterations, relaxation, tensile, inv_w_dq, xsph, vorticity, _pad0, _pad1 },
     CountsUniform { fluid, boundary, inputs, scan_blocks },
@@ -444,7 +440,6 @@ mirrored! {
         substeps, iterations, max_it_substep, it, converged, solve_mode, v_max_bits, a_max_bits,
         clamped, grid_clamped, v_max_prev, a_max_prev, fixed_dt, rho_max_bits,
         flow_speed_sum, flow_energy_sum, flow_speed_max, flow_valid, v_approach_bits,
-        free_surface, density_target,
     },
     GpuVelocityInput { center_radius, velocity_rate },
     BodyGpu { position, rotation, linear, angular },
