@@ -325,6 +325,34 @@ fn gpu_pbf_reports_the_density_error_of_the_corrected_state_like_the_cpu() {
 /// does. The accuracy report's head-on blobs at level 1 (1,024 particles) meet at 1 m/s
 /// after 0.1 s; with 0.3 spacings per substep the condition sets the step from the contact
 /// on.
+/// The XSPH pass finds the approach speed too, so it runs while either needs it, and only
+/// then: without XSPH and the approach condition a PBF substep records two dispatches less.
+#[test]
+fn gpu_pbf_records_its_xsph_pass_only_while_xsph_or_the_approach_condition_needs_it() {
+    let ctx = gpu();
+    let (params, tank, pts) = scene(SolverKind::Pbf);
+    let per_substep = |xsph: f32, pbf_approach: f32| {
+        let p = SphParams {
+            xsph,
+            pbf_approach,
+            ..params.clone()
+        };
+        let mut g = GpuSolver::new(&ctx, p, tank, &pts, &vec![Vec3::ZERO; pts.len()]).unwrap();
+        g.step(1.0 / 120.0);
+        g.sync();
+        g.dispatches_per_substep()
+    };
+    let (both, approach_only, xsph_only, neither) = (
+        per_substep(0.01, 1.0),
+        per_substep(0.0, 1.0),
+        per_substep(0.01, 0.0),
+        per_substep(0.0, 0.0),
+    );
+    assert_eq!(both, approach_only);
+    assert_eq!(both, xsph_only);
+    assert_eq!(neither, both - 2.0, "{neither} against {both}");
+}
+
 #[test]
 fn gpu_pbf_shortens_its_substeps_when_neighbours_close_in_like_the_cpu() {
     let ctx = gpu();

@@ -24,6 +24,7 @@
 //! 5. **XSPH**: v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (eq. 17). The same pass finds the
 //!    fastest approach of two neighbours, u = max_ij (v_j − v_i)·x̂_ij with x̂_ij the unit
 //!    vector from j to i, for the next substep's approach condition (`timestep.rs`).
+//!    Skipped when `xsph` and `pbf_approach` are both 0.
 //! 6. **vorticity confinement** (`vorticity` > 0): ω_i = Σ_j (m/ρ_j)(v_j − v_i) × (−∇W_ij),
 //!    η_i = Σ_j (m/ρ_j)(|ω_j| − |ω_i|)∇W_ij, v_i += dt ε (η_i/|η_i| × ω_i) (eqs. 15–16).
 //!
@@ -109,7 +110,12 @@ impl CpuSolver {
         // (and the ρ_j of XSPH and vorticity), its kernel values theirs.
         self.pbf_density(true);
         let err = self.mean_compression();
-        self.xsph();
+        // XSPH also finds the fastest approach of two neighbours (the approach condition).
+        if self.params.xsph > 0.0 || self.params.pbf_approach > 0.0 {
+            self.xsph();
+        } else {
+            self.v_approach = 0.0;
+        }
         if self.params.vorticity > 0.0 {
             self.vorticity_confinement(dt);
         }

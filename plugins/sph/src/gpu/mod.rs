@@ -621,9 +621,12 @@ impl GpuSolver {
         );
         dispatch(pass, &self.density_error.mode_report, sh, None, 1);
         self.density_error.record(pass, sh, self.n);
-        // XSPH also finds the fastest approach for the next plan: always dispatched.
-        dispatch(pass, &p.xsph, sh, g, n);
-        dispatch(pass, &p.take_velocity, sh, g, n);
+        // XSPH also finds the fastest approach of two neighbours for the next plan (the
+        // approach condition; `commit_dt` zeroes it when the pass does not run).
+        if self.params.xsph > 0.0 || self.params.pbf_approach > 0.0 {
+            dispatch(pass, &p.xsph, sh, g, n);
+            dispatch(pass, &p.take_velocity, sh, g, n);
+        }
         if self.params.vorticity > 0.0 {
             dispatch(pass, &p.vorticity, sh, g, n);
             dispatch(pass, &p.confine, sh, g, n);
