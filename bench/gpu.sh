@@ -1,5 +1,9 @@
 #!/usr/bin/env bash
 # The GPU path measured where it runs, into one JSON file (README "GPU figures"):
+#   - `bench realtime` on the GPU backend: wall seconds per simulated second on the first
+#     1.0 s of the reference dam break (10,404 particles, and 95,904), each solver with its
+#     own adaptive step, DFSPH at 0.1 % and 0.05 % (its iterations per substep, which the GPU
+#     dispatches from the last frame's report, against the CPU's in the README);
 #   - `bench sph` on the GPU backend for every solver at about 100k, 1M and 4M particles
 #     (reference dam break), with counts per substep (dispatches, bytes uploaded, blocking
 #     waits) and the GPU's own time per substep and per pass from timestamps where the
@@ -37,12 +41,14 @@ trap 'rm -rf "$tmp"' EXIT
 if [ "$smoke" = 1 ]; then
   # n²(2n+2) particles: 6 → 504, 8 → 1,152.
   sph_n=6,8; sph_steps=4; particles=2000; frames=3; points=3000
+  realtime_n="6"; realtime_s=0.1
   # The default scene itself (3,380 particles), switched to the GPU.
   sed 's/^backend = "cpu"/backend = "gpu"/' scenes/default.toml > "$tmp/scene.toml"
   scene_frames=3
 else
   # 36 → 95,904; 79 → 998,560; 126 → 4,032,504.
   sph_n=36,79,126; sph_steps=30; particles=100000,1000000; frames=30; points=307200
+  realtime_n="17 36"; realtime_s=1
   cp scenes/default_gpu.toml "$tmp/scene.toml"
   scene_frames=300
 fi
@@ -57,6 +63,12 @@ open(path, "w").write(text + "\n[output]\nwidth = 1920\nheight = 1080\n")
 PY
 "$bin" -q run "$tmp/scene.toml" --headless --realtime --frames "$scene_frames" --out "$tmp/frames" \
   --stats "$tmp/scene.json" >&2
+realtime=()
+for n in $realtime_n; do
+  "$bin" -q bench realtime --backend gpu --solver wcsph,dfsph,pbf --tolerance 0.001,0.0005 \
+    --n "$n" --sim-time "$realtime_s" --json "$tmp/realtime_$n.json" >&2
+  realtime+=("$tmp/realtime_$n.json")
+done
 "$bin" -q bench sph --backend gpu --solver mueller2003,wcsph,dfsph,pbf --n "$sph_n" \
   --steps "$sph_steps" --warmup 2 --json "$tmp/sph.json" >&2
 "$bin" -q bench render --particles "$particles" --width 1920 --height 1080 \
@@ -64,10 +76,11 @@ PY
 "$bin" -q bench glow --backend gpu --particles "$particles" --frames "$frames" \
   --json "$tmp/glow.json" >&2
 "$bin" -q bench stereo --points "$points" --frames "$frames" --json "$tmp/stereo.json" >&2
-python3 - "$tmp" "$out" "$smoke" <<'PY'
+python3 - "$tmp" "$out" "$smoke" "${realtime[@]}" <<'PY'
 import json, os, platform, sys, datetime
 tmp, out, smoke = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
 parts = {k: json.load(open(os.path.join(tmp, f"{k}.json"))) for k in ("sph", "scene", "render", "glow", "stereo")}
+parts["realtime"] = [json.load(open(f)) for f in sys.argv[4:]]
 result = {
     "benchmark": "gpu",
     "smoke": smoke,
@@ -80,6 +93,15 @@ result = {
 os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
 json.dump(result, open(out, "w"), indent=1)
 print(f"bench/gpu.sh: wrote {out} ({result['gpu_adapter']}, {result['gpu_device_type']})")
+def num(x, fmt, scale=1.0):
+    return "—" if x is None else format(x * scale, fmt)
+for run in parts["realtime"]:
+    for r in run["rows"]:
+        tol = num(r.get("density_tolerance"), "g", 100)
+        print(f"  realtime {r['solver']:<6} tol {tol:<5} {r['particles']:>9} particles: "
+              f"{num(r['wall_s_per_sim_s'], '.3f')} wall s per simulated s, {r['substeps']} substeps, "
+              f"{num(r.get('iterations_per_substep'), '.1f')} it/substep, error "
+              f"{num(r.get('density_error_mean'), '.2f', 100)}/{num(r.get('density_error_max'), '.2f', 100)} %")
 for r in parts["sph"]["rows"]:
     g = r.get("gpu") or {}
     gpu_ms = g.get("gpu_ms_per_substep")
