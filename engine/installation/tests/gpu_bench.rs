@@ -34,6 +34,18 @@ fn the_gpu_benchmark_script_runs_end_to_end_at_smoke_sizes() {
         assert!(g["upload_bytes_per_substep"].as_f64().unwrap() > 0.0, "{r}");
         assert!(r["particle_steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
     }
+    // The real-time benchmark on the GPU: every solver, DFSPH at both tolerances, each with
+    // its wall seconds per simulated second.
+    let runs = json["realtime"].as_array().unwrap();
+    assert_eq!(runs.len(), 1, "{json}");
+    let rows = runs[0]["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 4, "{rows:?}");
+    for r in rows {
+        assert_eq!(r["backend"], "gpu");
+        assert_eq!(r["finite"], true, "{r}");
+        assert!(r["wall_s_per_sim_s"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["substeps"].as_u64().unwrap() > 0, "{r}");
+    }
     for part in ["render", "glow", "stereo"] {
         assert!(json[part].is_object(), "no {part} figures: {json}");
     }
