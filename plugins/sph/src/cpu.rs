@@ -89,6 +89,9 @@ pub struct StepReport {
     pub v_max: f32,
     /// The flow at the frame's end, when asked for (`set_flow_stats`).
     pub flow: Option<FlowStats>,
+    /// GPU backend: the GPU's own seconds for this frame's water, from timestamps at the
+    /// start and end of its passes, where the adapter has them (None on the CPU backend).
+    pub gpu_seconds: Option<f32>,
 }
 
 /// The fluid's motion at a frame's end, summed over its particles (sound's flow figures).

@@ -276,6 +276,57 @@ fn gpu_adaptive_frames_cover_the_frame_time_and_conserve_particles() {
     );
 }
 
+/// Each frame's report carries the GPU's own time for the frame's water (the frame budget's
+/// cost on this backend), where the adapter has timestamps: within the frame's wall time
+/// from submission to the wait, and longer for a frame of more substeps.
+#[test]
+fn gpu_reports_the_gpu_time_of_each_frame_within_its_wall_time() {
+    let ctx = gpu();
+    let (params, tank, pts) = scene(SolverKind::Wcsph);
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut gpu = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
+    let has_timestamps = ctx
+        .device
+        .features()
+        .contains(noctiluca_engine::wgpu::Features::TIMESTAMP_QUERY);
+    // One fixed substep a frame, then frames of many substeps.
+    let mut timed = |frame: &mut dyn FnMut(&mut GpuSolver)| {
+        let t0 = std::time::Instant::now();
+        frame(&mut gpu);
+        let rep = gpu.sync();
+        (rep, t0.elapsed().as_secs_f32())
+    };
+    let mut one = Vec::new();
+    let mut many = Vec::new();
+    for _ in 0..3 {
+        one.push(timed(&mut |g| g.step(1e-4)));
+        many.push(timed(&mut |g| {
+            g.advance(1.0 / 15.0);
+        }));
+    }
+    for (rep, wall) in one.iter().chain(&many) {
+        match rep.gpu_seconds {
+            Some(g) => assert!(g > 0.0 && g <= *wall, "GPU {g} s in a frame of {wall} s"),
+            None => assert!(!has_timestamps, "no GPU time with timestamps: {rep:?}"),
+        }
+    }
+    if has_timestamps {
+        let median = |v: &[(noctiluca_sph::StepReport, f32)]| {
+            let mut g: Vec<f32> = v.iter().map(|(r, _)| r.gpu_seconds.unwrap()).collect();
+            g.sort_by(f32::total_cmp);
+            g[g.len() / 2]
+        };
+        let substeps = many[2].0.substeps;
+        assert!(substeps >= 4, "{:?}", many[2].0);
+        assert!(
+            median(&many) > 1.5 * median(&one),
+            "{substeps} substeps: {} s, one: {} s",
+            median(&many),
+            median(&one)
+        );
+    }
+}
+
 /// Speed and shear rate, computed only on request, agree with the CPU's.
 /// PBF's density error is that of the state its iterations leave, on both backends: the
 /// GPU's reported error is the mean compression of its own densities at the frame's end, and

@@ -168,6 +168,8 @@ pub struct GpuSolver {
     current: usize,
     /// Each frame's step state, for the report a frame late.
     readbacks: AsyncReadback,
+    /// The GPU's time for each frame, read back with its report (where the adapter can).
+    frame_timer: Option<readback::FrameTimer>,
     report: StepReport,
     dt_estimate: f32,
     iterations_estimate: u32,
@@ -281,6 +283,7 @@ impl GpuSolver {
             params_dirty: false,
             current: 0,
             readbacks: readback::report_readback(ctx),
+            frame_timer: readback::FrameTimer::new(ctx),
             report: StepReport::default(),
             recorded: (0, 0),
             timer: None,
@@ -460,6 +463,9 @@ impl GpuSolver {
             enc.clear_buffer(&b.buffers.impulse, 0, None);
             enc.clear_buffer(&b.buffers.angular, 0, None);
         }
+        if let Some(t) = &self.frame_timer {
+            t.mark(&mut enc, false);
+        }
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("sph"),
@@ -487,8 +493,15 @@ impl GpuSolver {
         if let Some(t) = &mut self.timer {
             t.end(&mut enc);
         }
+        if let Some(t) = &self.frame_timer {
+            t.mark(&mut enc, true);
+        }
+        let timer = &self.frame_timer;
         let copied = self.readbacks.slot().map(|(k, dst)| {
             enc.copy_buffer_to_buffer(&self.buffers.step, 0, dst, 0, readback::STEP_SIZE);
+            if let Some(t) = timer {
+                t.copy_to(&mut enc, dst);
+            }
             k
         });
         let forces = self

@@ -13,12 +13,83 @@ use noctiluca_engine::wgpu;
 /// Bytes of the step state, what each frame's report reads back.
 pub const STEP_SIZE: u64 = std::mem::size_of::<StepState>() as u64;
 
+/// Where the frame's two timestamps follow the step state in a report (8-byte aligned).
+pub const TICKS_OFFSET: u64 = STEP_SIZE.div_ceil(8) * 8;
+
 /// Reports in flight at most (a frame that finds both in flight is not reported).
 pub const REPORT_SLOTS: usize = 2;
 
-/// The readback of each frame's step state.
+/// The readback of each frame's step state and its two timestamps.
 pub fn report_readback(ctx: &GpuContext) -> AsyncReadback {
-    AsyncReadback::new(ctx, "sph step readback", STEP_SIZE, REPORT_SLOTS)
+    AsyncReadback::new(ctx, "sph step readback", TICKS_OFFSET + 16, REPORT_SLOTS)
+}
+
+/// Two timestamps a frame, where the adapter has them: one at the start of the frame's
+/// passes, one at their end. They travel with the frame's report, so the GPU's time for the
+/// water arrives a frame late without a wait (the frame budget's cost on this backend).
+pub struct FrameTimer {
+    queries: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    period_ns: f64,
+}
+
+impl FrameTimer {
+    /// None where the device has no timestamp queries.
+    pub fn new(ctx: &GpuContext) -> Option<Self> {
+        let device = &ctx.device;
+        if !device.features().contains(wgpu::Features::TIMESTAMP_QUERY) {
+            return None;
+        }
+        Some(FrameTimer {
+            queries: device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("sph frame timestamps"),
+                ty: wgpu::QueryType::Timestamp,
+                count: 2,
+            }),
+            resolve: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("sph frame timestamps resolve"),
+                size: 16,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            }),
+            period_ns: ctx.queue.get_timestamp_period() as f64,
+        })
+    }
+
+    /// An empty pass that writes the start (`end` false) or the end timestamp. The frame's
+    /// own pass keeps its timestamp writes for the engine's profiler.
+    pub fn mark(&self, enc: &mut wgpu::CommandEncoder, end: bool) {
+        let k = end as u32;
+        enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(if end {
+                "sph frame end"
+            } else {
+                "sph frame start"
+            }),
+            timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
+                query_set: &self.queries,
+                beginning_of_pass_write_index: (!end).then_some(k),
+                end_of_pass_write_index: end.then_some(k),
+            }),
+        });
+    }
+
+    /// Resolves the frame's timestamps into the report's readback buffer `dst`.
+    pub fn copy_to(&self, enc: &mut wgpu::CommandEncoder, dst: &wgpu::Buffer) {
+        enc.resolve_query_set(&self.queries, 0..2, &self.resolve, 0);
+        enc.copy_buffer_to_buffer(&self.resolve, 0, dst, TICKS_OFFSET, 16);
+    }
+
+    /// The seconds between the two timestamps of a report's bytes (None if they do not
+    /// make an interval: a frame not yet timed, or a counter that wrapped).
+    pub fn seconds(&self, report: &[u8]) -> Option<f32> {
+        let at = TICKS_OFFSET as usize;
+        let ticks = report.get(at..at + 16)?;
+        let tick =
+            |k: usize| u64::from_le_bytes(ticks[8 * k..8 * k + 8].try_into().expect("8 bytes"));
+        let (a, b) = (tick(0), tick(1));
+        (b > a).then(|| ((b - a) as f64 * self.period_ns * 1e-9) as f32)
+    }
 }
 
 impl StepState {
@@ -45,6 +116,7 @@ impl StepState {
             clamped: self.clamped,
             v_max: f32::from_bits(self.v_max_bits),
             flow,
+            gpu_seconds: None,
         }
     }
 }
@@ -55,16 +127,19 @@ impl GpuSolver {
         // Every report that arrived, oldest first: each one moves the estimates.
         let mut arrived = [None; REPORT_SLOTS];
         let mut n = 0;
+        let timer = &self.frame_timer;
         self.readbacks.take_arrived(|_, bytes| {
             if n < REPORT_SLOTS {
-                arrived[n] = Some(bytemuck::pod_read_unaligned::<StepState>(
-                    &bytes[..STEP_SIZE as usize],
-                ));
+                let state = bytemuck::pod_read_unaligned::<StepState>(&bytes[..STEP_SIZE as usize]);
+                arrived[n] = Some((state, timer.as_ref().and_then(|t| t.seconds(bytes))));
                 n += 1;
             }
         });
-        for state in arrived.into_iter().flatten() {
-            let rep = state.report(self.n);
+        for (state, gpu_seconds) in arrived.into_iter().flatten() {
+            let rep = StepReport {
+                gpu_seconds,
+                ..state.report(self.n)
+            };
             super::plan::update_estimates(
                 &rep,
                 &self.params,
