@@ -22,7 +22,10 @@
 //! rung and what it gave up go to the HUD and `--stats` (plugin.rs `step_water`).
 //!
 //! The cost is the wall time of the water's own step. On the GPU backend that call only
-//! records and submits, so the budget sees almost nothing of the GPU's cost there.
+//! records and submits, so there the cost is also the GPU's own time for the water, from
+//! timestamps at the start and end of each frame's passes that come back with the frame's
+//! report a frame late (`StepReport::gpu_seconds`; plugin.rs `water_cost`), whichever is
+//! larger. An adapter without timestamp queries leaves the recording's wall time alone.
 
 use crate::params::{SolverKind, SphParams};
 

@@ -630,6 +630,18 @@ fn set_live(
     }
 }
 
+/// The water's wall seconds per simulated second for the frame budget: its step's wall time
+/// over the frame, and on the GPU backend, where the adapter has timestamps, the GPU's own
+/// time for the last frame it reported, if more (the step there only records and submits,
+/// so its wall time sees almost none of the GPU's work).
+fn water_cost(wall: f32, frame_dt: f32, r: &StepReport) -> f32 {
+    let step = wall / frame_dt;
+    match r.gpu_seconds {
+        Some(g) if r.simulated_time > 0.0 => step.max(g / r.simulated_time),
+        _ => step,
+    }
+}
+
 fn step_water(
     mut water: ResMut<Water>,
     mut budget: ResMut<WaterBudget>,
@@ -651,7 +663,7 @@ fn step_water(
     let wall = t0.elapsed().as_secs_f32();
     if clock.mode == ClockMode::Realtime && water.config.realtime_share > 0.0 {
         let b = &mut budget.0;
-        match b.observe(wall, frame_dt) {
+        match b.observe(water_cost(wall, frame_dt, &r) * frame_dt, frame_dt) {
             Some(Change::Rung(a)) => {
                 water.set_accuracy(a);
                 tracing::info!("water: frame budget: {}", b.describe());

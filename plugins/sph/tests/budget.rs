@@ -12,6 +12,12 @@ use noctiluca_sph::{SphParams, SphPlugin, Water};
 /// A shallow tank of water thrown at the far wall, with `solver` (PBF at 6 iterations, so
 /// that it has iterations to give up), and a share so small that any water is over it.
 fn app(solver: &str, mode: ClockMode) -> App {
+    app_on("cpu", solver, 0.001, "[0.3, 0.15, 0.2]", mode)
+}
+
+/// The same on `backend`, with the water's share of the frame `share` and its block's far
+/// corner at `block`.
+fn app_on(backend: &str, solver: &str, share: f32, block: &str, mode: ClockMode) -> App {
     let mut r = EffectRegistry::new();
     r.register::<SphPlugin>();
     let iterations = if solver == "pbf" {
@@ -21,8 +27,9 @@ fn app(solver: &str, mode: ClockMode) -> App {
     };
     let text = format!(
         "effects = [\"water\"]\n[tank]\nmax = [0.6, 0.3, 0.2]\n\
-         [water]\nsolver = \"{solver}\"\nspacing = 0.025\nrealtime_share = 0.001\n{iterations}\
-         [[water.block]]\nmax = [0.3, 0.15, 0.2]\nvelocity = [1.0, 0.0, 0.0]\n"
+         [water]\nbackend = \"{backend}\"\nsolver = \"{solver}\"\nspacing = 0.025\n\
+         realtime_share = {share}\n{iterations}\
+         [[water.block]]\nmax = {block}\nvelocity = [1.0, 0.0, 0.0]\n"
     );
     let plan = ScenePlan::parse(SourceFile::new("budget.toml", &text), &r).unwrap();
     plan.build_app(EngineOptions {
@@ -92,6 +99,42 @@ fn water_over_its_share_gives_up_accuracy_within_the_stable_limits() {
                 .all(|v| v.is_finite())
         );
     }
+}
+
+/// On the GPU backend the step only records and submits: the budget reads the GPU's own
+/// time for the water from the frames' reports. Frames 16 ms apart, as in a window, leave
+/// the GPU (lavapipe here) time to finish each one, so no submission waits for it: the
+/// recording's wall time is then about 0.07 s per simulated second and the GPU's about 0.5
+/// for these 144 particles, and a share of 0.2 lies between them. The water gives up its
+/// iterations only when the GPU's time is counted.
+#[test]
+fn on_the_gpu_the_budget_counts_the_gpus_time_for_the_water() {
+    let mut app = app_on("gpu", "pbf", 0.2, "[0.15, 0.1, 0.15]", ClockMode::Realtime);
+    assert!(app.world().resource::<Water>().gpu().is_some());
+    let mut stepped = 0;
+    for _ in 0..2000 {
+        std::thread::sleep(std::time::Duration::from_millis(16));
+        app.update();
+        if app.world().resource::<SimClock>().steps_this_frame > 0 {
+            stepped += 1;
+        }
+        if stepped >= 60 {
+            break;
+        }
+    }
+    let water = app.world().resource::<Water>();
+    if water.report.gpu_seconds.is_none() {
+        // An adapter without timestamp queries: the budget sees the recording only.
+        eprintln!("no GPU timestamps on this adapter");
+        return;
+    }
+    let p = water.solver().params().clone();
+    let diag = app.world().resource::<Diagnostics>();
+    let json = diag.to_json();
+    let cost = &json["values"]["water.cost_s_per_sim_s"];
+    assert!(cost["mean"].as_f64().unwrap() > 0.2, "{cost}");
+    assert_eq!(p.pbf_iterations, 4, "gave up its iterations: {p:?}");
+    assert!(diag.status["water budget"].contains("asked"));
 }
 
 #[test]
