@@ -690,6 +690,10 @@ fn step_water(
             g.dispatches_per_substep(),
         );
     }
+    if let Some(g) = r.gpu_seconds {
+        // The GPU's time for the last frame it reported (a frame late).
+        diag.record("water.gpu_ms", g as f64 * 1e3);
+    }
     diag.record("water.dt_min_s", r.dt_min as f64);
     diag.record("water.dt_max_s", r.dt_max as f64);
     diag.record("water.density_error", r.max_density_error as f64);

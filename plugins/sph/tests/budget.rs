@@ -133,6 +133,10 @@ fn on_the_gpu_the_budget_counts_the_gpus_time_for_the_water() {
     let json = diag.to_json();
     let cost = &json["values"]["water.cost_s_per_sim_s"];
     assert!(cost["mean"].as_f64().unwrap() > 0.2, "{cost}");
+    assert!(
+        json["values"]["water.gpu_ms"]["max"].as_f64().unwrap() > 0.0,
+        "{json}"
+    );
     assert_eq!(p.pbf_iterations, 4, "gave up its iterations: {p:?}");
     assert!(diag.status["water budget"].contains("asked"));
 }
