@@ -113,6 +113,8 @@ pub struct FrameBudget {
     over: u32,
     under: u32,
     warned: bool,
+    /// What the warning suggests.
+    cure: &'static str,
 }
 
 /// What one frame's observation changed.
@@ -135,6 +137,15 @@ impl FrameBudget {
             over: 0,
             under: 0,
             warned: false,
+            cure: "fewer particles, a larger spacing or the GPU backend keep up",
+        }
+    }
+
+    /// The same for water on the GPU backend, whose warning does not suggest it.
+    pub fn on_the_gpu(self) -> Self {
+        FrameBudget {
+            cure: "fewer particles or a larger spacing keep up",
+            ..self
         }
     }
 
@@ -162,15 +173,14 @@ impl FrameBudget {
             }
             if self.over >= WARN_FRAMES && !self.warned {
                 self.warned = true;
-                let (at, cost, share) = (self.describe(), self.cost, self.share);
-                const CURE: &str = "fewer particles, a larger spacing or the GPU backend keep up";
+                let (at, cost, share, cure) = (self.describe(), self.cost, self.share, self.cure);
                 return Some(Change::CannotKeepUp(if cost >= 1.0 {
                     format!(
-                        "the water cannot keep up with the clock: at its cheapest stable settings ({at}) it takes {cost:.2} s per simulated second; simulated time falls behind ({CURE})"
+                        "the water cannot keep up with the clock: at its cheapest stable settings ({at}) it takes {cost:.2} s per simulated second; simulated time falls behind ({cure})"
                     )
                 } else {
                     format!(
-                        "the water takes more than its share of the wall clock: at its cheapest stable settings ({at}) it takes {cost:.2} s per simulated second, over its share of {share:.2}; simulated time falls behind unless the rest of the frame fits in the other {:.2} ({CURE})",
+                        "the water takes more than its share of the wall clock: at its cheapest stable settings ({at}) it takes {cost:.2} s per simulated second, over its share of {share:.2}; simulated time falls behind unless the rest of the frame fits in the other {:.2} ({cure})",
                         1.0 - cost
                     )
                 }));
@@ -317,6 +327,26 @@ mod tests {
             "{w}"
         );
         assert!(!w.contains("cannot keep up"), "{w}");
+    }
+
+    #[test]
+    fn on_the_gpu_the_warning_does_not_suggest_the_gpu_backend() {
+        let p = params(SolverKind::Pbf);
+        for (b, gpu) in [
+            (FrameBudget::new(&p, 0.6), false),
+            (FrameBudget::new(&p, 0.6).on_the_gpu(), true),
+        ] {
+            let mut b = b;
+            let w: Vec<_> = (0..100)
+                .filter_map(|_| match b.observe(0.05, 1.0 / 60.0) {
+                    Some(Change::CannotKeepUp(w)) => Some(w),
+                    _ => None,
+                })
+                .collect();
+            assert_eq!(w.len(), 1, "{w:?}");
+            assert!(w[0].contains("cannot keep up") && w[0].contains("fewer particles"));
+            assert_eq!(w[0].contains("GPU backend"), !gpu, "{}", w[0]);
+        }
     }
 
     #[test]

@@ -600,10 +600,12 @@ impl Plugin for SphPlugin {
                 if removed > 0 {
                     tracing::info!("water: {removed} particles displaced by bodies at set-up");
                 }
-                app.insert_resource(WaterBudget(FrameBudget::new(
-                    water.solver().params(),
-                    water.config.realtime_share,
-                )));
+                let budget = FrameBudget::new(water.solver().params(), water.config.realtime_share);
+                app.insert_resource(WaterBudget(if water.gpu().is_some() {
+                    budget.on_the_gpu()
+                } else {
+                    budget
+                }));
                 app.insert_resource(water);
             }
             Err(e) => startup_error(app, format!("water: {e}")),
