@@ -82,12 +82,19 @@ struct Row {
     /// Ours: the mean compression ⟨max(ρ − ρ0, 0)⟩/ρ0 of each frame's worst substep
     /// (`StepReport::max_density_error`), averaged over the frames and at its largest.
     density_error: Option<(f64, f64)>,
+    /// GPU backend: the GPU's own seconds for the frames' water, from each frame's report
+    /// (None where the adapter has no timestamps, and for the CPU and the peers).
+    gpu_s: Option<f64>,
     finite: bool,
 }
 
 impl Row {
     fn wall_per_sim(&self) -> f64 {
         self.wall_s / self.sim_s.max(1e-12)
+    }
+
+    fn gpu_per_sim(&self) -> Option<f64> {
+        self.gpu_s.map(|g| g / self.sim_s.max(1e-12))
     }
 
     fn particle_steps_per_s(&self) -> f64 {
@@ -106,6 +113,7 @@ impl Row {
             "wall_s": self.wall_s,
             "sim_s": self.sim_s,
             "wall_s_per_sim_s": self.wall_per_sim(),
+            "gpu_s_per_sim_s": self.gpu_per_sim(),
             "substeps": self.substeps,
             "mean_dt_s": self.sim_s / self.substeps.max(1) as f64,
             "iterations_per_substep": self.iterations,
@@ -310,10 +318,12 @@ fn run_case(
     let frames = (sim_time / FRAME).round().max(1.0) as u32;
     let (mut substeps, mut iterations, mut max_it, mut sim) = (0u64, 0u64, 0u32, 0.0f64);
     let (mut err_sum, mut err_max) = (0.0f64, 0.0f64);
+    let mut gpu_s = Some(0.0f64);
     let t0 = Instant::now();
     for _ in 0..frames {
         s.advance(FRAME);
         let rep = s.sync();
+        gpu_s = gpu_s.zip(rep.gpu_seconds).map(|(a, g)| a + g as f64);
         substeps += rep.substeps as u64;
         iterations += rep.iterations as u64;
         max_it = max_it.max(rep.max_iterations_in_substep);
@@ -344,6 +354,7 @@ fn run_case(
         max_iterations: iterative.then_some(max_it),
         v_max,
         density_error: Some((err_sum / frames as f64, err_max)),
+        gpu_s,
         finite,
     })
 }
@@ -404,6 +415,7 @@ fn peer_row(v: &Value, name: &str, threads: usize, tolerance: f32) -> Row {
         max_iterations: None,
         v_max: num("max_speed").unwrap_or(f64::NAN),
         density_error: None,
+        gpu_s: None,
         finite: v.get("finite").and_then(Value::as_bool).unwrap_or(false),
     }
 }
@@ -454,7 +466,7 @@ fn print_table(rows: &[Row]) {
         .map(|r| label(r).chars().count())
         .fold(7, usize::max);
     println!(
-        "{:<20} {:<8} {:<w$} {:>6} {:>5} {:>9} {:>8} {:>10} {:>9} {:>8} {:>9} {:>13} {:>12} {:>8}",
+        "{:<20} {:<8} {:<w$} {:>6} {:>5} {:>9} {:>8} {:>10} {:>9} {:>8} {:>9} {:>13} {:>12} {:>8} {:>8}",
         "simulator",
         "backend",
         "solver",
@@ -468,12 +480,13 @@ fn print_table(rows: &[Row]) {
         "v_max end",
         "err % mean/max",
         "p-steps/s",
-        "wall/sim"
+        "wall/sim",
+        "gpu/sim"
     );
     for r in rows {
         let opt = |v: Option<String>| v.unwrap_or_else(|| "—".into());
         println!(
-            "{:<20} {:<8} {:<w$} {:>6} {:>5} {:>9} {:>8} {:>10.3} {:>9} {:>8} {:>9.2} {:>13} {:>12.3e} {:>8.2}",
+            "{:<20} {:<8} {:<w$} {:>6} {:>5} {:>9} {:>8} {:>10.3} {:>9} {:>8} {:>9.2} {:>13} {:>12.3e} {:>8.2} {:>8}",
             r.simulator,
             r.backend,
             label(r),
@@ -491,7 +504,8 @@ fn print_table(rows: &[Row]) {
                 .density_error
                 .map(|(m, x)| format!("{:.2}/{:.2}", 100.0 * m, 100.0 * x))),
             r.particle_steps_per_s(),
-            r.wall_per_sim()
+            r.wall_per_sim(),
+            opt(r.gpu_per_sim().map(|g| format!("{g:.2}")))
         );
     }
     // Each of ours beside the peer at its tolerance (DFSPH), or the peer's first run.

@@ -530,6 +530,8 @@ fn bench_realtime_reports_wall_seconds_per_simulated_second() {
         let v = r["max_speed_m_per_s"].as_f64().unwrap();
         assert!(v > 0.0 && v < 5.0 * 9.81 * 0.05, "{r}");
         assert_eq!(r["finite"], true, "{r}");
+        // The GPU's own time is for the GPU backend only.
+        assert!(r["gpu_s_per_sim_s"].is_null(), "{r}");
     }
     let dfsph: Vec<_> = rows.iter().filter(|r| r["solver"] == "dfsph").collect();
     assert!(

@@ -43,8 +43,13 @@ fn the_gpu_benchmark_script_runs_end_to_end_at_smoke_sizes() {
     for r in rows {
         assert_eq!(r["backend"], "gpu");
         assert_eq!(r["finite"], true, "{r}");
-        assert!(r["wall_s_per_sim_s"].as_f64().unwrap() > 0.0, "{r}");
+        let wall = r["wall_s_per_sim_s"].as_f64().unwrap();
+        assert!(wall > 0.0, "{r}");
         assert!(r["substeps"].as_u64().unwrap() > 0, "{r}");
+        // The GPU's own time, where the adapter has timestamps: within the wall time.
+        if let Some(g) = r["gpu_s_per_sim_s"].as_f64() {
+            assert!(g > 0.0 && g <= wall, "{r}");
+        }
     }
     for part in ["render", "glow", "stereo"] {
         assert!(json[part].is_object(), "no {part} figures: {json}");
