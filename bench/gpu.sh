@@ -99,7 +99,8 @@ for run in parts["realtime"]:
     for r in run["rows"]:
         tol = num(r.get("density_tolerance"), "g", 100)
         print(f"  realtime {r['solver']:<6} tol {tol:<5} {r['particles']:>9} particles: "
-              f"{num(r['wall_s_per_sim_s'], '.3f')} wall s per simulated s, {r['substeps']} substeps, "
+              f"{num(r['wall_s_per_sim_s'], '.3f')} wall s per simulated s "
+              f"(GPU {num(r.get('gpu_s_per_sim_s'), '.3f')}), {r['substeps']} substeps, "
               f"{num(r.get('iterations_per_substep'), '.1f')} it/substep, error "
               f"{num(r.get('density_error_mean'), '.2f', 100)}/{num(r.get('density_error_max'), '.2f', 100)} %")
 for r in parts["sph"]["rows"]:
