@@ -24,7 +24,7 @@
 //! The cost is the wall time of the water's own step. On the GPU backend that call only
 //! records and submits, so there the cost is also the GPU's own time for the water, from
 //! timestamps at the start and end of each frame's passes that come back with the frame's
-//! report a frame late (`StepReport::gpu_seconds`; plugin.rs `water_cost`), whichever is
+//! report a frame late (`StepReport::gpu_seconds`; plugin.rs `water_seconds`), whichever is
 //! larger. An adapter without timestamp queries leaves the recording's wall time alone.
 
 use crate::params::{SolverKind, SphParams};

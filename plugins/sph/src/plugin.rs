@@ -632,15 +632,14 @@ fn set_live(
     }
 }
 
-/// The water's wall seconds per simulated second for the frame budget: its step's wall time
-/// over the frame, and on the GPU backend, where the adapter has timestamps, the GPU's own
-/// time for the last frame it reported, if more (the step there only records and submits,
-/// so its wall time sees almost none of the GPU's work).
-fn water_cost(wall: f32, frame_dt: f32, r: &StepReport) -> f32 {
-    let step = wall / frame_dt;
+/// The wall seconds the frame budget charges the water for this frame: its step's wall
+/// time, and on the GPU backend, where the adapter has timestamps, the GPU's own time for
+/// the last frame it reported, scaled to this frame's length, if more (the step there only
+/// records and submits, so its wall time sees almost none of the GPU's work).
+fn water_seconds(wall: f32, frame_dt: f32, r: &StepReport) -> f32 {
     match r.gpu_seconds {
-        Some(g) if r.simulated_time > 0.0 => step.max(g / r.simulated_time),
-        _ => step,
+        Some(g) if r.simulated_time > 0.0 => wall.max(g * frame_dt / r.simulated_time),
+        _ => wall,
     }
 }
 
@@ -665,7 +664,7 @@ fn step_water(
     let wall = t0.elapsed().as_secs_f32();
     if clock.mode == ClockMode::Realtime && water.config.realtime_share > 0.0 {
         let b = &mut budget.0;
-        match b.observe(water_cost(wall, frame_dt, &r) * frame_dt, frame_dt) {
+        match b.observe(water_seconds(wall, frame_dt, &r), frame_dt) {
             Some(Change::Rung(a)) => {
                 water.set_accuracy(a);
                 tracing::info!("water: frame budget: {}", b.describe());
