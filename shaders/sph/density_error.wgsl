@@ -1,10 +1,28 @@
 // The mean density error (gpu/density_error.rs): the reduction of the per-particle error,
 // the DFSPH convergence test, the report's maximum, and the solve-mode bookkeeping.
-// reset_solve and mode_report use only the shared group (0).
+// mode_report uses only the shared group (0).
 
 // x neighbour count, y per-particle error, z speed, w shear rate
 @group(1) @binding(0) var<storage, read> aux: array<vec4<f32>>;
 @group(1) @binding(1) var<storage, read_write> partials: array<f32>;
+// The indirect arguments of a DFSPH iteration's dispatches (buffers.rs SolveArgs): 0–2 its
+// per-particle passes (WG), 3–5 its partial sums (SCAN_WG). Bound only by finish_error and
+// reset_solve, which are dispatched directly: a dispatch may not read as its arguments a
+// buffer it binds for writing.
+@group(1) @binding(2) var<storage, read_write> solve_args: array<u32, 6>;
+
+// The rest of the solve's iterations launch nothing.
+fn disarm_solve() {
+    solve_args[0] = 0u;
+    solve_args[3] = 0u;
+}
+
+// The next solve's iterations cover the fluid.
+fn arm_solve() {
+    let n = params.counts.fluid;
+    solve_args[0] = max((n + WG - 1u) / WG, 1u);
+    solve_args[3] = max((n + SCAN_WG - 1u) / SCAN_WG, 1u);
+}
 
 var<workgroup> red_tmp: array<f32, SCAN_WG>;
 
@@ -35,9 +53,14 @@ fn finish_error(@builtin(local_invocation_id) lid: vec3<u32>) {
         if lid.x < off { red_tmp[lid.x] += red_tmp[lid.x + off]; }
         workgroupBarrier();
     }
-    if lid.x != 0u || step.dt <= 0.0 { return; }
-    let err = red_tmp[0] / f32(max(params.counts.fluid, 1u));
+    if lid.x != 0u { return; }
     let mode = step.solve_mode;
+    if step.dt <= 0.0 {
+        // A substep planned after the frame's time was covered: nothing to solve.
+        if mode != 0u { disarm_solve(); }
+        return;
+    }
+    let err = red_tmp[0] / f32(max(params.counts.fluid, 1u));
     if mode == 0u {
         step.max_density_error = max(step.max_density_error, err);
         return;
@@ -47,6 +70,7 @@ fn finish_error(@builtin(local_invocation_id) lid: vec3<u32>) {
     step.last_error = err;
     if (step.it >= min_it && err <= params.solve.density_tolerance) || step.it >= params.solve.max_iterations {
         step.converged = 1u;
+        disarm_solve();
         step.iterations += step.it;
         if mode == 2u {
             step.max_it_substep = max(step.max_it_substep, step.it);
@@ -57,9 +81,10 @@ fn finish_error(@builtin(local_invocation_id) lid: vec3<u32>) {
     }
 }
 
-// Between the divergence and the density solve: a fresh convergence flag.
+// After each solve: a fresh convergence flag, and the next solve's dispatches armed.
 @compute @workgroup_size(1)
 fn reset_solve() {
+    arm_solve();
     if step.converged == 0u && step.dt > 0.0 {
         // The dispatched iterations ran out before convergence: count them anyway.
         step.iterations += step.it;

@@ -149,21 +149,21 @@ fn hard_cases_cpu() {
 }
 
 /// On the GPU, through the stroke (0.2–0.28 s) and the jet it throws up the far wall
-/// (0.6 s). (Not held to the CPU: props spawned into the water and a 7 g cube make the
-/// first frames violent enough that rounding alone moves the cube by centimetres, measured
-/// 9 mm after 6 frames, so this case checks bounds only; `coupling.rs` holds the GPU to
-/// the CPU.)
+/// (0.6 s), at the default tolerance. (Not held to the CPU: props spawned into the water and
+/// a 7 g cube make the first frames violent enough that rounding alone moves the cube by
+/// centimetres, measured 9 mm after 6 frames, so this case checks bounds only; `coupling.rs`
+/// holds the GPU to the CPU.)
 ///
-/// The solves run a fixed 10 iterations (`lockstep`). At the default tolerance the GPU
-/// dispatches as many iterations as the last frames needed plus a margin (gpu/plan.rs
-/// `update_estimates`), so in the stroke's first violent frames its solves stop short and
-/// the water gains energy the CPU's does not: RMS speed 1.62, 2.83 and 1.62 m/s in three
-/// runs (fastest particle up to 80 m/s) against the CPU's 0.80–1.37; with the iterations
-/// fixed, 0.78 m/s (fastest 5.8) in two identical runs. That lag is an open issue of the
-/// GPU backend, not of the coupling.
+/// The GPU records each solve's iterations before it knows how many the frame needs: those
+/// the last frames needed, and as many again in reserve (gpu/plan.rs). Without the reserve
+/// the stroke's hardest solve stopped short (mean error 1.01e-3 against the tolerance's
+/// 1e-3, in four runs of four); with it, it converged (9.94e-4). The RMS speed was within
+/// the CPU's 0.80–1.37 m/s either way: 0.77–0.96 without the reserve in four runs, 0.77–0.88
+/// with it in four. (When first measured, without the reserve, it was 1.6–2.8 m/s and the
+/// test fixed the iterations; which later change took that away is not traced.)
 #[test]
 fn hard_cases_gpu_stay_bounded() {
     let backend = Backend::Gpu;
-    let mut w = hard_world(backend, lockstep(params(S)));
+    let mut w = hard_world(backend, params(S));
     stays_bounded(&mut w, backend, 36);
 }

@@ -4,7 +4,7 @@ use glam::{Vec3, Vec4};
 use noctiluca_engine::gpu::GpuContext;
 use noctiluca_sph::params::{SolverKind, SphParams, Tank};
 use noctiluca_sph::setup::lattice_block;
-use noctiluca_sph::{CpuSolver, GpuSolver};
+use noctiluca_sph::{CpuSolver, GpuSolver, VelocityInput};
 
 fn gpu() -> GpuContext {
     GpuContext::new().expect("a GPU adapter (lavapipe on CI)")
@@ -614,4 +614,68 @@ fn every_scene_check_passes_fits_the_smallest_gpu() {
     );
     let minimum = noctiluca_engine::wgpu::Limits::default().max_storage_buffer_binding_size as f64;
     assert!(most <= minimum, "{most} > {minimum}");
+}
+
+/// Each DFSPH solve iterates to its tolerance in a frame far harder than the ones before,
+/// like the CPU's: water at rest, then a 3 m/s jet (a hand's speed) driven into it. The GPU records each
+/// solve's iterations before the frame's report says how many it needs, so it records
+/// those the last frames needed and a reserve (gpu/plan.rs `iterations_to_record`); the
+/// ones a converged solve leaves over launch nothing (gpu/density_error.rs). A solve that
+/// ran out would report the error it stopped at, above the tolerance.
+#[test]
+fn gpu_dfsph_solves_converge_in_a_frame_far_harder_than_the_last() {
+    let ctx = gpu();
+    let params = SphParams {
+        solver: SolverKind::Dfsph,
+        spacing: 0.02,
+        ..Default::default()
+    };
+    let tolerance = params.density_tolerance;
+    let tank = Tank::new(Vec3::ZERO, Vec3::new(0.3, 0.3, 0.12));
+    let pts = lattice_block(Vec3::ZERO, Vec3::new(0.3, 0.1, 0.12), 0.02, 0.01);
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
+    let mut gpu = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
+    let frame = 1.0 / 60.0;
+    let mut calm = 0;
+    for _ in 0..6 {
+        cpu.advance(frame);
+        gpu.advance(frame);
+        calm = calm.max(gpu.sync().max_iterations_in_substep);
+    }
+    let jet = [VelocityInput {
+        center: Vec3::new(0.15, 0.08, 0.06),
+        radius: 0.08,
+        velocity: Vec3::new(3.0, -3.0, 0.0),
+        rate: 200.0,
+    }];
+    cpu.set_velocity_inputs(&jet);
+    gpu.set_velocity_inputs(&jet);
+    let (mut hardest_cpu, mut hardest_gpu) = (0, 0);
+    for f in 0..4 {
+        let c = cpu.advance(frame);
+        gpu.advance(frame);
+        let g = gpu.sync();
+        eprintln!(
+            "frame {f}: CPU {} iterations at most, error {:.2e}; GPU {}, {:.2e}",
+            c.max_iterations_in_substep,
+            c.max_density_error,
+            g.max_iterations_in_substep,
+            g.max_density_error
+        );
+        hardest_cpu = hardest_cpu.max(c.max_iterations_in_substep);
+        hardest_gpu = hardest_gpu.max(g.max_iterations_in_substep);
+        assert!(
+            g.max_density_error <= tolerance,
+            "frame {f}: a GPU solve stopped at {} ({g:?})",
+            g.max_density_error
+        );
+    }
+    // The jet's first frame needed more iterations than the calm frames' estimate (their
+    // hardest solve and a margin of 2), which was all a solve could run before the reserve
+    // (measured: calm 6, jet 13 on both; without the reserve the GPU stopped at 8, 0.5 %).
+    assert!(
+        hardest_cpu > calm + 2 && hardest_gpu > calm + 2,
+        "calm {calm}, jet: CPU {hardest_cpu}, GPU {hardest_gpu}"
+    );
 }

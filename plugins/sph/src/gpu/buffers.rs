@@ -24,6 +24,30 @@ pub fn largest_binding(particles: f64, boundary: f64, cells: f64) -> f64 {
     (particles.max(boundary) * 16.0).max((cells + 1.0) * 4.0)
 }
 
+/// The indirect arguments of a DFSPH iteration (`density_error.wgsl` `SolveArgs`): the
+/// workgroups of its per-particle passes (κ, the velocity update) and of its partial sums.
+/// Armed, they cover the fluid; once the solve has converged, zero.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct SolveArgs {
+    pub particles: [u32; 3],
+    pub partials: [u32; 3],
+}
+
+impl SolveArgs {
+    /// Byte offsets of the two dispatches' arguments.
+    pub const PARTICLES: u64 = 0;
+    pub const PARTIALS: u64 = 12;
+
+    /// The arguments of a solve over `n` fluid particles that has not converged.
+    pub fn armed(n: u32) -> Self {
+        SolveArgs {
+            particles: [n.div_ceil(super::shader::WG).max(1), 1, 1],
+            partials: [n.div_ceil(SCAN_WG).max(1), 1, 1],
+        }
+    }
+}
+
 /// A storage buffer holding `bytes`.
 fn init(device: &wgpu::Device, label: &str, bytes: &[u8]) -> wgpu::Buffer {
     // Zero-sized bindings are invalid: pad empty sets to one element.
@@ -80,6 +104,10 @@ pub struct Buffers {
     pub warm: wgpu::Buffer,
     /// Per-workgroup sums of the error.
     pub partials: wgpu::Buffer,
+    /// The workgroup counts of a DFSPH iteration's dispatches, read as indirect arguments
+    /// ([`SolveArgs`]): the convergence test zeroes them, so that the iterations recorded
+    /// after a solve has converged launch nothing.
+    pub solve_args: wgpu::Buffer,
     /// Per-workgroup flow statistics (flow.rs).
     pub flow_partials: wgpu::Buffer,
     pub cell_of: wgpu::Buffer,
@@ -137,6 +165,11 @@ impl Buffers {
                 bytemuck::cast_slice(&cpu.warm_start_sums()),
             ),
             partials: zeroed("sph partials", n.div_ceil(SCAN_WG) as u64 * 4),
+            solve_args: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("sph dfsph solve args"),
+                contents: bytemuck::bytes_of(&SolveArgs::armed(n)),
+                usage: USAGE | wgpu::BufferUsages::INDIRECT,
+            }),
             flow_partials: zeroed("sph flow partials", n.div_ceil(SCAN_WG) as u64 * 16),
             cell_of: zeroed("sph cell_of", n as u64 * 4),
             rank: zeroed("sph rank", n as u64 * 4),

@@ -52,7 +52,7 @@ pub use uniforms::{MirroredMember, MirroredStruct, mirrored_structs};
 use crate::cpu::{StepReport, VelocityInput};
 use crate::params::{SolverKind, SphParams, Tank};
 use bodies::Bodies;
-use buffers::Buffers;
+use buffers::{Buffers, SolveArgs};
 use density::DensityPass;
 use density_error::DensityErrorPass;
 use derived::DerivedPass;
@@ -135,6 +135,26 @@ fn dispatch(
         pass.set_bind_group(1, own, &[]);
     }
     pass.dispatch_workgroups(x.max(1), 1, 1);
+    timing::after_dispatch(pass);
+}
+
+/// One dispatch whose workgroup counts the GPU reads from `args` at `offset` (zero: it
+/// launches nothing).
+fn dispatch_indirect(
+    pass: &mut wgpu::ComputePass<'_>,
+    pipeline: &wgpu::ComputePipeline,
+    shared: &wgpu::BindGroup,
+    own: Option<&wgpu::BindGroup>,
+    args: &wgpu::Buffer,
+    offset: u64,
+) {
+    RECORDED.with(|c| c.set(c.get() + 1));
+    pass.set_pipeline(pipeline);
+    pass.set_bind_group(0, shared, &[]);
+    if let Some(own) = own {
+        pass.set_bind_group(1, own, &[]);
+    }
+    pass.dispatch_workgroups_indirect(args, offset);
     timing::after_dispatch(pass);
 }
 
@@ -659,8 +679,9 @@ impl GpuSolver {
     }
 
     /// A DFSPH solve (divergence or density) with its `[warm, kappa, store]` pipelines: the
-    /// warm start, the dispatched iterations, the κ sum kept for the next warm start, then a
-    /// fresh convergence flag for the next solve.
+    /// warm start, the recorded iterations (the estimate and a reserve, dispatched indirectly:
+    /// those after convergence launch nothing), the κ sum kept for the next warm start, then
+    /// a fresh convergence flag and the next solve armed.
     fn record_solve(
         &self,
         pass: &mut wgpu::ComputePass<'_>,
@@ -675,15 +696,18 @@ impl GpuSolver {
             dispatch(pass, warm, sh, dfsph, n);
             dispatch(pass, &self.dfsph.update_velocity, sh, dfsph, n);
         }
-        for _ in 0..=self.iterations_estimate {
-            dispatch(pass, kappa, sh, dfsph, n);
-            self.density_error.record(pass, sh, self.n);
-            dispatch(pass, &self.dfsph.update_velocity, sh, dfsph, n);
+        let args = &self.buffers.solve_args;
+        let particles = SolveArgs::PARTICLES;
+        for _ in 0..plan::iterations_to_record(self.iterations_estimate, &self.params) {
+            dispatch_indirect(pass, kappa, sh, dfsph, args, particles);
+            self.density_error.record_iteration(pass, sh, args);
+            let update = &self.dfsph.update_velocity;
+            dispatch_indirect(pass, update, sh, dfsph, args, particles);
         }
         if warm_start {
             dispatch(pass, store, sh, dfsph, n);
         }
-        dispatch(pass, &self.density_error.reset_solve, sh, None, 1);
+        self.density_error.record_reset(pass, sh);
     }
 
     /// Simulated seconds requested so far.

@@ -85,8 +85,21 @@ pub fn initial_iterations(params: &SphParams) -> u32 {
         .min(params.max_iterations)
 }
 
+/// DFSPH iterations to record per solve: twice the estimate, for a frame harder than the
+/// ones whose reports set it (a hand or a prop driven into the water), as far as a solve may
+/// go (it stops at `max_iterations`, tested after the last one). The iterations a converged
+/// solve leaves over launch no workgroups (density_error.rs), but each still costs its
+/// dispatches' fixed overhead: on lavapipe twice the estimate was within the runs' spread of
+/// the estimate alone, and all 100 iterations cost 30–60 % more (README, notes).
+pub fn iterations_to_record(estimate: u32, params: &SphParams) -> u32 {
+    (2 * estimate)
+        .min(params.max_iterations + 1)
+        .max(estimate + 1)
+}
+
 /// The estimates after a report: the smallest dt, and for DFSPH a little more than the
-/// hardest solve needed (double when it ran out).
+/// hardest solve needed (double when it needed the whole estimate: it went into the
+/// reserve, or ran out).
 pub fn update_estimates(
     rep: &StepReport,
     params: &SphParams,
@@ -97,7 +110,7 @@ pub fn update_estimates(
         *dt_estimate = rep.dt_min;
     }
     if params.solver == SolverKind::Dfsph {
-        // Dispatch a little more than the hardest solve needed; double when it ran out.
+        // A little more than the hardest solve needed; double when it needed all of it.
         let want = if rep.max_iterations_in_substep + 1 >= *iterations_estimate {
             *iterations_estimate * 2
         } else {
@@ -125,6 +138,8 @@ mod tests {
         };
         let mut it = initial_iterations(&params);
         assert_eq!(it, 2);
+        // Both solves may run to max_iterations (tested after the third), no further.
+        assert_eq!(iterations_to_record(it, &params), 3);
         let mut dt = 1e-3;
         for hardest in [0, 2, 5] {
             let rep = StepReport {
@@ -136,5 +151,22 @@ mod tests {
             update_estimates(&rep, &params, &mut dt, &mut it);
             assert_eq!(it, 2, "after a solve of {hardest} iterations");
         }
+    }
+
+    /// Each solve records twice the iterations the last frames' hardest needed (with the
+    /// estimate's margin), at least one more than the estimate, and never more than a solve
+    /// can use.
+    #[test]
+    fn each_solve_records_a_reserve_of_iterations_up_to_the_most_a_solve_may_use() {
+        let params = SphParams {
+            solver: SolverKind::Dfsph,
+            max_iterations: 40,
+            ..Default::default()
+        };
+        assert_eq!(iterations_to_record(8, &params), 16);
+        assert_eq!(iterations_to_record(1, &params), 2);
+        assert_eq!(iterations_to_record(0, &params), 1);
+        assert_eq!(iterations_to_record(30, &params), 41);
+        assert_eq!(iterations_to_record(40, &params), 41);
     }
 }
