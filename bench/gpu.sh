@@ -2,8 +2,11 @@
 # The GPU path measured where it runs, into one JSON file (README "GPU figures"):
 #   - `bench realtime` on the GPU backend: wall seconds per simulated second on the first
 #     1.0 s of the reference dam break (10,404 particles, and 95,904), each solver with its
-#     own adaptive step, DFSPH at 0.1 % and 0.05 % (its iterations per substep, which the GPU
-#     dispatches from the last frame's report, against the CPU's in the README);
+#     own adaptive step, DFSPH at 0.1 % and 0.05 % (its iterations per substep, against the
+#     CPU's in the README); and DFSPH at 0.1 % again with no iteration reserve and with all
+#     100 iterations recorded (`--gpu-iteration-reserve 1,100`; the default records twice
+#     the last frames' estimate, those a converged solve leaves over launch nothing), so
+#     that what an idle iteration costs on this GPU is read beside the default;
 #   - `bench sph` on the GPU backend for every solver at about 100k, 1M and 4M particles
 #     (reference dam break), with counts per substep (dispatches, bytes uploaded, blocking
 #     waits) and the GPU's own time per substep and per pass from timestamps where the
@@ -68,6 +71,9 @@ for n in $realtime_n; do
   "$bin" -q bench realtime --backend gpu --solver wcsph,dfsph,pbf --tolerance 0.001,0.0005 \
     --n "$n" --sim-time "$realtime_s" --json "$tmp/realtime_$n.json" >&2
   realtime+=("$tmp/realtime_$n.json")
+  "$bin" -q bench realtime --backend gpu --solver dfsph --gpu-iteration-reserve 1,100 \
+    --n "$n" --sim-time "$realtime_s" --json "$tmp/reserve_$n.json" >&2
+  realtime+=("$tmp/reserve_$n.json")
 done
 "$bin" -q bench sph --backend gpu --solver mueller2003,wcsph,dfsph,pbf --n "$sph_n" \
   --steps "$sph_steps" --warmup 2 --json "$tmp/sph.json" >&2
@@ -80,7 +86,9 @@ python3 - "$tmp" "$out" "$smoke" "${realtime[@]}" <<'PY'
 import json, os, platform, sys, datetime
 tmp, out, smoke = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
 parts = {k: json.load(open(os.path.join(tmp, f"{k}.json"))) for k in ("sph", "scene", "render", "glow", "stereo")}
-parts["realtime"] = [json.load(open(f)) for f in sys.argv[4:]]
+runs = [(os.path.basename(f), json.load(open(f))) for f in sys.argv[4:]]
+parts["realtime"] = [r for f, r in runs if f.startswith("realtime_")]
+parts["iteration_reserve"] = [r for f, r in runs if f.startswith("reserve_")]
 result = {
     "benchmark": "gpu",
     "smoke": smoke,
@@ -95,10 +103,12 @@ json.dump(result, open(out, "w"), indent=1)
 print(f"bench/gpu.sh: wrote {out} ({result['gpu_adapter']}, {result['gpu_device_type']})")
 def num(x, fmt, scale=1.0):
     return "—" if x is None else format(x * scale, fmt)
-for run in parts["realtime"]:
+for run in parts["realtime"] + parts["iteration_reserve"]:
     for r in run["rows"]:
         tol = num(r.get("density_tolerance"), "g", 100)
-        print(f"  realtime {r['solver']:<6} tol {tol:<5} {r['particles']:>9} particles: "
+        reserve = r.get("gpu_iteration_reserve")
+        reserve = "" if reserve is None else f" reserve ×{reserve}"
+        print(f"  realtime {r['solver']:<6} tol {tol:<5}{reserve} {r['particles']:>9} particles: "
               f"{num(r['wall_s_per_sim_s'], '.3f')} wall s per simulated s "
               f"(GPU {num(r.get('gpu_s_per_sim_s'), '.3f')}), {r['substeps']} substeps, "
               f"{num(r.get('iterations_per_substep'), '.1f')} it/substep, error "

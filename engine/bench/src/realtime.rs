@@ -47,6 +47,12 @@ pub(crate) struct RealtimeBench {
     /// PBF's relaxation ε (`pbf_relaxation`), one case each (default: the solver's).
     #[arg(long, value_delimiter = ',')]
     pbf_relaxation: Vec<f32>,
+    /// DFSPH on the GPU: the iterations each solve records, as a multiple of the estimate
+    /// from the last frames (1: the estimate alone; large: all `max_iterations`), one case
+    /// each (default: the solver's, 2). Those a converged solve leaves over launch nothing
+    /// but cost their dispatches; this weighs that against the solves it lets converge.
+    #[arg(long, value_delimiter = ',', value_parser = clap::value_parser!(u32).range(1..))]
+    gpu_iteration_reserve: Vec<u32>,
     /// Also run SPlisHSPlasH's DFSPH (bench/peers/splishsplash_bench.py, PyPI
     /// pysplishsplash) with its own adaptive step, and salva3d's DFSPH (bench/peers/salva,
     /// when built there) stepped by the same CFL rule, at each tolerance.
@@ -69,6 +75,8 @@ struct Row {
     settings: String,
     tolerance: Option<f32>,
     warm_start: Option<bool>,
+    /// GPU DFSPH: the iteration reserve given (`--gpu-iteration-reserve`).
+    reserve: Option<u32>,
     particles: usize,
     wall_s: f64,
     sim_s: f64,
@@ -109,6 +117,7 @@ impl Row {
             "settings": self.settings,
             "density_tolerance": self.tolerance,
             "warm_start": self.warm_start,
+            "gpu_iteration_reserve": self.reserve,
             "particles": self.particles,
             "wall_s": self.wall_s,
             "sim_s": self.sim_s,
@@ -170,15 +179,28 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
         vary(&mut variants, pbf, &a.pbf_relaxation, |v, &e| {
             v.relaxation = Some(e)
         });
+        vary(&mut variants, dfsph, &a.gpu_iteration_reserve, |v, &r| {
+            v.reserve = Some(r)
+        });
         for variant in variants {
             for &backend in &a.backend {
+                // The reserve is the GPU's: the CPU runs its case once.
+                let cpu = backend.kind() == Backend::Cpu;
+                if cpu && variant.reserve != a.gpu_iteration_reserve.first().copied() {
+                    continue;
+                }
                 let mut sc = Scenario::dam_break(a.n, solver.kind());
                 variant.apply(&mut sc.params);
-                match run_case(&sc, backend.kind(), gpu.as_ref(), a.sim_time) {
+                let reserve = variant.reserve.filter(|_| !cpu);
+                match run_case(&sc, backend.kind(), gpu.as_ref(), a.sim_time, reserve) {
                     Ok(mut row) => {
                         row.tolerance = variant.tolerance;
                         row.warm_start = variant.warm_start;
+                        row.reserve = reserve;
                         row.settings = variant.pbf_label();
+                        if let Some(r) = reserve {
+                            row.settings += &format!(" reserve ×{r}");
+                        }
                         eprintln!(
                             "  {} {}{}: {:.2} wall s per simulated s",
                             row.backend,
@@ -239,6 +261,8 @@ struct Variant {
     iterations: Option<u32>,
     approach: Option<f32>,
     relaxation: Option<f32>,
+    /// GPU DFSPH's iteration reserve (a setting of the GPU solver, not of `SphParams`).
+    reserve: Option<u32>,
 }
 
 impl Variant {
@@ -306,14 +330,19 @@ fn describe(tolerance: Option<f32>, warm_start: Option<bool>) -> String {
 }
 
 /// Frames of 1/60 s until `sim_time`; the GPU is waited for after each, so that every
-/// frame's report is counted and the wall time covers the work.
+/// frame's report is counted and the wall time covers the work. `reserve`: GPU DFSPH's
+/// iteration reserve, where given.
 fn run_case(
     sc: &Scenario,
     backend: Backend,
     gpu: Option<&noctiluca_engine::gpu::GpuContext>,
     sim_time: f32,
+    reserve: Option<u32>,
 ) -> Result<Row, String> {
     let mut s = sc.backend(backend, gpu)?;
+    if let (Some(r), Some(g)) = (reserve, s.as_gpu_mut()) {
+        g.set_iteration_reserve(r);
+    }
     s.sync();
     let frames = (sim_time / FRAME).round().max(1.0) as u32;
     let (mut substeps, mut iterations, mut max_it, mut sim) = (0u64, 0u64, 0u32, 0.0f64);
@@ -346,6 +375,7 @@ fn run_case(
         settings: String::new(),
         tolerance: None,
         warm_start: None,
+        reserve: None,
         particles: sc.positions.len(),
         wall_s,
         sim_s: sim,
@@ -407,6 +437,7 @@ fn peer_row(v: &Value, name: &str, threads: usize, tolerance: f32) -> Row {
         settings: String::new(),
         tolerance: Some(tolerance),
         warm_start: None,
+        reserve: None,
         particles: num("particles").unwrap_or(0.0) as usize,
         wall_s: num("wall_s").unwrap_or(f64::NAN),
         sim_s: num("sim_time_s").unwrap_or(f64::NAN),

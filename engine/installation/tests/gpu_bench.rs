@@ -51,6 +51,21 @@ fn the_gpu_benchmark_script_runs_end_to_end_at_smoke_sizes() {
             assert!(g > 0.0 && g <= wall, "{r}");
         }
     }
+    // DFSPH again without the iteration reserve and with every iteration recorded.
+    let runs = json["iteration_reserve"].as_array().unwrap();
+    assert_eq!(runs.len(), 1, "{json}");
+    let rows = runs[0]["rows"].as_array().unwrap();
+    let reserves: Vec<_> = rows
+        .iter()
+        .map(|r| r["gpu_iteration_reserve"].clone())
+        .collect();
+    assert_eq!(reserves, [1, 100], "{rows:?}");
+    for r in rows {
+        assert_eq!(r["backend"], "gpu", "{r}");
+        assert_eq!(r["solver"], "dfsph", "{r}");
+        assert_eq!(r["finite"], true, "{r}");
+        assert!(r["wall_s_per_sim_s"].as_f64().unwrap() > 0.0, "{r}");
+    }
     for part in ["render", "glow", "stereo"] {
         assert!(json[part].is_object(), "no {part} figures: {json}");
     }

@@ -4,7 +4,7 @@ use glam::{Vec3, Vec4};
 use noctiluca_engine::gpu::GpuContext;
 use noctiluca_sph::params::{SolverKind, SphParams, Tank};
 use noctiluca_sph::setup::lattice_block;
-use noctiluca_sph::{CpuSolver, GpuSolver, VelocityInput};
+use noctiluca_sph::{CpuSolver, GpuSolver, StepReport, VelocityInput};
 
 fn gpu() -> GpuContext {
     GpuContext::new().expect("a GPU adapter (lavapipe on CI)")
@@ -617,11 +617,12 @@ fn every_scene_check_passes_fits_the_smallest_gpu() {
 }
 
 /// Each DFSPH solve iterates to its tolerance in a frame far harder than the ones before,
-/// like the CPU's: water at rest, then a 3 m/s jet (a hand's speed) driven into it. The GPU records each
-/// solve's iterations before the frame's report says how many it needs, so it records
-/// those the last frames needed and a reserve (gpu/plan.rs `iterations_to_record`); the
-/// ones a converged solve leaves over launch nothing (gpu/density_error.rs). A solve that
-/// ran out would report the error it stopped at, above the tolerance.
+/// like the CPU's: water at rest, then a 3 m/s jet (a hand's speed) driven into it. The GPU
+/// records each solve's iterations before the frame's report says how many it needs: those
+/// the last frames needed and as many again in reserve (gpu/plan.rs
+/// `iterations_to_record`); the ones a converged solve leaves over launch nothing
+/// (gpu/density_error.rs). A solve that runs out reports the error it stopped at, above the
+/// tolerance, as the GPU's do here without the reserve.
 #[test]
 fn gpu_dfsph_solves_converge_in_a_frame_far_harder_than_the_last() {
     let ctx = gpu();
@@ -634,37 +635,57 @@ fn gpu_dfsph_solves_converge_in_a_frame_far_harder_than_the_last() {
     let tank = Tank::new(Vec3::ZERO, Vec3::new(0.3, 0.3, 0.12));
     let pts = lattice_block(Vec3::ZERO, Vec3::new(0.3, 0.1, 0.12), 0.02, 0.01);
     let vel = vec![Vec3::ZERO; pts.len()];
-    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
-    let mut gpu = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
-    let frame = 1.0 / 60.0;
-    let mut calm = 0;
-    for _ in 0..6 {
-        cpu.advance(frame);
-        gpu.advance(frame);
-        calm = calm.max(gpu.sync().max_iterations_in_substep);
-    }
     let jet = [VelocityInput {
         center: Vec3::new(0.15, 0.08, 0.06),
         radius: 0.08,
         velocity: Vec3::new(3.0, -3.0, 0.0),
         rate: 200.0,
     }];
-    cpu.set_velocity_inputs(&jet);
-    gpu.set_velocity_inputs(&jet);
-    let (mut hardest_cpu, mut hardest_gpu) = (0, 0);
-    for f in 0..4 {
-        let c = cpu.advance(frame);
-        gpu.advance(frame);
-        let g = gpu.sync();
+    let frame = 1.0 / 60.0;
+    // The calm frames' hardest solve, then each of the jet's first frames' reports.
+    let run = |advance: &mut dyn FnMut(Option<&[VelocityInput]>) -> StepReport| {
+        let calm = (0..6)
+            .map(|_| advance(None).max_iterations_in_substep)
+            .max()
+            .unwrap();
+        let struck: Vec<StepReport> = (0..4)
+            .map(|f| advance((f == 0).then_some(&jet[..])))
+            .collect();
+        (calm, struck)
+    };
+    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
+    let (calm, on_cpu) = run(&mut |inputs| {
+        if let Some(i) = inputs {
+            cpu.set_velocity_inputs(i);
+        }
+        cpu.advance(frame)
+    });
+    let on_gpu = |reserve: Option<u32>| {
+        let mut gpu = GpuSolver::new(&ctx, params.clone(), tank, &pts, &vel).unwrap();
+        if let Some(r) = reserve {
+            gpu.set_iteration_reserve(r);
+        }
+        run(&mut |inputs| {
+            if let Some(i) = inputs {
+                gpu.set_velocity_inputs(i);
+            }
+            gpu.advance(frame);
+            gpu.sync()
+        })
+    };
+    let (calm_gpu, with_reserve) = on_gpu(None);
+    let (_, without) = on_gpu(Some(1));
+    for (f, ((c, g), g1)) in on_cpu.iter().zip(&with_reserve).zip(&without).enumerate() {
         eprintln!(
-            "frame {f}: CPU {} iterations at most, error {:.2e}; GPU {}, {:.2e}",
+            "frame {f}: CPU {} iterations at most, error {:.2e}; GPU {}, {:.2e}; without the reserve {}, {:.2e}",
             c.max_iterations_in_substep,
             c.max_density_error,
             g.max_iterations_in_substep,
-            g.max_density_error
+            g.max_density_error,
+            g1.max_iterations_in_substep,
+            g1.max_density_error
         );
-        hardest_cpu = hardest_cpu.max(c.max_iterations_in_substep);
-        hardest_gpu = hardest_gpu.max(g.max_iterations_in_substep);
+        assert!(c.max_density_error <= tolerance, "frame {f}: CPU {c:?}");
         assert!(
             g.max_density_error <= tolerance,
             "frame {f}: a GPU solve stopped at {} ({g:?})",
@@ -672,10 +693,17 @@ fn gpu_dfsph_solves_converge_in_a_frame_far_harder_than_the_last() {
         );
     }
     // The jet's first frame needed more iterations than the calm frames' estimate (their
-    // hardest solve and a margin of 2), which was all a solve could run before the reserve
-    // (measured: calm 6, jet 13 on both; without the reserve the GPU stopped at 8, 0.5 %).
+    // hardest solve and a margin of 2), which was all a solve could run without the
+    // reserve (measured: calm 6, jet 13 on both; without the reserve the GPU stopped at 8
+    // iterations with a 0.5 % error).
+    let (c, g) = (&on_cpu[0], &with_reserve[0]);
     assert!(
-        hardest_cpu > calm + 2 && hardest_gpu > calm + 2,
-        "calm {calm}, jet: CPU {hardest_cpu}, GPU {hardest_gpu}"
+        c.max_iterations_in_substep > calm + 2 && g.max_iterations_in_substep > calm_gpu + 2,
+        "calm {calm} (GPU {calm_gpu}), jet: CPU {c:?}, GPU {g:?}"
+    );
+    assert!(
+        without[0].max_density_error > tolerance,
+        "without the reserve: {:?}",
+        without[0]
     );
 }

@@ -193,6 +193,8 @@ pub struct GpuSolver {
     report: StepReport,
     dt_estimate: f32,
     iterations_estimate: u32,
+    /// DFSPH: the iterations each solve records, a multiple of the estimate (plan.rs).
+    iteration_reserve: u32,
     inputs: Vec<GpuVelocityInput>,
     derived_shear: bool,
     derived_speed: bool,
@@ -293,6 +295,7 @@ impl GpuSolver {
             ctx: ctx.clone(),
             tank: *cpu.tank(),
             iterations_estimate: plan::initial_iterations(&params),
+            iteration_reserve: plan::ITERATION_RESERVE,
             params,
             n,
             nb,
@@ -392,6 +395,14 @@ impl GpuSolver {
         self.param_data.solve.density_tolerance = accuracy.density_tolerance;
         self.param_data.pbf.iterations = accuracy.pbf_iterations;
         self.params_dirty = true;
+    }
+
+    /// DFSPH: the iterations each solve records, as a multiple of the estimate from the
+    /// last frames' reports (1: the estimate alone; default 2, `gpu/plan.rs`),
+    /// for benchmarks that weigh what the reserve costs against the solves it lets
+    /// converge (`bench realtime --gpu-iteration-reserve`). From the next frame on.
+    pub fn set_iteration_reserve(&mut self, factor: u32) {
+        self.iteration_reserve = factor.max(1);
     }
 
     /// Gravity, kinematic viscosity and XSPH (as [`crate::CpuSolver::set_forces`]),
@@ -698,7 +709,8 @@ impl GpuSolver {
         }
         let args = &self.buffers.solve_args;
         let particles = SolveArgs::PARTICLES;
-        for _ in 0..plan::iterations_to_record(self.iterations_estimate, &self.params) {
+        let estimate = self.iterations_estimate;
+        for _ in 0..plan::iterations_to_record(estimate, self.iteration_reserve, &self.params) {
             dispatch_indirect(pass, kappa, sh, dfsph, args, particles);
             self.density_error.record_iteration(pass, sh, args);
             let update = &self.dfsph.update_velocity;

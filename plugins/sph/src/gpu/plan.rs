@@ -85,16 +85,21 @@ pub fn initial_iterations(params: &SphParams) -> u32 {
         .min(params.max_iterations)
 }
 
-/// DFSPH iterations to record per solve: twice the estimate, for a frame harder than the
-/// ones whose reports set it (a hand or a prop driven into the water), as far as a solve may
-/// go (it stops at `max_iterations`, tested after the last one). The iterations a converged
-/// solve leaves over launch no workgroups (density_error.rs), but each still costs its
-/// dispatches' fixed overhead: on lavapipe twice the estimate was within the runs' spread of
-/// the estimate alone, and all 100 iterations cost 30–60 % more (README, notes).
-pub fn iterations_to_record(estimate: u32, params: &SphParams) -> u32 {
-    (2 * estimate)
-        .min(params.max_iterations + 1)
-        .max(estimate + 1)
+/// The iterations a DFSPH solve records by default: twice the estimate.
+pub const ITERATION_RESERVE: u32 = 2;
+
+/// DFSPH iterations to record per solve: `reserve` times the estimate (twice by default),
+/// for a frame harder than the ones whose reports set it (a hand or a prop driven into the
+/// water), as far as a solve may go (it stops at `max_iterations`, tested after the last
+/// one), and at least one more than the estimate. The iterations a converged solve leaves
+/// over launch no workgroups (density_error.rs), but each still costs its dispatches' fixed
+/// overhead: on lavapipe twice the estimate was within the runs' spread of the estimate
+/// alone, and all 100 iterations cost 30–60 % more (README, notes).
+pub fn iterations_to_record(estimate: u32, reserve: u32, params: &SphParams) -> u32 {
+    estimate
+        .saturating_mul(reserve)
+        .min(params.max_iterations.saturating_add(1))
+        .max(estimate.saturating_add(1))
 }
 
 /// The estimates after a report: the smallest dt, and for DFSPH a little more than the
@@ -139,7 +144,7 @@ mod tests {
         let mut it = initial_iterations(&params);
         assert_eq!(it, 2);
         // Both solves may run to max_iterations (tested after the third), no further.
-        assert_eq!(iterations_to_record(it, &params), 3);
+        assert_eq!(iterations_to_record(it, ITERATION_RESERVE, &params), 3);
         let mut dt = 1e-3;
         for hardest in [0, 2, 5] {
             let rep = StepReport {
@@ -154,8 +159,8 @@ mod tests {
     }
 
     /// Each solve records twice the iterations the last frames' hardest needed (with the
-    /// estimate's margin), at least one more than the estimate, and never more than a solve
-    /// can use.
+    /// estimate's margin), or the given multiple, at least one more than the estimate, and
+    /// never more than a solve can use.
     #[test]
     fn each_solve_records_a_reserve_of_iterations_up_to_the_most_a_solve_may_use() {
         let params = SphParams {
@@ -163,10 +168,15 @@ mod tests {
             max_iterations: 40,
             ..Default::default()
         };
-        assert_eq!(iterations_to_record(8, &params), 16);
-        assert_eq!(iterations_to_record(1, &params), 2);
-        assert_eq!(iterations_to_record(0, &params), 1);
-        assert_eq!(iterations_to_record(30, &params), 41);
-        assert_eq!(iterations_to_record(40, &params), 41);
+        let twice = |e| iterations_to_record(e, ITERATION_RESERVE, &params);
+        assert_eq!(twice(8), 16);
+        assert_eq!(twice(1), 2);
+        assert_eq!(twice(0), 1);
+        assert_eq!(twice(30), 41);
+        assert_eq!(twice(40), 41);
+        // No reserve: the estimate and the test after it; any multiple stops at the most.
+        assert_eq!(iterations_to_record(8, 1, &params), 9);
+        assert_eq!(iterations_to_record(8, 3, &params), 24);
+        assert_eq!(iterations_to_record(8, u32::MAX, &params), 41);
     }
 }
