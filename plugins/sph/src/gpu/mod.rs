@@ -128,14 +128,9 @@ fn dispatch(
     own: Option<&wgpu::BindGroup>,
     x: u32,
 ) {
-    RECORDED.with(|c| c.set(c.get() + 1));
-    pass.set_pipeline(pipeline);
-    pass.set_bind_group(0, shared, &[]);
-    if let Some(own) = own {
-        pass.set_bind_group(1, own, &[]);
-    }
-    pass.dispatch_workgroups(x.max(1), 1, 1);
-    timing::after_dispatch(pass);
+    launch(pass, pipeline, shared, own, |p| {
+        p.dispatch_workgroups(x.max(1), 1, 1)
+    });
 }
 
 /// One dispatch whose workgroup counts the GPU reads from `args` at `offset` (zero: it
@@ -148,13 +143,26 @@ fn dispatch_indirect(
     args: &wgpu::Buffer,
     offset: u64,
 ) {
+    launch(pass, pipeline, shared, own, |p| {
+        p.dispatch_workgroups_indirect(args, offset)
+    });
+}
+
+/// Counts a dispatch, binds its pipeline and groups, dispatches it by `go`, and times it.
+fn launch(
+    pass: &mut wgpu::ComputePass<'_>,
+    pipeline: &wgpu::ComputePipeline,
+    shared: &wgpu::BindGroup,
+    own: Option<&wgpu::BindGroup>,
+    go: impl FnOnce(&mut wgpu::ComputePass<'_>),
+) {
     RECORDED.with(|c| c.set(c.get() + 1));
     pass.set_pipeline(pipeline);
     pass.set_bind_group(0, shared, &[]);
     if let Some(own) = own {
         pass.set_bind_group(1, own, &[]);
     }
-    pass.dispatch_workgroups_indirect(args, offset);
+    go(pass);
     timing::after_dispatch(pass);
 }
 
