@@ -452,7 +452,10 @@ fn a_recording_replays_into_the_engine() {
     assert!(seen, "{:?}", app.world().resource::<Stereo>().counts);
 }
 
-/// The files of iceoryx2 `domain` in /dev/shm, with their sizes.
+/// The files of iceoryx2 `domain` in /dev/shm, with their sizes, but for the domain's
+/// node counter (`….global_mgmt`, 16 bytes), which the first node ever in the domain
+/// creates and iceoryx2 keeps, by design, for every later one: on a machine where the
+/// domain is new it appears with the capture and stays.
 fn shm_files(domain: &str) -> std::collections::BTreeMap<String, u64> {
     let prefix = format!("iox2_{domain}_");
     std::fs::read_dir("/dev/shm")
@@ -461,7 +464,8 @@ fn shm_files(domain: &str) -> std::collections::BTreeMap<String, u64> {
         .filter_map(|e| {
             let name = e.file_name().to_string_lossy().into_owned();
             let size = e.metadata().ok()?.len();
-            name.starts_with(&prefix).then_some((name, size))
+            let ours = name.starts_with(&prefix) && !name.ends_with(".global_mgmt");
+            ours.then_some((name, size))
         })
         .collect()
 }
