@@ -794,7 +794,10 @@ fn health_is_reported_every_second_to_a_file_and_over_osc() {
     );
 }
 
-/// The files of iceoryx2's default domain in /dev/shm (`iox2_` and a hash).
+/// The files of iceoryx2's default domain in /dev/shm (`iox2_` and a hash), but for the
+/// domain's node counter (`….global_mgmt`, 16 bytes), which the first node ever in the
+/// domain creates and iceoryx2 keeps, by design: on a machine new to the domain it
+/// appears with the engine and stays.
 fn default_domain_files() -> std::collections::BTreeSet<String> {
     std::fs::read_dir("/dev/shm")
         .unwrap()
@@ -803,6 +806,7 @@ fn default_domain_files() -> std::collections::BTreeSet<String> {
         .filter(|n| {
             n.strip_prefix("iox2_")
                 .is_some_and(|r| r.len() > 40 && r.as_bytes()[40] == b'_')
+                && !n.ends_with(".global_mgmt")
         })
         .collect()
 }
