@@ -257,6 +257,10 @@ def main():
         capture.kill()
         capture.wait()
         log.close()
+        # The capture killed last leaves its node and segments (tens of MB) in the soak's
+        # private domain; nothing here starts again to remove them.
+        for f in Path("/dev/shm").glob(f"iox2_{DOMAIN}_*"):
+            f.unlink(missing_ok=True)
 
     warm = [s for s in samples if s["t_s"] >= a.warmup * a.minutes * 60]
     growth = slope([s["t_s"] / 60 for s in warm], [s["rss_kb"] for s in warm])
