@@ -730,7 +730,6 @@ impl GpuSolver {
         self.density_error.record_reset(pass, sh);
     }
 
-    /// Simulated seconds requested so far.
     /// Times every following frame's passes on the GPU (timestamps after each dispatch, read
     /// back with a wait per frame: for benchmarks). False where the adapter cannot.
     pub fn time_passes(&mut self, on: bool) -> bool {
@@ -756,6 +755,7 @@ impl GpuSolver {
         n as f64 / k.max(1) as f64
     }
 
+    /// Simulated seconds requested so far.
     pub fn time(&self) -> f64 {
         self.time
     }
