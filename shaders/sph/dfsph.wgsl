@@ -72,6 +72,10 @@ fn dfsph_warm(i: u32, divergence: bool) {
     scal[i].z = k;
 }
 
+// The iterations after convergence also launch no workgroups (density_error.wgsl disarms
+// their indirect arguments), but the κ and update passes still test the flag: without the
+// tests the props hard case boiled on the GPU (RMS 2.9 m/s against 0.77 with them; the
+// cause is not found yet).
 fn solving() -> bool {
     return step.dt > 0.0 && step.converged == 0u;
 }

@@ -36,8 +36,8 @@ pub struct SolveArgs {
 
 impl SolveArgs {
     /// Byte offsets of the two dispatches' arguments.
-    pub const PARTICLES: u64 = 0;
-    pub const PARTIALS: u64 = 12;
+    pub const PARTICLES: u64 = std::mem::offset_of!(SolveArgs, particles) as u64;
+    pub const PARTIALS: u64 = std::mem::offset_of!(SolveArgs, partials) as u64;
 
     /// The arguments of a solve over `n` fluid particles that has not converged.
     pub fn armed(n: u32) -> Self {

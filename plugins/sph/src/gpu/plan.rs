@@ -94,7 +94,7 @@ pub const ITERATION_RESERVE: u32 = 2;
 /// one), and at least one more than the estimate. The iterations a converged solve leaves
 /// over launch no workgroups (density_error.rs), but each still costs its dispatches' fixed
 /// overhead: on lavapipe twice the estimate was within the runs' spread of the estimate
-/// alone, and all 100 iterations cost 30–60 % more (README, notes).
+/// alone, and all 100 iterations cost about 60 % more (README, notes).
 pub fn iterations_to_record(estimate: u32, reserve: u32, params: &SphParams) -> u32 {
     estimate
         .saturating_mul(reserve)
