@@ -97,9 +97,6 @@ mod sse {
     use super::*;
     use std::arch::x86_64::*;
 
-    /// Groups of four candidates compacted at a time by `within`.
-    const BLOCK_GROUPS: usize = 16;
-
     /// For a 4-bit mask of hits, the lanes that hit, in order (then padding).
     const LANES: [[u8; 4]; 16] = {
         let mut t = [[0u8; 4]; 16];
@@ -212,7 +209,7 @@ mod sse {
         let p = splat3(xi);
         let n = index.len();
         let at = |k: usize| set[index[k] as usize];
-        let mut put = |k: usize, x: [Vec4; 4], lanes: usize| {
+        let put = |out: &mut [Vec4], k: usize, x: [Vec4; 4], lanes: usize| {
             let v = kernels4(kc, p, x);
             for (o, r) in out[k..k + lanes].iter_mut().zip(v) {
                 *o = Vec4::from(r);
@@ -221,18 +218,23 @@ mod sse {
         if n < 4 {
             if n > 0 {
                 let x = [at(0), at(1.min(n - 1)), at(2.min(n - 1)), at(n - 1)];
-                put(0, x, n);
+                put(out, 0, x, n);
             }
             return n;
         }
-        let mut k = 0;
-        while k + 4 <= n {
-            put(k, [at(k), at(k + 1), at(k + 2), at(k + 3)], 4);
-            k += 4;
+        // The whole groups, by chunks of four indices and four kernels: no bounds test of
+        // either per pair.
+        let (groups, _) = index.as_chunks::<4>();
+        let (outs, _) = out.as_chunks_mut::<4>();
+        for (js, os) in groups.iter().zip(outs) {
+            let v = kernels4(kc, p, js.map(|j| set[j as usize]));
+            for (o, r) in os.iter_mut().zip(v) {
+                *o = Vec4::from(r);
+            }
         }
-        if k < n {
+        if n % 4 != 0 {
             let k = n - 4;
-            put(k, [at(k), at(k + 1), at(k + 2), at(k + 3)], 4);
+            put(out, k, [at(k), at(k + 1), at(k + 2), at(k + 3)], 4);
         }
         n
     }
@@ -269,35 +271,36 @@ mod sse {
             _mm_movemask_ps(_mm_cmplt_ps(d2, lim)) as usize & 15
         };
         // Compaction without a branch per hit: all four lanes are written, in the order of
-        // the hits (`LANES`), and the count advances by the number of hits. A block of
-        // groups goes to `hits` on the stack, then to `out` at once.
-        let mut hits = [0u32; 4 * BLOCK_GROUPS + 4];
+        // the hits (`LANES`), and the count advances by the number of hits. They are written
+        // straight into `out`'s spare capacity, reserved for every candidate and a group's
+        // four lanes more.
+        out.reserve(end - start + 4);
+        let dst = out.spare_capacity_mut().as_mut_ptr();
         let mut n = 0;
-        let emit = |hits: &mut [u32], n: &mut usize, base: usize, m: usize| {
+        let emit = |n: &mut usize, base: usize, m: usize| {
             let lanes = LANES[m];
             for t in 0..4 {
-                hits[*n + t] = (base + lanes[t] as usize) as u32;
+                // SAFETY: n ≤ the candidates tested before this group, so n + 3 is within
+                // the end − start + 4 elements reserved.
+                unsafe { (*dst.add(*n + t)).write((base + lanes[t] as usize) as u32) };
             }
             *n += HITS[m] as usize;
         };
         let mut s = start;
         while s + 4 <= end {
-            emit(&mut hits, &mut n, s, test(s));
+            emit(&mut n, s, test(s));
             s += 4;
-            if n > 4 * BLOCK_GROUPS - 4 {
-                out.extend_from_slice(&hits[..n]);
-                n = 0;
-            }
         }
         let mut tested = s - start;
         if s < end && end >= 4 {
             // Lanes t < 4 − rem were tested above (or lie before the range).
             let rem = end - s;
             let m = test(end - 4) & (0xF << (4 - rem)) & 0xF;
-            emit(&mut hits, &mut n, end - 4, m);
+            emit(&mut n, end - 4, m);
             tested = end - start;
         }
-        out.extend_from_slice(&hits[..n]);
+        // SAFETY: `emit` wrote the first n (≤ the candidates tested) spare elements.
+        unsafe { out.set_len(out.len() + n) };
         tested
     }
 }
