@@ -12,6 +12,7 @@
 //! occupy slots `cell_start[c]..cell_start[c + 1]` and neighbour reads are coherent.
 
 use glam::{UVec3, Vec3, Vec4};
+use rayon::prelude::*;
 
 /// A uniform grid over a box, with preallocated buffers for `capacity` particles.
 #[derive(Clone, Debug)]
@@ -68,12 +69,15 @@ impl UniformGrid {
     /// Integer cell coordinates of `p`, clamped into the grid; the flag says if it was clamped.
     #[inline]
     pub fn cell_coord(&self, p: Vec3) -> (UVec3, bool) {
-        let f = ((p - self.origin) * self.inv_cell_size).floor();
+        let f = (p - self.origin) * self.inv_cell_size;
         let max = (self.dims - UVec3::ONE).as_vec3();
-        // NaN compares false: `clamp` would keep it, so map it to 0 explicitly.
+        // ⌊f⌋ clamped into [0, max] is f clamped into [0, max] and truncated: no `floor`,
+        // which x86_64's baseline has no instruction for (a libm call per axis). NaN compares
+        // false: `clamp` would keep it, so map it to 0 explicitly; it counts as clamped, as
+        // does any f whose ⌊f⌋ lies outside [0, max].
+        let inside = (f.cmpge(Vec3::ZERO) & f.cmplt(max + Vec3::ONE)).all();
         let fin = Vec3::select(f.cmpeq(f), f, Vec3::ZERO);
-        let c = fin.clamp(Vec3::ZERO, max);
-        (c.as_uvec3(), c != f)
+        (fin.clamp(Vec3::ZERO, max).as_uvec3(), !inside)
     }
 
     #[inline]
@@ -88,14 +92,18 @@ impl UniformGrid {
             self.sorted.resize(n, 0);
             self.particle_cell.resize(n, 0);
         }
-        // Pass 1: cell per particle (GPU: one thread per particle).
-        let mut clamped = 0u32;
-        for (i, p) in positions.iter().enumerate() {
-            let (c, was_clamped) = self.cell_coord(p.truncate());
-            clamped += was_clamped as u32;
-            self.particle_cell[i] = self.linear(c);
-        }
-        self.clamped = clamped;
+        // Pass 1: cell per particle (GPU: one thread per particle), in parallel.
+        let mut cells = std::mem::take(&mut self.particle_cell);
+        self.clamped = positions
+            .par_iter()
+            .zip(cells[..n].par_iter_mut())
+            .map(|(p, cell)| {
+                let (c, was_clamped) = self.cell_coord(p.truncate());
+                *cell = self.linear(c);
+                was_clamped as u32
+            })
+            .sum();
+        self.particle_cell = cells;
         // Pass 2: counts (GPU: atomicAdd).
         self.cell_count.fill(0);
         for &c in &self.particle_cell[..n] {
@@ -280,6 +288,37 @@ mod tests {
             clamped >= 6 && clamped <= 6 + on_far_face,
             "clamped {clamped}"
         );
+    }
+
+    #[test]
+    fn cell_coordinates_are_the_clamped_floor_of_the_position() {
+        let g = UniformGrid::new(Vec3::ZERO, Vec3::new(0.4, 0.3, 0.2), 0.1, 1);
+        let max = (g.dims - UVec3::ONE).as_vec3();
+        let floor_rule = |p: Vec3| {
+            let f = ((p - g.origin) * g.inv_cell_size).floor();
+            let fin = Vec3::select(f.cmpeq(f), f, Vec3::ZERO);
+            let c = fin.clamp(Vec3::ZERO, max);
+            (c.as_uvec3(), c != f)
+        };
+        let mut rng = Rng(0x2545F4914F6CDD1D);
+        let mut probes: Vec<Vec3> = (0..4000)
+            .map(|_| Vec3::new(rng.f(), rng.f(), rng.f()) * 1.2 - Vec3::splat(0.4))
+            .collect();
+        // Cell faces, the grid's faces, a hair either side, far away, infinite and NaN.
+        for k in -3..=8 {
+            let x = g.origin.x + k as f32 * g.cell_size;
+            for e in [0.0, 1e-6, -1e-6] {
+                probes.push(Vec3::new(x + e, 0.05, 0.05));
+                probes.push(Vec3::new(0.05, x + e, x - e));
+            }
+        }
+        for v in [1e30, -1e30, f32::INFINITY, f32::NEG_INFINITY, f32::NAN] {
+            probes.push(Vec3::new(v, 0.05, 0.05));
+            probes.push(Vec3::new(0.05, 0.05, v));
+        }
+        for p in probes {
+            assert_eq!(g.cell_coord(p), floor_rule(p), "at {p}");
+        }
     }
 
     #[test]
