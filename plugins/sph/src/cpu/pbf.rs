@@ -208,50 +208,43 @@ impl CpuSolver {
         );
     }
 
-    /// 3(b)–(c): Δx_i from the λ of the particle and its neighbours, applied to x* and v;
-    /// λ_i added to `kappa_sum`. Returns how many particles were clamped back into the tank.
+    /// 3(b)–(c): Δx_i from the λ of the particle and its neighbours, applied to x* and v in
+    /// the same pass (Δx_i reads only λ and the rows' kernel, never a position); λ_i added to
+    /// `kappa_sum`. Returns how many particles were clamped back into the tank.
     fn pbf_correct(&mut self, dt: f32) -> u32 {
         let m = self.mass;
         let inv_rho0 = 1.0 / self.params.rest_density;
         let pc = self.pbf;
         let mir = mirror(SolverKind::Pbf);
-        {
-            let (b, lists, lam) = (&self.boundary, &self.lists, &self.p_rho2);
-            self.accel
-                .par_iter_mut()
-                .zip(self.kappa_sum.par_iter_mut())
-                .enumerate()
-                .for_each(|(i, (out, lsum))| {
-                    let li = lam[i];
-                    *lsum += li;
-                    // Four-wide: the w lane sums nothing of use.
-                    let mut dx = Vec4::ZERO;
-                    let (js, gs) = lists.fluid.row(i);
-                    for (&j, g) in js.iter().zip(gs) {
-                        let w = g.w * pc.inv_w_dq;
-                        let s_corr = -pc.tensile * (w * w) * (w * w);
-                        dx += *g * (li + lam[j as usize] + s_corr);
-                    }
-                    dx *= m;
-                    if li != 0.0 {
-                        let (ks, gs) = lists.boundary.row(i);
-                        for (&k, g) in ks.iter().zip(gs) {
-                            dx += *g * (b.psi[k as usize] * mir * li);
-                        }
-                    }
-                    *out = (dx.truncate() * inv_rho0).extend(0.0);
-                });
-        }
         let (lo, hi) = self.tank_interior();
         let inv_dt = 1.0 / dt;
-        let dxs = &self.accel;
+        let (b, lists, lam) = (&self.boundary, &self.lists, &self.p_rho2);
         self.pos
             .par_iter_mut()
             .zip(self.vel.par_iter_mut())
-            .zip(dxs.par_iter())
-            .map(|((x, v), dx)| {
-                let mut vi = v.truncate() + dx.truncate() * inv_dt;
-                let to = x.truncate() + dx.truncate();
+            .zip(self.kappa_sum.par_iter_mut())
+            .enumerate()
+            .map(|(i, ((x, v), lsum))| {
+                let li = lam[i];
+                *lsum += li;
+                // Four-wide: the w lane sums nothing of use.
+                let mut dx = Vec4::ZERO;
+                let (js, gs) = lists.fluid.row(i);
+                for (&j, g) in js.iter().zip(gs) {
+                    let w = g.w * pc.inv_w_dq;
+                    let s_corr = -pc.tensile * (w * w) * (w * w);
+                    dx += *g * (li + lam[j as usize] + s_corr);
+                }
+                dx *= m;
+                if li != 0.0 {
+                    let (ks, gs) = lists.boundary.row(i);
+                    for (&k, g) in ks.iter().zip(gs) {
+                        dx += *g * (b.psi[k as usize] * mir * li);
+                    }
+                }
+                let dx = dx.truncate() * inv_rho0;
+                let mut vi = v.truncate() + dx * inv_dt;
+                let to = x.truncate() + dx;
                 let hit = super::clamp_into(lo, hi, x, &mut vi, to);
                 *v = vi.extend(0.0);
                 hit as u32
@@ -270,23 +263,28 @@ impl CpuSolver {
             .enumerate()
             .map(|(i, out)| {
                 let (xi, vi) = (pos[i].truncate(), vel[i].truncate());
-                let (mut dv, mut approach) = (Vec3::ZERO, 0.0f32);
+                let (mut dv, mut u2) = (Vec3::ZERO, 0.0f32);
+                // The approach speed u = t/r, t = (v_j − v_i)·(x_i − x_j) > 0 where j comes
+                // closer to i, kept squared (u² = t²/r²) so that no pair takes a root.
                 let (js, ws) = lists.fluid.row(i);
                 for (&j, g) in js.iter().zip(ws) {
                     let j = j as usize;
                     let vji = vel[j].truncate() - vi;
                     dv += vji * (m / rho[j] * g.w);
-                    // (v_j − v_i)·(x_i − x_j) > 0: j comes closer to i.
                     let d = xi - pos[j].truncate();
-                    let r = d.length();
-                    if r > 0.0 {
-                        approach = approach.max(vji.dot(d) / r);
+                    let t = vji.dot(d);
+                    if t > 0.0 {
+                        let r2 = d.length_squared();
+                        if t * t > u2 * r2 {
+                            u2 = t * t / r2;
+                        }
                     }
                 }
                 *out = (vi + dv * c).extend(0.0);
-                approach
+                u2
             })
-            .reduce(|| 0.0, f32::max);
+            .reduce(|| 0.0, f32::max)
+            .sqrt();
         std::mem::swap(&mut self.vel, &mut self.accel);
     }
 
