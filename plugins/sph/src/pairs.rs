@@ -97,16 +97,17 @@ mod sse {
     use super::*;
     use std::arch::x86_64::*;
 
-    /// For a 4-bit mask of hits, the lanes that hit, in order (then padding).
-    const LANES: [[u8; 4]; 16] = {
-        let mut t = [[0u8; 4]; 16];
+    /// For a 4-bit mask of hits, the lanes that hit, in order (then padding): four u32, so
+    /// that a group's hits are one vector add and one store.
+    const LANES: [[u32; 4]; 16] = {
+        let mut t = [[0u32; 4]; 16];
         let mut m = 0;
         while m < 16 {
             let mut n = 0;
             let mut lane = 0;
             while lane < 4 {
                 if m & (1 << lane) != 0 {
-                    t[m][n] = lane as u8;
+                    t[m][n] = lane as u32;
                     n += 1;
                 }
                 lane += 1;
@@ -278,11 +279,13 @@ mod sse {
         let dst = out.spare_capacity_mut().as_mut_ptr();
         let mut n = 0;
         let emit = |n: &mut usize, base: usize, m: usize| {
-            let lanes = LANES[m];
-            for t in 0..4 {
-                // SAFETY: n ≤ the candidates tested before this group, so n + 3 is within
-                // the end − start + 4 elements reserved.
-                unsafe { (*dst.add(*n + t)).write((base + lanes[t] as usize) as u32) };
+            // SAFETY: `LANES[m]` is four u32, an unaligned load's 16 bytes; n ≤ the
+            // candidates tested before this group, so the four u32 stored at n lie within
+            // the end − start + 4 elements reserved (`_mm_storeu_si128` needs no alignment).
+            unsafe {
+                let lanes = _mm_loadu_si128(LANES[m].as_ptr().cast());
+                let slots = _mm_add_epi32(_mm_set1_epi32(base as i32), lanes);
+                _mm_storeu_si128(dst.add(*n).cast(), slots);
             }
             *n += HITS[m] as usize;
         };
