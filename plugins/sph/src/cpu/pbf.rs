@@ -39,6 +39,7 @@
 
 use super::{CpuSolver, SubstepStats, mirror};
 use crate::kernels::KernelConstants;
+use crate::pairs;
 use crate::params::SolverKind;
 use glam::{Vec3, Vec4};
 use rayon::prelude::*;
@@ -227,14 +228,8 @@ impl CpuSolver {
             .map(|(i, ((x, v), lsum))| {
                 let li = lam[i];
                 *lsum += li;
-                // Four-wide: the w lane sums nothing of use.
-                let mut dx = Vec4::ZERO;
                 let (js, gs) = lists.fluid.row(i);
-                for (&j, g) in js.iter().zip(gs) {
-                    let w = g.w * pc.inv_w_dq;
-                    let s_corr = -pc.tensile * (w * w) * (w * w);
-                    dx += *g * (li + lam[j as usize] + s_corr);
-                }
+                let mut dx = pairs::pbf_displacement(js, gs, lam, li, pc.tensile, pc.inv_w_dq);
                 dx *= m;
                 if li != 0.0 {
                     let (ks, gs) = lists.boundary.row(i);
