@@ -1,9 +1,13 @@
-//! The two per-pair loops the neighbour rows spend their time in, four pairs at a time:
-//! the distance test of the grid walk ([`within`]) and the cubic kernel of a row
-//! ([`row_kernels`]). On x86_64 they use SSE2 (part of the x86_64 baseline, so no feature
-//! detection); elsewhere, and for the last pairs of a row, the scalar form. Both forms do
-//! the same operations in the same order, so they give the same bits
-//! (`the_four_wide_forms_equal_the_scalar_ones`).
+//! The per-pair loops the neighbour rows spend their time in, four pairs at a time: the
+//! distance test of the grid walk ([`within`]), the cubic kernel of a row
+//! ([`row_kernels`]) and PBF's correction sum ([`pbf_displacement`]). On x86_64 they use
+//! SSE2 (part of the x86_64 baseline, so no feature detection); elsewhere, and for the last
+//! pairs of a row, the scalar form. Both forms do the same operations in the same order, so
+//! they give the same bits (`the_four_wide_forms_equal_the_scalar_ones`,
+//! `the_four_wide_pbf_displacement_equals_the_scalar_sum_in_row_order`).
+//!
+//! Measure a change here by the instructions it executes (`bench/ab.sh --instructions`):
+//! this machine's wall and user times wander by more than such a change moves them.
 //!
 //! Positions are `Vec4` (xyz, w ignored). Four of them load as the rows of a 4×4 matrix;
 //! its transpose gives x, y and z of four pairs in three registers.
@@ -261,7 +265,7 @@ mod sse {
                 *o = Vec4::from(r);
             }
         }
-        if n % 4 != 0 {
+        if !n.is_multiple_of(4) {
             let k = n - 4;
             put(out, k, [at(k), at(k + 1), at(k + 2), at(k + 3)], 4);
         }
