@@ -23,7 +23,7 @@ set -euo pipefail
 if [ "${1:-}" = "--instructions" ]; then
     shift
     if [ $# -lt 3 ]; then
-        sed -n '2,23p' "$0" >&2
+        sed -n '2,21p' "$0" >&2
         exit 2
     fi
     command -v valgrind > /dev/null || { echo "error: valgrind is not installed (apt-get install valgrind)" >&2; exit 2; }
@@ -45,7 +45,7 @@ if [ "${1:-}" = "--instructions" ]; then
     exit 0
 fi
 if [ $# -lt 4 ]; then
-    sed -n '2,23p' "$0" >&2
+    sed -n '2,21p' "$0" >&2
     exit 2
 fi
 old=$1 new=$2 rounds=$3
