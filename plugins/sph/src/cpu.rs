@@ -288,6 +288,8 @@ pub struct CpuSolver {
     /// The substep's neighbours and kernel gradients, for the DFSPH solves and PBF.
     lists: NeighbourLists,
     pbf: pbf::PbfConstants,
+    /// PBF's sums over half rows.
+    half: pbf::PbfSums,
     // Ping-pong scratch for the reorder.
     tmp4: Vec<Vec4>,
     tmp_u32: Vec<u32>,
@@ -372,6 +374,7 @@ impl CpuSolver {
                 params.pbf_relaxation,
                 params.pbf_tensile,
             ),
+            half: pbf::PbfSums::default(),
             tmp4: vec![Vec4::ZERO; n],
             tmp_u32: vec![0; n],
             inputs: Vec::with_capacity(16),
@@ -542,6 +545,24 @@ impl CpuSolver {
     /// `advance` calls it; call it directly after `step` or `new`.
     pub fn update_derived(&mut self) {
         self.sort_and_density();
+        if self.derived.speed {
+            self.speed
+                .par_iter_mut()
+                .zip(self.vel.par_iter())
+                .for_each(|(s, v)| *s = v.truncate().length());
+        }
+        if !self.derived.shear_rate {
+            return;
+        }
+        // ∇v_i ≈ Σ_j V_j (v_j − v_i) ⊗ ∇W_ij (Monaghan 2005 §4, the difference form that is
+        // exact for constant fields), walls with V_b = ψ_b/ρ0 and their velocity;
+        // γ̇ = √(2 D:D), D = ½(∇v + ∇vᵀ), so simple shear u = γ̇ y gives γ̇. PBF's fluid rows
+        // are half rows: their sum comes from a sweep over them.
+        let solver = self.params.solver;
+        if solver == SolverKind::Pbf {
+            self.pbf_velocity_gradient();
+        }
+        let half = self.half.velocity_gradient();
         let c = Ctx {
             kc: self.kc,
             m: self.mass,
@@ -549,33 +570,29 @@ impl CpuSolver {
             grid: &self.grid,
             b: &self.boundary,
         };
-        let solver = self.params.solver;
         let rho0 = self.params.rest_density;
         let (vel, rho, lists) = (&self.vel, &self.density, &self.lists);
-        let with_lists = matches!(solver, SolverKind::Dfsph | SolverKind::Pbf);
-        if self.derived.speed {
-            self.speed
-                .par_iter_mut()
-                .zip(vel.par_iter())
-                .for_each(|(s, v)| *s = v.truncate().length());
-        }
-        if self.derived.shear_rate {
-            // ∇v_i ≈ Σ_j V_j (v_j − v_i) ⊗ ∇W_ij (Monaghan 2005 §4, the difference form that is
-            // exact for constant fields), walls with V_b = ψ_b/ρ0 and their velocity;
-            // γ̇ = √(2 D:D), D = ½(∇v + ∇vᵀ), so simple shear u = γ̇ y gives γ̇.
-            self.shear.par_iter_mut().enumerate().for_each(|(i, out)| {
-                let xi = c.pos[i].truncate();
-                let vi = vel[i].truncate();
-                let mut l = Mat3::ZERO;
-                let mut add = |dv: Vec3, g: Vec3, vol: f32| {
-                    l += Mat3::from_cols(dv * g.x, dv * g.y, dv * g.z) * vol;
-                };
-                if with_lists {
-                    // DFSPH and PBF: the rows `sort_and_density` just built, in the walk's order.
-                    let (js, gs) = lists.fluid.row(i);
-                    for (&j, g) in js.iter().zip(gs) {
-                        let j = j as usize;
-                        add(vel[j].truncate() - vi, g.truncate(), c.m / rho[j]);
+        self.shear.par_iter_mut().enumerate().for_each(|(i, out)| {
+            let xi = c.pos[i].truncate();
+            let vi = vel[i].truncate();
+            // PBF: the fluid's part from its sweep.
+            let mut l = if solver == SolverKind::Pbf {
+                half.get(i)
+            } else {
+                Mat3::ZERO
+            };
+            let mut add = |dv: Vec3, g: Vec3, vol: f32| {
+                l += Mat3::from_cols(dv * g.x, dv * g.y, dv * g.z) * vol;
+            };
+            match solver {
+                SolverKind::Dfsph | SolverKind::Pbf => {
+                    // The rows `sort_and_density` just built, in the walk's order.
+                    if solver == SolverKind::Dfsph {
+                        let (js, gs) = lists.fluid.row(i);
+                        for (&j, g) in js.iter().zip(gs) {
+                            let j = j as usize;
+                            add(vel[j].truncate() - vi, g.truncate(), c.m / rho[j]);
+                        }
                     }
                     let (bs, gs) = lists.boundary.row(i);
                     for (&b, g) in bs.iter().zip(gs) {
@@ -586,7 +603,8 @@ impl CpuSolver {
                             c.b.psi[b] / rho0,
                         );
                     }
-                } else {
+                }
+                _ => {
                     c.fluid(xi, |j, x, r| {
                         add(vel[j].truncate() - vi, c.grad(solver, x, r), c.m / rho[j])
                     });
@@ -598,13 +616,12 @@ impl CpuSolver {
                         )
                     });
                 }
-                let d = (l + l.transpose()) * 0.5;
-                let dd = d.x_axis.length_squared()
-                    + d.y_axis.length_squared()
-                    + d.z_axis.length_squared();
-                *out = (2.0 * dd).sqrt();
-            });
-        }
+            }
+            let d = (l + l.transpose()) * 0.5;
+            let dd =
+                d.x_axis.length_squared() + d.y_axis.length_squared() + d.z_axis.length_squared();
+            *out = (2.0 * dd).sqrt();
+        });
     }
 
     pub fn len(&self) -> usize {
@@ -630,6 +647,7 @@ impl CpuSolver {
             + b(&self.warm_divergence)
             + b(&self.warm_density)
             + self.lists.bytes()
+            + self.half.bytes()
             + b(&self.tmp4)
             + b(&self.tmp_u32)
             + b(&self.speed)
@@ -719,6 +737,25 @@ impl CpuSolver {
 
     /// Passes 1–2 (grid, reorder) and the density pass.
     fn sort_and_density(&mut self) {
+        self.sort();
+        match self.params.solver {
+            SolverKind::Dfsph => {
+                self.lists
+                    .build(&self.pos, &self.grid, &self.boundary, &self.kc, false);
+                self.dfsph_density_pass();
+            }
+            SolverKind::Pbf => {
+                self.lists
+                    .build(&self.pos, &self.grid, &self.boundary, &self.kc, true);
+                self.pbf_density_pass();
+            }
+            _ => self.density_pass(),
+        }
+        self.rho_max = self.density.par_iter().copied().reduce(|| 0.0, f32::max);
+    }
+
+    /// Passes 1–2: the grid of the current positions, and the particles' arrays in its order.
+    fn sort(&mut self) {
         let n = self.len();
         self.grid.build(&self.pos);
         let sorted = &self.grid.sorted[..n];
@@ -728,20 +765,6 @@ impl CpuSolver {
         std::mem::swap(&mut self.vel, &mut self.tmp4);
         permute(sorted, &self.id, &mut self.tmp_u32);
         std::mem::swap(&mut self.id, &mut self.tmp_u32);
-        match self.params.solver {
-            SolverKind::Dfsph => {
-                self.lists
-                    .build(&self.pos, &self.grid, &self.boundary, &self.kc);
-                self.dfsph_density_pass();
-            }
-            SolverKind::Pbf => {
-                self.lists
-                    .build(&self.pos, &self.grid, &self.boundary, &self.kc);
-                self.pbf_density_pass();
-            }
-            _ => self.density_pass(),
-        }
-        self.rho_max = self.density.par_iter().copied().reduce(|| 0.0, f32::max);
     }
 
     /// ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib (seed eq. 5 corrected; Akinci eq. 6), the equation of

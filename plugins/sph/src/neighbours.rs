@@ -10,9 +10,18 @@
 //! the walk.
 //!
 //! PBF (`cpu/pbf.rs`) keeps the rows of the predicted positions for all its iterations, but
-//! its positions move between them: [`NeighbourLists::map`] re-evaluates ∇W_ij and W_ij
+//! its positions move between them: [`NeighbourLists::sweep`] re-evaluates ∇W_ij and W_ij
 //! of every pair at the new positions, once per iteration, for both of its passes, and
-//! hands each row on while it is in cache.
+//! sums over each row while it is in cache.
+//!
+//! PBF builds **half rows** instead: particle i's row holds only its neighbours in later
+//! slots (j > i; the walk's ranges clipped at i + 1, so it also tests half the candidates),
+//! and [`Rows::sweep`] adds each pair's terms to both particles. W_ji = W_ij and
+//! ∇W_ji = −∇W_ij, so one kernel evaluation serves both; the self pair (W(0), ∇W = 0) is the
+//! caller's to add. Its sums are deterministic: a fixed partition into parts of [`PART`]
+//! chunks (not one per thread), each summing its pairs in row order; a term for a particle
+//! past its part's end goes to that part's spill window and is added after all parts, in
+//! part order.
 //!
 //! Storage: the particles (slot order) are split into chunks of [`CHUNK`]; each chunk keeps
 //! its rows in buffers of its own, filled in one grid walk by one task (no counting walk
@@ -26,11 +35,16 @@ use crate::boundary::BoundarySet;
 use crate::grid::UniformGrid;
 use crate::kernels::KernelConstants;
 use crate::pairs::{self, Columns};
-use glam::Vec4;
+use glam::{Mat3, Vec4};
 use rayon::prelude::*;
 
 /// Particles per chunk: the unit of storage and of parallel work.
 const CHUNK: usize = 128;
+
+/// Chunks per part of a half-row sweep: the unit one task sums in order. Fixed, so that the
+/// sums do not depend on the number of threads; large against the slot distance of two
+/// neighbours (a few layers of cells), so that most terms stay in their part.
+const PART: usize = 8;
 
 /// The rows of one chunk of particles: row k is `start[k]..start[k + 1]`.
 #[derive(Default)]
@@ -39,6 +53,8 @@ struct Chunk {
     index: Vec<u32>,
     /// (∇W_ij, W_ij) per pair.
     kernel: Vec<Vec4>,
+    /// One past the largest neighbour slot of any row (0 if none).
+    end: u32,
 }
 
 impl Chunk {
@@ -73,45 +89,13 @@ impl Rows {
             + self.chunks.iter().map(Chunk::bytes).sum::<usize>()
     }
 
-    /// The kernel of every pair again, for particles at `pos` and neighbours at `set`.
-    fn refresh(&mut self, pos: &[Vec4], set: &[Vec4], kc: &KernelConstants) {
-        // A Vec of () allocates nothing.
-        self.map(pos, set, kc, true, &mut vec![(); pos.len()], |_, _, _| ());
-    }
-
-    /// For every particle i (at `pos`, slot order): its row's kernel re-evaluated first when
-    /// `refresh`, then `out[i] = f(i, neighbours, kernel)` while the row is in cache.
-    fn map<T: Send>(
-        &mut self,
-        pos: &[Vec4],
-        set: &[Vec4],
-        kc: &KernelConstants,
-        refresh: bool,
-        out: &mut [T],
-        f: impl Fn(usize, &[u32], &[Vec4]) -> T + Sync,
-    ) {
-        self.chunks
-            .par_iter_mut()
-            .zip(pos.par_chunks(CHUNK))
-            .zip(out.par_chunks_mut(CHUNK))
-            .enumerate()
-            .for_each(|(ci, ((c, xs), os))| {
-                for (k, (x, o)) in xs.iter().zip(os).enumerate() {
-                    let r = c.range(k);
-                    if refresh {
-                        let (index, kernel) = (&c.index[r.clone()], &mut c.kernel[r.clone()]);
-                        pairs::row_kernels(kc, x.truncate(), set, index, kernel);
-                    }
-                    *o = f(ci * CHUNK + k, &c.index[r.clone()], &c.kernel[r]);
-                }
-            });
-    }
-
     /// Finds the rows of the particles at `pos` (slot order) among `set` through its `grid`,
     /// one walk per chunk. At the first build each chunk reserves half as much again as it
     /// found, and at least `min_row` pairs per particle: a falling column packs its
     /// neighbourhoods closer at the floor, and a surface chunk may later lie in the bulk or
     /// at a wall.
+    /// `half`: only the neighbours in later slots (`set` is `pos`; module docs).
+    #[allow(clippy::too_many_arguments)]
     fn build(
         &mut self,
         pos: &[Vec4],
@@ -120,6 +104,7 @@ impl Rows {
         cols: &Columns,
         kc: &KernelConstants,
         min_row: usize,
+        half: bool,
     ) {
         let chunks = pos.len().div_ceil(CHUNK);
         if self.chunks.len() != chunks {
@@ -128,16 +113,27 @@ impl Rows {
         self.chunks
             .par_iter_mut()
             .zip(pos.par_chunks(CHUNK))
-            .for_each(|(c, xs)| {
+            .enumerate()
+            .for_each(|(ci, (c, xs))| {
                 let first = c.start.capacity() == 0;
                 c.start.clear();
                 c.index.clear();
                 c.start.push(0);
-                for x in xs {
+                c.end = 0;
+                for (k, x) in xs.iter().enumerate() {
                     let xi = x.truncate();
+                    let from = if half { ci * CHUNK + k + 1 } else { 0 };
                     grid.for_each_candidate_range(xi, |range| {
-                        pairs::within(xi, cols, range, kc.h2, &mut c.index)
+                        let range = range.start.max(from)..range.end;
+                        if !range.is_empty() {
+                            pairs::within(xi, cols, range, kc.h2, &mut c.index)
+                        }
                     });
+                    // The walk's ranges come in slot order, so a row's last slot is its largest.
+                    let row = &c.index[*c.start.last().unwrap() as usize..];
+                    if let Some(&j) = row.last() {
+                        c.end = c.end.max(j + 1);
+                    }
                     c.start.push(c.index.len() as u32);
                 }
                 let n_pairs = c.index.len();
@@ -162,6 +158,87 @@ impl Rows {
     }
 }
 
+/// A value that pair terms add into (`add` associative and commutative, `ZERO` its
+/// identity): a sum, or a sum with a maximum in one lane.
+pub(crate) trait Acc: Copy + Send + Sync {
+    const ZERO: Self;
+    fn add(&mut self, other: Self);
+}
+
+impl Acc for Vec4 {
+    const ZERO: Self = Vec4::ZERO;
+    #[inline]
+    fn add(&mut self, other: Self) {
+        *self += other;
+    }
+}
+
+impl Acc for Mat3 {
+    const ZERO: Self = Mat3::ZERO;
+    #[inline]
+    fn add(&mut self, other: Self) {
+        *self += other;
+    }
+}
+
+/// The scratch of [`NeighbourLists::sweep`] for one value type: per part, the sums of its
+/// particles and of the particles past its end that its rows reach (its window, from its
+/// first particle on). Kept between substeps; a window reserves half as much again as it
+/// first needs.
+pub(crate) struct HalfSums<T> {
+    window: Vec<Vec<T>>,
+    /// Per part q: the first part whose window may reach into q.
+    first: Vec<u32>,
+}
+
+impl<T> Default for HalfSums<T> {
+    fn default() -> Self {
+        Self {
+            window: Vec::new(),
+            first: Vec::new(),
+        }
+    }
+}
+
+impl<T> HalfSums<T> {
+    pub(crate) fn bytes(&self) -> usize {
+        let t = std::mem::size_of::<T>();
+        self.first.capacity() * 4
+            + self.window.capacity() * std::mem::size_of::<Vec<T>>()
+            + self.window.iter().map(|s| s.capacity() * t).sum::<usize>()
+    }
+}
+
+/// The sums of a sweep: [`Sums::get`] adds a particle's own part's sum and those of the
+/// earlier parts' windows that reach it, in part order, so the pass that uses them needs no
+/// pass before it to gather them.
+pub(crate) struct Sums<'a, T> {
+    h: &'a HalfSums<T>,
+}
+
+impl<T: Acc> Sums<'_, T> {
+    /// The sum of particle i.
+    #[inline]
+    pub(crate) fn get(&self, i: usize) -> T {
+        const PART_LEN: usize = PART * CHUNK;
+        let q = i / PART_LEN;
+        let mut t = self.h.window[q][i - q * PART_LEN];
+        for p in self.h.first[q] as usize..q {
+            if let Some(w) = self.h.window[p].get(i - p * PART_LEN) {
+                t.add(*w);
+            }
+        }
+        t
+    }
+}
+
+impl<T: Acc> HalfSums<T> {
+    /// The sums of the last sweep.
+    pub(crate) fn sums(&self) -> Sums<'_, T> {
+        Sums { h: self }
+    }
+}
+
 /// The least pairs per particle a chunk reserves for its fluid rows: ~33 neighbours at rest
 /// density and room for compression.
 const FLUID_ROW: usize = 48;
@@ -181,42 +258,94 @@ pub(crate) struct NeighbourLists {
 
 impl NeighbourLists {
     /// The rows of the fluid particles at `pos` (slot order of `grid`), against the fluid
-    /// and against the walls and bodies of `b`.
+    /// (half rows when `half`: module docs) and against the walls and bodies of `b` (always
+    /// whole: a wall has no row of its own).
     pub(crate) fn build(
         &mut self,
         pos: &[Vec4],
         grid: &UniformGrid,
         b: &BoundarySet,
         kc: &KernelConstants,
+        half: bool,
     ) {
         self.fluid_cols.fill(pos);
         self.boundary_cols.fill(&b.positions);
         let cols = &self.fluid_cols;
-        self.fluid.build(pos, grid, pos, cols, kc, FLUID_ROW);
+        self.fluid.build(pos, grid, pos, cols, kc, FLUID_ROW, half);
         let cols = &self.boundary_cols;
         self.boundary
-            .build(pos, &b.grid, &b.positions, cols, kc, BOUNDARY_ROW);
+            .build(pos, &b.grid, &b.positions, cols, kc, BOUNDARY_ROW, false);
     }
 
-    /// `out[i] = f(i, fluid row, boundary row)` for every fluid particle i at `pos`, with
-    /// the kernel of both rows re-evaluated there first when `refresh` (PBF's iterations:
-    /// the fluid row is summed while it is in cache).
-    pub(crate) fn map<T: Send>(
+    /// Over the fluid's half rows (module docs): `sum[i] = Σ_j a_ij + Σ_k b_ki` for the pairs
+    /// (i, j) of i's row and (k, i) of the rows that hold i, where
+    /// `(a_ij, b_ij) = pair(i, j, kernel)` (the pair's terms for i and for j). With
+    /// `refresh` (the fluid's positions, slot order), the kernel of both of i's rows is
+    /// re-evaluated there first, in the same task.
+    pub(crate) fn sweep<'s, T: Acc>(
         &mut self,
-        pos: &[Vec4],
-        b: &BoundarySet,
-        kc: &KernelConstants,
-        refresh: bool,
-        out: &mut [T],
-        f: impl Fn(usize, (&[u32], &[Vec4]), (&[u32], &[Vec4])) -> T + Sync,
-    ) {
-        if refresh {
-            self.boundary.refresh(pos, &b.positions, kc);
+        refresh: Option<(&[Vec4], &BoundarySet, &KernelConstants)>,
+        scratch: &'s mut HalfSums<T>,
+        pair: impl Fn(usize, usize, Vec4) -> (T, T) + Sync,
+    ) -> Sums<'s, T> {
+        let (fluid, walls) = (&mut self.fluid.chunks, &mut self.boundary.chunks);
+        let parts = fluid.len().div_ceil(PART);
+        if scratch.window.len() < parts {
+            scratch.window.resize_with(parts, Vec::new);
+            scratch.first.resize(parts, 0);
         }
-        let walls = &self.boundary;
-        self.fluid.map(pos, pos, kc, refresh, out, |i, js, gs| {
-            f(i, (js, gs), walls.row(i))
-        });
+        let part_len = PART * CHUNK;
+        fluid
+            .par_chunks_mut(PART)
+            .zip(walls.par_chunks_mut(PART))
+            .zip(scratch.window.par_iter_mut())
+            .enumerate()
+            .for_each(|(p, ((cs, ws), acc))| {
+                let s = p * part_len;
+                let rows: usize = cs.iter().map(|c| c.start.len().saturating_sub(1)).sum();
+                let end = cs.iter().map(|c| c.end as usize).max().unwrap_or(0);
+                let len = end.max(s + rows) - s;
+                if acc.capacity() == 0 {
+                    acc.reserve(len + len / 2);
+                }
+                acc.clear();
+                acc.resize(len, T::ZERO);
+                for (ck, (c, wc)) in cs.iter_mut().zip(ws.iter_mut()).enumerate() {
+                    for k in 0..c.start.len().saturating_sub(1) {
+                        let i = s + ck * CHUNK + k;
+                        let r = c.range(k);
+                        if let Some((pos, b, kc)) = refresh {
+                            let xi = pos[i].truncate();
+                            let (index, kernel) = (&c.index[r.clone()], &mut c.kernel[r.clone()]);
+                            pairs::row_kernels(kc, xi, pos, index, kernel);
+                            let rb = wc.range(k);
+                            let (index, kernel) = (&wc.index[rb.clone()], &mut wc.kernel[rb]);
+                            pairs::row_kernels(kc, xi, &b.positions, index, kernel);
+                        }
+                        let mut sum = T::ZERO;
+                        for (&j, &g) in c.index[r.clone()].iter().zip(&c.kernel[r]) {
+                            let j = j as usize;
+                            let (a, b) = pair(i, j, g);
+                            sum.add(a);
+                            debug_assert!(j > i && j < end);
+                            // SAFETY: the row of i holds slots j with i < j < `c.end` ≤ `end`
+                            // (`build` with `half`), and s ≤ i, so j − s < len.
+                            unsafe { acc.get_unchecked_mut(j - s) }.add(b);
+                        }
+                        acc[i - s].add(sum);
+                    }
+                }
+            });
+        // Per part q, the first part whose window may reach it: a window that reaches q
+        // reaches q − 1 too, so the bound only moves on.
+        let mut lo = 0;
+        for q in 0..parts {
+            while lo < q && lo * part_len + scratch.window[lo].len() <= q * part_len {
+                lo += 1;
+            }
+            scratch.first[q] = lo as u32;
+        }
+        Sums { h: scratch }
     }
 
     pub(crate) fn bytes(&self) -> usize {
@@ -224,5 +353,102 @@ impl NeighbourLists {
             + self.boundary.bytes()
             + self.fluid_cols.bytes()
             + self.boundary_cols.bytes()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Vec3;
+
+    /// 3,000 particles at random in a 0.3 m box (more than two parts of a sweep, so some
+    /// terms go through the windows), in the grid's slot order, with a small boundary set.
+    fn scene() -> (Vec<Vec4>, UniformGrid, BoundarySet, KernelConstants) {
+        let kc = KernelConstants::new(0.05);
+        let mut seed = 12345u32;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32
+        };
+        let pts: Vec<Vec4> = (0..3000)
+            .map(|_| Vec4::new(rnd(), rnd(), rnd(), 0.0) * 0.3)
+            .collect();
+        let (min, max) = (Vec3::ZERO, Vec3::splat(0.3));
+        let mut grid = UniformGrid::new(min, max, kc.h, pts.len());
+        grid.build(&pts);
+        let mut sorted = vec![Vec4::ZERO; pts.len()];
+        crate::grid::permute(&grid.sorted[..pts.len()], &pts, &mut sorted);
+        let walls: Vec<Vec3> = (0..200)
+            .map(|k| Vec3::new(k as f32 * 0.0015, 0.0, 0.0))
+            .collect();
+        let b = BoundarySet::from_points(&walls, &vec![1.0; walls.len()], min, max, kc.h);
+        (sorted, grid, b, kc)
+    }
+
+    #[test]
+    fn a_sweep_over_half_rows_sums_what_the_whole_rows_sum() {
+        let (pos, grid, b, kc) = scene();
+        let mut whole = NeighbourLists::default();
+        whole.build(&pos, &grid, &b, &kc, false);
+        let mut half = NeighbourLists::default();
+        half.build(&pos, &grid, &b, &kc, true);
+        // A symmetric sum (Σ W_ij, neighbour count) and an antisymmetric one (Σ ∇W_ij), with
+        // weights of j, so that a term sent to the wrong particle shows.
+        let weight = |j: usize| 1.0 + (j % 7) as f32;
+        let mut scratch = HalfSums::<Vec4>::default();
+        let sums = half.sweep(None, &mut scratch, |i, j, g| {
+            let (a, b) = (g.truncate() * weight(j), -g.truncate() * weight(i));
+            (a.extend(g.w * weight(j)), b.extend(g.w * weight(i)))
+        });
+        let mut pairs = 0;
+        for i in 0..pos.len() {
+            let (js, gs) = whole.fluid.row(i);
+            pairs += js.len();
+            let mut expect = Vec4::ZERO;
+            for (&j, g) in js.iter().zip(gs) {
+                if j as usize != i {
+                    expect += *g * weight(j as usize);
+                }
+            }
+            let got = sums.get(i);
+            let scale = expect.abs().max_element().max(1.0);
+            assert!(
+                (got - expect).abs().max_element() < 1e-4 * scale,
+                "particle {i}: {got} against {expect}"
+            );
+            // The half row holds exactly the later neighbours of the whole row.
+            let later: Vec<u32> = js.iter().copied().filter(|&j| j as usize > i).collect();
+            assert_eq!(half.fluid.row(i).0, &later[..], "particle {i}");
+        }
+        assert!(pairs > 20 * pos.len(), "{pairs} pairs");
+        // The walls' rows stay whole.
+        for i in 0..pos.len() {
+            assert_eq!(half.boundary.row(i).0, whole.boundary.row(i).0);
+        }
+    }
+
+    #[test]
+    fn a_sweep_gives_the_same_bits_on_any_number_of_threads() {
+        let (pos, grid, b, kc) = scene();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut lists = NeighbourLists::default();
+                lists.build(&pos, &grid, &b, &kc, true);
+                let mut scratch = HalfSums::<Vec4>::default();
+                let sums = lists.sweep(Some((&pos, &b, &kc)), &mut scratch, |_, _, g| {
+                    (g, (-g.truncate()).extend(g.w))
+                });
+                (0..pos.len()).map(|i| sums.get(i)).collect::<Vec<_>>()
+            })
+        };
+        let one = run(1);
+        assert!(one.iter().any(|s| s.w > 0.0));
+        for threads in [2, 3, 8] {
+            assert!(one == run(threads), "{threads} threads");
+        }
     }
 }

@@ -1,10 +1,9 @@
 //! The per-pair loops the neighbour rows spend their time in, four pairs at a time: the
-//! distance test of the grid walk ([`within`]), the cubic kernel of a row
-//! ([`row_kernels`]) and PBF's correction sum ([`pbf_displacement`]). On x86_64 they use
-//! SSE2 (part of the x86_64 baseline, so no feature detection); elsewhere, and for the last
-//! pairs of a row, the scalar form. Both forms do the same operations in the same order, so
-//! they give the same bits (`the_four_wide_forms_equal_the_scalar_ones`,
-//! `the_four_wide_pbf_displacement_equals_the_scalar_sum_in_row_order`).
+//! distance test of the grid walk ([`within`]) and the cubic kernel of a row
+//! ([`row_kernels`]). On x86_64 they use SSE2 (part of the x86_64 baseline, so no feature
+//! detection); elsewhere, and for the last pairs of a row, the scalar form. Both forms do the
+//! same operations in the same order, so they give the same bits
+//! (`the_four_wide_forms_equal_the_scalar_ones`).
 //!
 //! Measure a change here by the instructions it executes (`bench/ab.sh --instructions`):
 //! this machine's wall and user times wander by more than such a change moves them.
@@ -41,34 +40,6 @@ pub(crate) fn row_kernels(
         let d = xi - set[j as usize].truncate();
         *o = kernel(kc, d, d.length_squared());
     }
-}
-
-/// PBF's correction sum over one fluid row (cpu/pbf.rs 3(b)): Σ_j g_j (λ_i + λ_j + s_corr,j),
-/// s_corr,j = −k (W_j/W(Δq))⁴, for the row's neighbours `index` and their (∇W, W) `kernel`;
-/// `tensile` is k, `inv_w_dq` 1/W(Δq). The w lane sums nothing of use. The four-wide form
-/// takes four pairs' s_corr at once and adds their terms in the row's order, so both forms
-/// give the same bits.
-pub(crate) fn pbf_displacement(
-    index: &[u32],
-    kernel: &[Vec4],
-    lam: &[f32],
-    li: f32,
-    tensile: f32,
-    inv_w_dq: f32,
-) -> Vec4 {
-    assert_eq!(index.len(), kernel.len());
-    // SAFETY: as in `row_kernels`.
-    #[cfg(target_arch = "x86_64")]
-    let (done, mut dx) =
-        unsafe { sse::pbf_displacement(index, kernel, lam, li, tensile, inv_w_dq) };
-    #[cfg(not(target_arch = "x86_64"))]
-    let (done, mut dx) = (0, Vec4::ZERO);
-    for (&j, g) in index[done..].iter().zip(&kernel[done..]) {
-        let w = g.w * inv_w_dq;
-        let s_corr = -tensile * (w * w) * (w * w);
-        dx += *g * (li + lam[j as usize] + s_corr);
-    }
-    dx
 }
 
 /// A particle set's positions as three columns (x, y, z), for the grid walk's distance
@@ -272,43 +243,6 @@ mod sse {
         n
     }
 
-    /// The four-wide [`super::pbf_displacement`] over the row's whole groups of four; returns
-    /// how many pairs it summed and the sum, to which the caller adds the rest in order.
-    #[target_feature(enable = "sse2")]
-    pub(super) fn pbf_displacement(
-        index: &[u32],
-        kernel: &[Vec4],
-        lam: &[f32],
-        li: f32,
-        tensile: f32,
-        inv_w_dq: f32,
-    ) -> (usize, Vec4) {
-        let (li4, neg_k, inv) = (
-            _mm_set1_ps(li),
-            _mm_set1_ps(-tensile),
-            _mm_set1_ps(inv_w_dq),
-        );
-        let mut dx = _mm_setzero_ps();
-        let (groups, _) = index.as_chunks::<4>();
-        let (kernels, _) = kernel.as_chunks::<4>();
-        for (js, gs) in groups.iter().zip(kernels) {
-            let g: [__m128; 4] = gs.map(Into::into);
-            // W of the four pairs: the w lanes of their (∇W, W).
-            let w = _mm_movehl_ps(_mm_unpackhi_ps(g[2], g[3]), _mm_unpackhi_ps(g[0], g[1]));
-            let w = _mm_mul_ps(w, inv);
-            let w2 = _mm_mul_ps(w, w);
-            let s_corr = _mm_mul_ps(_mm_mul_ps(neg_k, w2), w2);
-            let lam_j = js.map(|j| lam[j as usize]);
-            let lam_j = _mm_set_ps(lam_j[3], lam_j[2], lam_j[1], lam_j[0]);
-            let s = _mm_add_ps(_mm_add_ps(li4, lam_j), s_corr);
-            dx = _mm_add_ps(dx, _mm_mul_ps(g[0], _mm_shuffle_ps::<0x00>(s, s)));
-            dx = _mm_add_ps(dx, _mm_mul_ps(g[1], _mm_shuffle_ps::<0x55>(s, s)));
-            dx = _mm_add_ps(dx, _mm_mul_ps(g[2], _mm_shuffle_ps::<0xAA>(s, s)));
-            dx = _mm_add_ps(dx, _mm_mul_ps(g[3], _mm_shuffle_ps::<0xFF>(s, s)));
-        }
-        (groups.len() * 4, Vec4::from(dx))
-    }
-
     /// The four-wide [`super::within`] over the candidates in `range`; returns how many it
     /// tested (all, unless a short range lies at the very start of `set`). A range whose
     /// length is not a multiple of four ends with the group of its last four slots, the
@@ -450,35 +384,5 @@ mod tests {
         let mut out = vec![Vec4::NAN; 6];
         row_kernels(&kc, xi, &set, &found[..6], &mut out);
         assert_eq!(out[5], Vec4::new(0.0, 0.0, 0.0, kc.cubic_k));
-    }
-
-    #[test]
-    fn the_four_wide_pbf_displacement_equals_the_scalar_sum_in_row_order() {
-        let kc = KernelConstants::new(0.05);
-        let set = points(40, 11, 0.1);
-        let lam: Vec<f32> = points(40, 3, 1.0).iter().map(|p| -1e-5 * p.x).collect();
-        let xi = Vec3::new(0.05, 0.05, 0.05);
-        let index: Vec<u32> = (0..40).collect();
-        let mut kernel = vec![Vec4::ZERO; 40];
-        row_kernels(&kc, xi, &set, &index, &mut kernel);
-        let (li, k, inv_w_dq) = (-2e-5, 1e-3, 1.0 / kc.cubic(0.2 * kc.h));
-        for len in (0..=9).chain([17, 40]) {
-            let (js, gs) = (&index[..len], &kernel[..len]);
-            let mut expect = Vec4::ZERO;
-            for (&j, g) in js.iter().zip(gs) {
-                let w = g.w * inv_w_dq;
-                let s_corr = -k * (w * w) * (w * w);
-                expect += *g * (li + lam[j as usize] + s_corr);
-            }
-            assert_eq!(
-                pbf_displacement(js, gs, &lam, li, k, inv_w_dq),
-                expect,
-                "a row of {len}"
-            );
-        }
-        assert_ne!(
-            pbf_displacement(&index, &kernel, &lam, li, k, inv_w_dq),
-            Vec4::ZERO
-        );
     }
 }

@@ -5,8 +5,10 @@
 //! 1. **predict**: v_i += dt g, the velocity inputs; x*_i = x_i + dt v_i (clamped into the tank).
 //! 2. **grid + lists** on x*: the neighbour rows (fluid and walls) stay fixed for the
 //!    iterations; W_ij and ∇W_ij are re-evaluated at the moving positions once per iteration
-//!    (`NeighbourLists::map`, which sums the λ of (a) in the same pass), for both of its
-//!    passes.
+//!    (in the sweep that sums the λ of (a)), for both of its passes. The fluid rows are half
+//!    rows (`neighbours.rs`): every pass below is a sum over pairs whose term for j follows
+//!    from the one for i (W_ji = W_ij, ∇W_ji = −∇W_ij), so each pair is evaluated once and
+//!    adds to both; the self pair adds W(0) to ρ_i and nothing else.
 //! 3. **iterate** `pbf_iterations` times (Jacobi):
 //!    (a) ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib, C_i = max(ρ_i/ρ0 − 1, 0) (eq. 1; only compression
 //!    is corrected, as SPlisHSPlasH's `TimeStepPBF`: a free surface's sparse neighbourhood
@@ -39,10 +41,62 @@
 
 use super::{CpuSolver, SubstepStats, mirror};
 use crate::kernels::KernelConstants;
-use crate::pairs;
+use crate::neighbours::{Acc, HalfSums};
 use crate::params::SolverKind;
-use glam::{Vec3, Vec4};
+use glam::{Mat3, Vec3, Vec4};
 use rayon::prelude::*;
+
+/// The sums of λ_i (3(a)): (Σ_j ∇W_ij, Σ_j W_ij) and Σ_j |∇W_ij|².
+#[derive(Clone, Copy)]
+pub(crate) struct LambdaSum {
+    grad_w: Vec4,
+    sq: f32,
+}
+
+impl Acc for LambdaSum {
+    const ZERO: Self = Self {
+        grad_w: Vec4::ZERO,
+        sq: 0.0,
+    };
+    #[inline]
+    fn add(&mut self, o: Self) {
+        self.grad_w += o.grad_w;
+        self.sq += o.sq;
+    }
+}
+
+/// XSPH's sum Σ_j (m/ρ_j)(v_j − v_i) W_ij (xyz) and the largest squared approach speed of
+/// the particle's pairs (w).
+#[derive(Clone, Copy)]
+pub(crate) struct XsphSum(Vec4);
+
+impl Acc for XsphSum {
+    const ZERO: Self = Self(Vec4::ZERO);
+    #[inline]
+    fn add(&mut self, o: Self) {
+        self.0 = (self.0.truncate() + o.0.truncate()).extend(self.0.w.max(o.0.w));
+    }
+}
+
+/// The scratch of PBF's sweeps over half rows, one per value type.
+#[derive(Default)]
+pub(crate) struct PbfSums {
+    v4: HalfSums<Vec4>,
+    lambda: HalfSums<LambdaSum>,
+    xsph: HalfSums<XsphSum>,
+    mat: HalfSums<Mat3>,
+}
+
+impl PbfSums {
+    pub(crate) fn bytes(&self) -> usize {
+        self.v4.bytes() + self.lambda.bytes() + self.xsph.bytes() + self.mat.bytes()
+    }
+
+    /// The fluid's part of ∇v of the last [`CpuSolver::pbf_velocity_gradient`].
+    pub(crate) fn velocity_gradient(&self) -> crate::neighbours::Sums<'_, Mat3> {
+        self.mat.sums()
+    }
+}
 
 /// Δq of the artificial pressure, as a fraction of the support radius (Macklin & Müller 2013
 /// §4: 0.1–0.3 h).
@@ -92,14 +146,13 @@ impl CpuSolver {
     /// One PBF substep (module docs). Bodies are already placed.
     pub(super) fn pbf_substep(&mut self, dt: f32) -> SubstepStats {
         // 1. Predict: the gravity (the only external force) and the velocity inputs, then
-        // x* = x + dt v.
-        let g = self.params.gravity.extend(0.0);
-        self.accel.par_iter_mut().for_each(|a| *a = g);
-        self.a_max = self.params.gravity.length();
-        self.integrate_velocity(dt);
-        let mut clamped = self.advect(dt);
-        // 2. Neighbours of the predicted positions.
-        self.sort_and_density();
+        // x* = x + dt v, in one pass.
+        let mut clamped = self.pbf_predict(dt);
+        // 2. Neighbours of the predicted positions. No density pass: the first λ pass sums
+        // the densities it needs, and step 4 those of the state the substep leaves.
+        self.sort();
+        self.lists
+            .build(&self.pos, &self.grid, &self.boundary, &self.kc, true);
         self.kappa_sum.fill(0.0);
         for it in 0..self.params.pbf_iterations {
             // The rows' kernel is that of x* at the first iteration, re-evaluated at the
@@ -109,8 +162,7 @@ impl CpuSolver {
         }
         // The state the iterations leave: its densities are the substep's density error
         // (and the ρ_j of XSPH and vorticity), its kernel values theirs.
-        self.pbf_density(true);
-        let err = self.mean_compression();
+        let err = self.pbf_density(true);
         // XSPH also finds the fastest approach of two neighbours (the approach condition).
         if self.params.xsph > 0.0 || self.params.pbf_approach > 0.0 {
             self.xsph();
@@ -120,19 +172,21 @@ impl CpuSolver {
         if self.params.vorticity > 0.0 {
             self.vorticity_confinement(dt);
         }
-        // The equivalent pressure (module docs): κ = −Σλ/(ρ0 dt²).
+        // The equivalent pressure (module docs): κ = −Σλ/(ρ0 dt²); and the fastest particle.
         let scale = -1.0 / (self.params.rest_density * dt * dt);
-        let ks = &self.kappa_sum;
-        self.pressure
+        let (ks, vel) = (&self.kappa_sum, &self.vel);
+        self.v_max = self
+            .pressure
             .par_iter_mut()
             .zip(self.p_rho2.par_iter_mut())
             .zip(self.density.par_iter())
             .enumerate()
-            .for_each(|(i, ((p, prr), rho))| {
+            .map(|(i, ((p, prr), rho))| {
                 *prr = ks[i] * scale;
                 *p = *prr * rho * rho;
-            });
-        self.v_max = self.max_speed();
+                vel[i].truncate().length()
+            })
+            .reduce(|| 0.0, f32::max);
         SubstepStats {
             density_error: err,
             iterations: self.params.pbf_iterations,
@@ -141,77 +195,110 @@ impl CpuSolver {
         }
     }
 
-    /// ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib over the rows just built (for the report, the derived
-    /// fields and the first iteration's check) and the neighbour count.
-    pub(super) fn pbf_density_pass(&mut self) {
-        self.pbf_density(false);
-        let lists = &self.lists;
-        self.neighbours
+    /// 1: v_i += dt g and the velocity inputs, x*_i = x_i + dt v_i clamped into the tank (the
+    /// passes "integrate" and "advect" of the other solvers, in one). Returns how many
+    /// particles were clamped.
+    fn pbf_predict(&mut self, dt: f32) -> u32 {
+        let g = self.params.gravity;
+        self.a_max = g.length();
+        let (lo, hi) = self.tank_interior();
+        let inputs = &self.inputs;
+        self.pos
             .par_iter_mut()
-            .enumerate()
-            .for_each(|(i, nb)| {
-                *nb = (lists.fluid.row(i).0.len() + lists.boundary.row(i).0.len()) as u32
-            });
+            .zip(self.vel.par_iter_mut())
+            .map(|(x, v)| {
+                let xi = x.truncate();
+                let mut vi = v.truncate() + g * dt;
+                for inp in inputs {
+                    if (xi - inp.center).length_squared() < inp.radius * inp.radius {
+                        vi += (inp.velocity - vi) * inp.blend(dt);
+                    }
+                }
+                let to = xi + vi * dt;
+                let hit = super::clamp_into(lo, hi, x, &mut vi, to);
+                *v = vi.extend(0.0);
+                hit as u32
+            })
+            .sum()
     }
 
-    /// ρ_i over the rows, their kernel re-evaluated at the current positions first when
-    /// `refresh`.
-    fn pbf_density(&mut self, refresh: bool) {
-        let m = self.mass;
+    /// ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib over the rows just built, and the neighbour count (for
+    /// the derived fields).
+    pub(super) fn pbf_density_pass(&mut self) {
+        self.pbf_density(false);
+    }
+
+    /// ρ_i and the neighbour count over the rows, their kernel re-evaluated at the current
+    /// positions first when `refresh`. Returns the mean compression, Σ max(ρ_i/ρ0 − 1, 0)/n.
+    fn pbf_density(&mut self, refresh: bool) -> f32 {
+        let (m, w0) = (self.mass, self.kc.cubic(0.0));
         let b = &self.boundary;
-        self.lists.map(
-            &self.pos,
-            b,
-            &self.kc,
-            refresh,
-            &mut self.density,
-            |_, (_, ws), (ks, wb)| {
-                ws.iter().map(|g| g.w).sum::<f32>() * m
+        let sums = self.lists.sweep(
+            refresh.then_some((&self.pos[..], b, &self.kc)),
+            &mut self.half.v4,
+            |_, _, g| {
+                let t = Vec4::new(g.w, 1.0, 0.0, 0.0);
+                (t, t)
+            },
+        );
+        let (walls, rho0) = (&self.lists.boundary, self.params.rest_density);
+        let n = self.density.len().max(1);
+        let compression: f64 = self
+            .density
+            .par_iter_mut()
+            .zip(self.neighbours.par_iter_mut())
+            .enumerate()
+            .map(|(i, (rho, nb))| {
+                let (ks, wb) = walls.row(i);
+                let s = sums.get(i);
+                *rho = (w0 + s.x) * m
                     + ks.iter()
                         .zip(wb)
                         .map(|(&k, g)| b.psi[k as usize] * g.w)
-                        .sum::<f32>()
-            },
-        );
+                        .sum::<f32>();
+                *nb = 1 + s.y as u32 + ks.len() as u32;
+                ((*rho - rho0).max(0.0) / rho0) as f64
+            })
+            .sum();
+        (compression / n as f64) as f32
     }
 
     /// 3(a): C_i and λ_i (into `p_rho2`) at the current positions, the rows' kernel
     /// re-evaluated there first when `refresh`.
     fn pbf_lambda(&mut self, refresh: bool) {
-        let m = self.mass;
+        let (m, w0) = (self.mass, self.kc.cubic(0.0));
         let rho0 = self.params.rest_density;
         let eps = self.pbf.eps;
         let b = &self.boundary;
-        self.lists.map(
-            &self.pos,
-            b,
-            &self.kc,
-            refresh,
-            &mut self.p_rho2,
-            |_, (_, gs), (ks, gb)| {
-                // Σ_j (∇W_ij, W_ij) in one Vec4, and Σ_j |∇W_ij|²; the mass after the sums.
-                let (mut fluid, mut sq) = (Vec4::ZERO, Vec4::ZERO);
-                for g in gs {
-                    fluid += *g;
-                    sq += *g * *g;
-                }
-                let g2 = sq.x + sq.y + sq.z;
-                let mut walls = Vec4::ZERO;
-                for (&k, g) in ks.iter().zip(gb) {
-                    walls += *g * b.psi[k as usize];
-                }
-                let sum = fluid * m + walls;
-                let (d, grad_i, g2) = (sum.w, sum.truncate(), g2 * m * m);
-                let c = (d / rho0 - 1.0).max(0.0);
-                let denom = (grad_i.length_squared() + g2) / (rho0 * rho0) + eps;
-                if denom > 0.0 { -c / denom } else { 0.0 }
+        // Σ_j (∇W_ij, W_ij) and Σ_j |∇W_ij|²; ∇W_ji = −∇W_ij. The mass after the sums.
+        let sums = self.lists.sweep(
+            refresh.then_some((&self.pos[..], b, &self.kc)),
+            &mut self.half.lambda,
+            |_, _, g| {
+                let sq = g.truncate().length_squared();
+                let back = (-g.truncate()).extend(g.w);
+                (LambdaSum { grad_w: g, sq }, LambdaSum { grad_w: back, sq })
             },
         );
+        let walls = &self.lists.boundary;
+        self.p_rho2.par_iter_mut().enumerate().for_each(|(i, lam)| {
+            let LambdaSum { grad_w, sq } = sums.get(i);
+            let (ks, gb) = walls.row(i);
+            let mut wall = Vec4::ZERO;
+            for (&k, g) in ks.iter().zip(gb) {
+                wall += *g * b.psi[k as usize];
+            }
+            let sum = (grad_w + Vec4::new(0.0, 0.0, 0.0, w0)) * m + wall;
+            let (d, grad_i, g2) = (sum.w, sum.truncate(), sq * m * m);
+            let c = (d / rho0 - 1.0).max(0.0);
+            let denom = (grad_i.length_squared() + g2) / (rho0 * rho0) + eps;
+            *lam = if denom > 0.0 { -c / denom } else { 0.0 };
+        });
     }
 
-    /// 3(b)–(c): Δx_i from the λ of the particle and its neighbours, applied to x* and v in
-    /// the same pass (Δx_i reads only λ and the rows' kernel, never a position); λ_i added to
-    /// `kappa_sum`. Returns how many particles were clamped back into the tank.
+    /// 3(b)–(c): Δx_i from the λ of the particle and its neighbours, applied to x* and v
+    /// after the sweep (Δx_i reads only λ and the rows' kernel, never a position); λ_i added
+    /// to `kappa_sum`. Returns how many particles were clamped back into the tank.
     fn pbf_correct(&mut self, dt: f32) -> u32 {
         let m = self.mass;
         let inv_rho0 = 1.0 / self.params.rest_density;
@@ -219,7 +306,15 @@ impl CpuSolver {
         let mir = mirror(SolverKind::Pbf);
         let (lo, hi) = self.tank_interior();
         let inv_dt = 1.0 / dt;
-        let (b, lists, lam) = (&self.boundary, &self.lists, &self.p_rho2);
+        let (b, lam) = (&self.boundary, &self.p_rho2);
+        // The pair's term (λ_i + λ_j + s_corr) ∇W_ij for i, its opposite for j.
+        let sums = self.lists.sweep(None, &mut self.half.v4, |i, j, g| {
+            let w = g.w * pc.inv_w_dq;
+            let s_corr = -pc.tensile * (w * w) * (w * w);
+            let f = g * (lam[i] + lam[j] + s_corr);
+            (f, -f)
+        });
+        let walls = &self.lists.boundary;
         self.pos
             .par_iter_mut()
             .zip(self.vel.par_iter_mut())
@@ -228,11 +323,9 @@ impl CpuSolver {
             .map(|(i, ((x, v), lsum))| {
                 let li = lam[i];
                 *lsum += li;
-                let (js, gs) = lists.fluid.row(i);
-                let mut dx = pairs::pbf_displacement(js, gs, lam, li, pc.tensile, pc.inv_w_dq);
-                dx *= m;
+                let mut dx = sums.get(i) * m;
                 if li != 0.0 {
-                    let (ks, gs) = lists.boundary.row(i);
+                    let (ks, gs) = walls.row(i);
                     for (&k, g) in ks.iter().zip(gs) {
                         dx += *g * (b.psi[k as usize] * mir * li);
                     }
@@ -251,32 +344,31 @@ impl CpuSolver {
     /// the fastest approach of two neighbours at the velocities before it.
     fn xsph(&mut self) {
         let (m, c) = (self.mass, self.params.xsph);
-        let (pos, vel, rho, lists) = (&self.pos, &self.vel, &self.density, &self.lists);
+        let (pos, vel, rho) = (&self.pos, &self.vel, &self.density);
+        let sums = self.lists.sweep(None, &mut self.half.xsph, |i, j, g| {
+            let vji = vel[j].truncate() - vel[i].truncate();
+            // The approach speed u = t/r, t = (v_j − v_i)·(x_i − x_j) > 0 where the two come
+            // closer; the same for both.
+            let d = pos[i].truncate() - pos[j].truncate();
+            let t = vji.dot(d);
+            let u2 = if t > 0.0 {
+                t * t / d.length_squared()
+            } else {
+                0.0
+            };
+            (
+                XsphSum((vji * (m / rho[j] * g.w)).extend(u2)),
+                XsphSum((-vji * (m / rho[i] * g.w)).extend(u2)),
+            )
+        });
         self.v_approach = self
             .accel
             .par_iter_mut()
             .enumerate()
             .map(|(i, out)| {
-                let (xi, vi) = (pos[i].truncate(), vel[i].truncate());
-                let (mut dv, mut u2) = (Vec3::ZERO, 0.0f32);
-                // The approach speed u = t/r, t = (v_j − v_i)·(x_i − x_j) > 0 where j comes
-                // closer to i, kept squared (u² = t²/r²) so that no pair takes a root.
-                let (js, ws) = lists.fluid.row(i);
-                for (&j, g) in js.iter().zip(ws) {
-                    let j = j as usize;
-                    let vji = vel[j].truncate() - vi;
-                    dv += vji * (m / rho[j] * g.w);
-                    let d = xi - pos[j].truncate();
-                    let t = vji.dot(d);
-                    if t > 0.0 {
-                        let r2 = d.length_squared();
-                        if t * t > u2 * r2 {
-                            u2 = t * t / r2;
-                        }
-                    }
-                }
-                *out = (vi + dv * c).extend(0.0);
-                u2
+                let s = sums.get(i).0;
+                *out = (vel[i].truncate() + s.truncate() * c).extend(0.0);
+                s.w
             })
             .reduce(|| 0.0, f32::max)
             .sqrt();
@@ -286,33 +378,47 @@ impl CpuSolver {
     /// 6: vorticity confinement (module docs); ω into `tmp4`, the new velocities into `accel`.
     fn vorticity_confinement(&mut self, dt: f32) {
         let (m, eps) = (self.mass, self.params.vorticity);
-        {
-            let (vel, rho, lists) = (&self.vel, &self.density, &self.lists);
-            self.tmp4.par_iter_mut().enumerate().for_each(|(i, out)| {
-                let vi = vel[i].truncate();
-                let mut w = Vec3::ZERO;
-                let (js, gs) = lists.fluid.row(i);
-                for (&j, g) in js.iter().zip(gs) {
-                    let j = j as usize;
-                    w += (vel[j].truncate() - vi).cross(-g.truncate()) * (m / rho[j]);
-                }
-                *out = w.extend(0.0);
-            });
-        }
-        let (vel, rho, lists, omega) = (&self.vel, &self.density, &self.lists, &self.tmp4);
+        let (vel, rho) = (&self.vel, &self.density);
+        // ω_i's term (m/ρ_j)(v_j − v_i) × (−∇W_ij); ω_j's is (m/ρ_i) times the same product.
+        let omega = self.lists.sweep(None, &mut self.half.v4, |i, j, g| {
+            let w = (vel[j].truncate() - vel[i].truncate()).cross(-g.truncate());
+            (
+                (w * (m / rho[j])).extend(0.0),
+                (w * (m / rho[i])).extend(0.0),
+            )
+        });
+        self.tmp4
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(i, o)| *o = omega.get(i));
+        let omega = &self.tmp4;
+        // η_i's term (m/ρ_j)(|ω_j| − |ω_i|)∇W_ij; η_j's is (m/ρ_i) times the same vector.
+        let eta = self.lists.sweep(None, &mut self.half.v4, |i, j, g| {
+            let d = omega[j].truncate().length() - omega[i].truncate().length();
+            let e = g.truncate() * d;
+            (
+                (e * (m / rho[j])).extend(0.0),
+                (e * (m / rho[i])).extend(0.0),
+            )
+        });
         self.accel.par_iter_mut().enumerate().for_each(|(i, out)| {
-            let wi = omega[i].truncate();
-            let wl = wi.length();
-            let mut eta = Vec3::ZERO;
-            let (js, gs) = lists.fluid.row(i);
-            for (&j, g) in js.iter().zip(gs) {
-                let j = j as usize;
-                eta += g.truncate() * ((omega[j].truncate().length() - wl) * m / rho[j]);
-            }
-            let n = eta.normalize_or_zero();
-            *out = (vel[i].truncate() + n.cross(wi) * (eps * dt)).extend(0.0);
+            let n = eta.get(i).truncate().normalize_or_zero();
+            *out = (vel[i].truncate() + n.cross(omega[i].truncate()) * (eps * dt)).extend(0.0);
         });
         std::mem::swap(&mut self.vel, &mut self.accel);
+    }
+
+    /// The fluid's part of ∇v_i ≈ Σ_j V_j (v_j − v_i) ⊗ ∇W_ij over the half rows
+    /// (`update_derived`), into [`PbfSums::velocity_gradient`]: the term for j is
+    /// V_i (v_j − v_i) ⊗ ∇W_ij, the same outer product.
+    pub(super) fn pbf_velocity_gradient(&mut self) {
+        let m = self.mass;
+        let (vel, rho) = (&self.vel, &self.density);
+        self.lists.sweep(None, &mut self.half.mat, |i, j, g| {
+            let (dv, g) = (vel[j].truncate() - vel[i].truncate(), g.truncate());
+            let l = Mat3::from_cols(dv * g.x, dv * g.y, dv * g.z);
+            (l * (m / rho[j]), l * (m / rho[i]))
+        });
     }
 }
 
