@@ -290,6 +290,8 @@ pub struct CpuSolver {
     pbf: pbf::PbfConstants,
     /// PBF's sums over half rows.
     half: pbf::PbfSums,
+    /// PBF: m/ρ_i of the last density pass, for XSPH, vorticity and ∇v.
+    volume: Vec<f32>,
     // Ping-pong scratch for the reorder.
     tmp4: Vec<Vec4>,
     tmp_u32: Vec<u32>,
@@ -375,6 +377,7 @@ impl CpuSolver {
                 params.pbf_tensile,
             ),
             half: pbf::PbfSums::default(),
+            volume: vec![0.0; n],
             tmp4: vec![Vec4::ZERO; n],
             tmp_u32: vec![0; n],
             inputs: Vec::with_capacity(16),
@@ -648,6 +651,7 @@ impl CpuSolver {
             + b(&self.warm_density)
             + self.lists.bytes()
             + self.half.bytes()
+            + b(&self.volume)
             + b(&self.tmp4)
             + b(&self.tmp_u32)
             + b(&self.speed)

@@ -247,8 +247,9 @@ impl CpuSolver {
             .density
             .par_iter_mut()
             .zip(self.neighbours.par_iter_mut())
+            .zip(self.volume.par_iter_mut())
             .enumerate()
-            .map(|(i, (rho, nb))| {
+            .map(|(i, ((rho, nb), vol))| {
                 let (ks, wb) = walls.row(i);
                 let s = sums.get(i);
                 *rho = (w0 + s.x) * m
@@ -257,6 +258,7 @@ impl CpuSolver {
                         .map(|(&k, g)| b.psi[k as usize] * g.w)
                         .sum::<f32>();
                 *nb = 1 + s.y as u32 + ks.len() as u32;
+                *vol = m / *rho;
                 ((*rho - rho0).max(0.0) / rho0) as f64
             })
             .sum();
@@ -343,8 +345,8 @@ impl CpuSolver {
     /// 5: XSPH, v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij, Jacobi (the blend into `accel`), and
     /// the fastest approach of two neighbours at the velocities before it.
     fn xsph(&mut self) {
-        let (m, c) = (self.mass, self.params.xsph);
-        let (pos, vel, rho) = (&self.pos, &self.vel, &self.density);
+        let c = self.params.xsph;
+        let (pos, vel, vol) = (&self.pos, &self.vel, &self.volume);
         let sums = self.lists.sweep(None, &mut self.half.xsph, |i, j, g| {
             let vji = vel[j].truncate() - vel[i].truncate();
             // The approach speed u = t/r, t = (v_j − v_i)·(x_i − x_j) > 0 where the two come
@@ -357,8 +359,8 @@ impl CpuSolver {
                 0.0
             };
             (
-                XsphSum((vji * (m / rho[j] * g.w)).extend(u2)),
-                XsphSum((-vji * (m / rho[i] * g.w)).extend(u2)),
+                XsphSum((vji * (vol[j] * g.w)).extend(u2)),
+                XsphSum((-vji * (vol[i] * g.w)).extend(u2)),
             )
         });
         self.v_approach = self
@@ -377,14 +379,14 @@ impl CpuSolver {
 
     /// 6: vorticity confinement (module docs); ω into `tmp4`, the new velocities into `accel`.
     fn vorticity_confinement(&mut self, dt: f32) {
-        let (m, eps) = (self.mass, self.params.vorticity);
-        let (vel, rho) = (&self.vel, &self.density);
+        let eps = self.params.vorticity;
+        let (vel, vol) = (&self.vel, &self.volume);
         // ω_i's term (m/ρ_j)(v_j − v_i) × (−∇W_ij); ω_j's is (m/ρ_i) times the same product.
         let omega = self.lists.sweep(None, &mut self.half.v4, |i, j, g| {
             let w = (vel[j].truncate() - vel[i].truncate()).cross(-g.truncate());
             (
-                (w * (m / rho[j])).extend(0.0),
-                (w * (m / rho[i])).extend(0.0),
+                (w * vol[j]).extend(0.0),
+                (w * vol[i]).extend(0.0),
             )
         });
         self.tmp4
@@ -397,8 +399,8 @@ impl CpuSolver {
             let d = omega[j].truncate().length() - omega[i].truncate().length();
             let e = g.truncate() * d;
             (
-                (e * (m / rho[j])).extend(0.0),
-                (e * (m / rho[i])).extend(0.0),
+                (e * vol[j]).extend(0.0),
+                (e * vol[i]).extend(0.0),
             )
         });
         self.accel.par_iter_mut().enumerate().for_each(|(i, out)| {
@@ -412,12 +414,11 @@ impl CpuSolver {
     /// (`update_derived`), into [`PbfSums::velocity_gradient`]: the term for j is
     /// V_i (v_j − v_i) ⊗ ∇W_ij, the same outer product.
     pub(super) fn pbf_velocity_gradient(&mut self) {
-        let m = self.mass;
-        let (vel, rho) = (&self.vel, &self.density);
+        let (vel, vol) = (&self.vel, &self.volume);
         self.lists.sweep(None, &mut self.half.mat, |i, j, g| {
             let (dv, g) = (vel[j].truncate() - vel[i].truncate(), g.truncate());
             let l = Mat3::from_cols(dv * g.x, dv * g.y, dv * g.z);
-            (l * (m / rho[j]), l * (m / rho[i]))
+            (l * vol[j], l * vol[i])
         });
     }
 }
