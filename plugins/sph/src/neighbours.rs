@@ -18,8 +18,9 @@
 //! slots (j > i; the walk's ranges clipped at i + 1, so it also tests half the candidates),
 //! and [`Rows::sweep`] adds each pair's terms to both particles. W_ji = W_ij and
 //! ∇W_ji = −∇W_ij, so one kernel evaluation serves both; the self pair (W(0), ∇W = 0) is the
-//! caller's to add. Its sums are deterministic: a fixed partition into parts of [`PART`]
-//! chunks (not one per thread), each summing its pairs in row order; a term for a particle
+//! caller's to add. Its sums are deterministic: a partition into parts of whole chunks that
+//! depends on the particle count alone ([`part_chunks`], not on the threads), each part
+//! summing its pairs in row order; a term for a particle
 //! past its part's end goes to that part's spill window and is added after all parts, in
 //! part order.
 //!
@@ -41,10 +42,19 @@ use rayon::prelude::*;
 /// Particles per chunk: the unit of storage and of parallel work.
 const CHUNK: usize = 128;
 
-/// Chunks per part of a half-row sweep: the unit one task sums in order. Fixed, so that the
-/// sums do not depend on the number of threads; large against the slot distance of two
-/// neighbours (a few layers of cells), so that most terms stay in their part.
-const PART: usize = 8;
+/// Chunks per part of a half-row sweep over `chunks` chunks: the unit one task sums in
+/// order. A function of the particle count, so that the sums do not depend on the threads.
+/// At least [`PARTS`] parts, so that the threads share the work evenly also when another
+/// process (the renderer) takes a core for a while: with 4 parts, `scenes/default.toml`'s
+/// 3,380 particles simulated slower on 2 threads than on one. At most 8 chunks, and as long
+/// as that allows against the slot distance of two neighbours (a few layers of cells), so
+/// that most terms stay in their part.
+fn part_chunks(chunks: usize) -> usize {
+    (chunks / PARTS).clamp(1, 8)
+}
+
+/// The least parts a sweep aims at (see [`part_chunks`]).
+const PARTS: usize = 12;
 
 /// The rows of one chunk of particles: row k is `start[k]..start[k + 1]`.
 #[derive(Default)]
@@ -186,6 +196,8 @@ impl Acc for Mat3 {
 /// first particle on). Kept between substeps; a window reserves half as much again as it
 /// first needs.
 pub(crate) struct HalfSums<T> {
+    /// Particles per part.
+    part_len: usize,
     window: Vec<Vec<T>>,
     /// Per part q: the first part whose window may reach into q.
     first: Vec<u32>,
@@ -194,6 +206,7 @@ pub(crate) struct HalfSums<T> {
 impl<T> Default for HalfSums<T> {
     fn default() -> Self {
         Self {
+            part_len: CHUNK,
             window: Vec::new(),
             first: Vec::new(),
         }
@@ -220,11 +233,11 @@ impl<T: Acc> Sums<'_, T> {
     /// The sum of particle i.
     #[inline]
     pub(crate) fn get(&self, i: usize) -> T {
-        const PART_LEN: usize = PART * CHUNK;
-        let q = i / PART_LEN;
-        let mut t = self.h.window[q][i - q * PART_LEN];
+        let part_len = self.h.part_len;
+        let q = i / part_len;
+        let mut t = self.h.window[q][i - q * part_len];
         for p in self.h.first[q] as usize..q {
-            if let Some(w) = self.h.window[p].get(i - p * PART_LEN) {
+            if let Some(w) = self.h.window[p].get(i - p * part_len) {
                 t.add(*w);
             }
         }
@@ -289,15 +302,17 @@ impl NeighbourLists {
         pair: impl Fn(usize, usize, Vec4) -> (T, T) + Sync,
     ) -> Sums<'s, T> {
         let (fluid, walls) = (&mut self.fluid.chunks, &mut self.boundary.chunks);
-        let parts = fluid.len().div_ceil(PART);
+        let per_part = part_chunks(fluid.len());
+        let parts = fluid.len().div_ceil(per_part);
         if scratch.window.len() < parts {
             scratch.window.resize_with(parts, Vec::new);
             scratch.first.resize(parts, 0);
         }
-        let part_len = PART * CHUNK;
+        let part_len = per_part * CHUNK;
+        scratch.part_len = part_len;
         fluid
-            .par_chunks_mut(PART)
-            .zip(walls.par_chunks_mut(PART))
+            .par_chunks_mut(per_part)
+            .zip(walls.par_chunks_mut(per_part))
             .zip(scratch.window.par_iter_mut())
             .enumerate()
             .for_each(|(p, ((cs, ws), acc))| {

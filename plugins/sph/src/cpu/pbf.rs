@@ -384,10 +384,7 @@ impl CpuSolver {
         // ω_i's term (m/ρ_j)(v_j − v_i) × (−∇W_ij); ω_j's is (m/ρ_i) times the same product.
         let omega = self.lists.sweep(None, &mut self.half.v4, |i, j, g| {
             let w = (vel[j].truncate() - vel[i].truncate()).cross(-g.truncate());
-            (
-                (w * vol[j]).extend(0.0),
-                (w * vol[i]).extend(0.0),
-            )
+            ((w * vol[j]).extend(0.0), (w * vol[i]).extend(0.0))
         });
         self.tmp4
             .par_iter_mut()
@@ -398,10 +395,7 @@ impl CpuSolver {
         let eta = self.lists.sweep(None, &mut self.half.v4, |i, j, g| {
             let d = omega[j].truncate().length() - omega[i].truncate().length();
             let e = g.truncate() * d;
-            (
-                (e * vol[j]).extend(0.0),
-                (e * vol[i]).extend(0.0),
-            )
+            ((e * vol[j]).extend(0.0), (e * vol[i]).extend(0.0))
         });
         self.accel.par_iter_mut().enumerate().for_each(|(i, out)| {
             let n = eta.get(i).truncate().normalize_or_zero();
