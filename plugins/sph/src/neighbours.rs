@@ -139,10 +139,10 @@ impl Rows {
                             pairs::within(xi, cols, range, kc.h2, &mut c.index)
                         }
                     });
-                    // The walk's ranges come in slot order, so a row's last slot is its largest.
-                    let row = &c.index[*c.start.last().unwrap() as usize..];
-                    if let Some(&j) = row.last() {
-                        c.end = c.end.max(j + 1);
+                    // The walk's ranges come in slot order, so a row's last slot is its largest
+                    // (only the sweeps over half rows need it).
+                    if half && c.index.len() > *c.start.last().unwrap() as usize {
+                        c.end = c.end.max(c.index[c.index.len() - 1] + 1);
                     }
                     c.start.push(c.index.len() as u32);
                 }

@@ -46,17 +46,18 @@ use crate::params::SolverKind;
 use glam::{Mat3, Vec3, Vec4};
 use rayon::prelude::*;
 
-/// The sums of λ_i (3(a)): (Σ_j ∇W_ij, Σ_j W_ij) and Σ_j |∇W_ij|².
+/// The sums of λ_i (3(a)): (Σ_j ∇W_ij, Σ_j W_ij), and Σ_j |∇W_ij|² lane by lane (xyz; w
+/// unused), so that a pair's terms stay in vector registers.
 #[derive(Clone, Copy)]
 pub(crate) struct LambdaSum {
     grad_w: Vec4,
-    sq: f32,
+    sq: Vec4,
 }
 
 impl Acc for LambdaSum {
     const ZERO: Self = Self {
         grad_w: Vec4::ZERO,
-        sq: 0.0,
+        sq: Vec4::ZERO,
     };
     #[inline]
     fn add(&mut self, o: Self) {
@@ -74,9 +75,13 @@ impl Acc for XsphSum {
     const ZERO: Self = Self(Vec4::ZERO);
     #[inline]
     fn add(&mut self, o: Self) {
-        self.0 = (self.0.truncate() + o.0.truncate()).extend(self.0.w.max(o.0.w));
+        let w_lane = glam::BVec4A::new(false, false, false, true);
+        self.0 = Vec4::select(w_lane, self.0.max(o.0), self.0 + o.0);
     }
 }
+
+/// (−1, −1, −1, 1): (∇W_ij, W_ij) times it is (∇W_ji, W_ji).
+const REVERSE: Vec4 = Vec4::new(-1.0, -1.0, -1.0, 1.0);
 
 /// The scratch of PBF's sweeps over half rows, one per value type.
 #[derive(Default)]
@@ -277,8 +282,7 @@ impl CpuSolver {
             refresh.then_some((&self.pos[..], b, &self.kc)),
             &mut self.half.lambda,
             |_, _, g| {
-                let sq = g.truncate().length_squared();
-                let back = (-g.truncate()).extend(g.w);
+                let (sq, back) = (g * g, g * REVERSE);
                 (LambdaSum { grad_w: g, sq }, LambdaSum { grad_w: back, sq })
             },
         );
@@ -291,7 +295,7 @@ impl CpuSolver {
                 wall += *g * b.psi[k as usize];
             }
             let sum = (grad_w + Vec4::new(0.0, 0.0, 0.0, w0)) * m + wall;
-            let (d, grad_i, g2) = (sum.w, sum.truncate(), sq * m * m);
+            let (d, grad_i, g2) = (sum.w, sum.truncate(), (sq.x + sq.y + sq.z) * m * m);
             let c = (d / rho0 - 1.0).max(0.0);
             let denom = (grad_i.length_squared() + g2) / (rho0 * rho0) + eps;
             *lam = if denom > 0.0 { -c / denom } else { 0.0 };
@@ -347,11 +351,12 @@ impl CpuSolver {
     fn xsph(&mut self) {
         let c = self.params.xsph;
         let (pos, vel, vol) = (&self.pos, &self.vel, &self.volume);
+        // Positions and velocities have w = 0, so their differences are vectors as they are.
         let sums = self.lists.sweep(None, &mut self.half.xsph, |i, j, g| {
-            let vji = vel[j].truncate() - vel[i].truncate();
+            let vji = vel[j] - vel[i];
             // The approach speed u = t/r, t = (v_j − v_i)·(x_i − x_j) > 0 where the two come
             // closer; the same for both.
-            let d = pos[i].truncate() - pos[j].truncate();
+            let d = pos[i] - pos[j];
             let t = vji.dot(d);
             let u2 = if t > 0.0 {
                 t * t / d.length_squared()
@@ -359,8 +364,8 @@ impl CpuSolver {
                 0.0
             };
             (
-                XsphSum((vji * (vol[j] * g.w)).extend(u2)),
-                XsphSum((-vji * (vol[i] * g.w)).extend(u2)),
+                XsphSum((vji * (vol[j] * g.w)).with_w(u2)),
+                XsphSum((-vji * (vol[i] * g.w)).with_w(u2)),
             )
         });
         self.v_approach = self
