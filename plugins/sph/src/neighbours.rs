@@ -44,11 +44,12 @@ const CHUNK: usize = 128;
 
 /// Chunks per part of a half-row sweep over `chunks` chunks: the unit one task sums in
 /// order. A function of the particle count, so that the sums do not depend on the threads.
-/// At least [`PARTS`] parts, so that the threads share the work evenly also when another
-/// process (the renderer) takes a core for a while: with 4 parts, `scenes/default.toml`'s
-/// 3,380 particles simulated slower on 2 threads than on one. At most 8 chunks, and as long
-/// as that allows against the slot distance of two neighbours (a few layers of cells), so
-/// that most terms stay in their part.
+/// At least [`PARTS`] parts (one per chunk below that many chunks), so that two threads
+/// share the work evenly even while another process (the renderer) holds a core: with 4
+/// parts of 1,024 particles, `scenes/default.toml`'s 3,380 particles took 12–13 ms a frame
+/// on 2 threads against the whole rows' 10. At most 8 chunks, and as long as that allows
+/// against the slot distance of two neighbours (a few layers of cells), so that most terms
+/// stay in their part.
 fn part_chunks(chunks: usize) -> usize {
     (chunks / PARTS).clamp(1, 8)
 }
@@ -83,6 +84,8 @@ impl Chunk {
 #[derive(Default)]
 pub(crate) struct Rows {
     chunks: Vec<Chunk>,
+    /// Built as half rows (the neighbours in later slots only).
+    half: bool,
 }
 
 impl Rows {
@@ -120,6 +123,7 @@ impl Rows {
         if self.chunks.len() != chunks {
             self.chunks.resize_with(chunks, Chunk::default);
         }
+        self.half = half;
         self.chunks
             .par_iter_mut()
             .zip(pos.par_chunks(CHUNK))
@@ -301,6 +305,11 @@ impl NeighbourLists {
         scratch: &'s mut HalfSums<T>,
         pair: impl Fn(usize, usize, Vec4) -> (T, T) + Sync,
     ) -> Sums<'s, T> {
+        // The unchecked writes below rely on it.
+        assert!(
+            self.fluid.half,
+            "a sweep needs half rows (`build` with `half`)"
+        );
         let (fluid, walls) = (&mut self.fluid.chunks, &mut self.boundary.chunks);
         let per_part = part_chunks(fluid.len());
         let parts = fluid.len().div_ceil(per_part);
@@ -343,8 +352,9 @@ impl NeighbourLists {
                             let (a, b) = pair(i, j, g);
                             sum.add(a);
                             debug_assert!(j > i && j < end);
-                            // SAFETY: the row of i holds slots j with i < j < `c.end` ≤ `end`
-                            // (`build` with `half`), and s ≤ i, so j − s < len.
+                            // SAFETY: the rows are half rows (asserted above), so the row of
+                            // i holds slots j with i < j < `c.end` ≤ `end` (`build`), and
+                            // s ≤ i, so 0 < j − s < len.
                             unsafe { acc.get_unchecked_mut(j - s) }.add(b);
                         }
                         acc[i - s].add(sum);
@@ -440,6 +450,16 @@ mod tests {
         for i in 0..pos.len() {
             assert_eq!(half.boundary.row(i).0, whole.boundary.row(i).0);
         }
+    }
+
+    #[test]
+    #[should_panic(expected = "half rows")]
+    fn a_sweep_over_whole_rows_is_refused() {
+        let (pos, grid, b, kc) = scene();
+        let mut whole = NeighbourLists::default();
+        whole.build(&pos, &grid, &b, &kc, false);
+        let mut scratch = HalfSums::<Vec4>::default();
+        whole.sweep(None, &mut scratch, |_, _, g| (g, g));
     }
 
     #[test]
