@@ -578,7 +578,7 @@ impl CpuSolver {
         self.shear.par_iter_mut().enumerate().for_each(|(i, out)| {
             let xi = c.pos[i].truncate();
             let vi = vel[i].truncate();
-            // PBF: the fluid's part from its sweep.
+            // PBF: the fluid's part is its sweep's.
             let mut l = if solver == SolverKind::Pbf {
                 half.get(i)
             } else {
@@ -588,23 +588,13 @@ impl CpuSolver {
                 l += Mat3::from_cols(dv * g.x, dv * g.y, dv * g.z) * vol;
             };
             match solver {
-                SolverKind::Dfsph | SolverKind::Pbf => {
-                    // The rows `sort_and_density` just built, in the walk's order.
-                    if solver == SolverKind::Dfsph {
-                        let (js, gs) = lists.fluid.row(i);
-                        for (&j, g) in js.iter().zip(gs) {
-                            let j = j as usize;
-                            add(vel[j].truncate() - vi, g.truncate(), c.m / rho[j]);
-                        }
-                    }
-                    let (bs, gs) = lists.boundary.row(i);
-                    for (&b, g) in bs.iter().zip(gs) {
-                        let b = b as usize;
-                        add(
-                            c.b.velocities[b].truncate() - vi,
-                            g.truncate(),
-                            c.b.psi[b] / rho0,
-                        );
+                SolverKind::Pbf => {}
+                // The whole rows `sort_and_density` just built, in the walk's order.
+                SolverKind::Dfsph => {
+                    let (js, gs) = lists.fluid.row(i);
+                    for (&j, g) in js.iter().zip(gs) {
+                        let j = j as usize;
+                        add(vel[j].truncate() - vi, g.truncate(), c.m / rho[j]);
                     }
                 }
                 _ => {
@@ -618,6 +608,18 @@ impl CpuSolver {
                             c.b.psi[b] / rho0,
                         )
                     });
+                }
+            }
+            // DFSPH and PBF: the walls' rows.
+            if matches!(solver, SolverKind::Dfsph | SolverKind::Pbf) {
+                let (bs, gs) = lists.boundary.row(i);
+                for (&b, g) in bs.iter().zip(gs) {
+                    let b = b as usize;
+                    add(
+                        c.b.velocities[b].truncate() - vi,
+                        g.truncate(),
+                        c.b.psi[b] / rho0,
+                    );
                 }
             }
             let d = (l + l.transpose()) * 0.5;
@@ -751,7 +753,7 @@ impl CpuSolver {
             SolverKind::Pbf => {
                 self.lists
                     .build(&self.pos, &self.grid, &self.boundary, &self.kc, true);
-                self.pbf_density_pass();
+                self.pbf_density(false);
             }
             _ => self.density_pass(),
         }

@@ -227,15 +227,10 @@ impl CpuSolver {
             .sum()
     }
 
-    /// ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib over the rows just built, and the neighbour count (for
-    /// the derived fields).
-    pub(super) fn pbf_density_pass(&mut self) {
-        self.pbf_density(false);
-    }
-
-    /// ρ_i and the neighbour count over the rows, their kernel re-evaluated at the current
-    /// positions first when `refresh`. Returns the mean compression, Σ max(ρ_i/ρ0 − 1, 0)/n.
-    fn pbf_density(&mut self, refresh: bool) -> f32 {
+    /// ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib, m/ρ_i and the neighbour count over the rows, their
+    /// kernel re-evaluated at the current positions first when `refresh`. Returns the mean
+    /// compression, Σ max(ρ_i/ρ0 − 1, 0)/n.
+    pub(super) fn pbf_density(&mut self, refresh: bool) -> f32 {
         let (m, w0) = (self.mass, self.kc.cubic(0.0));
         let b = &self.boundary;
         let sums = self.lists.sweep(
