@@ -1,9 +1,11 @@
 //! The per-pair loops the neighbour rows spend their time in, four pairs at a time: the
 //! distance test of the grid walk ([`within`]) and the cubic kernel of a row
-//! ([`row_kernels`]). On x86_64 they use SSE2 (part of the x86_64 baseline, so no feature
-//! detection); elsewhere, and for the last pairs of a row, the scalar form. Both forms do the
-//! same operations in the same order, so they give the same bits
-//! (`the_four_wide_forms_equal_the_scalar_ones`).
+//! ([`row_kernels`]). On x86_64 they take eight pairs at a time with AVX where the CPU has
+//! it (detected at run time), four with SSE2 (part of the x86_64 baseline) for the rest of a
+//! row and where it has not; elsewhere the scalar form. All forms do the same operations in
+//! the same order (no fused multiply-add), and IEEE arithmetic rounds each the same at any
+//! width, so they give the same bits (`the_wide_forms_equal_the_scalar_ones`,
+//! `the_eight_wide_forms_equal_the_four_wide_ones`).
 //!
 //! Measure a change here by the instructions it executes (`bench/ab.sh --instructions`):
 //! this machine's wall and user times wander by more than such a change moves them.
@@ -31,9 +33,16 @@ pub(crate) fn row_kernels(
     out: &mut [Vec4],
 ) {
     assert_eq!(index.len(), out.len());
-    // SAFETY: SSE2 is part of the x86_64 baseline (module docs of `sse`).
+    // SAFETY: SSE2 is part of the x86_64 baseline (module docs of `sse`), and the AVX form
+    // runs only where the CPU has AVX.
     #[cfg(target_arch = "x86_64")]
-    let done = unsafe { sse::row_kernels(kc, xi, set, index, out) };
+    let done = unsafe {
+        if has_avx() {
+            avx::row_kernels(kc, xi, set, index, out)
+        } else {
+            sse::row_kernels(kc, xi, set, index, out)
+        }
+    };
     #[cfg(not(target_arch = "x86_64"))]
     let done = 0;
     for (o, &j) in out[done..].iter_mut().zip(&index[done..]) {
@@ -82,7 +91,13 @@ pub(crate) fn within(
 ) {
     // SAFETY: as in `row_kernels`.
     #[cfg(target_arch = "x86_64")]
-    let done = unsafe { sse::within(p, set, range.clone(), r2, out) };
+    let done = unsafe {
+        if has_avx() {
+            avx::within(p, set, range.clone(), r2, out)
+        } else {
+            sse::within(p, set, range.clone(), r2, out)
+        }
+    };
     #[cfg(not(target_arch = "x86_64"))]
     let done = 0;
     for s in range.start + done..range.end {
@@ -90,6 +105,13 @@ pub(crate) fn within(
             out.push(s as u32);
         }
     }
+}
+
+/// Whether this CPU runs the AVX forms (the standard library caches the answer).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn has_avx() -> bool {
+    std::arch::is_x86_feature_detected!("avx")
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -102,7 +124,7 @@ mod sse {
 
     /// For a 4-bit mask of hits, the lanes that hit, in order (then padding): four u32, so
     /// that a group's hits are one vector add and one store.
-    const LANES: [[u32; 4]; 16] = {
+    pub(super) const LANES: [[u32; 4]; 16] = {
         let mut t = [[0u32; 4]; 16];
         let mut m = 0;
         while m < 16 {
@@ -121,7 +143,7 @@ mod sse {
     };
 
     /// The number of hits of each 4-bit mask.
-    const HITS: [u8; 16] = [0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4];
+    pub(super) const HITS: [u8; 16] = [0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4];
 
     /// The 4×4 transpose of rows a, b, c, d (Intel's `_MM_TRANSPOSE4_PS`).
     #[inline]
@@ -311,6 +333,209 @@ mod sse {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+mod avx {
+    //! The eight-wide forms: every function here is `#[target_feature(enable = "avx")]`, so
+    //! the intrinsics are safe to call inside; callers check [`super::has_avx`] first. Each
+    //! 256-bit register holds two groups of four pairs, one per 128-bit half, and every step
+    //! of [`super::sse`] runs on both halves at once (AVX's shuffles act within each half),
+    //! so a pair's value comes out of the same operations in the same order.
+    use super::*;
+    use std::arch::x86_64::*;
+
+    /// The 4×4 transposes of rows a, b, c, d within each 128-bit half.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn transpose(a: __m256, b: __m256, c: __m256, d: __m256) -> [__m256; 4] {
+        let t0 = _mm256_unpacklo_ps(a, b);
+        let t1 = _mm256_unpacklo_ps(c, d);
+        let t2 = _mm256_unpackhi_ps(a, b);
+        let t3 = _mm256_unpackhi_ps(c, d);
+        // `_mm_movelh_ps(t0, t1)` and `_mm_movehl_ps(t1, t0)` of each half.
+        [
+            _mm256_shuffle_ps::<0x44>(t0, t1),
+            _mm256_shuffle_ps::<0xEE>(t0, t1),
+            _mm256_shuffle_ps::<0x44>(t2, t3),
+            _mm256_shuffle_ps::<0xEE>(t2, t3),
+        ]
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn select(mask: __m256, a: __m256, b: __m256) -> __m256 {
+        _mm256_or_ps(_mm256_and_ps(mask, a), _mm256_andnot_ps(mask, b))
+    }
+
+    /// Pairs k and k + 4 of `x` in the low and high half of one register.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn halves(x: &[Vec4; 8], k: usize) -> __m256 {
+        _mm256_set_m128(x[k + 4].into(), x[k].into())
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn splat3(v: Vec3) -> [__m256; 3] {
+        [
+            _mm256_set1_ps(v.x),
+            _mm256_set1_ps(v.y),
+            _mm256_set1_ps(v.z),
+        ]
+    }
+
+    /// (∇W_ij, W_ij) of eight pairs of the particle at `p` (splat) with the particles at
+    /// `x`: the steps of `sse::kernels4`. Register k holds pair k in its low half and pair
+    /// k + 4 in its high half.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn kernels8(kc: &KernelConstants, p: [__m256; 3], x: [Vec4; 8]) -> [__m256; 4] {
+        let one = _mm256_set1_ps(1.0);
+        let two = _mm256_set1_ps(2.0);
+        let six = _mm256_set1_ps(6.0);
+        let inv_h = _mm256_set1_ps(kc.inv_h);
+        let zero = _mm256_setzero_ps();
+        let [px, py, pz, _] = transpose(halves(&x, 0), halves(&x, 1), halves(&x, 2), halves(&x, 3));
+        let dx = _mm256_sub_ps(p[0], px);
+        let dy = _mm256_sub_ps(p[1], py);
+        let dz = _mm256_sub_ps(p[2], pz);
+        let r2 = _mm256_add_ps(
+            _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
+            _mm256_mul_ps(dz, dz),
+        );
+        let r = _mm256_sqrt_ps(r2);
+        let q = _mm256_mul_ps(r, inv_h);
+        let f = _mm256_max_ps(_mm256_sub_ps(one, q), zero);
+        let q2 = _mm256_mul_ps(q, q);
+        let inner = _mm256_cmp_ps::<_CMP_LE_OS>(q, _mm256_set1_ps(0.5));
+        let six_q2 = _mm256_mul_ps(six, q2);
+        let w_in = _mm256_add_ps(_mm256_sub_ps(_mm256_mul_ps(six_q2, q), six_q2), one);
+        let w_out = _mm256_mul_ps(_mm256_mul_ps(_mm256_mul_ps(two, f), f), f);
+        let g_in = _mm256_mul_ps(
+            _mm256_mul_ps(
+                _mm256_sub_ps(_mm256_mul_ps(_mm256_set1_ps(3.0), q), two),
+                inv_h,
+            ),
+            inv_h,
+        );
+        let neg_f = _mm256_xor_ps(f, _mm256_set1_ps(-0.0));
+        let g_out = _mm256_div_ps(
+            _mm256_mul_ps(_mm256_mul_ps(neg_f, f), inv_h),
+            _mm256_max_ps(r, _mm256_set1_ps(f32::MIN_POSITIVE)),
+        );
+        let g = _mm256_mul_ps(_mm256_set1_ps(kc.cubic_l), select(inner, g_in, g_out));
+        let w = _mm256_mul_ps(_mm256_set1_ps(kc.cubic_k), select(inner, w_in, w_out));
+        transpose(
+            _mm256_mul_ps(dx, g),
+            _mm256_mul_ps(dy, g),
+            _mm256_mul_ps(dz, g),
+            w,
+        )
+    }
+
+    /// The eight-wide [`super::row_kernels`]; returns how many pairs it did (all of them). A
+    /// row of eight pairs or more whose length is not a multiple of eight ends with the group
+    /// of its last eight, which overlaps the one before and writes the same values again; a
+    /// shorter row goes to `sse::row_kernels`.
+    #[target_feature(enable = "avx")]
+    pub(super) fn row_kernels(
+        kc: &KernelConstants,
+        xi: Vec3,
+        set: &[Vec4],
+        index: &[u32],
+        out: &mut [Vec4],
+    ) -> usize {
+        let n = index.len();
+        if n < 8 {
+            // AVX implies SSE2, so the four-wide form is safe to call here.
+            return sse::row_kernels(kc, xi, set, index, out);
+        }
+        let p = splat3(xi);
+        let put = |os: &mut [Vec4; 8], js: &[u32; 8]| {
+            let v = kernels8(kc, p, js.map(|j| set[j as usize]));
+            for (k, r) in v.into_iter().enumerate() {
+                os[k] = Vec4::from(_mm256_castps256_ps128(r));
+                os[k + 4] = Vec4::from(_mm256_extractf128_ps::<1>(r));
+            }
+        };
+        let (groups, _) = index.as_chunks::<8>();
+        let (outs, _) = out.as_chunks_mut::<8>();
+        for (js, os) in groups.iter().zip(outs) {
+            put(os, js);
+        }
+        if !n.is_multiple_of(8) {
+            let (js, os) = (index.last_chunk::<8>(), out.last_chunk_mut::<8>());
+            put(os.expect("n ≥ 8"), js.expect("n ≥ 8"));
+        }
+        n
+    }
+
+    /// The eight-wide [`super::within`]; returns how many candidates it tested (all,
+    /// unless a range shorter than eight lies at the very start of `set`). A range whose
+    /// length is not a multiple of eight ends with the group of its last eight slots, the
+    /// lanes tested before masked out; a range shorter than eight goes to `sse::within`.
+    #[target_feature(enable = "avx")]
+    pub(super) fn within(
+        p: Vec3,
+        set: &Columns,
+        range: std::ops::Range<usize>,
+        r2: f32,
+        out: &mut Vec<u32>,
+    ) -> usize {
+        let (start, end) = (range.start, range.end);
+        if end - start < 8 {
+            return sse::within(p, set, range, r2, out);
+        }
+        let [px, py, pz] = splat3(p);
+        let lim = _mm256_set1_ps(r2);
+        let (xs, ys, zs) = (&set.x[..end], &set.y[..end], &set.z[..end]);
+        let load = |c: &[f32], s: usize| {
+            let c: &[f32; 8] = c[s..s + 8].try_into().expect("eight lanes");
+            // SAFETY: `c` is eight f32 in bounds; `_mm256_loadu_ps` needs no alignment.
+            unsafe { _mm256_loadu_ps(c.as_ptr()) }
+        };
+        let test = |s: usize| {
+            let dx = _mm256_sub_ps(px, load(xs, s));
+            let dy = _mm256_sub_ps(py, load(ys, s));
+            let dz = _mm256_sub_ps(pz, load(zs, s));
+            let d2 = _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
+                _mm256_mul_ps(dz, dz),
+            );
+            _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OS>(d2, lim)) as usize & 0xFF
+        };
+        // Each half's hits compacted as in `sse::within`, into the spare capacity reserved
+        // for every candidate and four lanes more.
+        out.reserve(end - start + 4);
+        let dst = out.spare_capacity_mut().as_mut_ptr();
+        let mut n = 0;
+        let emit = |n: &mut usize, base: usize, m: usize| {
+            for (half, m) in [m & 15, m >> 4].into_iter().enumerate() {
+                // SAFETY: as in `sse::within`: n ≤ the candidates of the range tested before
+                // this half, so its four u32 lie within the end − start + 4 reserved.
+                unsafe {
+                    let lanes = _mm_loadu_si128(sse::LANES[m].as_ptr().cast());
+                    let slots = _mm_add_epi32(_mm_set1_epi32((base + 4 * half) as i32), lanes);
+                    _mm_storeu_si128(dst.add(*n).cast(), slots);
+                }
+                *n += sse::HITS[m] as usize;
+            }
+        };
+        let mut s = start;
+        while s + 8 <= end {
+            emit(&mut n, s, test(s));
+            s += 8;
+        }
+        if s < end {
+            // Lanes t < 8 − rem were tested above.
+            let rem = end - s;
+            emit(&mut n, end - 8, test(end - 8) & (0xFF << (8 - rem)) & 0xFF);
+        }
+        // SAFETY: `emit` wrote the first n (≤ the candidates tested) spare elements.
+        unsafe { out.set_len(out.len() + n) };
+        end - start
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -329,7 +554,7 @@ mod tests {
     }
 
     #[test]
-    fn the_four_wide_forms_equal_the_scalar_ones() {
+    fn the_wide_forms_equal_the_scalar_ones() {
         let kc = KernelConstants::new(0.05);
         let mut set = points(203, 7, 0.12);
         let mut cols = Columns::default();
@@ -368,7 +593,7 @@ mod tests {
         // The particle itself (r = 0) is among the pairs.
         set.push(xi.extend(0.0));
         found.insert(5, set.len() as u32 - 1);
-        for len in (0..=9).chain([found.len()]) {
+        for len in (0..=17).chain([found.len()]) {
             let index = &found[..len];
             let mut out = vec![Vec4::NAN; len];
             row_kernels(&kc, xi, &set, index, &mut out);
@@ -384,5 +609,55 @@ mod tests {
         let mut out = vec![Vec4::NAN; 6];
         row_kernels(&kc, xi, &set, &found[..6], &mut out);
         assert_eq!(out[5], Vec4::new(0.0, 0.0, 0.0, kc.cubic_k));
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_eight_wide_forms_equal_the_four_wide_ones() {
+        if !has_avx() {
+            eprintln!("this CPU has no AVX: nothing to compare");
+            return;
+        }
+        let kc = KernelConstants::new(0.05);
+        let set = points(300, 11, 0.1);
+        let mut cols = Columns::default();
+        cols.fill(&set);
+        let xi = Vec3::new(0.05, 0.05, 0.05);
+        // Every length mod 8 near both ends of the set, and long ones.
+        let ranges = (0..20)
+            .flat_map(|len| [0..len, 3..3 + len, 300 - len..300])
+            .chain([0..300, 5..290]);
+        let mut n_hits = 0;
+        for range in ranges {
+            let (mut a, mut b) = (vec![1], vec![1]);
+            // SAFETY: the CPU has AVX (checked above); SSE2 is the x86_64 baseline.
+            let (ta, tb) = unsafe {
+                (
+                    avx::within(xi, &cols, range.clone(), kc.h2, &mut a),
+                    sse::within(xi, &cols, range.clone(), kc.h2, &mut b),
+                )
+            };
+            assert_eq!((ta, &a), (tb, &b), "{range:?}");
+            n_hits = n_hits.max(a.len() - 1);
+        }
+        assert!(n_hits > 20, "the test needs neighbours: {n_hits}");
+        let index: Vec<u32> = (0..300).rev().step_by(3).collect();
+        for len in (0..=33).chain([index.len()]) {
+            let (mut a, mut b) = (vec![Vec4::NAN; len], vec![Vec4::NAN; len]);
+            // SAFETY: as above.
+            unsafe {
+                avx::row_kernels(&kc, xi, &set, &index[..len], &mut a);
+                sse::row_kernels(&kc, xi, &set, &index[..len], &mut b);
+            }
+            // Bits, so that NaN (none expected) or −0 differences count too.
+            let bits = |v: &[Vec4]| -> Vec<[u32; 4]> {
+                v.iter().map(|o| o.to_array().map(f32::to_bits)).collect()
+            };
+            assert_eq!(bits(&a), bits(&b), "a row of {len}");
+            assert!(
+                a.iter().any(|o| o.w > 0.0) || len < 8,
+                "a row of {len} has pairs in the support"
+            );
+        }
     }
 }
