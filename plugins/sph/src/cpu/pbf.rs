@@ -350,14 +350,11 @@ impl CpuSolver {
         let sums = self.lists.sweep(None, &mut self.half.xsph, |i, j, g| {
             let vji = vel[j] - vel[i];
             // The approach speed u = t/r, t = (v_j − v_i)·(x_i − x_j) > 0 where the two come
-            // closer; the same for both.
+            // closer; the same for both. u² as t|t|/r², negative where they part (below the
+            // sums' 0, so never the maximum): no branch on the sign, which is a coin toss.
             let d = pos[i] - pos[j];
             let t = vji.dot(d);
-            let u2 = if t > 0.0 {
-                t * t / d.length_squared()
-            } else {
-                0.0
-            };
+            let u2 = t * t.abs() / d.length_squared().max(f32::MIN_POSITIVE);
             (
                 XsphSum((vji * (vol[j] * g.w)).with_w(u2)),
                 XsphSum((-vji * (vol[i] * g.w)).with_w(u2)),
