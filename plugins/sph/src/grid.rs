@@ -131,7 +131,18 @@ impl UniformGrid {
     /// Calls `f(range)` for the slot ranges of the 27 cells around `p` (as 9 x-rows: the three
     /// cells of a row are contiguous in slot order). Slots refer to the sorted order.
     #[inline]
-    pub fn for_each_candidate_range(&self, p: Vec3, mut f: impl FnMut(std::ops::Range<usize>)) {
+    pub fn for_each_candidate_range(&self, p: Vec3, f: impl FnMut(std::ops::Range<usize>)) {
+        self.candidate_ranges(p)
+            .as_slice()
+            .iter()
+            .cloned()
+            .for_each(f);
+    }
+
+    /// The non-empty slot ranges of the 27 cells around `p`, in slot order (as 9 x-rows:
+    /// the three cells of a row are contiguous in slot order).
+    #[inline]
+    pub fn candidate_ranges(&self, p: Vec3) -> CandidateRanges {
         let (c, _) = self.cell_coord(p);
         let x0 = c.x.saturating_sub(1);
         let x1 = (c.x + 1).min(self.dims.x - 1);
@@ -139,17 +150,15 @@ impl UniformGrid {
         let y1 = (c.y + 1).min(self.dims.y - 1);
         let z0 = c.z.saturating_sub(1);
         let z1 = (c.z + 1).min(self.dims.z - 1);
+        let mut out = CandidateRanges::default();
         for z in z0..=z1 {
             for y in y0..=y1 {
                 let a = self.linear(UVec3::new(x0, y, z)) as usize;
                 let b = self.linear(UVec3::new(x1, y, z)) as usize;
-                let start = self.cell_start[a] as usize;
-                let end = self.cell_start[b + 1] as usize;
-                if start < end {
-                    f(start..end);
-                }
+                out.push(self.cell_start[a] as usize..self.cell_start[b + 1] as usize);
             }
         }
+        out
     }
 
     /// Calls `f(j, x_i − x_j, |x_i − x_j|)` for every slot j within distance < `radius` of `p`,
@@ -173,6 +182,40 @@ impl UniformGrid {
                 }
             }
         });
+    }
+}
+
+/// The candidates of one neighbour search: up to 9 slot ranges
+/// ([`UniformGrid::candidate_ranges`]).
+#[derive(Clone, Debug, Default)]
+pub struct CandidateRanges {
+    ranges: [std::ops::Range<usize>; 9],
+    len: usize,
+}
+
+impl CandidateRanges {
+    /// Appends `r` unless it is empty (at most 9 in all).
+    #[inline]
+    fn push(&mut self, r: std::ops::Range<usize>) {
+        if r.start < r.end {
+            self.ranges[self.len] = r;
+            self.len += 1;
+        }
+    }
+
+    /// The ranges clipped to the slots from `from` on, the empty ones dropped.
+    #[inline]
+    pub fn from_slot(&self, from: usize) -> Self {
+        let mut out = Self::default();
+        for r in self.as_slice() {
+            out.push(r.start.max(from)..r.end);
+        }
+        out
+    }
+
+    #[inline]
+    pub fn as_slice(&self) -> &[std::ops::Range<usize>] {
+        &self.ranges[..self.len]
     }
 }
 

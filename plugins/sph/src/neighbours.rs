@@ -136,13 +136,13 @@ impl Rows {
                 c.end = 0;
                 for (k, x) in xs.iter().enumerate() {
                     let xi = x.truncate();
-                    let from = if half { ci * CHUNK + k + 1 } else { 0 };
-                    grid.for_each_candidate_range(xi, |range| {
-                        let range = range.start.max(from)..range.end;
-                        if !range.is_empty() {
-                            pairs::within(xi, cols, range, kc.h2, &mut c.index)
-                        }
-                    });
+                    let ranges = grid.candidate_ranges(xi);
+                    let ranges = if half {
+                        ranges.from_slot(ci * CHUNK + k + 1)
+                    } else {
+                        ranges
+                    };
+                    pairs::within(xi, cols, ranges.as_slice(), kc.h2, &mut c.index);
                     // The walk's ranges come in slot order, so a row's last slot is its largest
                     // (only the sweeps over half rows need it).
                     if half && c.index.len() > *c.start.last().unwrap() as usize {

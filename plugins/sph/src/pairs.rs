@@ -81,28 +81,32 @@ impl Columns {
     }
 }
 
-/// Appends to `out`, in order, the slots s of `range` with |p − set[s]|² < `r2`.
+/// Appends to `out`, in order, the slots s of `ranges` (in order) with |p − set[s]|² < `r2`.
+/// One call for all the ranges of a neighbour search: its dispatch and its reservation are
+/// per particle, not per range.
 pub(crate) fn within(
     p: Vec3,
     set: &Columns,
-    range: std::ops::Range<usize>,
+    ranges: &[std::ops::Range<usize>],
     r2: f32,
     out: &mut Vec<u32>,
 ) {
-    // SAFETY: as in `row_kernels`.
     #[cfg(target_arch = "x86_64")]
-    let done = unsafe {
-        if has_avx() {
-            avx::within(p, set, range.clone(), r2, out)
-        } else {
-            sse::within(p, set, range.clone(), r2, out)
-        }
-    };
-    #[cfg(not(target_arch = "x86_64"))]
-    let done = 0;
-    for s in range.start + done..range.end {
-        if (p - set.at(s)).length_squared() < r2 {
-            out.push(s as u32);
+    if has_avx() {
+        // SAFETY: the CPU has AVX.
+        unsafe { avx::within(p, set, ranges, r2, out) };
+        return;
+    }
+    for range in ranges {
+        // SAFETY: SSE2 is part of the x86_64 baseline (module docs of `sse`).
+        #[cfg(target_arch = "x86_64")]
+        let done = unsafe { sse::within(p, set, range.clone(), r2, out) };
+        #[cfg(not(target_arch = "x86_64"))]
+        let done = 0;
+        for s in range.start + done..range.end {
+            if (p - set.at(s)).length_squared() < r2 {
+                out.push(s as u32);
+            }
         }
     }
 }
@@ -469,25 +473,21 @@ mod avx {
         n
     }
 
-    /// The eight-wide [`super::within`]; returns how many candidates it tested (all,
-    /// unless a range shorter than eight lies at the very start of `set`). A range whose
-    /// length is not a multiple of eight ends with the group of its last eight slots, the
-    /// lanes tested before masked out; a range shorter than eight goes to `sse::within`.
+    /// The eight-wide [`super::within`] over all of `ranges`. A range whose length is not a
+    /// multiple of eight ends with the group of its last eight slots, the lanes before the
+    /// range or tested before masked out; a range within the set's first eight slots is
+    /// tested one slot at a time.
     #[target_feature(enable = "avx")]
     pub(super) fn within(
         p: Vec3,
         set: &Columns,
-        range: std::ops::Range<usize>,
+        ranges: &[std::ops::Range<usize>],
         r2: f32,
         out: &mut Vec<u32>,
-    ) -> usize {
-        let (start, end) = (range.start, range.end);
-        if end - start < 8 {
-            return sse::within(p, set, range, r2, out);
-        }
+    ) {
         let [px, py, pz] = splat3(p);
         let lim = _mm256_set1_ps(r2);
-        let (xs, ys, zs) = (&set.x[..end], &set.y[..end], &set.z[..end]);
+        let (xs, ys, zs) = (&set.x[..], &set.y[..], &set.z[..]);
         let load = |c: &[f32], s: usize| {
             let c: &[f32; 8] = c[s..s + 8].try_into().expect("eight lanes");
             // SAFETY: `c` is eight f32 in bounds; `_mm256_loadu_ps` needs no alignment.
@@ -505,13 +505,14 @@ mod avx {
         };
         // Each half's hits compacted as in `sse::within`, into the spare capacity reserved
         // for every candidate and four lanes more.
-        out.reserve(end - start + 4);
+        let total: usize = ranges.iter().map(|r| r.len()).sum();
+        out.reserve(total + 4);
         let dst = out.spare_capacity_mut().as_mut_ptr();
         let mut n = 0;
         let emit = |n: &mut usize, base: usize, m: usize| {
             for (half, m) in [m & 15, m >> 4].into_iter().enumerate() {
-                // SAFETY: as in `sse::within`: n ≤ the candidates of the range tested before
-                // this half, so its four u32 lie within the end − start + 4 reserved.
+                // SAFETY: as in `sse::within`: n ≤ the candidates tested before this half,
+                // so its four u32 lie within the total + 4 reserved.
                 unsafe {
                     let lanes = _mm_loadu_si128(sse::LANES[m].as_ptr().cast());
                     let slots = _mm_add_epi32(_mm_set1_epi32((base + 4 * half) as i32), lanes);
@@ -520,19 +521,31 @@ mod avx {
                 *n += sse::HITS[m] as usize;
             }
         };
-        let mut s = start;
-        while s + 8 <= end {
-            emit(&mut n, s, test(s));
-            s += 8;
+        for range in ranges {
+            let (start, end) = (range.start, range.end);
+            if end < 8 {
+                for s in start..end {
+                    if (p - set.at(s)).length_squared() < r2 {
+                        // SAFETY: n < the candidates tested so far ≤ total reserved.
+                        unsafe { dst.add(n).write(std::mem::MaybeUninit::new(s as u32)) };
+                        n += 1;
+                    }
+                }
+                continue;
+            }
+            let mut s = start;
+            while s + 8 <= end {
+                emit(&mut n, s, test(s));
+                s += 8;
+            }
+            if s < end {
+                // Lanes t < 8 − rem lie before s: tested above, or before the range.
+                let rem = end - s;
+                emit(&mut n, end - 8, test(end - 8) & (0xFF << (8 - rem)) & 0xFF);
+            }
         }
-        if s < end {
-            // Lanes t < 8 − rem were tested above.
-            let rem = end - s;
-            emit(&mut n, end - 8, test(end - 8) & (0xFF << (8 - rem)) & 0xFF);
-        }
-        // SAFETY: `emit` wrote the first n (≤ the candidates tested) spare elements.
+        // SAFETY: the loop wrote the first n (≤ the candidates tested) spare elements.
         unsafe { out.set_len(out.len() + n) };
-        end - start
     }
 }
 
@@ -574,7 +587,7 @@ mod tests {
             17..42,
         ] {
             let mut found = vec![7];
-            within(xi, &cols, range.clone(), kc.h2, &mut found);
+            within(xi, &cols, std::slice::from_ref(&range), kc.h2, &mut found);
             let expect: Vec<u32> = std::iter::once(7)
                 .chain(range.clone().map(|s| s as u32))
                 .skip(1)
@@ -583,8 +596,23 @@ mod tests {
             assert_eq!(&found[1..], &expect[..], "{range:?}");
             assert_eq!(found[0], 7, "appends");
         }
+        // Several ranges in one call: their hits in order, as one call per range gives.
+        let several = [0..3, 5..6, 17..42, 60..61, 100..203];
         let mut found = Vec::new();
-        within(xi, &cols, 0..203, kc.h2, &mut found);
+        within(xi, &cols, &several, kc.h2, &mut found);
+        let mut one_by_one = Vec::new();
+        for r in &several {
+            within(xi, &cols, std::slice::from_ref(r), kc.h2, &mut one_by_one);
+        }
+        assert_eq!(found, one_by_one);
+        let mut found = Vec::new();
+        within(
+            xi,
+            &cols,
+            std::slice::from_ref(&(0..203)),
+            kc.h2,
+            &mut found,
+        );
         assert!(
             found.len() > 12,
             "the test needs neighbours: {}",
@@ -623,23 +651,38 @@ mod tests {
         let mut cols = Columns::default();
         cols.fill(&set);
         let xi = Vec3::new(0.05, 0.05, 0.05);
-        // Every length mod 8 near both ends of the set, and long ones.
-        let ranges = (0..20)
+        // Every length mod 8 near both ends of the set, and long ones; one at a time, and
+        // all in one call.
+        let ranges: Vec<_> = (0..20)
             .flat_map(|len| [0..len, 3..3 + len, 300 - len..300])
-            .chain([0..300, 5..290]);
+            .chain([0..300, 5..290])
+            .collect();
+        // The four-wide form and the scalar rest, as `within` runs without AVX.
+        let four_wide = |ranges: &[std::ops::Range<usize>], out: &mut Vec<u32>| {
+            for r in ranges {
+                // SAFETY: SSE2 is the x86_64 baseline.
+                let done = unsafe { sse::within(xi, &cols, r.clone(), kc.h2, out) };
+                for s in r.start + done..r.end {
+                    if (xi - cols.at(s)).length_squared() < kc.h2 {
+                        out.push(s as u32);
+                    }
+                }
+            }
+        };
         let mut n_hits = 0;
-        for range in ranges {
+        for range in &ranges {
             let (mut a, mut b) = (vec![1], vec![1]);
-            // SAFETY: the CPU has AVX (checked above); SSE2 is the x86_64 baseline.
-            let (ta, tb) = unsafe {
-                (
-                    avx::within(xi, &cols, range.clone(), kc.h2, &mut a),
-                    sse::within(xi, &cols, range.clone(), kc.h2, &mut b),
-                )
-            };
-            assert_eq!((ta, &a), (tb, &b), "{range:?}");
+            // SAFETY: the CPU has AVX (checked above).
+            unsafe { avx::within(xi, &cols, std::slice::from_ref(range), kc.h2, &mut a) };
+            four_wide(std::slice::from_ref(range), &mut b);
+            assert_eq!(a, b, "{range:?}");
             n_hits = n_hits.max(a.len() - 1);
         }
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        // SAFETY: as above.
+        unsafe { avx::within(xi, &cols, &ranges, kc.h2, &mut a) };
+        four_wide(&ranges, &mut b);
+        assert_eq!(a, b, "all ranges in one call");
         assert!(n_hits > 20, "the test needs neighbours: {n_hits}");
         let index: Vec<u32> = (0..300).rev().step_by(3).collect();
         for len in (0..=33).chain([index.len()]) {
