@@ -136,8 +136,9 @@ fn pbf_apply(@builtin(global_invocation_id) gid: vec3<u32>) {
     vel[i] = vec4<f32>(c.v, 0.0);
 }
 
-// 4. XSPH: the new velocity v_i + c Σ_j (m/ρ_j)(v_j − v_i) W_ij into accel.xyz, and the
-// fastest approach of two neighbours, max (v_j − v_i)·x̂_ij, for the next plan.
+// 4. XSPH: the new velocity v_i + c Σ_j V0 (v_j − v_i) W_ij into accel.xyz, V0 = m/ρ0 the
+// rest volume (cpu/pbf.rs, step 5), and the fastest approach of two neighbours,
+// max (v_j − v_i)·x̂_ij, for the next plan.
 @compute @workgroup_size(WG)
 fn pbf_xsph(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
@@ -157,12 +158,12 @@ fn pbf_xsph(@builtin(global_invocation_id) gid: vec3<u32>) {
             if r2 < h2 {
                 let r = sqrt(r2);
                 let vji = vel[j].xyz - vi;
-                dv += vji * (m / scal[j].x * cubic(r));
+                dv += vji * cubic(r);
                 if r > 0.0 { approach = max(approach, dot(vji, x) / r); }
             }
         }
     }
-    accel[i] = vec4<f32>(vi + dv * params.pbf.xsph, accel[i].w);
+    accel[i] = vec4<f32>(vi + dv * (params.pbf.xsph * (m / params.fluid.rest_density)), accel[i].w);
     atomicMax(&step.v_approach_bits, float_bits(approach));
 }
 

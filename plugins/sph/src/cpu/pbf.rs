@@ -22,11 +22,15 @@
 //!    of Algorithm 1, without keeping x_i), clamped into the tank.
 //! 4. **the corrected state**: ρ_i and C_i at the final x*. The mean C_i is the substep's
 //!    density error: the error of the water the substep leaves, not the higher one its
-//!    last iteration set out to correct. These ρ_j are the ones of XSPH and vorticity.
-//! 5. **XSPH**: v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (eq. 17). The same pass finds the
-//!    fastest approach of two neighbours, u = max_ij (v_j − v_i)·x̂_ij with x̂_ij the unit
-//!    vector from j to i, for the next substep's approach condition (`timestep.rs`).
-//!    Skipped when `xsph` and `pbf_approach` are both 0.
+//!    last iteration set out to correct. These ρ_j are the ones of vorticity.
+//! 5. **XSPH**, in the same sweep as 4: v_i += c Σ_j V0 (v_j − v_i) W_ij (eq. 17, with the
+//!    rest volume V0 = m/ρ0 as the weight of a neighbour, so that c is a fraction of a full
+//!    neighbourhood's Σ_j V0 W_ij ≈ 1; the paper writes unit masses and densities). A
+//!    weight m/ρ_j would need the corrected densities before the sweep that sums them: a
+//!    sweep more, for a weight within the density error (≤ a few %) of V0. The same sweep
+//!    finds the fastest approach of two neighbours, u = max_ij (v_j − v_i)·x̂_ij with x̂_ij
+//!    the unit vector from j to i, for the next substep's approach condition
+//!    (`timestep.rs`). Skipped when `xsph` and `pbf_approach` are both 0.
 //! 6. **vorticity confinement** (`vorticity` > 0): ω_i = Σ_j (m/ρ_j)(v_j − v_i) × (−∇W_ij),
 //!    η_i = Σ_j (m/ρ_j)(|ω_j| − |ω_i|)∇W_ij, v_i += dt ε (η_i/|η_i| × ω_i) (eqs. 15–16).
 //!
@@ -66,8 +70,8 @@ impl Acc for LambdaSum {
     }
 }
 
-/// XSPH's sum Σ_j (m/ρ_j)(v_j − v_i) W_ij (xyz) and the largest squared approach speed of
-/// the particle's pairs (w).
+/// XSPH's sum Σ_j (v_j − v_i) W_ij (xyz) and the largest squared approach speed of the
+/// particle's pairs (w).
 #[derive(Clone, Copy)]
 pub(crate) struct XsphSum(Vec4);
 
@@ -80,6 +84,26 @@ impl Acc for XsphSum {
     }
 }
 
+/// The sums of the state a substep leaves (steps 4–5): (Σ_j W_ij, the neighbour count) in
+/// `density` (x, y), and XSPH's.
+#[derive(Clone, Copy)]
+pub(crate) struct StateSum {
+    density: Vec4,
+    xsph: XsphSum,
+}
+
+impl Acc for StateSum {
+    const ZERO: Self = Self {
+        density: Vec4::ZERO,
+        xsph: XsphSum::ZERO,
+    };
+    #[inline]
+    fn add(&mut self, o: Self) {
+        self.density += o.density;
+        self.xsph.add(o.xsph);
+    }
+}
+
 /// (−1, −1, −1, 1): (∇W_ij, W_ij) times it is (∇W_ji, W_ji).
 const REVERSE: Vec4 = Vec4::new(-1.0, -1.0, -1.0, 1.0);
 
@@ -88,13 +112,13 @@ const REVERSE: Vec4 = Vec4::new(-1.0, -1.0, -1.0, 1.0);
 pub(crate) struct PbfSums {
     v4: HalfSums<Vec4>,
     lambda: HalfSums<LambdaSum>,
-    xsph: HalfSums<XsphSum>,
+    state: HalfSums<StateSum>,
     mat: HalfSums<Mat3>,
 }
 
 impl PbfSums {
     pub(crate) fn bytes(&self) -> usize {
-        self.v4.bytes() + self.lambda.bytes() + self.xsph.bytes() + self.mat.bytes()
+        self.v4.bytes() + self.lambda.bytes() + self.state.bytes() + self.mat.bytes()
     }
 
     /// The fluid's part of ∇v of the last [`CpuSolver::pbf_velocity_gradient`].
@@ -166,12 +190,11 @@ impl CpuSolver {
             clamped += self.pbf_correct(dt);
         }
         // The state the iterations leave: its densities are the substep's density error
-        // (and the ρ_j of XSPH and vorticity), its kernel values theirs.
-        let err = self.pbf_density(true);
-        // XSPH also finds the fastest approach of two neighbours (the approach condition).
-        if self.params.xsph > 0.0 || self.params.pbf_approach > 0.0 {
-            self.xsph();
-        } else {
+        // (and the ρ_j of vorticity), its kernel values theirs; XSPH in the same sweep, which
+        // also finds the fastest approach of two neighbours (the approach condition).
+        let xsph = self.params.xsph > 0.0 || self.params.pbf_approach > 0.0;
+        let err = self.pbf_density(true, xsph);
+        if !xsph {
             self.v_approach = 0.0;
         }
         if self.params.vorticity > 0.0 {
@@ -228,30 +251,64 @@ impl CpuSolver {
     }
 
     /// ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib, m/ρ_i and the neighbour count over the rows, their
-    /// kernel re-evaluated at the current positions first when `refresh`. Returns the mean
-    /// compression, Σ max(ρ_i/ρ0 − 1, 0)/n.
-    pub(super) fn pbf_density(&mut self, refresh: bool) -> f32 {
+    /// kernel re-evaluated at the current positions first when `refresh`. With `xsph`, in
+    /// the same sweep, XSPH (5; Jacobi: the blended velocities into `accel`, then swapped
+    /// in) and the fastest approach of two neighbours at the velocities before it. Returns
+    /// the mean compression, Σ max(ρ_i/ρ0 − 1, 0)/n.
+    pub(super) fn pbf_density(&mut self, refresh: bool, xsph: bool) -> f32 {
         let (m, w0) = (self.mass, self.kc.cubic(0.0));
         let b = &self.boundary;
+        let (pos, vel) = (&self.pos, &self.vel);
         let sums = self.lists.sweep(
             refresh.then_some((&self.pos[..], b, &self.kc)),
-            &mut self.half.v4,
-            |_, _, g| {
-                let t = Vec4::new(g.w, 1.0, 0.0, 0.0);
-                (t, t)
+            &mut self.half.state,
+            |i, j, g| {
+                let density = Vec4::new(g.w, 1.0, 0.0, 0.0);
+                // Positions and velocities have w = 0, so their differences are vectors as
+                // they are.
+                let (a, b) = if xsph {
+                    let vji = vel[j] - vel[i];
+                    // The approach speed u = t/r, t = (v_j − v_i)·(x_i − x_j) > 0 where the two
+                    // come closer; the same for both. u² as t|t|/r², negative where they part
+                    // (below the sums' 0, so never the maximum): no branch on the sign, which
+                    // is a coin toss.
+                    let d = pos[i] - pos[j];
+                    let t = vji.dot(d);
+                    let u2 = t * t.abs() / d.length_squared().max(f32::MIN_POSITIVE);
+                    let a = vji * g.w;
+                    (a.with_w(u2), (-a).with_w(u2))
+                } else {
+                    (Vec4::ZERO, Vec4::ZERO)
+                };
+                (
+                    StateSum {
+                        density,
+                        xsph: XsphSum(a),
+                    },
+                    StateSum {
+                        density,
+                        xsph: XsphSum(b),
+                    },
+                )
             },
         );
         let (walls, rho0) = (&self.lists.boundary, self.params.rest_density);
+        // XSPH's c V0.
+        let blend = self.params.xsph * (m / rho0);
         let n = self.density.len().max(1);
-        let compression: f64 = self
+        let (compression, u2): (f64, f32) = self
             .density
             .par_iter_mut()
             .zip(self.neighbours.par_iter_mut())
             .zip(self.volume.par_iter_mut())
+            .zip(self.accel.par_iter_mut())
             .enumerate()
-            .map(|(i, ((rho, nb), vol))| {
+            .map(|(i, (((rho, nb), vol), out))| {
                 let (ks, wb) = walls.row(i);
-                let s = sums.get(i);
+                let StateSum {
+                    density: s,
+                    xsph: XsphSum(x),
+                } = sums.get(i);
                 *rho = (w0 + s.x) * m
                     + ks.iter()
                         .zip(wb)
@@ -259,9 +316,16 @@ impl CpuSolver {
                         .sum::<f32>();
                 *nb = 1 + s.y as u32 + ks.len() as u32;
                 *vol = m / *rho;
-                ((*rho - rho0).max(0.0) / rho0) as f64
+                if xsph {
+                    *out = (vel[i].truncate() + x.truncate() * blend).extend(0.0);
+                }
+                (((*rho - rho0).max(0.0) / rho0) as f64, x.w)
             })
-            .sum();
+            .reduce(|| (0.0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)));
+        if xsph {
+            self.v_approach = u2.sqrt();
+            std::mem::swap(&mut self.vel, &mut self.accel);
+        }
         (compression / n as f64) as f32
     }
 
@@ -339,39 +403,6 @@ impl CpuSolver {
                 hit as u32
             })
             .sum()
-    }
-
-    /// 5: XSPH, v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij, Jacobi (the blend into `accel`), and
-    /// the fastest approach of two neighbours at the velocities before it.
-    fn xsph(&mut self) {
-        let c = self.params.xsph;
-        let (pos, vel, vol) = (&self.pos, &self.vel, &self.volume);
-        // Positions and velocities have w = 0, so their differences are vectors as they are.
-        let sums = self.lists.sweep(None, &mut self.half.xsph, |i, j, g| {
-            let vji = vel[j] - vel[i];
-            // The approach speed u = t/r, t = (v_j − v_i)·(x_i − x_j) > 0 where the two come
-            // closer; the same for both. u² as t|t|/r², negative where they part (below the
-            // sums' 0, so never the maximum): no branch on the sign, which is a coin toss.
-            let d = pos[i] - pos[j];
-            let t = vji.dot(d);
-            let u2 = t * t.abs() / d.length_squared().max(f32::MIN_POSITIVE);
-            (
-                XsphSum((vji * (vol[j] * g.w)).with_w(u2)),
-                XsphSum((-vji * (vol[i] * g.w)).with_w(u2)),
-            )
-        });
-        self.v_approach = self
-            .accel
-            .par_iter_mut()
-            .enumerate()
-            .map(|(i, out)| {
-                let s = sums.get(i).0;
-                *out = (vel[i].truncate() + s.truncate() * c).extend(0.0);
-                s.w
-            })
-            .reduce(|| 0.0, f32::max)
-            .sqrt();
-        std::mem::swap(&mut self.vel, &mut self.accel);
     }
 
     /// 6: vorticity confinement (module docs); ω into `tmp4`, the new velocities into `accel`.
