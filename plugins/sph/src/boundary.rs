@@ -150,6 +150,7 @@ impl BoundarySet {
         let n = points.len();
         let pos: Vec<Vec4> = points.iter().map(|p| p.extend(0.0)).collect();
         let mut grid = UniformGrid::new(min, max, h, n);
+        grid.track_blocks();
         grid.build(&pos);
         let mut positions = vec![Vec4::ZERO; n];
         let mut psi_sorted = vec![0.0; n];
@@ -208,6 +209,7 @@ impl BoundarySet {
             self.grid_max(),
         );
         self.grid = UniformGrid::new(min, max, self.grid.cell_size, n);
+        self.grid.track_blocks();
         self.place(0.0);
         BodyHandle(id)
     }

@@ -33,6 +33,12 @@ pub struct UniformGrid {
     pub sorted: Vec<u32>,
     /// Particles found outside the grid at the last build (clamped into border cells).
     pub clamped: u32,
+    /// Per cell, whether any particle lies in the 27 cells around it: filled by `build`
+    /// once [`UniformGrid::track_blocks`] is called (empty until then), so that a walk
+    /// from a cell whose block is empty returns at once. For the walls' grid, which most
+    /// fluid particles walk far from any wall.
+    block_occupied: Vec<bool>,
+    track_blocks: bool,
 }
 
 impl UniformGrid {
@@ -58,7 +64,50 @@ impl UniformGrid {
             cell_start: vec![0; cells + 1],
             sorted: vec![0; capacity],
             clamped: 0,
+            block_occupied: Vec::new(),
+            track_blocks: false,
         }
+    }
+
+    /// From the next [`UniformGrid::build`] on, keep per cell whether its block of 27 cells
+    /// holds any particle, so that walks from empty blocks skip their 9 rows.
+    pub fn track_blocks(&mut self) {
+        self.track_blocks = true;
+    }
+
+    /// Per cell: whether its block of 27 cells (3 × 3 × 3, clipped at the grid's faces)
+    /// holds a particle, by one dilation along each axis of the occupied cells.
+    fn mark_blocks(&mut self) {
+        let d = self.dims;
+        let (nx, ny, nz) = (d.x as usize, d.y as usize, d.z as usize);
+        let at = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
+        let mut a: Vec<bool> = (0..nx * ny * nz)
+            .map(|c| self.cell_start[c + 1] > self.cell_start[c])
+            .collect();
+        let mut b = vec![false; a.len()];
+        for axis in 0..3 {
+            for z in 0..nz {
+                for y in 0..ny {
+                    for x in 0..nx {
+                        let (p, n) = ([x, y, z], [nx, ny, nz]);
+                        let k = p[axis];
+                        let mut q = p;
+                        let mut any = a[at(x, y, z)];
+                        if k > 0 {
+                            q[axis] = k - 1;
+                            any |= a[at(q[0], q[1], q[2])];
+                        }
+                        if k + 1 < n[axis] {
+                            q[axis] = k + 1;
+                            any |= a[at(q[0], q[1], q[2])];
+                        }
+                        b[at(x, y, z)] = any;
+                    }
+                }
+            }
+            std::mem::swap(&mut a, &mut b);
+        }
+        self.block_occupied = a;
     }
 
     /// Number of cells.
@@ -126,6 +175,9 @@ impl UniformGrid {
             self.cell_count[c] += 1;
             self.sorted[slot as usize] = i as u32;
         }
+        if self.track_blocks {
+            self.mark_blocks();
+        }
     }
 
     /// Calls `f(range)` for the slot ranges of the 27 cells around `p` (as 9 x-rows: the three
@@ -151,6 +203,9 @@ impl UniformGrid {
         let z0 = c.z.saturating_sub(1);
         let z1 = (c.z + 1).min(self.dims.z - 1);
         let mut out = CandidateRanges::default();
+        if self.block_occupied.get(self.linear(c) as usize) == Some(&false) {
+            return out;
+        }
         for z in z0..=z1 {
             for y in y0..=y1 {
                 let a = self.linear(UVec3::new(x0, y, z)) as usize;
@@ -251,7 +306,14 @@ mod tests {
     }
 
     fn check(points: &[Vec4], min: Vec3, max: Vec3, h: f32) -> u32 {
+        check_with(points, min, max, h, false)
+    }
+
+    fn check_with(points: &[Vec4], min: Vec3, max: Vec3, h: f32, blocks: bool) -> u32 {
         let mut g = UniformGrid::new(min, max, h, points.len());
+        if blocks {
+            g.track_blocks();
+        }
         g.build(points);
         let mut sorted_pos = vec![Vec4::ZERO; points.len()];
         permute(&g.sorted[..points.len()], points, &mut sorted_pos);
@@ -291,6 +353,39 @@ mod tests {
             })
             .collect();
         assert_eq!(check(&pts, min, max, h), 0);
+    }
+
+    #[test]
+    fn a_walk_from_an_empty_block_returns_at_once_and_misses_no_neighbour() {
+        // A sparse cloud: many cells, and blocks, hold none of its points.
+        let (min, max, h) = (Vec3::ZERO, Vec3::new(1.0, 0.6, 0.5), 0.05);
+        let mut rng = Rng(0x51F1_5EED);
+        let mut pts: Vec<Vec4> = (0..60)
+            .map(|_| Vec4::new(rng.f(), rng.f() * 0.6, rng.f() * 0.5, 0.0))
+            .collect();
+        // The same neighbours as brute force, from probes everywhere.
+        assert_eq!(check_with(&pts, min, max, h, true), 0);
+        let mut g = UniformGrid::new(min, max, h, pts.len());
+        g.track_blocks();
+        g.build(&pts);
+        let mut empty = 0;
+        for k in 0..2000 {
+            let p = Vec3::new(rng.f(), rng.f() * 0.6, rng.f() * 0.5);
+            let ranges = g.candidate_ranges(p);
+            let near = pts.iter().any(|q| (p - q.truncate()).length() < h);
+            if ranges.as_slice().is_empty() {
+                empty += 1;
+                assert!(!near, "probe {k} at {p} has a neighbour but no ranges");
+            }
+        }
+        // Much of the box is more than a cell from every point.
+        assert!(empty > 500, "{empty} empty walks");
+        // A grid without the tracking walks all 27 cells.
+        pts.truncate(1);
+        let mut g = UniformGrid::new(min, max, h, 1);
+        g.build(&pts);
+        let far = Vec3::new(0.9, 0.5, 0.4);
+        assert!(g.block_occupied.is_empty() && g.candidate_ranges(far).as_slice().is_empty());
     }
 
     #[test]
