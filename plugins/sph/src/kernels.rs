@@ -127,7 +127,7 @@ impl KernelConstants {
     }
 
     /// W_cubic and ∇W_cubic of one pair at once, without branches (the neighbour rows
-    /// evaluate it for every pair, four at a time in `pairs.rs`; a branch on q ≤ ½
+    /// evaluate it for every pair, eight or four at a time in `pairs.rs`; a branch on q ≤ ½
     /// mispredicts often). `d` = x_i − x_j, `r` = |d|. For q ≤ ½ the gradient
     /// l·q(3q − 2)·d/(r h) is l(3q − 2)·d/h², which needs no 1/r and is 0 at r = 0; for
     /// ½ < q < 1 it is −l(1 − q)²·d/(r h); both vanish for q ≥ 1.

@@ -9,7 +9,7 @@
 //! - [`setup`]     initial particle lattices (blocks, the reference dam break)
 //! - [`backend`]   the [`SphBackend`] trait both backends implement, and [`new_backend`]
 //! - [`cpu`]       the CPU reference backend (rayon); `neighbours`: its neighbour rows for
-//!   DFSPH and PBF, `pairs`: their per-pair loops four at a time
+//!   DFSPH and PBF, `pairs`: their per-pair loops eight (AVX) or four (SSE2) at a time
 //! - [`gpu`]       the GPU backend (wgpu compute, one pass per `shaders/sph/*.wgsl`)
 //! - [`validation`] cases with known answers and their error measures (accuracy report, tests)
 //! - [`plugin`]    the `water` effect: scene section, [`Water`] resource, systems

@@ -132,8 +132,8 @@ pub struct SphParams {
     /// accuracy report's head-on blobs gained 25–46 % kinetic energy at the real-time step.
     /// 0 turns the condition off.
     pub pbf_approach: f32,
-    /// PBF: XSPH viscosity c in v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (Schechter & Bridson
-    /// 2012; Macklin & Müller 2013 eq. 17), per substep.
+    /// PBF: XSPH viscosity c in v_i += c Σ_j V0 (v_j − v_i) W_ij, V0 = m/ρ0 (Schechter &
+    /// Bridson 2012; Macklin & Müller 2013 eq. 17; `cpu/pbf.rs` step 5), per substep.
     pub xsph: f32,
     /// PBF: vorticity confinement ε (m/s) in Δv_i = dt ε (N × ω_i), N = ∇|ω|/|∇|ω||
     /// (Fedkiw et al. 2001; Macklin & Müller 2013 eq. 16). 0 = off.
