@@ -38,6 +38,7 @@ pub struct UniformGrid {
     /// from a cell whose block is empty returns at once. For the walls' grid, which most
     /// fluid particles walk far from any wall.
     block_occupied: Vec<bool>,
+    block_scratch: Vec<bool>,
     track_blocks: bool,
 }
 
@@ -65,6 +66,7 @@ impl UniformGrid {
             sorted: vec![0; capacity],
             clamped: 0,
             block_occupied: Vec::new(),
+            block_scratch: Vec::new(),
             track_blocks: false,
         }
     }
@@ -76,38 +78,29 @@ impl UniformGrid {
     }
 
     /// Per cell: whether its block of 27 cells (3 × 3 × 3, clipped at the grid's faces)
-    /// holds a particle, by one dilation along each axis of the occupied cells.
+    /// holds a particle, by one dilation along each axis of the occupied cells (neighbours
+    /// along x, y and z are 1, dims.x and dims.x·dims.y cells apart). Reuses its buffers.
     fn mark_blocks(&mut self) {
-        let d = self.dims;
-        let (nx, ny, nz) = (d.x as usize, d.y as usize, d.z as usize);
-        let at = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
-        let mut a: Vec<bool> = (0..nx * ny * nz)
-            .map(|c| self.cell_start[c + 1] > self.cell_start[c])
-            .collect();
-        let mut b = vec![false; a.len()];
-        for axis in 0..3 {
-            for z in 0..nz {
-                for y in 0..ny {
-                    for x in 0..nx {
-                        let (p, n) = ([x, y, z], [nx, ny, nz]);
-                        let k = p[axis];
-                        let mut q = p;
-                        let mut any = a[at(x, y, z)];
-                        if k > 0 {
-                            q[axis] = k - 1;
-                            any |= a[at(q[0], q[1], q[2])];
-                        }
-                        if k + 1 < n[axis] {
-                            q[axis] = k + 1;
-                            any |= a[at(q[0], q[1], q[2])];
-                        }
-                        b[at(x, y, z)] = any;
-                    }
-                }
+        let n = [
+            self.dims.x as usize,
+            self.dims.y as usize,
+            self.dims.z as usize,
+        ];
+        let cells = n[0] * n[1] * n[2];
+        let mut a = std::mem::take(&mut self.block_occupied);
+        let mut b = std::mem::take(&mut self.block_scratch);
+        a.clear();
+        a.extend((0..cells).map(|c| self.cell_start[c + 1] > self.cell_start[c]));
+        b.clear();
+        b.resize(cells, false);
+        for (axis, stride) in [1, n[0], n[0] * n[1]].into_iter().enumerate() {
+            for c in 0..cells {
+                let k = c / stride % n[axis];
+                b[c] = a[c] || (k > 0 && a[c - stride]) || (k + 1 < n[axis] && a[c + stride]);
             }
             std::mem::swap(&mut a, &mut b);
         }
-        self.block_occupied = a;
+        (self.block_occupied, self.block_scratch) = (a, b);
     }
 
     /// Number of cells.

@@ -89,6 +89,16 @@ pub(crate) struct Rows {
 }
 
 impl Rows {
+    /// Σ_j w_j (∇W_ij, W_ij) over particle i's row, `w` the neighbours' weights (the walls'
+    /// ψ_b): what the walls add to a PBF sum.
+    #[inline]
+    pub(crate) fn weighted(&self, i: usize, w: &[f32]) -> Vec4 {
+        let (js, gs) = self.row(i);
+        js.iter()
+            .zip(gs)
+            .fold(Vec4::ZERO, |acc, (&j, g)| acc + *g * w[j as usize])
+    }
+
     /// Particle i's neighbours (slots in their set) and (∇W(x_i − x_j), W(|x_i − x_j|)).
     #[inline]
     pub(crate) fn row(&self, i: usize) -> (&[u32], &[Vec4]) {

@@ -1,8 +1,8 @@
-//! The per-pair loops the neighbour rows spend their time in, four pairs at a time: the
-//! distance test of the grid walk ([`within`]) and the cubic kernel of a row
+//! The per-pair loops the neighbour rows spend their time in, a group of pairs at a time:
+//! the distance test of the grid walk ([`within`]) and the cubic kernel of a row
 //! ([`row_kernels`]). On x86_64 they take eight pairs at a time with AVX where the CPU has
-//! it (detected at run time), four with SSE2 (part of the x86_64 baseline) for the rest of a
-//! row and where it has not; elsewhere the scalar form. All forms do the same operations in
+//! it (detected at run time), four with SSE2 (part of the x86_64 baseline) for rows shorter
+//! than eight and where it has not; elsewhere the scalar form. All forms do the same operations in
 //! the same order (no fused multiply-add), and IEEE arithmetic rounds each the same at any
 //! width, so they give the same bits (`the_wide_forms_equal_the_scalar_ones`,
 //! `the_eight_wide_forms_equal_the_four_wide_ones`).

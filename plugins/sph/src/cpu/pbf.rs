@@ -304,17 +304,12 @@ impl CpuSolver {
             .zip(self.accel.par_iter_mut())
             .enumerate()
             .map(|(i, (((rho, nb), vol), out))| {
-                let (ks, wb) = walls.row(i);
                 let StateSum {
                     density: s,
                     xsph: XsphSum(x),
                 } = sums.get(i);
-                *rho = (w0 + s.x) * m
-                    + ks.iter()
-                        .zip(wb)
-                        .map(|(&k, g)| b.psi[k as usize] * g.w)
-                        .sum::<f32>();
-                *nb = 1 + s.y as u32 + ks.len() as u32;
+                *rho = (w0 + s.x) * m + walls.weighted(i, &b.psi).w;
+                *nb = 1 + s.y as u32 + walls.row(i).0.len() as u32;
                 *vol = m / *rho;
                 if xsph {
                     *out = (vel[i].truncate() + x.truncate() * blend).extend(0.0);
@@ -348,12 +343,7 @@ impl CpuSolver {
         let walls = &self.lists.boundary;
         self.p_rho2.par_iter_mut().enumerate().for_each(|(i, lam)| {
             let LambdaSum { grad_w, sq } = sums.get(i);
-            let (ks, gb) = walls.row(i);
-            let mut wall = Vec4::ZERO;
-            for (&k, g) in ks.iter().zip(gb) {
-                wall += *g * b.psi[k as usize];
-            }
-            let sum = (grad_w + Vec4::new(0.0, 0.0, 0.0, w0)) * m + wall;
+            let sum = (grad_w + Vec4::new(0.0, 0.0, 0.0, w0)) * m + walls.weighted(i, &b.psi);
             let (d, grad_i, g2) = (sum.w, sum.truncate(), (sq.x + sq.y + sq.z) * m * m);
             let c = (d / rho0 - 1.0).max(0.0);
             let denom = (grad_i.length_squared() + g2) / (rho0 * rho0) + eps;
@@ -390,10 +380,7 @@ impl CpuSolver {
                 *lsum += li;
                 let mut dx = sums.get(i) * m;
                 if li != 0.0 {
-                    let (ks, gs) = walls.row(i);
-                    for (&k, g) in ks.iter().zip(gs) {
-                        dx += *g * (b.psi[k as usize] * mir * li);
-                    }
+                    dx += walls.weighted(i, &b.psi) * (mir * li);
                 }
                 let dx = dx.truncate() * inv_rho0;
                 let mut vi = v.truncate() + dx * inv_dt;
