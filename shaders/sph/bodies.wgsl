@@ -53,7 +53,7 @@ fn move_bodies(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let body = bodies[b];
-    let t = body.angular.w + step.simulated - step.dt;
+    let t = body.angular.w + step.lead + step.simulated - step.dt;
     let c = body.position.xyz + body.linear.xyz * t;
     let q = quat_mul(quat_from_scaled_axis(body.angular.xyz * t), body.rotation);
     let x = c + quat_rotate(q, src.xyz);
@@ -71,7 +71,7 @@ fn accumulate_impulses(@builtin(global_invocation_id) gid: vec3<u32>) {
     let b = bsrc_body[k];
     if b == STATIC { return; }
     let body = bodies[b];
-    let t = body.angular.w + step.simulated - step.dt;
+    let t = body.angular.w + step.lead + step.simulated - step.dt;
     let c = body.position.xyz + body.linear.xyz * t;
     let f = bforce_in[slot].xyz * step.dt;
     // w: time with fluid neighbours (BodyForce::wetted).

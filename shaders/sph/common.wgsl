@@ -86,6 +86,10 @@ struct DtConditions {
     time_epsilon: f32,       // remaining time below this counts as none
     max_substeps: u32,       // per frame
     approach: f32,           // pbf: pbf_approach × spacing (m), 0 = off (timestep.rs)
+    carry: u32,              // 1: FrameSubsteps::Carry, each substep its whole limit
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 };
 
 // The pressure solve: equation of state options, walls, the DFSPH iteration.
@@ -135,7 +139,7 @@ struct Params {
 // GPU-side step bookkeeping; the CPU reads it back asynchronously for the report.
 struct StepState {
     frame_dt: f32,           // written by the CPU each frame
-    remaining: f32,          // simulated time still owed (carried across frames)
+    remaining: f32,          // simulated time still owed (carried across frames; < 0: ahead)
     dt: f32,                 // this substep's dt; 0 = nothing to do
     simulated: f32,          // this frame
     dt_min: f32,
@@ -161,6 +165,7 @@ struct StepState {
     flow_speed_max: f32,     // max |v|
     flow_valid: u32,         // 1: the flow fields are this frame's
     v_approach_bits: atomic<u32>, // pbf: the fastest approach of two neighbours, last substep
+    lead: f32,               // how far the water's clock was ahead at the frame's start (Carry)
 };
 
 // ---------------------------------------------------------------- shared bind group (0)

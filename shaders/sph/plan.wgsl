@@ -3,6 +3,8 @@
 
 @compute @workgroup_size(1)
 fn begin_frame() {
+    // Carry: the last frame's last substep may have ended past it (remaining < 0).
+    step.lead = max(-step.remaining, 0.0);
     step.remaining += step.frame_dt;
     step.simulated = 0.0;
     step.substeps = 0u;
@@ -20,7 +22,8 @@ fn begin_frame() {
 // from Rust by gpu/plan.rs).
 override LIMIT_SLACK: f32 = 0.0;
 
-// timestep.rs adaptive_dt + substeps_for_frame, one substep at a time.
+// timestep.rs adaptive_dt, then substeps_for_frame (Even) or carried_substep (Carry), one
+// substep at a time.
 @compute @workgroup_size(1)
 fn plan() {
     let v_max = bitcast<f32>(atomicLoad(&step.v_max_bits));
@@ -34,12 +37,13 @@ fn plan() {
     let eps = params.dt_conditions.time_epsilon;
     let max_substeps = params.dt_conditions.max_substeps;
     let left = max_substeps - min(step.substeps, max_substeps);
-    if step.remaining <= eps || left == 0u {
-        step.dt = 0.0;
+    if step.fixed_dt > 0.0 {
+        // CpuSolver::step: one substep of exactly this dt, whatever the frames owe.
+        if step.substeps == 0u && left > 0u { commit_dt(step.fixed_dt); } else { step.dt = 0.0; }
         return;
     }
-    if step.fixed_dt > 0.0 {
-        commit_dt(min(step.fixed_dt, step.remaining));
+    if step.remaining <= eps || left == 0u {
+        step.dt = 0.0;
         return;
     }
     let h = params.kernel.h;
@@ -62,9 +66,14 @@ fn plan() {
     if nu > 0.0 { let c = cond.viscous * h * h / nu; if c > 0.0 && c < dt { dt = c; } }
     if a_max > 0.0 { let c = cond.force * sqrt(h / a_max); if c > 0.0 && c < dt { dt = c; } }
     if v_approach > 0.0 { let c = cond.approach / v_approach; if c > 0.0 && c < dt { dt = c; } }
-    let n = max(ceil(step.remaining / dt * (1.0 - LIMIT_SLACK)), 1.0);
-    if n <= f32(left) {
-        dt = step.remaining / n;
+    if cond.carry != 0u {
+        // timestep.rs carried_substep: the whole limit, or the frame's end within the slack.
+        if abs(step.remaining - dt) <= LIMIT_SLACK * dt { dt = step.remaining; }
+    } else {
+        let n = max(ceil(step.remaining / dt * (1.0 - LIMIT_SLACK)), 1.0);
+        if n <= f32(left) {
+            dt = step.remaining / n;
+        }
     }
     commit_dt(dt);
 }
@@ -73,7 +82,10 @@ fn commit_dt(dt: f32) {
     let eps = params.dt_conditions.time_epsilon;
     step.dt = dt;
     step.remaining -= dt;
-    if step.remaining < eps { step.remaining = 0.0; }
+    // Even: a residue below eps is none. Carry keeps what the substep ran past the frame.
+    if abs(step.remaining) < eps || (step.remaining < eps && params.dt_conditions.carry == 0u) {
+        step.remaining = 0.0;
+    }
     step.simulated += dt;
     step.substeps += 1u;
     step.dt_min = min(step.dt_min, dt);

@@ -232,11 +232,13 @@ impl BoundarySet {
         !self.bodies.is_empty()
     }
 
-    /// Sets a body's motion for the coming frame (its clock restarts at 0).
-    pub fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
+    /// Sets a body's motion for the coming frame; its clock restarts at `t0` (s), where the
+    /// water's clock is past the frame's start (the solver's lead, 0 but with
+    /// [`crate::FrameSubsteps::Carry`]).
+    pub fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion, t0: f32) {
         if let Some(b) = self.bodies.get_mut(body.0 as usize) {
             b.motion = motion;
-            b.t = 0.0;
+            b.t = t0;
         }
     }
 

@@ -30,9 +30,10 @@
 use crate::params::{SolverKind, SphParams};
 
 /// PBF keeps at least this many iterations, the fewest that stay stable at the default
-/// approach condition ([`crate::params::PBF_APPROACH`], a spacing per substep). With 3 the
-/// accuracy report's head-on blobs gain 86 % kinetic energy at level 2 and 49 % at level 3
-/// (4 iterations: none); 3 iterations keep it only at half a spacing per substep, and
+/// approach condition ([`crate::params::PBF_APPROACH`], 0.9 spacings per substep). With 3
+/// the accuracy report's head-on blobs gained 86 % kinetic energy at level 2 and 49 % at
+/// level 3 (4 iterations: none; measured with even substeps and a spacing per substep); 3
+/// iterations kept it only at half a spacing per substep, and
 /// there `scenes/default.toml` takes 2.85 substeps a frame against 2.15 at 4 iterations,
 /// the same 8.6 iterations a frame, so that rung would save nothing. (Before the approach
 /// condition, 3 was the floor: the default scene over 3 s reached 6.8 m/s and 3.9 %

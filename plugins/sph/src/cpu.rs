@@ -44,9 +44,9 @@ use crate::boundary::{BodyForce, BodyHandle, BodyMotion, BoundarySet};
 use crate::grid::{UniformGrid, permute};
 use crate::kernels::KernelConstants;
 use crate::neighbours::NeighbourLists;
-use crate::params::{SolverKind, SphParams, Tank};
+use crate::params::{FrameSubsteps, SolverKind, SphParams, Tank};
 use crate::setup::fluid_height;
-use crate::timestep::{adaptive_dt, substeps_for_frame};
+use crate::timestep::{adaptive_dt, carried_substep, substeps_for_frame};
 use glam::{Mat3, Vec3, Vec4};
 use rayon::prelude::*;
 
@@ -72,7 +72,10 @@ pub struct StepReport {
     pub dt_max: f32,
     /// Σ dt actually simulated (s).
     pub simulated_time: f32,
-    /// The frame time asked for (s).
+    /// The time the frame owed (s): the frame's time, less the lead the water's clock had
+    /// at its start ([`crate::FrameSubsteps::Carry`]; ≤ 0 when that lead was a whole frame),
+    /// plus, on the GPU, the time earlier frames could not cover. With `Carry`
+    /// `simulated_time` may exceed it by less than one substep: the new lead.
     pub requested_time: f32,
     /// The substep cap bound: `simulated_time < requested_time`.
     pub capped: bool,
@@ -306,6 +309,8 @@ pub struct CpuSolver {
     v_max: f32,
     /// PBF: the fastest approach of two fluid neighbours in the last substep (m/s).
     v_approach: f32,
+    /// How far the water's clock is ahead of the frames' ([`FrameSubsteps::Carry`], s).
+    lead: f32,
     a_max: f32,
     /// Largest density at the last density pass (kg/m³), for the Tait sound speed.
     rho_max: f32,
@@ -387,6 +392,7 @@ impl CpuSolver {
             shear: Vec::new(),
             v_max: 0.0,
             v_approach: 0.0,
+            lead: 0.0,
             a_max: params.gravity.length(),
             rho_max: params.rest_density,
             time: 0.0,
@@ -412,25 +418,41 @@ impl CpuSolver {
         self.substep(dt);
     }
 
-    /// Advance by `frame_dt` in adaptive substeps (each bounded by the CFL, viscous and force
-    /// conditions, spread evenly over what remains) so that Σ dt = frame_dt, unless
-    /// `max_substeps_per_frame` binds (then `StepReport::capped`). Derived fields, if
-    /// requested, are computed at the end.
+    /// Advance by `frame_dt` in adaptive substeps, each bounded by the CFL, viscous, force
+    /// and approach conditions ([`crate::timestep`]):
+    /// - [`FrameSubsteps::Even`]: spread evenly over what remains, so that Σ dt = frame_dt;
+    /// - [`FrameSubsteps::Carry`]: each as long as its limit, until the frame's time less
+    ///   the water's lead ([`Self::lead`]) is covered; the last may end past the frame,
+    ///   which becomes the next lead.
+    ///
+    /// Unless `max_substeps_per_frame` binds (then `StepReport::capped`). Derived fields,
+    /// if requested, are computed at the end. A frame that takes no substep (its time
+    /// within the lead) keeps the bodies' forces of the last one that did.
     pub fn advance(&mut self, frame_dt: f32) -> StepReport {
-        self.boundary.reset_impulses();
+        let frame_dt = frame_dt.max(0.0);
+        let owed = frame_dt - self.lead;
         let mut rep = StepReport {
-            requested_time: frame_dt.max(0.0),
+            requested_time: owed,
             dt_min: f32::INFINITY,
             ..Default::default()
         };
         let cap = self.params.max_substeps_per_frame;
-        let mut remaining = frame_dt.max(0.0);
+        let carry = self.params.frame_substeps == FrameSubsteps::Carry;
+        let mut remaining = owed;
         // Stop at a rounding residue rather than taking a tiny last substep.
-        let eps = 1e-6 * frame_dt.max(0.0);
+        let eps = 1e-6 * frame_dt;
         while remaining > eps && rep.substeps < cap {
-            let (n, dt) = substeps_for_frame(remaining, self.dt_limit(), cap - rep.substeps);
-            if n == 0 {
-                break;
+            let limit = self.dt_limit();
+            let dt = if carry {
+                carried_substep(remaining, limit)
+            } else {
+                match substeps_for_frame(remaining, limit, cap - rep.substeps) {
+                    (0, _) => break,
+                    (_, dt) => dt,
+                }
+            };
+            if rep.substeps == 0 {
+                self.boundary.reset_impulses();
             }
             let st = self.substep(dt);
             rep.substeps += 1;
@@ -447,6 +469,7 @@ impl CpuSolver {
         if rep.substeps == 0 {
             rep.dt_min = 0.0;
         }
+        self.lead = (-remaining).max(0.0);
         rep.capped = remaining > eps;
         rep.v_max = self.v_max;
         if self.derived.speed || self.derived.shear_rate {
@@ -457,6 +480,12 @@ impl CpuSolver {
         }
         self.last_report = rep;
         rep
+    }
+
+    /// How far the water's clock is ahead of the frames' (s): 0 with
+    /// [`FrameSubsteps::Even`], less than one substep with [`FrameSubsteps::Carry`].
+    pub fn lead(&self) -> f32 {
+        self.lead
     }
 
     /// The last `advance`'s report (the CPU has nothing in flight to wait for).
@@ -489,9 +518,10 @@ impl CpuSolver {
         self.boundary.add_body(local_points, psi, motion)
     }
 
-    /// The body's motion for the coming frame: its particles move with it every substep.
+    /// The body's motion for the coming frame, from the frame's start: its particles move
+    /// with it every substep, from where it is at the water's clock (the lead ahead).
     pub fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
-        self.boundary.set_body_motion(body, motion);
+        self.boundary.set_body_motion(body, motion, self.lead);
     }
 
     /// The fluid's mean force and torque on each body over the last `advance` or `step`

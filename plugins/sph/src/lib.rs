@@ -33,7 +33,7 @@ pub use backend::{Backend, NewBody, ParticleData, Snapshot, SphBackend, new_back
 pub use boundary::{BodyForce, BodyHandle, BodyMotion};
 pub use cpu::{CpuSolver, DerivedFields, FlowStats, StepReport, VelocityInput};
 pub use gpu::GpuSolver;
-pub use params::{SolverKind, SphParams};
+pub use params::{FrameSubsteps, SolverKind, SphParams};
 pub use plugin::{FluidBlock, SphPlugin, Water, WaterBuilder, WaterConfig, WaterSet};
 
 pub mod prelude {

@@ -60,6 +60,37 @@ impl std::fmt::Display for SolverKind {
     }
 }
 
+/// How a frame's time is cut into substeps ([`crate::CpuSolver::advance`],
+/// `shaders/sph/plan.wgsl`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum FrameSubsteps {
+    /// The frame's time in equal substeps, as few as the step limit allows: Σ dt is the
+    /// frame's time exactly. A limit just under half a frame costs a whole third substep.
+    #[default]
+    Even,
+    /// Each substep as long as its limit allows. The last one may end past the frame: the
+    /// water's clock then leads the frame clock by less than one substep, and the next frame
+    /// owes that much less (a fixed-step loop's accumulator, with the simulation ahead
+    /// rather than behind). PBF's default: with its two or three substeps a frame, rounding
+    /// up to whole substeps per frame cost 23 % more substeps on the reference dam break
+    /// (165 against 134 for its first second).
+    Carry,
+}
+
+impl FrameSubsteps {
+    /// Both, in a fixed order.
+    pub const ALL: [FrameSubsteps; 2] = [FrameSubsteps::Even, FrameSubsteps::Carry];
+
+    /// The scene-file name: "even" or "carry".
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FrameSubsteps::Even => "even",
+            FrameSubsteps::Carry => "carry",
+        }
+    }
+}
+
 /// The closed tank, an axis-aligned box in metres (y up): the engine's, shared by every
 /// plugin.
 pub use noctiluca_engine::scene::Tank;
@@ -102,6 +133,9 @@ pub struct SphParams {
     pub dt_max: f32,
     /// At most this many substeps per `advance` call; beyond it the frame simulates less time.
     pub max_substeps_per_frame: u32,
+    /// How a frame's time is cut into substeps ([`FrameSubsteps`]; pbf: `Carry` in
+    /// [`SphParams::for_solver`]).
+    pub frame_substeps: FrameSubsteps,
     /// DFSPH: mean relative density error target per solve (e.g. 0.001 = 0.1 %).
     pub density_tolerance: f32,
     /// DFSPH: iteration cap per solve.
@@ -170,6 +204,7 @@ impl Default for SphParams {
             force_dt_factor: 0.25,
             dt_max: 1.0 / 240.0,
             max_substeps_per_frame: 200,
+            frame_substeps: FrameSubsteps::Even,
             density_tolerance: 0.001,
             max_iterations: 100,
             min_iterations: 2,
@@ -191,11 +226,13 @@ impl Default for SphParams {
 /// (Macklin & Müller 2013 run 2–4 substeps per frame). The SPH solvers keep `dt_max` 1/240 s.
 pub const PBF_DT_MAX: f32 = 1.0 / 120.0;
 
-/// PBF's [`SphParams::pbf_approach`] when none is given: a spacing per substep. With the
-/// default 4 iterations the accuracy report's head-on blobs keep their kinetic energy at
-/// levels 2 and 3 (growth 0 and 0.5 %, against 46 % and 25 % without the condition); with
-/// 3 iterations they need 0.5.
-pub const PBF_APPROACH: f32 = 1.0;
+/// PBF's [`SphParams::pbf_approach`] when none is given: 0.9 spacings per substep. The
+/// accuracy report's head-on blobs (levels 2 and 3, 4 or 5 iterations, substeps carried
+/// across frames so that each takes its whole limit) keep their kinetic energy at 0.8 and
+/// 0.9 and gain 33–66 % at 1.0 and 1.1: an overlap of a spacing or more is thrown apart
+/// faster than it closed (`tests/pbf.rs`). With even substeps, which run below the limit
+/// in most frames, 1.0 had kept it.
+pub const PBF_APPROACH: f32 = 0.9;
 
 /// PBF's CFL number when none is given: a particle may cross the support radius in a
 /// substep (its neighbour rows are found at the predicted positions), the largest
@@ -204,7 +241,7 @@ pub const PBF_CFL: f32 = 1.0;
 
 impl SphParams {
     /// The defaults for `solver`: [`SphParams::default`] with that solver, and for pbf
-    /// [`PBF_DT_MAX`] and [`PBF_CFL`].
+    /// [`PBF_DT_MAX`], [`PBF_CFL`] and [`FrameSubsteps::Carry`].
     pub fn for_solver(solver: SolverKind) -> Self {
         let d = Self::default();
         if solver == SolverKind::Pbf {
@@ -212,6 +249,7 @@ impl SphParams {
                 solver,
                 dt_max: PBF_DT_MAX,
                 cfl_factor: PBF_CFL,
+                frame_substeps: FrameSubsteps::Carry,
                 ..d
             }
         } else {

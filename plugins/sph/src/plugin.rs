@@ -10,7 +10,7 @@ use crate::boundary::{BodyForce, BodyHandle, BodyMotion};
 use crate::budget::{Change, FrameBudget};
 use crate::cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
 use crate::gpu::GpuSolver;
-use crate::params::{SolverKind, SphParams};
+use crate::params::{FrameSubsteps, SolverKind, SphParams};
 use crate::setup::lattice_block;
 use noctiluca_engine::key;
 use noctiluca_engine::prelude::*;
@@ -302,6 +302,11 @@ const SOLVERS: &[(&str, SolverKind)] = &[
 
 const BACKENDS: &[(&str, Backend)] = &[("cpu", Backend::Cpu), ("gpu", Backend::Gpu)];
 
+const FRAME_SUBSTEPS: &[(&str, FrameSubsteps)] = &[
+    ("even", FrameSubsteps::Even),
+    ("carry", FrameSubsteps::Carry),
+];
+
 /// Water, wall and prop particles together, at most (the scene's budget).
 pub use noctiluca_engine::scene::MAX_PARTICLES;
 
@@ -351,6 +356,7 @@ const KEYS: &[Key<WaterConfig>] = &[
     key!(f32 "viscous_dt_factor" => params.viscous_dt_factor, Bounds::above_to(0.0, 1.0), "", "viscous condition dt ≤ factor · C h²/ν (C: 0.125 mueller2003, 0.0625 wcsph and dfsph)"),
     key!(f32 "force_dt_factor" => params.force_dt_factor, Bounds::above_to(0.0, 1.0), "", "force condition dt ≤ factor · √(h / a_max)"),
     key!(f32 "dt_max" => params.dt_max, Bounds::above_to(0.0, 1.0), "s", "largest substep (pbf: 1/120 s unless given)"),
+    key!(choice "substeps" => params.frame_substeps, FRAME_SUBSTEPS, "", "how a frame is cut into substeps: even (equal ones that end on the frame) or carry (each as long as the step limit allows; the water's clock may lead the frame's by less than one; pbf's unless given)"),
     key!(u32 "max_substeps" => params.max_substeps_per_frame, 1..=100_000, "", "substeps per frame at most (beyond: the frame simulates less time)"),
     key!(f32 "density_tolerance" => params.density_tolerance, Bounds::above_to(0.0, 0.5), "", "dfsph: mean relative density error per solve"),
     key!(u32 "max_iterations" => params.max_iterations, 1..=10_000, "", "dfsph: iterations per solve at most"),
@@ -405,6 +411,9 @@ impl Effect for SphPlugin {
             }
             if !r.contains("cfl") {
                 config.params.cfl_factor = crate::params::PBF_CFL;
+            }
+            if !r.contains("substeps") {
+                config.params.frame_substeps = FrameSubsteps::Carry;
             }
         }
         let tank = scene.tank;

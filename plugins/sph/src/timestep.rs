@@ -98,6 +98,17 @@ pub fn viscous_dt_coefficient(solver: SolverKind) -> f32 {
 /// quarter more work for 8e-7 s.
 pub const LIMIT_SLACK: f32 = 1e-4;
 
+/// A substep of [`crate::FrameSubsteps::Carry`] with `remaining` s of the frame owed: the
+/// whole limit, which may run past the frame, or `remaining` itself where it is within
+/// [`LIMIT_SLACK`] of the limit (so that a frame of whole limits ends on the frame).
+pub fn carried_substep(remaining: f32, dt_limit: f32) -> f32 {
+    if (remaining - dt_limit).abs() <= LIMIT_SLACK * dt_limit {
+        remaining
+    } else {
+        dt_limit
+    }
+}
+
 /// Split `frame_dt` into `n` equal substeps no longer than `dt_limit` (to [`LIMIT_SLACK`]),
 /// with n ≤ `max_substeps`. Returns (n, dt) with n·dt = frame_dt, unless the cap binds: then
 /// (max_substeps, dt_limit), and the frame simulates only n·dt_limit < frame_dt ("a huge
@@ -205,6 +216,23 @@ mod tests {
         assert_eq!(substeps_for_frame(0.0, 1e-3, 10), (0, 0.0));
         // A frame a hair longer than four limits takes four substeps.
         assert_eq!(substeps_for_frame(0.0166667, 1.0 / 240.0, 1000).0, 4);
+    }
+
+    #[test]
+    fn a_carried_substep_takes_its_whole_limit_unless_the_frame_ends_within_the_slack() {
+        let lim = 1.0 / 120.0;
+        // Whatever the frame owes, the whole limit: 1.5 limits take two, running past.
+        assert_eq!(carried_substep(1.5 * lim, lim), lim);
+        assert_eq!(carried_substep(0.5 * lim, lim), lim);
+        assert_eq!(carried_substep(3.0 * lim, lim), lim);
+        // A frame of whole limits ends on the frame, not a rounding residue past it.
+        for r in [
+            lim * (1.0 + 0.5 * LIMIT_SLACK),
+            lim * (1.0 - 0.5 * LIMIT_SLACK),
+        ] {
+            assert_eq!(carried_substep(r, lim), r);
+        }
+        assert_eq!(carried_substep(lim * (1.0 + 2.0 * LIMIT_SLACK), lim), lim);
     }
 
     #[test]

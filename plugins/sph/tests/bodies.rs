@@ -28,6 +28,18 @@ fn with_box(
         kinematic_viscosity: 0.01,
         ..Default::default()
     };
+    with_box_in(params, center, half, level, motion, backend)
+}
+
+/// [`with_box`] with the solver's `params`.
+fn with_box_in(
+    params: SphParams,
+    center: Vec3,
+    half: Vec3,
+    level: f32,
+    motion: BodyMotion,
+    backend: Backend,
+) -> Box<dyn SphBackend> {
     let tank = Tank::new(Vec3::ZERO, Vec3::new(0.3, 0.35, 0.3));
     let lo = center - half - Vec3::splat(0.5 * S);
     let hi = center + half + Vec3::splat(0.5 * S);
@@ -296,5 +308,80 @@ fn water_resource_bodies_on_both_backends() {
         // The GPU plans its substeps on the device from the previous frame's state and may
         // choose a slightly different dt sequence than the CPU: 5 % of the peak.
         assert!((*a - *b).length() < 0.05 * peak, "CPU {a} vs GPU {b}");
+    }
+}
+
+/// A box pushed through the water by a motion set at each frame's start (as the props
+/// plugin does), under PBF whose substeps are carried across frames (`dt_max` 1/100 s
+/// against 60 Hz frames, so the water's clock leads the frames' by up to a substep).
+/// Returns each frame's (body force, the water's lead after it), and the body clock after
+/// each frame on the CPU.
+fn pushed_box_with_carried_substeps(backend: Backend) -> (Vec<(Vec3, f32)>, Vec<f32>) {
+    let (c, half) = (Vec3::new(0.1, 0.1, 0.15), Vec3::splat(0.05));
+    let v = Vec3::new(0.5, 0.0, 0.0);
+    let at = |t: f32| BodyMotion {
+        position: c + v * t,
+        rotation: Quat::IDENTITY,
+        linear_velocity: v,
+        angular_velocity: Vec3::ZERO,
+    };
+    let params = SphParams {
+        spacing: S,
+        dt_max: 0.01,
+        ..SphParams::for_solver(SolverKind::Pbf)
+    };
+    let mut sim = with_box_in(params, c, half, 0.2, at(0.0), backend);
+    let frame = 1.0 / 60.0;
+    let (mut out, mut clocks) = (Vec::new(), Vec::new());
+    for f in 0..5 {
+        sim.set_body_motion(noctiluca_sph::BodyHandle(0), at(f as f32 * frame));
+        sim.advance(frame);
+        let r = sim.sync();
+        if let Some(cpu) = sim.as_cpu() {
+            clocks.push(
+                cpu.boundary()
+                    .body_motion(noctiluca_sph::BodyHandle(0))
+                    .unwrap()
+                    .1,
+            );
+        }
+        out.push((force(sim.as_mut()), r.simulated_time - r.requested_time));
+    }
+    (out, clocks)
+}
+
+/// The body's clock starts at the water's lead: after each frame it reads the water's time
+/// since the frame's start (the frame plus the new lead), so the box is where its motion
+/// puts it at the water's time.
+#[test]
+fn a_body_set_at_each_frame_start_moves_on_the_waters_clock() {
+    let (frames, clocks) = pushed_box_with_carried_substeps(Backend::Cpu);
+    let frame = 1.0 / 60.0;
+    for (f, ((_, lead), t)) in frames.iter().zip(&clocks).enumerate() {
+        assert!(
+            (t - (frame + lead)).abs() < 1e-6,
+            "frame {f}: body clock {t} s, the water {} s past the frame's start",
+            frame + lead
+        );
+    }
+    assert!(
+        frames.iter().filter(|(_, lead)| *lead > 1e-3).count() >= 3,
+        "the water led the frames: {frames:?}"
+    );
+}
+
+/// The GPU adds the same lead to its body clocks (`step.lead`, bodies.wgsl): the forces on
+/// the pushed box follow the CPU's frame by frame.
+#[test]
+fn gpu_body_forces_follow_cpu_with_carried_substeps() {
+    let (cpu, _) = pushed_box_with_carried_substeps(Backend::Cpu);
+    let (gpu, _) = pushed_box_with_carried_substeps(Backend::Gpu);
+    for (f, ((fc, lc), (fg, lg))) in cpu.iter().zip(&gpu).enumerate() {
+        eprintln!("frame {f}: CPU {fc} N (lead {lc:.4}), GPU {fg} N (lead {lg:.4})");
+        assert!((lc - lg).abs() < 1e-6, "frame {f}: leads {lc} vs {lg}");
+        assert!(
+            (*fc - *fg).length() < 2e-2 * fc.length().max(1.0),
+            "frame {f}: CPU {fc} vs GPU {fg}"
+        );
     }
 }

@@ -69,10 +69,11 @@ fn run(
     }
     clock.finish(backend, &tag);
     println!(
-        "{tag}: {} frames, v_max {v_peak:.3} m/s, peak mean speed {peak:.3}, density error {err_peak:.4}, E_max/E0 {:.4}, max carry {:.2e} s ({:.1} s wall)",
+        "{tag}: {} frames, v_max {v_peak:.3} m/s, peak mean speed {peak:.3}, density error {err_peak:.4}, E_max/E0 {:.4}, max carry {:.2e} s, max lead {:.2e} s ({:.1} s wall)",
         clock.frames,
         e_peak / e0,
         clock.max_carry,
+        clock.max_lead,
         t_wall.elapsed().as_secs_f32()
     );
     (snap, peak)
@@ -105,13 +106,15 @@ on_both_backends!(
     huge_requested_frame_dt_is_capped,
 );
 
-/// pbf runs at its real-time step, two substeps per 60 Hz frame; the others at the default
-/// dt cap (1/240 s) under their own conditions.
+/// pbf runs at its real-time step, two substeps per 60 Hz frame or as many as its limit
+/// needs, carried across frames; the others at the default dt cap (1/240 s) under their own
+/// conditions, in even substeps.
 fn p(solver: SolverKind) -> SphParams {
     let d = SphParams::for_solver(solver);
     SphParams {
         dt_max: d.dt_max,
         cfl_factor: d.cfl_factor,
+        frame_substeps: d.frame_substeps,
         ..params(solver, 0.025)
     }
 }

@@ -97,22 +97,33 @@ fn more_iterations_leave_the_water_less_compressed() {
 /// without gravity at 1 m/s, and the collision may only dissipate kinetic energy. At PBF's
 /// real-time step (1/120 s) the blobs close in by a particle spacing in one substep; the
 /// projection then throws them apart faster than they met. The approach condition
-/// (`pbf_approach`, a spacing per substep) keeps the energy; without it the collision gains
-/// tens of per cent. Returns (energy growth, energy at the end over the start).
+/// (`pbf_approach`, 0.9 spacings per substep) keeps the energy; without it, and at a whole
+/// spacing per substep (each substep takes its whole limit: `FrameSubsteps::Carry`), the
+/// collision gains tens of per cent. Returns (energy growth, energy at the end over the
+/// start).
 fn colliding_blobs(approach: f32) -> (f64, f64) {
     let (mut case, mut drift) = noctiluca_sph::validation::drift(SolverKind::Pbf, 2, 1.0);
+    assert_eq!(
+        case.scenario.params.frame_substeps,
+        noctiluca_sph::FrameSubsteps::Carry
+    );
     case.scenario.params.pbf_approach = approach;
     case.observe_on_cpu(&mut drift).unwrap();
     (drift.energy_growth(), drift.energy_end_over_start())
 }
 
 #[test]
-fn colliding_blobs_keep_their_energy_when_neighbours_may_close_in_a_spacing_per_substep() {
+fn colliding_blobs_keep_their_energy_when_neighbours_may_close_in_under_a_spacing_per_substep() {
     let (growth, end) = colliding_blobs(noctiluca_sph::params::PBF_APPROACH);
     eprintln!("with the approach condition: growth {growth:.2e}, end {end:.3}");
     assert!(growth < 1e-3, "energy growth {growth}");
     assert!(end < 0.9, "the collision dissipates: {end}");
-    let (growth, _) = colliding_blobs(0.0);
-    eprintln!("without: growth {growth:.2e}");
-    assert!(growth > 0.1, "the case no longer shows the gain: {growth}");
+    for approach in [1.0, 0.0] {
+        let (growth, _) = colliding_blobs(approach);
+        eprintln!("{approach} spacings per substep (0: no limit): growth {growth:.2e}");
+        assert!(
+            growth > 0.1,
+            "at {approach} the case no longer shows the gain: {growth}"
+        );
+    }
 }

@@ -196,7 +196,11 @@ impl Bodies {
             let sums = forces.len() * 32;
             let state: StepState =
                 bytemuck::pod_read_unaligned(&bytes[sums..sums + std::mem::size_of::<StepState>()]);
-            let d = state.simulated.max(f32::MIN_POSITIVE);
+            // A frame within the water's lead took no substep: keep the last forces.
+            if state.simulated <= 0.0 {
+                return;
+            }
+            let d = state.simulated;
             let counts = boundary.body_particle_counts();
             for (b, (f, n)) in forces.iter_mut().zip(counts).enumerate() {
                 let v: [Vec4; 2] = bytemuck::pod_read_unaligned(&bytes[b * 32..b * 32 + 32]);
@@ -227,7 +231,8 @@ impl GpuSolver {
         if i >= b.motions.len() {
             return;
         }
-        b.boundary.set_body_motion(body, motion);
+        // The GPU adds the water's lead (`step.lead`, plan.wgsl) to the clock itself.
+        b.boundary.set_body_motion(body, motion, 0.0);
         b.motions[i] = BodyGpu::new(motion, 0.0);
         self.ctx.write(
             &b.buffers.bodies,

@@ -437,7 +437,7 @@ impl GpuSolver {
     /// whose readback has arrived (usually the previous one); [`GpuSolver::sync`] waits.
     pub fn advance(&mut self, frame_dt: f32) -> StepReport {
         self.poll_reports();
-        let owed = frame_dt + self.report_remaining();
+        let owed = frame_dt + self.report_owed();
         let k = plan::substeps_for(owed, self.dt_estimate, &self.params);
         self.record_frame(frame_dt, k, None);
         self.advance_body_clocks(frame_dt);
@@ -445,8 +445,10 @@ impl GpuSolver {
         self.report
     }
 
-    fn report_remaining(&self) -> f32 {
-        (self.report.requested_time - self.report.simulated_time).max(0.0)
+    /// What the last report's frame left owing (s): < 0 when its last substep ran past it
+    /// ([`crate::FrameSubsteps::Carry`]).
+    fn report_owed(&self) -> f32 {
+        self.report.requested_time - self.report.simulated_time
     }
 
     /// Waits for the GPU and returns the report of the last submitted frame.

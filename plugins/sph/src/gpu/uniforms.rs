@@ -88,6 +88,11 @@ pub(crate) struct DtConditions {
     pub max_substeps: u32,
     /// pbf: `pbf_approach` × spacing (m), the approach condition's numerator; 0: off.
     pub approach: f32,
+    /// 1: [`crate::FrameSubsteps::Carry`], each substep its whole limit; 0: `Even`.
+    pub carry: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
 }
 
 /// The pressure solve: equation of state options, walls, the DFSPH iteration.
@@ -212,6 +217,8 @@ impl Params {
                 } else {
                     0.0
                 },
+                carry: (params.frame_substeps == crate::FrameSubsteps::Carry) as u32,
+                ..Default::default()
             },
             solve: SolveUniform {
                 density_tolerance: params.density_tolerance,
@@ -293,6 +300,7 @@ pub(crate) struct StepState {
     pub flow_speed_max: f32,
     pub flow_valid: u32,
     pub v_approach_bits: u32,
+    pub lead: f32,
 }
 
 /// A velocity input (`struct GpuVelocityInput` in inputs.wgsl).
@@ -427,7 +435,10 @@ mirrored! {
     KernelConstants { h, h2, inv_h, poly6, spiky, visc_lap, cubic_k, cubic_l },
     FluidUniform { gravity, mass, rest_density, stiffness, tait_b, tait_gamma },
     ViscosityUniform { kinematic, boundary, _pad0, _pad1 },
-    DtConditions { cfl, viscous, force, dt_max, sound_speed, time_epsilon, max_substeps, approach },
+    DtConditions {
+        cfl, viscous, force, dt_max, sound_speed, time_epsilon, max_substeps, approach, carry,
+        _pad0, _pad1, _pad2,
+    },
     SolveUniform {
         density_tolerance, alpha_threshold, min_iterations, max_iterations,
         clamp_negative_pressure, wall_mirror, _pad0, _pad1,
@@ -439,7 +450,7 @@ mirrored! {
         frame_dt, remaining, dt, simulated, dt_min, dt_max, max_density_error, last_error,
         substeps, iterations, max_it_substep, it, converged, solve_mode, v_max_bits, a_max_bits,
         clamped, grid_clamped, v_max_prev, a_max_prev, fixed_dt, rho_max_bits,
-        flow_speed_sum, flow_energy_sum, flow_speed_max, flow_valid, v_approach_bits,
+        flow_speed_sum, flow_energy_sum, flow_speed_max, flow_valid, v_approach_bits, lead,
     },
     GpuVelocityInput { center_radius, velocity_rate },
     BodyGpu { position, rotation, linear, angular },

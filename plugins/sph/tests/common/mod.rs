@@ -242,19 +242,31 @@ impl Sim {
 
 /// Checks that the frames cover the requested time.
 ///
-/// - CPU: every frame simulates exactly what it was asked (`!capped`).
-/// - GPU: the number of substeps a frame dispatches is estimated from the previous frame, and
-///   time they could not cover is carried into the next frame (`requested_time` includes the
-///   carry, `capped` means "carried"). So: each frame's request is the frame time plus the
-///   previous carry (no time lost or invented), the carry never exceeds one frame, and
-///   [`FrameClock::finish`] checks Σ simulated = Σ requested within one frame.
+/// Each frame owes its own time plus what the last one left owing: `requested_time` is
+/// that, and `requested_time − simulated_time` what this one leaves (no time lost or
+/// invented).
+/// - [`noctiluca_sph::FrameSubsteps::Carry`] (both backends): the last substep may run past
+///   the frame, by less than one substep; the next frame owes that much less.
+/// - CPU: every frame covers what it owes (`!capped`).
+/// - GPU: the number of substeps a frame dispatches is estimated from the previous frame,
+///   and time they could not cover is carried into the next frame (`capped` means
+///   "carried"), never more than one frame.
+///
+/// [`FrameClock::finish`] checks Σ simulated = Σ requested within one frame on the GPU and
+/// one substep on the CPU.
 pub struct FrameClock {
     pub frame_dt: f32,
     pub frames: u32,
     pub requested: f64,
     pub simulated: f64,
+    /// The most a frame carried into the next (s).
     pub max_carry: f32,
-    carry: f32,
+    /// The most a frame ran past what it owed (s): the water's lead.
+    pub max_lead: f32,
+    /// The longest substep so far (s).
+    pub max_dt: f32,
+    /// What the last frame left owing (< 0: ran past it).
+    owing: f32,
 }
 
 impl FrameClock {
@@ -265,7 +277,9 @@ impl FrameClock {
             requested: 0.0,
             simulated: 0.0,
             max_carry: 0.0,
-            carry: 0.0,
+            max_lead: 0.0,
+            max_dt: 0.0,
+            owing: 0.0,
         }
     }
 
@@ -274,6 +288,31 @@ impl FrameClock {
         self.frames += 1;
         self.requested += self.frame_dt as f64;
         self.simulated += r.simulated_time as f64;
+        self.max_dt = self.max_dt.max(r.dt_max);
+        // f32 bookkeeping (remaining −= dt over ≤ a few hundred substeps): rounding is ~1e-9
+        // s per operation; 1e-6 s is 6e-5 of a frame.
+        let tol = 1e-6;
+        // The CPU carries its lead but drops a residue below 1e-6 of the frame.
+        let carried = if self.owing < 0.0 || backend == Backend::Gpu {
+            self.owing
+        } else {
+            0.0
+        };
+        let owed = self.frame_dt + carried;
+        assert!(
+            (r.requested_time - owed).abs() < tol,
+            "{tag}: frame {f} requested {} != frame {} + owed {}",
+            r.requested_time,
+            self.frame_dt,
+            self.owing
+        );
+        let owing = r.requested_time - r.simulated_time;
+        let lead = (-owing).max(0.0);
+        assert!(
+            lead <= self.max_dt * (1.0 + noctiluca_sph::timestep::LIMIT_SLACK) + tol,
+            "{tag}: frame {f} ran {lead} s past what it owed (> one substep, {} s)",
+            self.max_dt
+        );
         match backend {
             Backend::Cpu => {
                 assert!(
@@ -283,34 +322,28 @@ impl FrameClock {
                 );
             }
             Backend::Gpu => {
-                // f32 bookkeeping on the GPU (remaining −= dt over ≤ a few hundred substeps):
-                // rounding is ~1e-9 s per operation; 1e-6 s is 6e-5 of a frame.
-                let tol = 1e-6;
                 assert!(
-                    (r.requested_time - (self.frame_dt + self.carry)).abs() < tol,
-                    "{tag}: frame {f} requested {} != frame {} + carry {}",
-                    r.requested_time,
-                    self.frame_dt,
-                    self.carry
-                );
-                let carry = (r.requested_time - r.simulated_time).max(0.0);
-                assert!(
-                    carry <= self.frame_dt + tol,
-                    "{tag}: frame {f} carries {carry} s (> one frame; {} substeps)",
+                    owing <= self.frame_dt + tol,
+                    "{tag}: frame {f} carries {owing} s (> one frame; {} substeps)",
                     r.substeps
                 );
-                self.carry = carry;
-                self.max_carry = self.max_carry.max(carry);
             }
         }
+        self.owing = owing;
+        self.max_carry = self.max_carry.max(owing);
+        self.max_lead = self.max_lead.max(lead);
     }
 
-    /// Σ simulated = Σ requested: exactly (per frame) on the CPU, within one frame on the GPU.
+    /// Σ simulated = Σ requested: within one substep (the lead) on the CPU, within one frame
+    /// on the GPU.
     pub fn finish(&self, backend: Backend, tag: &str) {
         let lag = self.requested - self.simulated;
         let tol = match backend {
-            Backend::Cpu => 1e-5 * self.frames as f64 * self.frame_dt as f64,
-            Backend::Gpu => self.frame_dt as f64 + 1e-6,
+            Backend::Cpu => {
+                1e-5 * self.frames as f64 * self.frame_dt as f64
+                    + self.max_dt as f64 * (1.0 + noctiluca_sph::timestep::LIMIT_SLACK as f64)
+            }
+            Backend::Gpu => (self.frame_dt + self.max_dt) as f64 + 1e-6,
         };
         assert!(
             lag.abs() <= tol,

@@ -1,0 +1,120 @@
+//! How frames are cut into substeps (`FrameSubsteps`), on both backends: even substeps end
+//! on every frame; carried ones take their whole limit and let the water's clock lead the
+//! frames' by less than one substep.
+
+mod common;
+use common::*;
+use glam::Vec3;
+use noctiluca_sph::params::{SolverKind, SphParams};
+use noctiluca_sph::setup::Scenario;
+use noctiluca_sph::{FrameSubsteps, StepReport};
+
+/// Still water under PBF whose step limit is `dt_max` = 1/100 s throughout (nothing moves
+/// fast enough for another condition to bind), a limit that does not divide a 60 Hz frame.
+fn still_water(frame_substeps: FrameSubsteps) -> Scenario {
+    let prm = SphParams {
+        dt_max: 0.01,
+        frame_substeps,
+        ..SphParams::for_solver(SolverKind::Pbf)
+    };
+    Scenario::new(
+        tank(0.2, 0.2, 0.1),
+        SphParams {
+            spacing: 0.02,
+            ..prm
+        },
+    )
+    .block(Vec3::ZERO, Vec3::new(0.2, 0.08, 0.1), Vec3::ZERO)
+}
+
+/// `frames` frames of `frame_dt`: the reports, and the lead after each (simulated − owed).
+fn run(sc: &Scenario, backend: Backend, frame_dt: f32, frames: u32) -> Vec<(StepReport, f32)> {
+    let mut s = build_sim(sc, backend);
+    (0..frames)
+        .map(|_| {
+            let r = s.advance(frame_dt);
+            (r, r.simulated_time - r.requested_time)
+        })
+        .collect()
+}
+
+fn carried_substeps_take_their_whole_limit_and_the_next_frame_owes_what_the_last_ran_past(
+    backend: Backend,
+) {
+    let tag = backend.as_str();
+    let frame = 1.0 / 60.0;
+    let lim = 0.01;
+    let carried = run(&still_water(FrameSubsteps::Carry), backend, frame, 30);
+    let mut lead = 0.0f32;
+    for (f, (r, new_lead)) in carried.iter().enumerate() {
+        assert!(
+            (r.requested_time - (frame - lead)).abs() < 1e-6,
+            "{tag}: frame {f} owed {} after a lead of {lead}",
+            r.requested_time
+        );
+        assert!(
+            (r.dt_min - lim).abs() < 1e-6 && (r.dt_max - lim).abs() < 1e-6,
+            "{tag}: frame {f}: substeps of {}–{} s, not the limit {lim}",
+            r.dt_min,
+            r.dt_max
+        );
+        assert!(
+            (-1e-6..lim).contains(new_lead),
+            "{tag}: frame {f} ran {new_lead} s past what it owed"
+        );
+        assert!(!r.capped, "{tag}: frame {f}");
+        lead = new_lead.max(0.0);
+    }
+    // 0.5 s in 50 substeps of 1/100 s (5 per 3 frames), where even ones take 2 per frame.
+    let substeps = |rs: &[(StepReport, f32)]| rs.iter().map(|(r, _)| r.substeps).sum::<u32>();
+    assert_eq!(substeps(&carried), 50, "{tag}");
+    let even = run(&still_water(FrameSubsteps::Even), backend, frame, 30);
+    assert_eq!(substeps(&even), 60, "{tag}");
+    for (f, (r, lead)) in even.iter().enumerate() {
+        assert!(
+            (r.simulated_time - frame).abs() < 1e-6 && lead.abs() < 1e-6,
+            "{tag}: an even frame {f} ends on the frame: {r:?}"
+        );
+    }
+    // Frames shorter than the lead (240 Hz) take no substep and owe the rest.
+    let fast = run(&still_water(FrameSubsteps::Carry), backend, 1.0 / 240.0, 24);
+    let idle = fast.iter().filter(|(r, _)| r.substeps == 0).count();
+    assert!(idle >= 8, "{tag}: {idle} frames within the lead");
+    let simulated: f32 = fast.iter().map(|(r, _)| r.simulated_time).sum();
+    assert!(
+        (simulated - 0.1).abs() < lim,
+        "{tag}: 0.1 s of frames simulated {simulated} s"
+    );
+}
+
+#[test]
+fn carried_substeps_take_their_whole_limit_and_the_next_frame_owes_what_the_last_ran_past_cpu() {
+    carried_substeps_take_their_whole_limit_and_the_next_frame_owes_what_the_last_ran_past(
+        Backend::Cpu,
+    );
+}
+
+#[test]
+fn carried_substeps_take_their_whole_limit_and_the_next_frame_owes_what_the_last_ran_past_gpu() {
+    carried_substeps_take_their_whole_limit_and_the_next_frame_owes_what_the_last_ran_past(
+        Backend::Gpu,
+    );
+}
+
+/// PBF and only PBF carries unless told otherwise: the SPH solvers' many substeps a frame
+/// lose little to rounding up, and their tests and validation cases end on every frame.
+#[test]
+fn pbf_carries_its_substeps_across_frames_by_default() {
+    for solver in SolverKind::ALL {
+        let want = if solver == SolverKind::Pbf {
+            FrameSubsteps::Carry
+        } else {
+            FrameSubsteps::Even
+        };
+        assert_eq!(
+            SphParams::for_solver(solver).frame_substeps,
+            want,
+            "{solver}"
+        );
+    }
+}
