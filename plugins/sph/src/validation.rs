@@ -43,16 +43,18 @@ pub struct Case {
 
 impl Case {
     /// Runs the case to its end on the CPU backend, frame by frame, showing `obs` the
-    /// initial state and every frame (the report's runner, `bench accuracy`, times the
+    /// initial state and every frame at the water's own time (the frames' plus the lead of
+    /// [`crate::FrameSubsteps::Carry`]; the report's runner, `bench accuracy`, times the
     /// frames and shows only those from `observe_from`).
     pub fn observe_on_cpu(&self, obs: &mut dyn Observer) -> Result<(), String> {
         let mut water = self.scenario.backend(crate::Backend::Cpu, None)?;
-        let mut t = 0.0;
-        obs.frame(t, &water.snapshot());
+        let (mut t, mut water_t) = (0.0, 0.0);
+        obs.frame(water_t, &water.snapshot());
         while t < self.duration - 1e-4 {
             water.advance(self.frame);
+            water_t += water.sync().simulated_time;
             t += self.frame;
-            obs.frame(t, &water.snapshot());
+            obs.frame(water_t, &water.snapshot());
         }
         Ok(())
     }
@@ -60,7 +62,7 @@ impl Case {
 
 /// What a case observes each frame, and its error at the end.
 pub trait Observer {
-    /// The state at simulated time `t` (s), after a frame.
+    /// The state at the water's simulated time `t` (s), after a frame.
     fn frame(&mut self, t: f32, state: &Snapshot);
     /// The case's error measure (lower is better; None: it could not be measured).
     fn error(&self) -> Option<f64>;

@@ -118,3 +118,38 @@ fn pbf_carries_its_substeps_across_frames_by_default() {
         );
     }
 }
+
+/// A validation case shows its observer the water at the water's own time: with substeps
+/// carried past frames shorter than the step (the dam break's 5 ms against PBF's 1/120 s
+/// at the release), that is the frames' time plus the lead, not the frames' alone.
+#[test]
+fn validation_cases_observe_the_water_at_its_own_time() {
+    use noctiluca_sph::Snapshot;
+    use noctiluca_sph::validation::{Case, Observer};
+    struct Times(Vec<f32>);
+    impl Observer for Times {
+        fn frame(&mut self, t: f32, _: &Snapshot) {
+            self.0.push(t);
+        }
+        fn error(&self) -> Option<f64> {
+            None
+        }
+    }
+    let case = Case {
+        scenario: still_water(FrameSubsteps::Carry),
+        duration: 0.05,
+        frame: 1.0 / 200.0,
+        observe_from: 0.0,
+    };
+    let mut times = Times(Vec::new());
+    case.observe_on_cpu(&mut times).unwrap();
+    // Substeps of 1/100 s from the first 5 ms frame on: 0.01, 0.01, 0.02, 0.02, ...
+    let want: Vec<f32> = (0..=10u32).map(|k| 0.01 * k.div_ceil(2) as f32).collect();
+    assert_eq!(times.0.len(), want.len());
+    for (k, (t, w)) in times.0.iter().zip(&want).enumerate() {
+        assert!(
+            (t - w).abs() < 1e-6,
+            "frame {k}: observed at {t} s, the water at {w} s"
+        );
+    }
+}

@@ -49,11 +49,15 @@ fn simulate(
     let mut wall_s = 0.0;
     let mut substeps = 0u64;
     let mut stable = true;
+    // The water's own time: the frames' plus the lead of carried substeps.
+    let mut water_t = 0.0f32;
     for f in 1..=frames {
         let t0 = Instant::now();
         water.advance(case.frame);
-        substeps += water.sync().substeps as u64;
+        let r = water.sync();
         wall_s += t0.elapsed().as_secs_f64();
+        substeps += r.substeps as u64;
+        water_t += r.simulated_time;
         let t = f as f32 * case.frame;
         if t + 1e-6 >= case.observe_from || f == frames {
             let state = water.snapshot();
@@ -61,7 +65,7 @@ fn simulate(
                 stable = false;
                 break;
             }
-            obs.frame(t, &state);
+            obs.frame(water_t, &state);
         }
     }
     Ok(Simulated {
