@@ -183,3 +183,43 @@ fn a_scene_asking_for_an_unstable_setting_loads_with_a_warning_that_says_why() {
         ScenePlan::parse(SourceFile::new("calm.toml", calm), &noctiluca::registry()).unwrap();
     assert!(plan.warnings.is_empty(), "{:?}", plan.warnings);
 }
+
+/// `[water] substeps`: PBF carries its substeps across frames unless the scene asks for
+/// even ones; the other solvers cut frames evenly unless asked to carry; anything else is
+/// refused with the key, the value and the choices.
+#[test]
+fn a_pbf_scene_carries_its_substeps_unless_it_asks_for_even_ones() {
+    use noctiluca_sph::{FrameSubsteps, SolverKind};
+    let dir = std::env::temp_dir().join(format!("noctiluca-substeps-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = |solver: &str, substeps: &str| {
+        format!(
+            "effects = [\"water\"]\n[tank]\nmax = [0.2, 0.2, 0.2]\n[water]\nspacing = 0.04\nsolver = \"{solver}\"\n{substeps}"
+        )
+    };
+    for (solver, key, want) in [
+        ("pbf", "", FrameSubsteps::Carry),
+        ("pbf", "substeps = \"even\"\n", FrameSubsteps::Even),
+        ("wcsph", "", FrameSubsteps::Even),
+        ("wcsph", "substeps = \"carry\"\n", FrameSubsteps::Carry),
+    ] {
+        let scene = scene_file(&dir, "water.toml", &text(solver, key));
+        let app = build(&scene, EngineOptions::default());
+        let params = app
+            .world()
+            .resource::<noctiluca_sph::Water>()
+            .solver()
+            .params()
+            .clone();
+        assert_eq!(params.solver, SolverKind::parse(solver).unwrap());
+        assert_eq!(params.frame_substeps, want, "{solver} {key:?}");
+    }
+    let scene = scene_file(&dir, "bad.toml", &text("pbf", "substeps = \"ahead\"\n"));
+    let err = ScenePlan::load(&scene, &noctiluca::registry())
+        .unwrap_err()
+        .to_string();
+    for part in ["bad.toml", "substeps", "ahead", "even", "carry"] {
+        assert!(err.contains(part), "{part} missing from: {err}");
+    }
+    std::fs::remove_dir_all(dir).ok();
+}
