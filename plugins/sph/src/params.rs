@@ -74,21 +74,9 @@ pub enum FrameSubsteps {
     /// owes that much less (a fixed-step loop's accumulator, with the simulation ahead
     /// rather than behind). PBF's default: with its two or three substeps a frame, rounding
     /// up to whole substeps per frame cost 23 % more substeps on the reference dam break
-    /// (165 against 134 for its first second).
+    /// (165 against 134 for its first second, the approach condition at a spacing; 146 at
+    /// its default 0.9, which carried substeps need).
     Carry,
-}
-
-impl FrameSubsteps {
-    /// Both, in a fixed order.
-    pub const ALL: [FrameSubsteps; 2] = [FrameSubsteps::Even, FrameSubsteps::Carry];
-
-    /// The scene-file name: "even" or "carry".
-    pub fn as_str(self) -> &'static str {
-        match self {
-            FrameSubsteps::Even => "even",
-            FrameSubsteps::Carry => "carry",
-        }
-    }
 }
 
 /// The closed tank, an axis-aligned box in metres (y up): the engine's, shared by every

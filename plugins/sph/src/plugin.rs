@@ -404,17 +404,18 @@ impl Effect for SphPlugin {
     fn from_scene(scene: &SceneCommon, r: &SectionReader) -> Self {
         let mut config = WaterConfig::default();
         r.read_keys(KEYS, &mut config);
-        // PBF's own step defaults (`SphParams::for_solver`) where the scene gives none.
-        if config.params.solver == SolverKind::Pbf {
-            if !r.contains("dt_max") {
-                config.params.dt_max = crate::params::PBF_DT_MAX;
-            }
-            if !r.contains("cfl") {
-                config.params.cfl_factor = crate::params::PBF_CFL;
-            }
-            if !r.contains("substeps") {
-                config.params.frame_substeps = FrameSubsteps::Carry;
-            }
+        // The solver's own step defaults (`SphParams::for_solver`: PBF's) where the scene
+        // gives none.
+        let own = SphParams::for_solver(config.params.solver);
+        let p = &mut config.params;
+        if !r.contains("dt_max") {
+            p.dt_max = own.dt_max;
+        }
+        if !r.contains("cfl") {
+            p.cfl_factor = own.cfl_factor;
+        }
+        if !r.contains("substeps") {
+            p.frame_substeps = own.frame_substeps;
         }
         let tank = scene.tank;
         let mut blocks = Vec::new();

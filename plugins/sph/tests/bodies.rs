@@ -12,27 +12,19 @@ use noctiluca_sph::{BodyMotion, NewBody, SphBackend, new_backend};
 const S: f32 = 0.025;
 const SOLVER_B: SolverKind = SolverKind::Dfsph;
 
-/// A tank with water to `level`, a box of half extents `half` at `center` (the fluid
-/// lattice leaves the box and half a spacing around it empty), on `backend`.
-fn with_box(
-    solver: SolverKind,
-    center: Vec3,
-    half: Vec3,
-    level: f32,
-    motion: BodyMotion,
-    backend: Backend,
-) -> Box<dyn SphBackend> {
-    let params = SphParams {
+/// The box tests' water: `solver` at spacing [`S`], ν = 0.01 m²/s.
+fn box_params(solver: SolverKind) -> SphParams {
+    SphParams {
         solver,
         spacing: S,
         kinematic_viscosity: 0.01,
         ..Default::default()
-    };
-    with_box_in(params, center, half, level, motion, backend)
+    }
 }
 
-/// [`with_box`] with the solver's `params`.
-fn with_box_in(
+/// A tank with water to `level`, a box of half extents `half` at `center` (the fluid
+/// lattice leaves the box and half a spacing around it empty), on `backend`.
+fn with_box(
     params: SphParams,
     center: Vec3,
     half: Vec3,
@@ -96,7 +88,7 @@ fn buoyancy(backend: Backend) {
         position: c,
         ..Default::default()
     };
-    let mut sim = with_box(SOLVER_B, c, half, 0.275, motion, backend);
+    let mut sim = with_box(box_params(SOLVER_B), c, half, 0.275, motion, backend);
     let mut sum = Vec3::ZERO;
     let frames = 60; // 1 s: the initial settling has died down
     for f in 0..frames {
@@ -144,7 +136,7 @@ fn stroke(backend: Backend) {
         linear_velocity: Vec3::new(speed, 0.0, 0.0),
         angular_velocity: Vec3::ZERO,
     };
-    let mut sim = with_box(SolverKind::Wcsph, c, half, 0.2, motion, backend);
+    let mut sim = with_box(box_params(SolverKind::Wcsph), c, half, 0.2, motion, backend);
     let frames = 8; // 0.13 s: the box travels 0.13 m of the 0.3 m tank
     let mut drag = 0.0;
     for _ in 0..frames {
@@ -221,8 +213,22 @@ fn gpu_body_forces_match_cpu() {
         linear_velocity: Vec3::new(0.5, 0.0, 0.0),
         angular_velocity: Vec3::new(0.0, 2.0, 0.0),
     };
-    let mut cpu = with_box(SolverKind::Wcsph, c, half, 0.2, motion, Backend::Cpu);
-    let mut g = with_box(SolverKind::Wcsph, c, half, 0.2, motion, Backend::Gpu);
+    let mut cpu = with_box(
+        box_params(SolverKind::Wcsph),
+        c,
+        half,
+        0.2,
+        motion,
+        Backend::Cpu,
+    );
+    let mut g = with_box(
+        box_params(SolverKind::Wcsph),
+        c,
+        half,
+        0.2,
+        motion,
+        Backend::Gpu,
+    );
     for _ in 0..100 {
         cpu.step(5e-4);
         g.step(5e-4);
@@ -330,7 +336,7 @@ fn pushed_box_with_carried_substeps(backend: Backend) -> (Vec<(Vec3, f32)>, Vec<
         dt_max: 0.01,
         ..SphParams::for_solver(SolverKind::Pbf)
     };
-    let mut sim = with_box_in(params, c, half, 0.2, at(0.0), backend);
+    let mut sim = with_box(params, c, half, 0.2, at(0.0), backend);
     let frame = 1.0 / 60.0;
     let (mut out, mut clocks) = (Vec::new(), Vec::new());
     for f in 0..5 {
