@@ -213,22 +213,8 @@ fn gpu_body_forces_match_cpu() {
         linear_velocity: Vec3::new(0.5, 0.0, 0.0),
         angular_velocity: Vec3::new(0.0, 2.0, 0.0),
     };
-    let mut cpu = with_box(
-        box_params(SolverKind::Wcsph),
-        c,
-        half,
-        0.2,
-        motion,
-        Backend::Cpu,
-    );
-    let mut g = with_box(
-        box_params(SolverKind::Wcsph),
-        c,
-        half,
-        0.2,
-        motion,
-        Backend::Gpu,
-    );
+    let on = |backend| with_box(box_params(SolverKind::Wcsph), c, half, 0.2, motion, backend);
+    let (mut cpu, mut g) = (on(Backend::Cpu), on(Backend::Gpu));
     for _ in 0..100 {
         cpu.step(5e-4);
         g.step(5e-4);
