@@ -112,7 +112,7 @@ struct PbfUniform {
     inv_w_dq: f32,           // 1/W(Δq)
     xsph: f32,               // XSPH c
     vorticity: f32,          // vorticity confinement ε (m/s)
-    _pad0: u32,
+    guard: f32,              // the guard's mean compression (0: off)
     _pad1: u32,
 };
 

@@ -24,6 +24,18 @@ fn arm_solve() {
     solve_args[3] = max((n + SCAN_WG - 1u) / SCAN_WG, 1u);
 }
 
+// PBF's guard (cpu/pbf.rs step 7), after a substep's density error `err`: the doubled
+// iterations it ran (armed by the substep before, dispatched from solve_args) counted for
+// the report, and those of the next substep armed where the water is more compressed than
+// the guard allows.
+fn pbf_guard(err: f32) {
+    if solve_args[0] != 0u {
+        step.iterations += params.pbf.iterations;
+        step.max_it_substep = max(step.max_it_substep, 2u * params.pbf.iterations);
+    }
+    if err > params.pbf.guard { arm_solve(); } else { disarm_solve(); }
+}
+
 var<workgroup> red_tmp: array<f32, SCAN_WG>;
 
 // Per-workgroup sums of aux.y (the per-particle error) into partials.
@@ -63,6 +75,7 @@ fn finish_error(@builtin(local_invocation_id) lid: vec3<u32>) {
     let err = red_tmp[0] / f32(max(params.counts.fluid, 1u));
     if mode == 0u {
         step.max_density_error = max(step.max_density_error, err);
+        if SOLVER == PBF && params.pbf.guard > 0.0 { pbf_guard(err); }
         return;
     }
     if step.converged != 0u { return; }

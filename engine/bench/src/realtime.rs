@@ -47,6 +47,10 @@ pub(crate) struct RealtimeBench {
     /// PBF's relaxation ε (`pbf_relaxation`), one case each (default: the solver's).
     #[arg(long, value_delimiter = ',')]
     pbf_relaxation: Vec<f32>,
+    /// PBF's guard (`pbf_guard`, a mean compression: twice the iterations after a substep
+    /// that leaves more; 0: off), one case each (default: the solver's).
+    #[arg(long, value_delimiter = ',')]
+    pbf_guard: Vec<f32>,
     /// DFSPH on the GPU: the iterations each solve records, as a multiple of the estimate
     /// from the last frames (1: the estimate alone; large: all `max_iterations`), one case
     /// each (default: the solver's, 2). Those a converged solve leaves over launch nothing
@@ -179,6 +183,7 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
         vary(&mut variants, pbf, &a.pbf_relaxation, |v, &e| {
             v.relaxation = Some(e)
         });
+        vary(&mut variants, pbf, &a.pbf_guard, |v, &g| v.guard = Some(g));
         vary(&mut variants, dfsph, &a.gpu_iteration_reserve, |v, &r| {
             v.reserve = Some(r)
         });
@@ -261,6 +266,7 @@ struct Variant {
     iterations: Option<u32>,
     approach: Option<f32>,
     relaxation: Option<f32>,
+    guard: Option<f32>,
     /// GPU DFSPH's iteration reserve (a setting of the GPU solver, not of `SphParams`).
     reserve: Option<u32>,
 }
@@ -272,6 +278,7 @@ impl Variant {
         p.pbf_iterations = self.iterations.unwrap_or(p.pbf_iterations);
         p.pbf_approach = self.approach.unwrap_or(p.pbf_approach);
         p.pbf_relaxation = self.relaxation.unwrap_or(p.pbf_relaxation);
+        p.pbf_guard = self.guard.unwrap_or(p.pbf_guard);
     }
 
     /// The PBF settings given beside the iterations, for the solver column (and the
@@ -280,7 +287,7 @@ impl Variant {
         let mut s = String::new();
         if let (Some(i), true) = (
             self.iterations,
-            self.approach.is_some() || self.relaxation.is_some(),
+            self.approach.is_some() || self.relaxation.is_some() || self.guard.is_some(),
         ) {
             s += &format!(" {i} it");
         }
@@ -289,6 +296,9 @@ impl Variant {
         }
         if let Some(e) = self.relaxation {
             s += &format!(", ε {e}");
+        }
+        if let Some(g) = self.guard {
+            s += &format!(", guard {g}");
         }
         s
     }

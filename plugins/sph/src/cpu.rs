@@ -295,6 +295,9 @@ pub struct CpuSolver {
     half: pbf::PbfSums,
     /// PBF: m/ρ_i of the last density pass, for XSPH, vorticity and ∇v.
     volume: Vec<f32>,
+    /// PBF: the last substep left more compression than `pbf_guard`, so the next one runs
+    /// twice the iterations.
+    pbf_guarded: bool,
     // Ping-pong scratch for the reorder.
     tmp4: Vec<Vec4>,
     tmp_u32: Vec<u32>,
@@ -383,6 +386,7 @@ impl CpuSolver {
             ),
             half: pbf::PbfSums::default(),
             volume: vec![0.0; n],
+            pbf_guarded: false,
             tmp4: vec![Vec4::ZERO; n],
             tmp_u32: vec![0; n],
             inputs: Vec::with_capacity(16),

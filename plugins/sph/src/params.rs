@@ -154,6 +154,15 @@ pub struct SphParams {
     /// accuracy report's head-on blobs gained 25–46 % kinetic energy at the real-time step.
     /// 0 turns the condition off.
     pub pbf_approach: f32,
+    /// PBF: a substep that leaves the water compressed by more than this on average (0.015
+    /// = 1.5 %) is followed by one with twice `pbf_iterations`; 0 turns it off. A deep column
+    /// at 1/120 s that its iterations cannot hold compresses a little more with each
+    /// substep, springs back, and compresses deeper: on the reference dam break with 3
+    /// iterations the mean compression grew from 1.7 % to 4.5 % within 0.3 s, and the
+    /// spring-back then threw particles out at 100 m/s (the approach condition cut the
+    /// step, and a position correction over a shorter step is a faster velocity).
+    /// The doubled substeps stop that growth where it starts (docs/sph.md).
+    pub pbf_guard: f32,
     /// PBF: XSPH viscosity c in v_i += c Σ_j V0 (v_j − v_i) W_ij, V0 = m/ρ0 (Schechter &
     /// Bridson 2012; Macklin & Müller 2013 eq. 17; `cpu/pbf.rs` step 5), per substep.
     pub xsph: f32,
@@ -201,6 +210,7 @@ impl Default for SphParams {
             pbf_relaxation: 0.01,
             pbf_tensile: 0.001,
             pbf_approach: PBF_APPROACH,
+            pbf_guard: 0.0,
             xsph: 0.01,
             vorticity: 0.0,
             clamp_negative_pressure: true,
@@ -412,6 +422,7 @@ impl SphParams {
         nonneg("pbf_relaxation", self.pbf_relaxation)?;
         nonneg("pbf_tensile", self.pbf_tensile)?;
         nonneg("pbf_approach", self.pbf_approach)?;
+        nonneg("pbf_guard", self.pbf_guard)?;
         nonneg("xsph", self.xsph)?;
         if self.xsph > 1.0 {
             return Err(format!("xsph must be <= 1 (got {})", self.xsph));

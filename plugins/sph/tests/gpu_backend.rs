@@ -221,6 +221,81 @@ fn gpu_pbf_follows_cpu() {
     assert!(effect > 3.0 * dx, "XSPH moves particles by {effect} m only");
 }
 
+/// PBF's guard (`pbf_guard`) on the GPU: after a substep that leaves the column more
+/// compressed than the guard allows, the next runs twice the iterations, dispatched from the
+/// density error pass's verdict, as on the CPU. One iteration a substep cannot hold the
+/// column as it lands, so the guard doubles some substeps and not others.
+#[test]
+fn gpu_pbf_guard_doubles_the_iterations_of_the_substeps_the_cpu_doubles() {
+    let ctx = gpu();
+    let (params, tank, pts) = scene(SolverKind::Pbf);
+    let params = SphParams {
+        pbf_iterations: 1,
+        pbf_guard: 2e-3,
+        ..params
+    };
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
+    let mut gpu = GpuSolver::new(&ctx, params.clone(), tank, &pts, &vel).unwrap();
+    let mut off = CpuSolver::new(
+        SphParams {
+            pbf_guard: 0.0,
+            ..params.clone()
+        },
+        tank,
+        &pts,
+        &vel,
+    )
+    .unwrap();
+    // Frames of one substep each (1/240 s, the default dt_max), so that each frame's report
+    // gives that substep's iterations.
+    const FRAMES: usize = 12;
+    let (mut doubled, mut single) = (0, 0);
+    for frame in 0..FRAMES {
+        cpu.advance(1.0 / 240.0);
+        gpu.advance(1.0 / 240.0);
+        off.advance(1.0 / 240.0);
+        let (c, g) = (cpu.last_report(), gpu.sync());
+        assert_eq!((c.substeps, g.substeps), (1, 1), "frame {frame}");
+        assert_eq!(
+            (c.iterations, c.max_iterations_in_substep),
+            (g.iterations, g.max_iterations_in_substep),
+            "frame {frame}: the CPU and GPU iterations"
+        );
+        match c.iterations {
+            1 => single += 1,
+            2 => doubled += 1,
+            n => panic!("frame {frame}: {n} iterations"),
+        }
+    }
+    assert!(
+        doubled > 0 && single > 0,
+        "doubled {doubled}, single {single}"
+    );
+    let s = params.spacing;
+    let pos = |p: &[Vec4], ids: &[u32]| by_id(p, p, ids).0;
+    let (pc, pg, p0) = (
+        pos(cpu.positions(), cpu.particle_ids()),
+        pos(&gpu.read_positions(), &gpu.read_ids()),
+        pos(off.positions(), off.particle_ids()),
+    );
+    let max_dist = |a: &[Vec3], b: &[Vec3]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| x.distance(*y))
+            .fold(0.0f32, f32::max)
+    };
+    let (dx, effect) = (max_dist(&pc, &pg), max_dist(&pc, &p0));
+    eprintln!(
+        "guard: doubled {doubled} of {FRAMES}, GPU−CPU |Δx| {dx:.3e} m, the guard moves {effect:.3e} m"
+    );
+    assert!(dx < 1e-2 * s, "positions differ by {dx} m");
+    assert!(
+        effect > 3.0 * dx,
+        "the guard moves particles by {effect} m only"
+    );
+}
+
 #[test]
 fn gpu_densities_agree_with_cpu() {
     let ctx = gpu();

@@ -127,3 +127,48 @@ fn colliding_blobs_keep_their_energy_when_neighbours_may_close_in_under_a_spacin
         );
     }
 }
+
+/// The guard (`pbf_guard`) against the failure it is for: the reference dam break at n = 15
+/// (7,200 particles, a 1 m column 38 layers deep) with 2 iterations a substep, the first
+/// 0.5 s. The iterations cannot hold the column at 1/120 s: its mean compression grows with
+/// each substep, springs back and grows further, until the spring-back throws particles out
+/// far faster than anything in a dam break moves. With the guard, the substeps that follow a
+/// compression above 1.5 % run 4 iterations: the fastest particle moves 1.5 times as fast
+/// as with 4 iterations in every substep, against 4 times without the guard. Returns (the fastest particle of any frame, the mean
+/// iterations per substep).
+fn dam_break_at_n15(iterations: u32, guard: f32) -> (f32, f64) {
+    let mut sc = Scenario::dam_break(15, SolverKind::Pbf);
+    sc.params.pbf_iterations = iterations;
+    sc.params.pbf_guard = guard;
+    let mut s = CpuSolver::new(sc.params.clone(), sc.tank, &sc.positions, &sc.velocities).unwrap();
+    let (mut fastest, mut iterations, mut substeps) = (0.0f32, 0u64, 0u64);
+    for _ in 0..30 {
+        let r = s.advance(1.0 / 60.0);
+        iterations += r.iterations as u64;
+        substeps += r.substeps as u64;
+        let v = s
+            .velocities()
+            .iter()
+            .map(|v| v.truncate().length())
+            .fold(0.0f32, f32::max);
+        fastest = fastest.max(v);
+    }
+    (fastest, iterations as f64 / substeps.max(1) as f64)
+}
+
+#[test]
+fn the_guard_keeps_a_deep_column_from_blowing_up_with_too_few_iterations() {
+    let (guarded, per_substep) = dam_break_at_n15(2, 0.015);
+    let (unguarded, _) = dam_break_at_n15(2, 0.0);
+    let (four, _) = dam_break_at_n15(4, 0.0);
+    eprintln!(
+        "2 iterations: fastest {unguarded:.2} m/s; with the guard {guarded:.2} m/s at {per_substep:.2} iterations a substep; 4 iterations: {four:.2} m/s"
+    );
+    assert!(guarded < 1.75 * four, "with the guard: {guarded} m/s");
+    assert!(
+        unguarded > 3.0 * four,
+        "without the guard the case no longer blows up: {unguarded} m/s"
+    );
+    // It doubles some substeps, not all.
+    assert!(per_substep > 2.0 && per_substep < 4.0, "{per_substep}");
+}

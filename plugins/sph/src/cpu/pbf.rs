@@ -9,7 +9,7 @@
 //!    rows (`neighbours.rs`): every pass below is a sum over pairs whose term for j follows
 //!    from the one for i (W_ji = W_ij, ∇W_ji = −∇W_ij), so each pair is evaluated once and
 //!    adds to both; the self pair adds W(0) to ρ_i and nothing else.
-//! 3. **iterate** `pbf_iterations` times (Jacobi):
+//! 3. **iterate** `pbf_iterations` times (Jacobi; twice as many after the guard of 7):
 //!    (a) ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib, C_i = max(ρ_i/ρ0 − 1, 0) (eq. 1; only compression
 //!    is corrected, as SPlisHSPlasH's `TimeStepPBF`: a free surface's sparse neighbourhood
 //!    must not pull particles together),
@@ -33,6 +33,10 @@
 //!    (`timestep.rs`). Skipped when `xsph` and `pbf_approach` are both 0.
 //! 6. **vorticity confinement** (`vorticity` > 0): ω_i = Σ_j (m/ρ_j)(v_j − v_i) × (−∇W_ij),
 //!    η_i = Σ_j (m/ρ_j)(|ω_j| − |ω_i|)∇W_ij, v_i += dt ε (η_i/|η_i| × ω_i) (eqs. 15–16).
+//! 7. **the guard** (`pbf_guard` > 0): where the mean C_i of 4 is above it, the next
+//!    substep iterates twice `pbf_iterations` times (`SphParams::pbf_guard`). A fixed count
+//!    keeps a frame's cost predictable; the guard spends more only where the water is
+//!    being lost.
 //!
 //! The paper writes ρ0 λ with unit masses; with masses m = ρ0·spacing³, ∇_j C_i carries m/ρ0
 //! and so does Δx_i. Its ε and k are absolute values in its scene's units; ours are
@@ -183,7 +187,10 @@ impl CpuSolver {
         self.lists
             .build(&self.pos, &self.grid, &self.boundary, &self.kc, true);
         self.kappa_sum.fill(0.0);
-        for it in 0..self.params.pbf_iterations {
+        // The guard (`SphParams::pbf_guard`): twice the iterations after a substep that left
+        // the water more compressed than it allows.
+        let iterations = self.params.pbf_iterations * if self.pbf_guarded { 2 } else { 1 };
+        for it in 0..iterations {
             // The rows' kernel is that of x* at the first iteration, re-evaluated at the
             // moved positions at every later one.
             self.pbf_lambda(it > 0);
@@ -194,6 +201,8 @@ impl CpuSolver {
         // also finds the fastest approach of two neighbours (the approach condition).
         let xsph = self.params.xsph > 0.0 || self.params.pbf_approach > 0.0;
         let err = self.pbf_density(true, xsph);
+        let guard = self.params.pbf_guard;
+        self.pbf_guarded = guard > 0.0 && err > guard;
         if !xsph {
             self.v_approach = 0.0;
         }
@@ -217,8 +226,8 @@ impl CpuSolver {
             .reduce(|| 0.0, f32::max);
         SubstepStats {
             density_error: err,
-            iterations: self.params.pbf_iterations,
-            density_iterations: self.params.pbf_iterations,
+            iterations,
+            density_iterations: iterations,
             clamped,
         }
     }

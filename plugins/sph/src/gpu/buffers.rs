@@ -5,6 +5,7 @@
 use super::shader::SCAN_WG;
 use super::uniforms::{BodyGpu, GpuVelocityInput, Params, StepState};
 use crate::boundary::BoundarySet;
+use crate::params::SolverKind;
 use glam::Vec4;
 use noctiluca_engine::wgpu;
 use wgpu::util::DeviceExt;
@@ -38,6 +39,15 @@ impl SolveArgs {
     /// Byte offsets of the two dispatches' arguments.
     pub const PARTICLES: u64 = std::mem::offset_of!(SolveArgs, particles) as u64;
     pub const PARTIALS: u64 = std::mem::offset_of!(SolveArgs, partials) as u64;
+
+    /// The arguments of iterations that launch nothing until `arm_solve` (density_error.wgsl)
+    /// sets their x counts: PBF's guard at the start.
+    pub fn disarmed() -> Self {
+        SolveArgs {
+            particles: [0, 1, 1],
+            partials: [0, 1, 1],
+        }
+    }
 
     /// The arguments of a solve over `n` fluid particles that has not converged.
     pub fn armed(n: u32) -> Self {
@@ -167,7 +177,12 @@ impl Buffers {
             partials: zeroed("sph partials", n.div_ceil(SCAN_WG) as u64 * 4),
             solve_args: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some("sph dfsph solve args"),
-                contents: bytemuck::bytes_of(&SolveArgs::armed(n)),
+                // PBF's guard arms them only after a substep that calls for it.
+                contents: bytemuck::bytes_of(&if cpu.params().solver == SolverKind::Pbf {
+                    SolveArgs::disarmed()
+                } else {
+                    SolveArgs::armed(n)
+                }),
                 usage: USAGE | wgpu::BufferUsages::INDIRECT,
             }),
             flow_partials: zeroed("sph flow partials", n.div_ceil(SCAN_WG) as u64 * 16),

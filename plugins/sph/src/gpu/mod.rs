@@ -664,6 +664,16 @@ impl GpuSolver {
             dispatch(pass, &p.delta, sh, g, n);
             dispatch(pass, &p.apply, sh, g, n);
         }
+        // The guard's as many again, armed by the last substep's density error (the
+        // density error pass's `pbf_guard`): they launch nothing unless it asked for them.
+        if self.params.pbf_guard > 0.0 {
+            let (args, at) = (&self.buffers.solve_args, SolveArgs::PARTICLES);
+            for _ in 0..iterations {
+                dispatch_indirect(pass, &p.lambda, sh, g, args, at);
+                dispatch_indirect(pass, &p.delta, sh, g, args, at);
+                dispatch_indirect(pass, &p.apply, sh, g, args, at);
+            }
+        }
         // The report's density error: the mean C_i of the state the iterations leave, from
         // the density pass of the other solvers (ρ, the neighbour count, C_i).
         dispatch(

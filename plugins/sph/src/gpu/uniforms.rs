@@ -128,7 +128,8 @@ pub(crate) struct PbfUniform {
     pub xsph: f32,
     /// Vorticity confinement ε (m/s).
     pub vorticity: f32,
-    pub _pad0: u32,
+    /// The guard's mean compression (`SphParams::pbf_guard`; 0: off).
+    pub guard: f32,
     pub _pad1: u32,
 }
 
@@ -239,6 +240,7 @@ impl Params {
                     inv_w_dq: c.inv_w_dq,
                     xsph: params.xsph,
                     vorticity: params.vorticity,
+                    guard: params.pbf_guard,
                     ..Default::default()
                 }
             },
@@ -443,7 +445,7 @@ mirrored! {
         density_tolerance, alpha_threshold, min_iterations, max_iterations,
         clamp_negative_pressure, wall_mirror, _pad0, _pad1,
     },
-    PbfUniform { iterations, relaxation, tensile, inv_w_dq, xsph, vorticity, _pad0, _pad1 },
+    PbfUniform { iterations, relaxation, tensile, inv_w_dq, xsph, vorticity, guard, _pad1 },
     CountsUniform { fluid, boundary, inputs, scan_blocks },
     Params { grid, boundary_grid, tank, kernel, fluid, viscosity, dt_conditions, solve, pbf, counts },
     StepState {
