@@ -27,13 +27,15 @@ fn arm_solve() {
 // PBF's guard (cpu/pbf.rs step 7), after a substep's density error `err`: the doubled
 // iterations it ran (armed by the substep before, dispatched from solve_args) counted for
 // the report, and those of the next substep armed where the water is more compressed than
-// the guard allows.
+// the guard allows, or, after a doubled substep, more than half of it.
 fn pbf_guard(err: f32) {
-    if solve_args[0] != 0u {
+    let doubled = solve_args[0] != 0u;
+    if doubled {
         step.iterations += params.pbf.iterations;
         step.max_it_substep = max(step.max_it_substep, 2u * params.pbf.iterations);
     }
-    if err > params.pbf.guard { arm_solve(); } else { disarm_solve(); }
+    let limit = select(params.pbf.guard, 0.5 * params.pbf.guard, doubled);
+    if err > limit { arm_solve(); } else { disarm_solve(); }
 }
 
 var<workgroup> red_tmp: array<f32, SCAN_WG>;

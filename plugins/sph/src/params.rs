@@ -155,7 +155,10 @@ pub struct SphParams {
     /// 0 turns the condition off.
     pub pbf_approach: f32,
     /// PBF: a substep that leaves the water compressed by more than this on average (0.015
-    /// = 1.5 %) is followed by one with twice `pbf_iterations`; 0 turns it off. A deep column
+    /// = 1.5 %) is followed by substeps with twice `pbf_iterations`, until one leaves less
+    /// than half of it; 0 turns it off. Without that margin a resting column that sits
+    /// near the guard switches it every substep or two and shakes (3 iterations and 1.5 %:
+    /// mean speed 0.075 m/s in `tests/hydrostatic.rs`, 0.028 with it). A deep column
     /// at 1/120 s that its iterations cannot hold compresses a little more with each
     /// substep, springs back, and compresses deeper: on the reference dam break with 3
     /// iterations the mean compression grew from 1.7 % to 4.5 % within 0.3 s, and the

@@ -367,7 +367,7 @@ const KEYS: &[Key<WaterConfig>] = &[
     key!(f32 "pbf_relaxation" => params.pbf_relaxation, Bounds::between(0.0, 10.0), "", "pbf: constraint softening ε, a fraction of a full neighbourhood's Σ|∇C|²"),
     key!(f32 "pbf_tensile" => params.pbf_tensile, Bounds::between(0.0, 0.1), "", "pbf: artificial pressure k of s_corr, in the λ of full compression"),
     key!(f32 "pbf_approach" => params.pbf_approach, Bounds::between(0.0, 100.0), "spacings", "pbf: how far two neighbours may close in on each other per substep (0: no limit); collisions that close in faster gain energy"),
-    key!(f32 "pbf_guard" => params.pbf_guard, Bounds::between(0.0, 1.0), "", "pbf: mean compression after a substep above which the next one runs twice the iterations (0: off)"),
+    key!(f32 "pbf_guard" => params.pbf_guard, Bounds::between(0.0, 1.0), "", "pbf: mean compression after a substep above which the next ones run twice the iterations, until under half of it (0: off)"),
     key!(f32 "xsph" => params.xsph, Bounds::between(0.0, 1.0), "", "pbf: XSPH velocity smoothing c per substep"),
     key!(f32 "vorticity" => params.vorticity, Bounds::between(0.0, 100.0), "m/s", "pbf: vorticity confinement ε (0: off)"),
 ];

@@ -223,8 +223,10 @@ fn gpu_pbf_follows_cpu() {
 
 /// PBF's guard (`pbf_guard`) on the GPU: after a substep that leaves the column more
 /// compressed than the guard allows, the next runs twice the iterations, dispatched from the
-/// density error pass's verdict, as on the CPU. One iteration a substep cannot hold the
-/// column as it lands, so the guard doubles some substeps and not others.
+/// density error pass's verdict, and so on until one leaves less than half of it, as on the
+/// CPU. One iteration a substep cannot hold the column as it lands, so the guard doubles
+/// some substeps and not others; the last frame's error lies between half the guard and
+/// the guard, so it tells the margin's rule apart (without it the GPU ran 1 iteration).
 #[test]
 fn gpu_pbf_guard_doubles_the_iterations_of_the_substeps_the_cpu_doubles() {
     let ctx = gpu();

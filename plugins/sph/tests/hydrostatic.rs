@@ -147,6 +147,19 @@ fn hydrostatic_pbf_cpu() {
     settle_with(SolverKind::Pbf, Backend::Cpu, |p| p.dt_max = 1.0 / 120.0);
 }
 
+/// PBF with 3 iterations and the guard (`pbf_guard` 1.5 %): this column sits near the guard
+/// (4 iterations leave it 2.7 % compressed), which must not shake it. Without the guard's
+/// margin (off again only under half of it) it switched every substep or two and the
+/// column's mean speed was 0.075 m/s; 3 iterations alone gave 0.073, 4 gave 0.033.
+#[test]
+fn hydrostatic_pbf_guarded_cpu() {
+    settle_with(SolverKind::Pbf, Backend::Cpu, |p| {
+        p.dt_max = 1.0 / 120.0;
+        p.pbf_iterations = 3;
+        p.pbf_guard = 0.015;
+    });
+}
+
 #[test]
 fn hydrostatic_mueller2003_gpu() {
     settle(SolverKind::Mueller2003, Backend::Gpu);

@@ -133,8 +133,9 @@ fn colliding_blobs_keep_their_energy_when_neighbours_may_close_in_under_a_spacin
 /// 0.5 s. The iterations cannot hold the column at 1/120 s: its mean compression grows with
 /// each substep, springs back and grows further, until the spring-back throws particles out
 /// far faster than anything in a dam break moves. With the guard, the substeps that follow a
-/// compression above 1.5 % run 4 iterations: the fastest particle moves 1.5 times as fast
-/// as with 4 iterations in every substep, against 4 times without the guard. Returns (the fastest particle of any frame, the mean
+/// compression above 1.5 % run 4 iterations (until one leaves less than half of it): the
+/// fastest particle moves 1.4 times as fast as with 4 iterations in every substep, against
+/// 4 times without the guard. Returns (the fastest particle of any frame, the mean
 /// iterations per substep).
 fn dam_break_at_n15(iterations: u32, guard: f32) -> (f32, f64) {
     let mut sc = Scenario::dam_break(15, SolverKind::Pbf);

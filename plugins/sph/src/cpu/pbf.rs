@@ -34,9 +34,9 @@
 //! 6. **vorticity confinement** (`vorticity` > 0): ω_i = Σ_j (m/ρ_j)(v_j − v_i) × (−∇W_ij),
 //!    η_i = Σ_j (m/ρ_j)(|ω_j| − |ω_i|)∇W_ij, v_i += dt ε (η_i/|η_i| × ω_i) (eqs. 15–16).
 //! 7. **the guard** (`pbf_guard` > 0): where the mean C_i of 4 is above it, the next
-//!    substep iterates twice `pbf_iterations` times (`SphParams::pbf_guard`). A fixed count
-//!    keeps a frame's cost predictable; the guard spends more only where the water is
-//!    being lost.
+//!    substeps iterate twice `pbf_iterations` times, until it falls under half the guard
+//!    (`SphParams::pbf_guard`). A fixed count keeps a frame's cost predictable; the guard
+//!    spends more only where the water is being lost.
 //!
 //! The paper writes ρ0 λ with unit masses; with masses m = ρ0·spacing³, ∇_j C_i carries m/ρ0
 //! and so does Δx_i. Its ε and k are absolute values in its scene's units; ours are
@@ -201,8 +201,10 @@ impl CpuSolver {
         // also finds the fastest approach of two neighbours (the approach condition).
         let xsph = self.params.xsph > 0.0 || self.params.pbf_approach > 0.0;
         let err = self.pbf_density(true, xsph);
+        // The guard (7): on above it, off again only under half of it.
         let guard = self.params.pbf_guard;
-        self.pbf_guarded = guard > 0.0 && err > guard;
+        let limit = if self.pbf_guarded { 0.5 * guard } else { guard };
+        self.pbf_guarded = guard > 0.0 && err > limit;
         if !xsph {
             self.v_approach = 0.0;
         }
