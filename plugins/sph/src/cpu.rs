@@ -295,8 +295,8 @@ pub struct CpuSolver {
     half: pbf::PbfSums,
     /// PBF: m/ρ_i of the last density pass, for XSPH, vorticity and ∇v.
     volume: Vec<f32>,
-    /// PBF: the last substep left more compression than `pbf_guard`, so the next one runs
-    /// twice the iterations.
+    /// PBF: the guard is on (`pbf_guard`): the last substep left more compression than it
+    /// (after a doubled substep, than half of it), so the next runs twice the iterations.
     pbf_guarded: bool,
     // Ping-pong scratch for the reorder.
     tmp4: Vec<Vec4>,
