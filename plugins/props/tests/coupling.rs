@@ -22,14 +22,12 @@ use noctiluca_sph::{Backend, SphParams};
 
 const S: f32 = 0.02;
 
-/// How far apart the GPU and the CPU may take a prop (m), and the water (the RMS velocity
-/// difference by particle over the RMS speed), over a scenario's first frames
-/// (`common::gpu_follows_cpu`). Measured: props ≤ 2.1e-4 m (floating; the drop has its own
-/// bound), water 0.10 (paddle), 0.11 (drop). The water's share starts at 3e-4 after one frame and grows by rounding
+/// How far apart the GPU and the CPU may take the water (the RMS velocity difference by
+/// particle over the RMS speed) over a scenario's first frames (`common::gpu_follows_cpu`;
+/// the props' bounds are each test's own). Measured: water 0.10 (paddle), 0.11 (drop). The water's share starts at 3e-4 after one frame and grows by rounding
 /// amplified in the flow, not from a first-frame offset; a coupling term missing on one
 /// backend (a paddle that does not push, a body that feels no water) gives ~1 and moves
 /// the dynamic props by centimetres.
-const GPU_PROP_TOLERANCE: f32 = 1e-3;
 const GPU_WATER_TOLERANCE: f32 = 0.4;
 
 const FLOAT_LEVEL: f32 = 0.2;
@@ -125,11 +123,28 @@ fn floating_and_sinking_cpu() {
 /// nearly still here, so its per-particle differences, measured against its own small RMS
 /// speed, are rounding noise: 0.20 and 0.47 in two runs. The driven water of the paddle and
 /// the drop is compared below.)
+///
+/// The props' poses parted by 0.14–0.21 mm in three runs and by 1.63 mm in a CI run (the
+/// GPU's summation order differs from run to run), which failed the old 1 mm bound. The
+/// bound is now a fifth of a spacing, and, as for the drop below, the test checks that it
+/// is small beside what the water did: the velocity it took from the sinking ball (against
+/// free fall) would move a ball that felt no water by several times the bound in one frame.
 #[test]
 fn floating_and_sinking_gpu_follows_cpu() {
-    let Lockstep { props: dx, .. } = gpu_follows_cpu(floating_world, params(S), 20, 5);
-    eprintln!("floating: GPU−CPU props {dx:.2e} m");
-    assert!(dx < GPU_PROP_TOLERANCE, "the props part by {dx} m");
+    const FRAMES: usize = 20;
+    const BOUND: f32 = 0.2 * S;
+    let Lockstep { props: dx, cpu, .. } = gpu_follows_cpu(floating_world, params(S), FRAMES, 5);
+    let (v, _) = cpu.props.velocity(cpu.props.find("sink").unwrap());
+    let free_fall = params(S).gravity * (FRAMES as f32 * FRAME);
+    let taken = (v - free_fall).length();
+    eprintln!(
+        "floating: GPU−CPU props {dx:.2e} m; the water took {taken:.3} m/s from the sinking ball"
+    );
+    assert!(
+        taken * FRAME > 3.0 * BOUND,
+        "the water barely held the ball ({taken} m/s): the comparison shows nothing"
+    );
+    assert!(dx < BOUND, "the props part by {dx} m");
 }
 
 fn paddle(duration: f32, distance: f32, x0: f32) -> PropSpec {
