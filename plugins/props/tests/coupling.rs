@@ -124,7 +124,7 @@ fn floating_and_sinking_cpu() {
 /// speed, are rounding noise: 0.20 and 0.47 in two runs. The driven water of the paddle and
 /// the drop is compared below.)
 ///
-/// The props' poses parted by 0.14–0.21 mm in three runs and by 1.63 mm in a CI run (the
+/// The props' poses parted by 0.13–0.21 mm in three runs and by 1.63 mm in a CI run (the
 /// GPU's summation order differs from run to run), which failed the old 1 mm bound. The
 /// bound is now a fifth of a spacing, and, as for the drop below, the test checks that it
 /// is small beside what the water did: the velocity it took from the sinking ball (against
