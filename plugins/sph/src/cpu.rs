@@ -787,7 +787,7 @@ impl CpuSolver {
             SolverKind::Pbf => {
                 self.lists
                     .build(&self.pos, &self.grid, &self.boundary, &self.kc, true);
-                self.pbf_density(false, false);
+                self.pbf_density(false);
             }
             _ => self.density_pass(),
         }

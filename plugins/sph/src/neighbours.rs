@@ -89,16 +89,6 @@ pub(crate) struct Rows {
 }
 
 impl Rows {
-    /// Σ_j w_j (∇W_ij, W_ij) over particle i's row, `w` the neighbours' weights (the walls'
-    /// ψ_b): what the walls add to a PBF sum.
-    #[inline]
-    pub(crate) fn weighted(&self, i: usize, w: &[f32]) -> Vec4 {
-        let (js, gs) = self.row(i);
-        js.iter()
-            .zip(gs)
-            .fold(Vec4::ZERO, |acc, (&j, g)| acc + *g * w[j as usize])
-    }
-
     /// Particle i's neighbours (slots in their set) and (∇W(x_i − x_j), W(|x_i − x_j|)).
     #[inline]
     pub(crate) fn row(&self, i: usize) -> (&[u32], &[Vec4]) {
@@ -118,6 +108,7 @@ impl Rows {
     /// neighbourhoods closer at the floor, and a surface chunk may later lie in the bulk or
     /// at a wall.
     /// `half`: only the neighbours in later slots (`set` is `pos`; module docs).
+    /// `kernels`: evaluate the rows' kernels here (else the first sweep's refresh does).
     #[allow(clippy::too_many_arguments)]
     fn build(
         &mut self,
@@ -128,6 +119,7 @@ impl Rows {
         kc: &KernelConstants,
         min_row: usize,
         half: bool,
+        kernels: bool,
     ) {
         let chunks = pos.len().div_ceil(CHUNK);
         if self.chunks.len() != chunks {
@@ -168,6 +160,9 @@ impl Rows {
                     c.kernel.reserve(want);
                 }
                 c.kernel.resize(n_pairs, Vec4::ZERO);
+                if !kernels {
+                    return;
+                }
                 for (k, x) in xs.iter().enumerate() {
                     let r = c.range(k);
                     pairs::row_kernels(
@@ -281,12 +276,21 @@ pub(crate) struct NeighbourLists {
     /// The positions of both sets as columns, for the walk.
     fluid_cols: Columns,
     boundary_cols: Columns,
+    /// Per particle, Σ_b ψ_b (∇W_ib, W_ib) over its wall row: what the walls add to every
+    /// PBF sum, summed by each refreshing sweep while the row is in cache ([`Self::walls`]).
+    walls: Vec<Vec4>,
+    /// Whether the rows' kernels and `walls` belong to the rows' positions: a half build
+    /// leaves them to the first sweep's refresh.
+    fresh: bool,
 }
 
 impl NeighbourLists {
     /// The rows of the fluid particles at `pos` (slot order of `grid`), against the fluid
     /// (half rows when `half`: module docs) and against the walls and bodies of `b` (always
-    /// whole: a wall has no row of its own).
+    /// whole: a wall has no row of its own). Whole rows come with their kernels; half rows
+    /// leave them, and the walls' sums, to the first sweep, which must refresh: every sweep
+    /// of PBF's first iteration evaluates the kernels of x* anyway, and it does so while the
+    /// rows are in cache.
     pub(crate) fn build(
         &mut self,
         pos: &[Vec4],
@@ -298,17 +302,39 @@ impl NeighbourLists {
         self.fluid_cols.fill(pos);
         self.boundary_cols.fill(&b.positions);
         let cols = &self.fluid_cols;
-        self.fluid.build(pos, grid, pos, cols, kc, FLUID_ROW, half);
+        self.fluid
+            .build(pos, grid, pos, cols, kc, FLUID_ROW, half, !half);
         let cols = &self.boundary_cols;
-        self.boundary
-            .build(pos, &b.grid, &b.positions, cols, kc, BOUNDARY_ROW, false);
+        self.boundary.build(
+            pos,
+            &b.grid,
+            &b.positions,
+            cols,
+            kc,
+            BOUNDARY_ROW,
+            false,
+            !half,
+        );
+        if half && self.walls.len() != pos.len() {
+            self.walls.resize(pos.len(), Vec4::ZERO);
+        }
+        self.fresh = !half;
+    }
+
+    /// Σ_b ψ_b (∇W_ib, W_ib) over particle i's wall row (half rows: as of the last
+    /// refreshing sweep, the kernels every sweep reads).
+    #[inline]
+    pub(crate) fn walls(&self, i: usize) -> Vec4 {
+        self.walls[i]
     }
 
     /// Over the fluid's half rows (module docs): `sum[i] = Σ_j a_ij + Σ_k b_ki` for the pairs
     /// (i, j) of i's row and (k, i) of the rows that hold i, where
     /// `(a_ij, b_ij) = pair(i, j, kernel)` (the pair's terms for i and for j). With
     /// `refresh` (the fluid's positions, slot order), the kernel of both of i's rows is
-    /// re-evaluated there first, in the same task.
+    /// re-evaluated there first, in the same task, and the walls' sum of i
+    /// ([`Self::walls`]) summed over the new wall row. The first sweep after a build must
+    /// refresh.
     pub(crate) fn sweep<'s, T: Acc>(
         &mut self,
         refresh: Option<(&[Vec4], &BoundarySet, &KernelConstants)>,
@@ -320,6 +346,11 @@ impl NeighbourLists {
             self.fluid.half,
             "a sweep needs half rows (`build` with `half`)"
         );
+        assert!(
+            self.fresh || refresh.is_some(),
+            "the first sweep after a build refreshes the kernels"
+        );
+        self.fresh = true;
         let (fluid, walls) = (&mut self.fluid.chunks, &mut self.boundary.chunks);
         let per_part = part_chunks(fluid.len());
         let parts = fluid.len().div_ceil(per_part);
@@ -332,9 +363,10 @@ impl NeighbourLists {
         fluid
             .par_chunks_mut(per_part)
             .zip(walls.par_chunks_mut(per_part))
+            .zip(self.walls.par_chunks_mut(part_len))
             .zip(scratch.window.par_iter_mut())
             .enumerate()
-            .for_each(|(p, ((cs, ws), acc))| {
+            .for_each(|(p, (((cs, ws), wall_sums), acc))| {
                 let s = p * part_len;
                 let rows: usize = cs.iter().map(|c| c.start.len().saturating_sub(1)).sum();
                 let end = cs.iter().map(|c| c.end as usize).max().unwrap_or(0);
@@ -355,6 +387,10 @@ impl NeighbourLists {
                             let rb = wc.range(k);
                             let (index, kernel) = (&wc.index[rb.clone()], &mut wc.kernel[rb]);
                             pairs::row_kernels(kc, xi, &b.positions, index, kernel);
+                            wall_sums[i - s] = index
+                                .iter()
+                                .zip(kernel.iter())
+                                .fold(Vec4::ZERO, |acc, (&j, g)| acc + *g * b.psi[j as usize]);
                         }
                         let mut sum = T::ZERO;
                         for (&j, &g) in c.index[r.clone()].iter().zip(&c.kernel[r]) {
@@ -388,6 +424,7 @@ impl NeighbourLists {
             + self.boundary.bytes()
             + self.fluid_cols.bytes()
             + self.boundary_cols.bytes()
+            + self.walls.capacity() * 16
     }
 }
 
@@ -431,7 +468,7 @@ mod tests {
         // weights of j, so that a term sent to the wrong particle shows.
         let weight = |j: usize| 1.0 + (j % 7) as f32;
         let mut scratch = HalfSums::<Vec4>::default();
-        let sums = half.sweep(None, &mut scratch, |i, j, g| {
+        let sums = half.sweep(Some((&pos, &b, &kc)), &mut scratch, |i, j, g| {
             let (a, b) = (g.truncate() * weight(j), -g.truncate() * weight(i));
             (a.extend(g.w * weight(j)), b.extend(g.w * weight(i)))
         });
@@ -456,10 +493,29 @@ mod tests {
             assert_eq!(half.fluid.row(i).0, &later[..], "particle {i}");
         }
         assert!(pairs > 20 * pos.len(), "{pairs} pairs");
-        // The walls' rows stay whole.
+        // The walls' rows stay whole, and the refresh summed them with their weights ψ_b.
+        let mut near_walls = 0;
         for i in 0..pos.len() {
-            assert_eq!(half.boundary.row(i).0, whole.boundary.row(i).0);
+            let (bs, gs) = whole.boundary.row(i);
+            assert_eq!(half.boundary.row(i).0, bs);
+            let expect = bs
+                .iter()
+                .zip(gs)
+                .fold(Vec4::ZERO, |acc, (&j, g)| acc + *g * b.psi[j as usize]);
+            assert_eq!(half.walls(i), expect, "particle {i}");
+            near_walls += !bs.is_empty() as usize;
         }
+        assert!(near_walls > 10, "{near_walls} particles near the walls");
+    }
+
+    #[test]
+    #[should_panic(expected = "refreshes the kernels")]
+    fn the_first_sweep_after_a_half_build_must_refresh() {
+        let (pos, grid, b, kc) = scene();
+        let mut half = NeighbourLists::default();
+        half.build(&pos, &grid, &b, &kc, true);
+        let mut scratch = HalfSums::<Vec4>::default();
+        half.sweep(None, &mut scratch, |_, _, g| (g, g));
     }
 
     #[test]

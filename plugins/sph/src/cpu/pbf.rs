@@ -4,8 +4,9 @@
 //! One substep of length dt:
 //! 1. **predict**: v_i += dt g, the velocity inputs; x*_i = x_i + dt v_i (clamped into the tank).
 //! 2. **grid + lists** on x*: the neighbour rows (fluid and walls) stay fixed for the
-//!    iterations; W_ij and ∇W_ij are re-evaluated at the moving positions once per iteration
-//!    (in the sweep that sums the λ of (a)), for both of its passes. The fluid rows are half
+//!    iterations; W_ij and ∇W_ij are evaluated at the moving positions once per iteration
+//!    (in the sweep that sums the λ of (a), the first at x* itself), for both of its passes,
+//!    and so are the walls' sums Σ_b ψ_b (∇W_ib, W_ib) (`NeighbourLists::walls`). The fluid rows are half
 //!    rows (`neighbours.rs`): every pass below is a sum over pairs whose term for j follows
 //!    from the one for i (W_ji = W_ij, ∇W_ji = −∇W_ij), so each pair is evaluated once and
 //!    adds to both; the self pair adds W(0) to ρ_i and nothing else.
@@ -190,17 +191,17 @@ impl CpuSolver {
         // The guard (`SphParams::pbf_guard`): twice the iterations after a substep that left
         // the water more compressed than it allows.
         let iterations = self.params.pbf_iterations * if self.pbf_guarded { 2 } else { 1 };
-        for it in 0..iterations {
-            // The rows' kernel is that of x* at the first iteration, re-evaluated at the
-            // moved positions at every later one.
-            self.pbf_lambda(it > 0);
+        for _ in 0..iterations {
+            // The rows' kernel at x* in the first iteration, at the moved positions in every
+            // later one.
+            self.pbf_lambda();
             clamped += self.pbf_correct(dt);
         }
         // The state the iterations leave: its densities are the substep's density error
         // (and the ρ_j of vorticity), its kernel values theirs; XSPH in the same sweep, which
         // also finds the fastest approach of two neighbours (the approach condition).
         let xsph = self.params.xsph > 0.0 || self.params.pbf_approach > 0.0;
-        let err = self.pbf_density(true, xsph);
+        let err = self.pbf_density(xsph);
         // The guard (7): on above it, off again only under half of it.
         let guard = self.params.pbf_guard;
         let limit = if self.pbf_guarded { 0.5 * guard } else { guard };
@@ -262,16 +263,16 @@ impl CpuSolver {
     }
 
     /// ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib, m/ρ_i and the neighbour count over the rows, their
-    /// kernel re-evaluated at the current positions first when `refresh`. With `xsph`, in
+    /// kernel evaluated at the current positions first. With `xsph`, in
     /// the same sweep, XSPH (5; Jacobi: the blended velocities into `accel`, then swapped
     /// in) and the fastest approach of two neighbours at the velocities before it. Returns
     /// the mean compression, Σ max(ρ_i/ρ0 − 1, 0)/n.
-    pub(super) fn pbf_density(&mut self, refresh: bool, xsph: bool) -> f32 {
+    pub(super) fn pbf_density(&mut self, xsph: bool) -> f32 {
         let (m, w0) = (self.mass, self.kc.cubic(0.0));
         let b = &self.boundary;
         let (pos, vel) = (&self.pos, &self.vel);
         let sums = self.lists.sweep(
-            refresh.then_some((&self.pos[..], b, &self.kc)),
+            Some((&self.pos[..], b, &self.kc)),
             &mut self.half.state,
             |i, j, g| {
                 let density = Vec4::new(g.w, 1.0, 0.0, 0.0);
@@ -303,7 +304,7 @@ impl CpuSolver {
                 )
             },
         );
-        let (walls, rho0) = (&self.lists.boundary, self.params.rest_density);
+        let (lists, rho0) = (&self.lists, self.params.rest_density);
         // XSPH's c V0.
         let blend = self.params.xsph * (m / rho0);
         let n = self.density.len().max(1);
@@ -319,8 +320,8 @@ impl CpuSolver {
                     density: s,
                     xsph: XsphSum(x),
                 } = sums.get(i);
-                *rho = (w0 + s.x) * m + walls.weighted(i, &b.psi).w;
-                *nb = 1 + s.y as u32 + walls.row(i).0.len() as u32;
+                *rho = (w0 + s.x) * m + lists.walls(i).w;
+                *nb = 1 + s.y as u32 + lists.boundary.row(i).0.len() as u32;
                 *vol = m / *rho;
                 if xsph {
                     *out = (vel[i].truncate() + x.truncate() * blend).extend(0.0);
@@ -336,25 +337,25 @@ impl CpuSolver {
     }
 
     /// 3(a): C_i and λ_i (into `p_rho2`) at the current positions, the rows' kernel
-    /// re-evaluated there first when `refresh`.
-    fn pbf_lambda(&mut self, refresh: bool) {
+    /// evaluated there first.
+    fn pbf_lambda(&mut self) {
         let (m, w0) = (self.mass, self.kc.cubic(0.0));
         let rho0 = self.params.rest_density;
         let eps = self.pbf.eps;
         let b = &self.boundary;
         // Σ_j (∇W_ij, W_ij) and Σ_j |∇W_ij|²; ∇W_ji = −∇W_ij. The mass after the sums.
         let sums = self.lists.sweep(
-            refresh.then_some((&self.pos[..], b, &self.kc)),
+            Some((&self.pos[..], b, &self.kc)),
             &mut self.half.lambda,
             |_, _, g| {
                 let (sq, back) = (g * g, g * REVERSE);
                 (LambdaSum { grad_w: g, sq }, LambdaSum { grad_w: back, sq })
             },
         );
-        let walls = &self.lists.boundary;
+        let lists = &self.lists;
         self.p_rho2.par_iter_mut().enumerate().for_each(|(i, lam)| {
             let LambdaSum { grad_w, sq } = sums.get(i);
-            let sum = (grad_w + Vec4::new(0.0, 0.0, 0.0, w0)) * m + walls.weighted(i, &b.psi);
+            let sum = (grad_w + Vec4::new(0.0, 0.0, 0.0, w0)) * m + lists.walls(i);
             let (d, grad_i, g2) = (sum.w, sum.truncate(), (sq.x + sq.y + sq.z) * m * m);
             let c = (d / rho0 - 1.0).max(0.0);
             let denom = (grad_i.length_squared() + g2) / (rho0 * rho0) + eps;
@@ -372,7 +373,7 @@ impl CpuSolver {
         let mir = mirror(SolverKind::Pbf);
         let (lo, hi) = self.tank_interior();
         let inv_dt = 1.0 / dt;
-        let (b, lam) = (&self.boundary, &self.p_rho2);
+        let lam = &self.p_rho2;
         // The pair's term (λ_i + λ_j + s_corr) ∇W_ij for i, its opposite for j.
         let sums = self.lists.sweep(None, &mut self.half.v4, |i, j, g| {
             let w = g.w * pc.inv_w_dq;
@@ -380,7 +381,7 @@ impl CpuSolver {
             let f = g * (lam[i] + lam[j] + s_corr);
             (f, -f)
         });
-        let walls = &self.lists.boundary;
+        let lists = &self.lists;
         self.pos
             .par_iter_mut()
             .zip(self.vel.par_iter_mut())
@@ -391,7 +392,7 @@ impl CpuSolver {
                 *lsum += li;
                 let mut dx = sums.get(i) * m;
                 if li != 0.0 {
-                    dx += walls.weighted(i, &b.psi) * (mir * li);
+                    dx += lists.walls(i) * (mir * li);
                 }
                 let dx = dx.truncate() * inv_rho0;
                 let mut vi = v.truncate() + dx * inv_dt;
