@@ -361,6 +361,36 @@ impl SphParams {
                     ));
                 }
             }
+            SolverKind::Pbf => {
+                let min = crate::budget::MIN_PBF_ITERATIONS;
+                if self.pbf_iterations < min {
+                    // docs/sph.md ("PBF's guard"; the approach condition).
+                    let depth = if self.pbf_guard > 0.0 {
+                        String::new()
+                    } else {
+                        format!(
+                            "; deep water breathes deeper with each substep until it blows up (the reference dam break's 1 m column with 3: 100 m/s within 0.3 s; this water is {:.0} layers deep); `pbf_guard` (e.g. 0.015) holds that",
+                            fluid_height / self.spacing
+                        )
+                    };
+                    w.push((
+                        "pbf_iterations",
+                        format!(
+                            "{} is under {min}, the fewest that keep colliding water from gaining energy at the default `pbf_approach` (the accuracy report's head-on blobs gained 86 % with 3 at a spacing per substep; 3 hold it only at half a spacing){depth}",
+                            self.pbf_iterations
+                        ),
+                    ));
+                }
+                if self.pbf_approach == 0.0 || self.pbf_approach > PBF_APPROACH {
+                    w.push((
+                        "pbf_approach",
+                        format!(
+                            "{} lets two bodies of water close in by more than {PBF_APPROACH} spacings in a substep: the projection throws them apart faster than they met (the head-on blobs gained 33–66 % kinetic energy at 1.0–1.1, 46 % without the limit)",
+                            self.pbf_approach
+                        ),
+                    ));
+                }
+            }
             SolverKind::Dfsph if self.density_tolerance > 0.01 => {
                 w.push((
                     "density_tolerance",

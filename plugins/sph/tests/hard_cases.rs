@@ -452,4 +452,39 @@ fn unstable_settings_are_warned_with_the_reason() {
         .map(|(f, _)| *f)
         .collect();
     assert_eq!(fields, ["stiffness", "clamp_negative_pressure"]);
+    // PBF: its defaults are quiet; too few iterations or too long an approach are not.
+    let pbf = SphParams::for_solver(SolverKind::Pbf);
+    assert!(
+        pbf.stability_warnings(0.5).is_empty(),
+        "{:?}",
+        pbf.stability_warnings(0.5)
+    );
+    let few = SphParams {
+        pbf_iterations: 3,
+        pbf_approach: 1.5,
+        spacing: 0.025,
+        ..pbf
+    };
+    let w = few.stability_warnings(1.0);
+    let fields: Vec<&str> = w.iter().map(|(f, _)| *f).collect();
+    assert_eq!(fields, ["pbf_iterations", "pbf_approach"], "{w:?}");
+    assert!(w[0].1.contains("40 layers deep"), "{}", w[0].1);
+    // The guard holds the deep water, not the collisions: the warning says only those.
+    let guarded = SphParams {
+        pbf_guard: 0.015,
+        ..few
+    };
+    let w = guarded.stability_warnings(1.0);
+    assert_eq!(w[0].0, "pbf_iterations");
+    assert!(!w[0].1.contains("blows up"), "{}", w[0].1);
+    let unlimited = SphParams {
+        pbf_approach: 0.0,
+        ..pbf
+    };
+    let fields: Vec<&str> = unlimited
+        .stability_warnings(0.5)
+        .iter()
+        .map(|(f, _)| *f)
+        .collect();
+    assert_eq!(fields, ["pbf_approach"]);
 }
