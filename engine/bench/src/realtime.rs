@@ -6,6 +6,11 @@
 //! `--sim-time` simulated seconds as the installation does (frames of 1/60 s, each split into
 //! the solver's adaptive substeps) and reports wall seconds per simulated second — below 1 is
 //! real time — with the substeps and DFSPH iterations that explain it.
+//!
+//! This machine's speed wanders by up to a half within minutes, more than the differences
+//! the table is read for, so `--rounds R` runs every case R times, the cases in turn in
+//! each round (ours and the peers alike, so that a slow minute slows all of them), and
+//! reports each case's median with the range of its rounds.
 
 use crate::args::{BackendArg, SolverArg, gpu_if};
 use crate::report::write_json;
@@ -65,6 +70,11 @@ pub(crate) struct RealtimeBench {
     /// CPU threads of the peer (OMP_NUM_THREADS; default: this process's rayon threads).
     #[arg(long)]
     peer_threads: Option<usize>,
+    /// Run every case this many times, the cases in turn in each round, and report each
+    /// one's median wall time (with the range of its rounds): this machine's speed wanders
+    /// more than one run can tell apart.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=20))]
+    rounds: u32,
     /// Write the figures as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -82,7 +92,10 @@ struct Row {
     /// GPU DFSPH: the iteration reserve given (`--gpu-iteration-reserve`).
     reserve: Option<u32>,
     particles: usize,
+    /// The median of `rounds`.
     wall_s: f64,
+    /// The wall seconds of each round.
+    rounds: Vec<f64>,
     sim_s: f64,
     substeps: u64,
     /// DFSPH: mean iterations per substep (both solves; the peer: pressure + divergence).
@@ -109,6 +122,27 @@ impl Row {
         self.gpu_s.map(|g| g / self.sim_s.max(1e-12))
     }
 
+    /// The fastest and the slowest round, per simulated second.
+    fn wall_range(&self) -> (f64, f64) {
+        let sim = self.sim_s.max(1e-12);
+        let lo = self.rounds.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = self.rounds.iter().copied().fold(0.0, f64::max);
+        (lo / sim, hi / sim)
+    }
+
+    /// Adds a later round's wall time; the median moves with it.
+    fn add_round(&mut self, wall_s: f64) {
+        self.rounds.push(wall_s);
+        let mut w = self.rounds.clone();
+        w.sort_by(f64::total_cmp);
+        let k = w.len();
+        self.wall_s = if k % 2 == 1 {
+            w[k / 2]
+        } else {
+            0.5 * (w[k / 2 - 1] + w[k / 2])
+        };
+    }
+
     fn particle_steps_per_s(&self) -> f64 {
         self.particles as f64 * self.substeps as f64 / self.wall_s.max(1e-12)
     }
@@ -124,6 +158,7 @@ impl Row {
             "gpu_iteration_reserve": self.reserve,
             "particles": self.particles,
             "wall_s": self.wall_s,
+            "wall_s_rounds": self.rounds,
             "sim_s": self.sim_s,
             "wall_s_per_sim_s": self.wall_per_sim(),
             "gpu_s_per_sim_s": self.gpu_per_sim(),
@@ -161,7 +196,7 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
             ))
             .unwrap_or_default()
     );
-    let mut rows = Vec::new();
+    let mut cases = Vec::new();
     for &solver in &a.solver {
         let (dfsph, pbf) = (
             solver.kind() == SolverKind::Dfsph,
@@ -194,32 +229,15 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
                 if cpu && variant.reserve != a.gpu_iteration_reserve.first().copied() {
                     continue;
                 }
-                let mut sc = Scenario::dam_break(a.n, solver.kind());
-                variant.apply(&mut sc.params);
-                let reserve = variant.reserve.filter(|_| !cpu);
-                match run_case(&sc, backend.kind(), gpu.as_ref(), a.sim_time, reserve) {
-                    Ok(mut row) => {
-                        row.tolerance = variant.tolerance;
-                        row.warm_start = variant.warm_start;
-                        row.reserve = reserve;
-                        row.settings = variant.pbf_label();
-                        if let Some(r) = reserve {
-                            row.settings += &format!(" reserve ×{r}");
-                        }
-                        eprintln!(
-                            "  {} {}{}: {:.2} wall s per simulated s",
-                            row.backend,
-                            row.solver,
-                            describe(variant.tolerance, variant.warm_start),
-                            row.wall_per_sim()
-                        );
-                        rows.push(row);
-                    }
-                    Err(e) => {
-                        eprintln!("error: {e}");
-                        return ExitCode::from(1);
-                    }
-                }
+                let variant = Variant {
+                    reserve: variant.reserve.filter(|_| !cpu),
+                    ..variant
+                };
+                cases.push(Case::Ours {
+                    solver: solver.kind(),
+                    backend: backend.kind(),
+                    variant,
+                });
             }
         }
     }
@@ -227,21 +245,56 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
         let peer_threads = a.peer_threads.unwrap_or(threads);
         let peers: [(&str, PeerRun); 2] = [("SPlisHSPlasH", splishsplash), ("salva3d", salva)];
         for (name, run) in peers {
-            for &t in &a.tolerance {
-                match run(a.n, a.sim_time, t, peer_threads) {
-                    Ok(row) => {
-                        eprintln!(
-                            "  {name} dfsph{}: {:.2} wall s per simulated s",
-                            describe(Some(t), None),
-                            row.wall_per_sim()
-                        );
-                        rows.push(row);
-                    }
-                    Err(e) => eprintln!("warning: {name} not run: {e}"),
-                }
+            for &tolerance in &a.tolerance {
+                cases.push(Case::Peer {
+                    name,
+                    run,
+                    tolerance,
+                    threads: peer_threads,
+                });
             }
         }
     }
+    // Round after round, every case in turn; a peer that cannot run is dropped after its
+    // warning.
+    let mut rows: Vec<Option<Row>> = cases.iter().map(|_| None).collect();
+    let mut dropped = vec![false; cases.len()];
+    for round in 1..=a.rounds {
+        for (k, case) in cases.iter().enumerate() {
+            if dropped[k] {
+                continue;
+            }
+            let row = match case.run(a.n, a.sim_time, gpu.as_ref()) {
+                Ok(row) => row,
+                Err(e) => match case {
+                    Case::Ours { .. } => {
+                        eprintln!("error: {e}");
+                        return ExitCode::from(1);
+                    }
+                    Case::Peer { name, .. } => {
+                        eprintln!("warning: {name} not run: {e}");
+                        dropped[k] = true;
+                        continue;
+                    }
+                },
+            };
+            let of = if a.rounds > 1 {
+                format!(" (round {round} of {})", a.rounds)
+            } else {
+                String::new()
+            };
+            eprintln!(
+                "  {}: {:.2} wall s per simulated s{of}",
+                case.describe(),
+                row.wall_per_sim()
+            );
+            match &mut rows[k] {
+                Some(first) => first.add_round(row.wall_s),
+                slot => *slot = Some(row),
+            }
+        }
+    }
+    let rows: Vec<Row> = rows.into_iter().flatten().collect();
     print_table(&rows);
     if let Some(path) = &a.json {
         let out = json!({
@@ -249,6 +302,7 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
             "scene": "reference dam break, docs/validation.md",
             "lattice_n": a.n,
             "sim_time_s": a.sim_time,
+            "rounds": a.rounds,
             "cpu_threads": threads,
             "gpu_adapter": gpu.as_ref().map(|g| g.info.name.clone()),
             "rows": rows.iter().map(Row::json).collect::<Vec<_>>(),
@@ -301,6 +355,77 @@ impl Variant {
             s += &format!(", guard {g}");
         }
         s
+    }
+}
+
+/// One row of the table: one of our cases, or a peer at a tolerance.
+enum Case {
+    Ours {
+        solver: SolverKind,
+        backend: Backend,
+        variant: Variant,
+    },
+    Peer {
+        name: &'static str,
+        run: PeerRun,
+        tolerance: f32,
+        threads: usize,
+    },
+}
+
+impl Case {
+    /// One run of the first `sim_time` simulated seconds of the dam break at lattice `n`.
+    fn run(
+        &self,
+        n: u32,
+        sim_time: f32,
+        gpu: Option<&noctiluca_engine::gpu::GpuContext>,
+    ) -> Result<Row, String> {
+        match *self {
+            Case::Ours {
+                solver,
+                backend,
+                variant,
+            } => {
+                let mut sc = Scenario::dam_break(n, solver);
+                variant.apply(&mut sc.params);
+                let mut row = run_case(&sc, backend, gpu, sim_time, variant.reserve)?;
+                row.tolerance = variant.tolerance;
+                row.warm_start = variant.warm_start;
+                row.reserve = variant.reserve;
+                row.settings = variant.pbf_label();
+                if let Some(r) = variant.reserve {
+                    row.settings += &format!(" reserve ×{r}");
+                }
+                Ok(row)
+            }
+            Case::Peer {
+                run,
+                tolerance,
+                threads,
+                ..
+            } => run(n, sim_time, tolerance, threads),
+        }
+    }
+
+    /// What the progress lines call it.
+    fn describe(&self) -> String {
+        match self {
+            Case::Ours {
+                solver,
+                backend,
+                variant,
+            } => format!(
+                "{} {}{}{}",
+                backend.as_str(),
+                solver.as_str(),
+                variant.pbf_label(),
+                describe(variant.tolerance, variant.warm_start)
+            ),
+            Case::Peer {
+                name, tolerance, ..
+            } => format!("{name} dfsph{}", describe(Some(*tolerance), None)),
+        }
     }
 }
 
@@ -388,6 +513,7 @@ fn run_case(
         reserve: None,
         particles: sc.positions.len(),
         wall_s,
+        rounds: vec![wall_s],
         sim_s: sim,
         substeps,
         iterations: iterative.then(|| iterations as f64 / substeps.max(1) as f64),
@@ -450,6 +576,7 @@ fn peer_row(v: &Value, name: &str, threads: usize, tolerance: f32) -> Row {
         reserve: None,
         particles: num("particles").unwrap_or(0.0) as usize,
         wall_s: num("wall_s").unwrap_or(f64::NAN),
+        rounds: vec![num("wall_s").unwrap_or(f64::NAN)],
         sim_s: num("sim_time_s").unwrap_or(f64::NAN),
         substeps: num("substeps").unwrap_or(0.0) as u64,
         iterations: None,
@@ -502,12 +629,21 @@ fn salva(n: u32, sim_time: f32, tolerance: f32, threads: usize) -> Result<Row, S
 
 fn print_table(rows: &[Row]) {
     let label = |r: &Row| format!("{}{}", r.solver, r.settings);
+    // With rounds, wall/sim is the median and the range follows it.
+    let rounds = rows.iter().any(|r| r.rounds.len() > 1);
+    let range = |r: &Row| {
+        if !rounds {
+            return String::new();
+        }
+        let (lo, hi) = r.wall_range();
+        format!(" {:>11}", format!("{lo:.2}–{hi:.2}"))
+    };
     let w = rows
         .iter()
         .map(|r| label(r).chars().count())
         .fold(7, usize::max);
     println!(
-        "{:<20} {:<8} {:<w$} {:>6} {:>5} {:>9} {:>8} {:>10} {:>9} {:>8} {:>9} {:>13} {:>12} {:>8} {:>8}",
+        "{:<20} {:<8} {:<w$} {:>6} {:>5} {:>9} {:>8} {:>10} {:>9} {:>8} {:>9} {:>13} {:>12} {:>8}{} {:>8}",
         "simulator",
         "backend",
         "solver",
@@ -522,12 +658,17 @@ fn print_table(rows: &[Row]) {
         "err % mean/max",
         "p-steps/s",
         "wall/sim",
+        if rounds {
+            format!(" {:>11}", "range")
+        } else {
+            String::new()
+        },
         "gpu/sim"
     );
     for r in rows {
         let opt = |v: Option<String>| v.unwrap_or_else(|| "—".into());
         println!(
-            "{:<20} {:<8} {:<w$} {:>6} {:>5} {:>9} {:>8} {:>10.3} {:>9} {:>8} {:>9.2} {:>13} {:>12.3e} {:>8.2} {:>8}",
+            "{:<20} {:<8} {:<w$} {:>6} {:>5} {:>9} {:>8} {:>10.3} {:>9} {:>8} {:>9.2} {:>13} {:>12.3e} {:>8.2}{} {:>8}",
             r.simulator,
             r.backend,
             label(r),
@@ -546,6 +687,7 @@ fn print_table(rows: &[Row]) {
                 .map(|(m, x)| format!("{:.2}/{:.2}", 100.0 * m, 100.0 * x))),
             r.particle_steps_per_s(),
             r.wall_per_sim(),
+            range(r),
             opt(r.gpu_per_sim().map(|g| format!("{g:.2}")))
         );
     }
@@ -560,8 +702,22 @@ fn print_table(rows: &[Row]) {
             .find(|p| r.tolerance.is_some() && p.tolerance == r.tolerance)
             .or(peers.first());
         if let Some(peer) = peer {
+            // Round by round as well: the two ran within minutes of each other.
+            let per_round: Vec<f64> = r
+                .rounds
+                .iter()
+                .zip(&peer.rounds)
+                .map(|(w, p)| (w / r.sim_s) / (p / peer.sim_s))
+                .collect();
+            let spread = if per_round.len() > 1 {
+                let lo = per_round.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = per_round.iter().copied().fold(0.0, f64::max);
+                format!(" (medians; round by round {lo:.2}–{hi:.2}×)")
+            } else {
+                String::new()
+            };
             println!(
-                "{} {}{}: {:.2}× SPlisHSPlasH's DFSPH{} per simulated second",
+                "{} {}{}: {:.2}× SPlisHSPlasH's DFSPH{} per simulated second{spread}",
                 r.backend,
                 label(r),
                 describe(r.tolerance, r.warm_start),

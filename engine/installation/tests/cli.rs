@@ -552,6 +552,58 @@ fn bench_realtime_reports_wall_seconds_per_simulated_second() {
     assert_eq!(pbf["substeps"].as_u64().unwrap(), 6, "{pbf}");
 }
 
+#[test]
+fn bench_realtime_rounds_run_the_cases_in_turn_and_report_each_at_its_median() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("realtime.json");
+    let out = noctiluca()
+        .args([
+            "bench",
+            "realtime",
+            "--n",
+            "4",
+            "--solver",
+            "dfsph,pbf",
+            "--sim-time",
+            "0.05",
+            "--rounds",
+            "3",
+            "--json",
+        ])
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", show(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("range"), "{stdout}");
+    // The cases in turn, round after round.
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let order: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("wall s per simulated s (round"))
+        .map(|l| l.trim().split(':').next().unwrap())
+        .collect();
+    assert_eq!(order.len(), 6, "{stderr}");
+    assert_eq!(order[0], order[2], "{stderr}");
+    assert_ne!(order[0], order[1], "{stderr}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["rounds"], 3);
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "one row per case: {v}");
+    for r in rows {
+        let mut w: Vec<f64> = r["wall_s_rounds"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert_eq!(w.len(), 3, "{r}");
+        w.sort_by(f64::total_cmp);
+        assert_eq!(r["wall_s"].as_f64().unwrap(), w[1], "the median: {r}");
+    }
+}
+
 /// A frame hook that overruns is reported once, with the line it was interrupted at and
 /// its traceback, and the run goes on with the declarative part.
 #[test]
