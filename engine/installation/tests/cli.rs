@@ -490,32 +490,28 @@ fn bench_accuracy_writes_a_report_from_real_runs() {
     assert!(last > 3.0, "front at z/a = {last}");
 }
 
-#[test]
-fn bench_realtime_reports_wall_seconds_per_simulated_second() {
+/// `noctiluca bench realtime --n 4 --sim-time 0.05 ARGS --json FILE`, which must succeed:
+/// its output and its JSON.
+fn bench_realtime(args: &[&str]) -> (std::process::Output, serde_json::Value) {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("realtime.json");
     let out = noctiluca()
-        .args([
-            "bench",
-            "realtime",
-            "--n",
-            "4",
-            "--solver",
-            "wcsph,dfsph,pbf",
-            "--warm-start",
-            "false,true",
-            "--sim-time",
-            "0.05",
-            "--json",
-        ])
+        .args(["bench", "realtime", "--n", "4", "--sim-time", "0.05"])
+        .args(args)
+        .arg("--json")
         .arg(&json)
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", show(&out));
+    let v = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    (out, v)
+}
+
+#[test]
+fn bench_realtime_reports_wall_seconds_per_simulated_second() {
+    let (out, v) = bench_realtime(&["--solver", "wcsph,dfsph,pbf", "--warm-start", "false,true"]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("wall/sim"), "{stdout}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = v["rows"].as_array().unwrap();
     // wcsph once, dfsph cold and warm, pbf once.
     assert_eq!(rows.len(), 4, "{v}");
@@ -554,26 +550,7 @@ fn bench_realtime_reports_wall_seconds_per_simulated_second() {
 
 #[test]
 fn bench_realtime_rounds_run_the_cases_in_turn_and_report_each_at_its_median() {
-    let dir = tempfile::tempdir().unwrap();
-    let json = dir.path().join("realtime.json");
-    let out = noctiluca()
-        .args([
-            "bench",
-            "realtime",
-            "--n",
-            "4",
-            "--solver",
-            "dfsph,pbf",
-            "--sim-time",
-            "0.05",
-            "--rounds",
-            "3",
-            "--json",
-        ])
-        .arg(&json)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", show(&out));
+    let (out, v) = bench_realtime(&["--solver", "dfsph,pbf", "--rounds", "3"]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("range"), "{stdout}");
     // The cases in turn, round after round.
@@ -586,8 +563,6 @@ fn bench_realtime_rounds_run_the_cases_in_turn_and_report_each_at_its_median() {
     assert_eq!(order.len(), 6, "{stderr}");
     assert_eq!(order[0], order[2], "{stderr}");
     assert_ne!(order[0], order[1], "{stderr}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(v["rounds"], 3);
     let rows = v["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 2, "one row per case: {v}");

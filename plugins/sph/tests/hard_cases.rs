@@ -446,16 +446,25 @@ fn unstable_settings_are_warned_with_the_reason() {
         clamp_negative_pressure: false,
         ..Default::default()
     };
-    let fields: Vec<&str> = paper
-        .stability_warnings(0.5)
+    assert_eq!(
+        warned(&paper, 0.5),
+        ["stiffness", "clamp_negative_pressure"]
+    );
+}
+
+/// The scene keys `p` is warned of for water `height` metres deep.
+fn warned(p: &SphParams, height: f32) -> Vec<&'static str> {
+    p.stability_warnings(height)
         .iter()
         .map(|(f, _)| *f)
-        .collect();
-    assert_eq!(fields, ["stiffness", "clamp_negative_pressure"]);
-    // PBF: its defaults are quiet; too few iterations or too long an approach are not.
+        .collect()
+}
+
+#[test]
+fn pbf_settings_that_make_water_gain_energy_are_warned_with_the_reason() {
     let pbf = SphParams::for_solver(SolverKind::Pbf);
     assert!(
-        pbf.stability_warnings(0.5).is_empty(),
+        warned(&pbf, 0.5).is_empty(),
         "{:?}",
         pbf.stability_warnings(0.5)
     );
@@ -465,10 +474,12 @@ fn unstable_settings_are_warned_with_the_reason() {
         spacing: 0.025,
         ..pbf
     };
-    let w = few.stability_warnings(1.0);
-    let fields: Vec<&str> = w.iter().map(|(f, _)| *f).collect();
-    assert_eq!(fields, ["pbf_iterations", "pbf_approach"], "{w:?}");
-    assert!(w[0].1.contains("40 layers deep"), "{}", w[0].1);
+    assert_eq!(warned(&few, 1.0), ["pbf_iterations", "pbf_approach"]);
+    let why = &few.stability_warnings(1.0)[0].1;
+    assert!(
+        why.contains("blows up") && why.contains("40 layers deep"),
+        "{why}"
+    );
     // The guard holds the deep water, not the collisions: the warning says only those.
     let guarded = SphParams {
         pbf_guard: 0.015,
@@ -481,10 +492,5 @@ fn unstable_settings_are_warned_with_the_reason() {
         pbf_approach: 0.0,
         ..pbf
     };
-    let fields: Vec<&str> = unlimited
-        .stability_warnings(0.5)
-        .iter()
-        .map(|(f, _)| *f)
-        .collect();
-    assert_eq!(fields, ["pbf_approach"]);
+    assert_eq!(warned(&unlimited, 0.5), ["pbf_approach"]);
 }
