@@ -29,7 +29,8 @@ use glam::{Quat, Vec3, Vec4};
 /// Boundary particles with their neighbour grid. All arrays are in the grid's slot order.
 #[derive(Clone, Debug)]
 pub struct BoundarySet {
-    /// Positions (xyz; w = 0).
+    /// Positions (xyz; w = 0). Only the set's own methods change them, and each renews
+    /// [`Self::version`].
     pub positions: Vec<Vec4>,
     /// ψ_b = ρ0·V_b (kg): the boundary particle's mass as seen by the fluid (Akinci eq. 4).
     pub psi: Vec<f32>,
@@ -51,6 +52,14 @@ pub struct BoundarySet {
     bodies: Vec<Body>,
     scratch4: Vec<Vec4>,
     impulse_scratch: Vec<BodyForce>,
+    /// Renewed whenever the positions change ([`Self::version`]).
+    version: u64,
+}
+
+/// A version no set has had: what the sets' `version` takes whenever their positions change.
+fn new_version() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
 }
 
 /// `src_body` of particles that do not move.
@@ -170,6 +179,7 @@ impl BoundarySet {
             bodies: Vec::new(),
             scratch4: vec![Vec4::ZERO; n],
             impulse_scratch: Vec::new(),
+            version: new_version(),
         }
     }
 
@@ -296,6 +306,13 @@ impl BoundarySet {
                 (m.linear_velocity + m.angular_velocity.cross(p.truncate() - c)).extend(0.0)
             };
         }
+        self.version = new_version();
+    }
+
+    /// Changes whenever the positions do (a body placed, a body added): a copy of the
+    /// positions taken at one version holds as long as the set keeps it.
+    pub fn version(&self) -> u64 {
+        self.version
     }
 
     /// The fluid's mean force and torque on each body since the last
@@ -486,6 +503,32 @@ pub fn sample_box_surface(half: Vec3, spacing: f32) -> Vec<Vec3> {
 mod tests {
     use super::*;
     use crate::kernels::KernelConstants;
+
+    #[test]
+    fn the_version_moves_with_the_positions_and_only_with_them() {
+        let tank = Tank::new(Vec3::ZERO, Vec3::new(0.4, 0.3, 0.2));
+        let mut b = BoundarySet::tank(&tank, 0.05, 0.1, 1000.0);
+        let other = BoundarySet::tank(&tank, 0.05, 0.1, 1000.0);
+        assert_ne!(b.version(), other.version(), "two sets, two versions");
+        // A static tank: placing the (no) bodies changes nothing.
+        let v = b.version();
+        b.place_bodies();
+        b.advance_clocks(0.01);
+        assert_eq!(b.version(), v);
+        let moving = BodyMotion {
+            position: Vec3::new(0.2, 0.15, 0.1),
+            linear_velocity: Vec3::X,
+            ..Default::default()
+        };
+        b.add_body(&[Vec3::ZERO], &[1.0], moving);
+        let added = b.version();
+        assert_ne!(added, v, "a body added");
+        let before = b.positions.clone();
+        b.advance_clocks(0.01);
+        b.place_bodies();
+        assert_ne!(b.positions, before);
+        assert_ne!(b.version(), added, "a body moved");
+    }
 
     #[test]
     fn tank_shell_counts_and_psi() {

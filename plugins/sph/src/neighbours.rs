@@ -273,9 +273,11 @@ const BOUNDARY_ROW: usize = 24;
 pub(crate) struct NeighbourLists {
     pub fluid: Rows,
     pub boundary: Rows,
-    /// The positions of both sets as columns, for the walk.
+    /// The positions of both sets as columns, for the walk; the walls' refilled only when
+    /// their set's [`BoundarySet::version`] moves (a static tank's never does).
     fluid_cols: Columns,
     boundary_cols: Columns,
+    boundary_version: Option<u64>,
     /// Per particle, Σ_b ψ_b (∇W_ib, W_ib) over its wall row: what the walls add to every
     /// PBF sum, summed by each refreshing sweep while the row is in cache ([`Self::walls`]).
     walls: Vec<Vec4>,
@@ -300,7 +302,10 @@ impl NeighbourLists {
         half: bool,
     ) {
         self.fluid_cols.fill(pos);
-        self.boundary_cols.fill(&b.positions);
+        if self.boundary_version != Some(b.version()) {
+            self.boundary_cols.fill(&b.positions);
+            self.boundary_version = Some(b.version());
+        }
         let cols = &self.fluid_cols;
         self.fluid
             .build(pos, grid, pos, cols, kc, FLUID_ROW, half, !half);
