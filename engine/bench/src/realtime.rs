@@ -64,9 +64,10 @@ pub(crate) struct RealtimeBench {
     gpu_iteration_reserve: Vec<u32>,
     /// Also run SPlisHSPlasH's DFSPH (bench/peers/splishsplash_bench.py, PyPI
     /// pysplishsplash) with its own adaptive step, and salva3d's DFSPH (bench/peers/salva,
-    /// when built there) stepped by the same CFL rule, at each tolerance.
-    #[arg(long)]
-    peers: bool,
+    /// when built there) stepped by the same CFL rule, at each tolerance; `--peers
+    /// splishsplash` (or `salva3d`) runs that one alone.
+    #[arg(long, value_enum, value_delimiter = ',', num_args = 0.., default_missing_value = "splishsplash,salva3d")]
+    peers: Vec<Peer>,
     /// CPU threads of the peer (OMP_NUM_THREADS; default: this process's rayon threads).
     #[arg(long)]
     peer_threads: Option<usize>,
@@ -241,18 +242,23 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
             }
         }
     }
-    if a.peers {
-        let peer_threads = a.peer_threads.unwrap_or(threads);
-        let peers: [(&str, PeerRun); 2] = [("SPlisHSPlasH", splishsplash), ("salva3d", salva)];
-        for (name, run) in peers {
-            for &tolerance in &a.tolerance {
-                cases.push(Case::Peer {
-                    name,
-                    run,
-                    tolerance,
-                    threads: peer_threads,
-                });
-            }
+    let peer_threads = a.peer_threads.unwrap_or(threads);
+    // In this order whatever the command's, each once.
+    for peer in [Peer::Splishsplash, Peer::Salva3d] {
+        if !a.peers.contains(&peer) {
+            continue;
+        }
+        let (name, run): (&str, PeerRun) = match peer {
+            Peer::Splishsplash => ("SPlisHSPlasH", splishsplash),
+            Peer::Salva3d => ("salva3d", salva),
+        };
+        for &tolerance in &a.tolerance {
+            cases.push(Case::Peer {
+                name,
+                run,
+                tolerance,
+                threads: peer_threads,
+            });
         }
     }
     // Round after round, every case in turn; a peer that cannot run is dropped after its
@@ -356,6 +362,15 @@ impl Variant {
         }
         s
     }
+}
+
+/// The peers `--peers` runs.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Peer {
+    /// SPlisHSPlasH's DFSPH (PyPI pysplishsplash).
+    Splishsplash,
+    /// salva3d's DFSPH (bench/peers/salva).
+    Salva3d,
 }
 
 /// One row of the table: one of our cases, or a peer at a tolerance.

@@ -579,6 +579,26 @@ fn bench_realtime_rounds_run_the_cases_in_turn_and_report_each_at_its_median() {
     }
 }
 
+#[test]
+fn bench_realtime_runs_only_the_peers_named() {
+    // salva3d's harness is built on some machines only: either it runs, or it is skipped
+    // with a warning; SPlisHSPlasH, not named, does neither.
+    let (out, v) = bench_realtime(&["--solver", "pbf", "--peers", "salva3d"]);
+    let text = show(&out);
+    assert!(!text.contains("SPlisHSPlasH"), "{text}");
+    let salva_rows = v["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["simulator"].as_str().unwrap().starts_with("salva3d"))
+        .count();
+    let skipped = text.contains("warning: salva3d not run");
+    assert!(
+        (salva_rows == 1) != skipped,
+        "{salva_rows} salva3d rows, skipped: {skipped}\n{text}"
+    );
+}
+
 /// A frame hook that overruns is reported once, with the line it was interrupted at and
 /// its traceback, and the run goes on with the declarative part.
 #[test]
