@@ -93,9 +93,7 @@ struct Row {
     /// GPU DFSPH: the iteration reserve given (`--gpu-iteration-reserve`).
     reserve: Option<u32>,
     particles: usize,
-    /// The median of `rounds`.
-    wall_s: f64,
-    /// The wall seconds of each round.
+    /// The wall seconds of each round (their median: [`Row::wall_s`]).
     rounds: Vec<f64>,
     sim_s: f64,
     substeps: u64,
@@ -116,7 +114,7 @@ struct Row {
 
 impl Row {
     fn wall_per_sim(&self) -> f64 {
-        self.wall_s / self.sim_s.max(1e-12)
+        self.wall_s() / self.sim_s.max(1e-12)
     }
 
     fn gpu_per_sim(&self) -> Option<f64> {
@@ -126,26 +124,24 @@ impl Row {
     /// The fastest and the slowest round, per simulated second.
     fn wall_range(&self) -> (f64, f64) {
         let sim = self.sim_s.max(1e-12);
-        let lo = self.rounds.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = self.rounds.iter().copied().fold(0.0, f64::max);
+        let (lo, hi) = span(&self.rounds);
         (lo / sim, hi / sim)
     }
 
-    /// Adds a later round's wall time; the median moves with it.
-    fn add_round(&mut self, wall_s: f64) {
-        self.rounds.push(wall_s);
+    /// The median wall seconds of the rounds.
+    fn wall_s(&self) -> f64 {
         let mut w = self.rounds.clone();
         w.sort_by(f64::total_cmp);
         let k = w.len();
-        self.wall_s = if k % 2 == 1 {
+        if k % 2 == 1 {
             w[k / 2]
         } else {
             0.5 * (w[k / 2 - 1] + w[k / 2])
-        };
+        }
     }
 
     fn particle_steps_per_s(&self) -> f64 {
-        self.particles as f64 * self.substeps as f64 / self.wall_s.max(1e-12)
+        self.particles as f64 * self.substeps as f64 / self.wall_s().max(1e-12)
     }
 
     fn json(&self) -> Value {
@@ -158,7 +154,7 @@ impl Row {
             "warm_start": self.warm_start,
             "gpu_iteration_reserve": self.reserve,
             "particles": self.particles,
-            "wall_s": self.wall_s,
+            "wall_s": self.wall_s(),
             "wall_s_rounds": self.rounds,
             "sim_s": self.sim_s,
             "wall_s_per_sim_s": self.wall_per_sim(),
@@ -295,7 +291,7 @@ pub(crate) fn run(a: RealtimeBench) -> ExitCode {
                 row.wall_per_sim()
             );
             match &mut rows[k] {
-                Some(first) => first.add_round(row.wall_s),
+                Some(first) => first.rounds.extend(row.rounds),
                 slot => *slot = Some(row),
             }
         }
@@ -527,7 +523,6 @@ fn run_case(
         warm_start: None,
         reserve: None,
         particles: sc.positions.len(),
-        wall_s,
         rounds: vec![wall_s],
         sim_s: sim,
         substeps,
@@ -590,7 +585,6 @@ fn peer_row(v: &Value, name: &str, threads: usize, tolerance: f32) -> Row {
         warm_start: None,
         reserve: None,
         particles: num("particles").unwrap_or(0.0) as usize,
-        wall_s: num("wall_s").unwrap_or(f64::NAN),
         rounds: vec![num("wall_s").unwrap_or(f64::NAN)],
         sim_s: num("sim_time_s").unwrap_or(f64::NAN),
         substeps: num("substeps").unwrap_or(0.0) as u64,
@@ -640,6 +634,13 @@ fn salva(n: u32, sim_time: f32, tolerance: f32, threads: usize) -> Result<Row, S
         .args(["--max-density-error", &tolerance.to_string()]);
     let v = peer_result(cmd, bin)?;
     Ok(peer_row(&v, "salva3d", threads, tolerance))
+}
+
+/// The smallest and the largest of `xs`.
+fn span(xs: &[f64]) -> (f64, f64) {
+    let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    (lo, hi)
 }
 
 fn print_table(rows: &[Row]) {
@@ -725,8 +726,7 @@ fn print_table(rows: &[Row]) {
                 .map(|(w, p)| (w / r.sim_s) / (p / peer.sim_s))
                 .collect();
             let spread = if per_round.len() > 1 {
-                let lo = per_round.iter().copied().fold(f64::INFINITY, f64::min);
-                let hi = per_round.iter().copied().fold(0.0, f64::max);
+                let (lo, hi) = span(&per_round);
                 format!(" (medians; round by round {lo:.2}–{hi:.2}×)")
             } else {
                 String::new()

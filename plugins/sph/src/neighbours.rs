@@ -514,6 +514,29 @@ mod tests {
     }
 
     #[test]
+    fn the_wall_rows_follow_the_walls_when_they_change() {
+        let (pos, grid, mut b, kc) = scene();
+        let mut lists = NeighbourLists::default();
+        lists.build(&pos, &grid, &b, &kc, true);
+        // A body among the water: the same lists, rebuilt, find it as fresh ones do.
+        let centre = Vec3::splat(0.15);
+        b.add_body(&[centre], &[1.0], crate::boundary::BodyMotion::default());
+        lists.build(&pos, &grid, &b, &kc, true);
+        let mut fresh = NeighbourLists::default();
+        fresh.build(&pos, &grid, &b, &kc, true);
+        let mut near = 0;
+        for (i, x) in pos.iter().enumerate() {
+            assert_eq!(
+                lists.boundary.row(i).0,
+                fresh.boundary.row(i).0,
+                "particle {i}"
+            );
+            near += ((x.truncate() - centre).length() < kc.h) as usize;
+        }
+        assert!(near > 0, "no particle near the body");
+    }
+
+    #[test]
     #[should_panic(expected = "refreshes the kernels")]
     fn the_first_sweep_after_a_half_build_must_refresh() {
         let (pos, grid, b, kc) = scene();

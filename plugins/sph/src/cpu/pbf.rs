@@ -6,10 +6,11 @@
 //! 2. **grid + lists** on x*: the neighbour rows (fluid and walls) stay fixed for the
 //!    iterations; W_ij and ∇W_ij are evaluated at the moving positions once per iteration
 //!    (in the sweep that sums the λ of (a), the first at x* itself), for both of its passes,
-//!    and so are the walls' sums Σ_b ψ_b (∇W_ib, W_ib) (`NeighbourLists::walls`). The fluid rows are half
-//!    rows (`neighbours.rs`): every pass below is a sum over pairs whose term for j follows
-//!    from the one for i (W_ji = W_ij, ∇W_ji = −∇W_ij), so each pair is evaluated once and
-//!    adds to both; the self pair adds W(0) to ρ_i and nothing else.
+//!    and so are the walls' sums Σ_b ψ_b (∇W_ib, W_ib) (`NeighbourLists::walls`). The
+//!    fluid rows are half rows (`neighbours.rs`): every pass below is a sum over pairs
+//!    whose term for j follows from the one for i (W_ji = W_ij, ∇W_ji = −∇W_ij), so each
+//!    pair is evaluated once and adds to both; the self pair adds W(0) to ρ_i and nothing
+//!    else.
 //! 3. **iterate** `pbf_iterations` times (Jacobi; twice as many after the guard of 7):
 //!    (a) ρ_i = Σ_j m W_ij + Σ_b ψ_b W_ib, C_i = max(ρ_i/ρ0 − 1, 0) (eq. 1; only compression
 //!    is corrected, as SPlisHSPlasH's `TimeStepPBF`: a free surface's sparse neighbourhood
