@@ -255,6 +255,21 @@ fn boundary_accel(
     a
 }
 
+/// Runs `op` on a worker of the current rayon pool, the calling thread waiting for it.
+///
+/// A parallel loop started from a thread outside the pool (the installation's frame, a
+/// benchmark's loop) hands its work to the pool and sleeps until the pool has done it: a
+/// worker woken and then the caller, for every loop, and a PBF substep runs about 25 of
+/// them. Started on a worker, a loop splits on that worker's own deque and the other
+/// workers steal from it, so a frame pays one hand-over instead of one per loop: the
+/// reference dam break's PBF took 0.91–0.94 against 0.97–1.11 wall s per simulated second
+/// in alternated runs, the same bits. `rayon::scope` runs its closure on a worker
+/// (`rayon::in_place_scope` is the form that does not); called on a worker already (inside
+/// `ThreadPool::install`, or nested) it runs in place.
+fn on_pool<R: Send>(op: impl FnOnce() -> R + Send) -> R {
+    rayon::scope(|_| op())
+}
+
 /// The CPU SPH solver. Arrays are in grid-slot order, which changes every substep; follow a
 /// particle with [`CpuSolver::particle_ids`].
 ///
@@ -418,8 +433,10 @@ impl CpuSolver {
 
     /// One substep of length `dt` (s).
     pub fn step(&mut self, dt: f32) {
-        self.boundary.reset_impulses();
-        self.substep(dt);
+        on_pool(|| {
+            self.boundary.reset_impulses();
+            self.substep(dt);
+        })
     }
 
     /// Advance by `frame_dt` in adaptive substeps, each bounded by the CFL, viscous, force
@@ -433,6 +450,11 @@ impl CpuSolver {
     /// if requested, are computed at the end. A frame that takes no substep (its time
     /// within the lead) keeps the bodies' forces of the last one that did.
     pub fn advance(&mut self, frame_dt: f32) -> StepReport {
+        on_pool(|| self.advance_on_pool(frame_dt))
+    }
+
+    /// [`Self::advance`], on a worker of the pool.
+    fn advance_on_pool(&mut self, frame_dt: f32) -> StepReport {
         let frame_dt = frame_dt.max(0.0);
         let owed = frame_dt - self.lead;
         let mut rep = StepReport {
@@ -477,7 +499,7 @@ impl CpuSolver {
         rep.capped = remaining > eps;
         rep.v_max = self.v_max;
         if self.derived.speed || self.derived.shear_rate {
-            self.update_derived();
+            self.update_derived_on_pool();
         }
         if self.flow_stats {
             rep.flow = Some(FlowStats::of(self.velocities()));
@@ -581,6 +603,11 @@ impl CpuSolver {
     /// Re-sort, recompute density and the requested derived fields for the current state.
     /// `advance` calls it; call it directly after `step` or `new`.
     pub fn update_derived(&mut self) {
+        on_pool(|| self.update_derived_on_pool())
+    }
+
+    /// [`Self::update_derived`], on a worker of the pool.
+    fn update_derived_on_pool(&mut self) {
         self.sort_and_density();
         if self.derived.speed {
             self.speed
@@ -1357,6 +1384,24 @@ impl CpuSolver {
 mod tests {
     use super::*;
     use crate::timestep::viscous_dt_coefficient;
+
+    #[test]
+    fn work_handed_to_the_pool_runs_on_one_of_its_workers() {
+        // The test's own thread is none of the pool's.
+        assert_eq!(rayon::current_thread_index(), None);
+        assert!(on_pool(rayon::current_thread_index).is_some());
+        // On a worker already, in place: the same worker.
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let (outer, inner) = pool.install(|| {
+            let outer = rayon::current_thread_index();
+            (outer, on_pool(rayon::current_thread_index))
+        });
+        assert!(outer.is_some());
+        assert_eq!(outer, inner);
+    }
 
     /// The viscous condition keeps forward Euler on Monaghan's viscosity stable: on the rest
     /// lattice (spacing h/2, V_j = spacing³) the velocity mode that alternates from one
