@@ -29,9 +29,9 @@ use glam::{Quat, Vec3, Vec4};
 /// Boundary particles with their neighbour grid. All arrays are in the grid's slot order.
 #[derive(Clone, Debug)]
 pub struct BoundarySet {
-    /// Positions (xyz; w = 0). Only the set's own methods change them, and each renews
-    /// [`Self::version`].
-    pub positions: Vec<Vec4>,
+    /// Positions (xyz; w = 0): [`Self::positions`]. Private, so that only the set's own
+    /// methods change them, and each renews [`Self::version`].
+    positions: Vec<Vec4>,
     /// ψ_b = ρ0·V_b (kg): the boundary particle's mass as seen by the fluid (Akinci eq. 4).
     pub psi: Vec<f32>,
     /// Velocities (xyz; zero for the static tank; moving props set them).
@@ -307,6 +307,21 @@ impl BoundarySet {
             };
         }
         self.version = new_version();
+    }
+
+    /// The positions (xyz; w = 0), in slot order.
+    pub fn positions(&self) -> &[Vec4] {
+        &self.positions
+    }
+
+    /// The forces to write, beside the positions, ψ and velocities they follow from.
+    pub(crate) fn forces_mut(&mut self) -> (&mut [Vec4], &[Vec4], &[f32], &[Vec4]) {
+        (
+            &mut self.forces,
+            &self.positions,
+            &self.psi,
+            &self.velocities,
+        )
     }
 
     /// Changes whenever the positions do (a body placed, a body added): a copy of the

@@ -155,7 +155,7 @@ impl Ctx<'_> {
     fn boundary(&self, x: Vec3, f: impl FnMut(usize, Vec3, f32)) {
         self.b
             .grid
-            .for_each_neighbor(x, &self.b.positions, self.kc.h, f)
+            .for_each_neighbor(x, self.b.positions(), self.kc.h, f)
     }
     /// Density kernel of the solver.
     #[inline]
@@ -1114,7 +1114,7 @@ impl CpuSolver {
                     let (bs, _) = lists.boundary.row(i);
                     for &b in bs {
                         let b = b as usize;
-                        let x = xi - c.b.positions[b].truncate();
+                        let x = xi - c.b.positions()[b].truncate();
                         let vib = vi - c.b.velocities[b].truncate();
                         a += boundary_accel(
                             &c.kc,
@@ -1344,13 +1344,7 @@ impl CpuSolver {
         let rho0 = self.params.rest_density;
         // Gather only needs the fluid grid and fluid arrays; the boundary set is split so its
         // forces can be written while its positions are read.
-        let BoundarySet {
-            positions,
-            psi,
-            velocities,
-            forces,
-            ..
-        } = &mut self.boundary;
+        let (forces, positions, psi, velocities) = self.boundary.forces_mut();
         let (fpos, grid, vel, rho, prr) = (
             &self.pos,
             &self.grid,

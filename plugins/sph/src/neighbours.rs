@@ -303,7 +303,7 @@ impl NeighbourLists {
     ) {
         self.fluid_cols.fill(pos);
         if self.boundary_version != Some(b.version()) {
-            self.boundary_cols.fill(&b.positions);
+            self.boundary_cols.fill(b.positions());
             self.boundary_version = Some(b.version());
         }
         let cols = &self.fluid_cols;
@@ -313,7 +313,7 @@ impl NeighbourLists {
         self.boundary.build(
             pos,
             &b.grid,
-            &b.positions,
+            b.positions(),
             cols,
             kc,
             BOUNDARY_ROW,
@@ -391,7 +391,7 @@ impl NeighbourLists {
                             pairs::row_kernels(kc, xi, pos, index, kernel);
                             let rb = wc.range(k);
                             let (index, kernel) = (&wc.index[rb.clone()], &mut wc.kernel[rb]);
-                            pairs::row_kernels(kc, xi, &b.positions, index, kernel);
+                            pairs::row_kernels(kc, xi, b.positions(), index, kernel);
                             wall_sums[i - s] = index
                                 .iter()
                                 .zip(kernel.iter())

@@ -24,7 +24,7 @@ fn density_at(s: &CpuSolver, x: Vec3) -> f32 {
         .sum();
     let b = s.boundary();
     let walls: f32 = b
-        .positions
+        .positions()
         .iter()
         .zip(&b.psi)
         .map(|(p, psi)| psi * kc.cubic((x - p.truncate()).length()))

@@ -149,7 +149,7 @@ impl Buffers {
         let zeroed = |label: &str, size: u64| zeroed(device, label, size);
         let ids: Vec<u32> = cpu.particle_ids().to_vec();
         let bpos_data: Vec<Vec4> = boundary
-            .positions
+            .positions()
             .iter()
             .zip(&boundary.psi)
             .map(|(p, psi)| p.truncate().extend(*psi))
