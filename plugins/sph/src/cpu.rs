@@ -262,8 +262,9 @@ fn boundary_accel(
 /// worker woken and then the caller, for every loop, and a PBF substep runs about 25 of
 /// them. Started on a worker, a loop splits on that worker's own deque and the other
 /// workers steal from it, so a frame pays one hand-over instead of one per loop: the
-/// reference dam break's PBF took 0.91–0.94 against 0.97–1.11 wall s per simulated second
-/// in alternated runs, the same bits. `rayon::scope` runs its closure on a worker
+/// reference dam break's PBF took 0.90–1.03 against 1.04–1.26 wall s per simulated second,
+/// DFSPH 2.45–2.57 against 2.59–2.95, in three alternated pairs of runs, the same bits
+/// (README, "Where the threads waited"). `rayon::scope` runs its closure on a worker
 /// (`rayon::in_place_scope` is the form that does not); called on a worker already (inside
 /// `ThreadPool::install`, or nested) it runs in place.
 fn on_pool<R: Send>(op: impl FnOnce() -> R + Send) -> R {
