@@ -405,6 +405,36 @@ fn gpu_reports_the_gpu_time_of_each_frame_within_its_wall_time() {
 }
 
 /// Speed and shear rate, computed only on request, agree with the CPU's.
+/// `sync` returns the last submitted frame's report even when that frame found both report
+/// slots in flight (a GPU frames behind its submissions, as on a loaded CI machine) and so
+/// was not read back with the others.
+#[test]
+fn sync_returns_the_last_frames_report_even_when_that_frame_was_not_read_back() {
+    let ctx = gpu();
+    let (params, _, _) = scene(SolverKind::Wcsph);
+    // 3,000 particles: enough work that the GPU falls behind frames submitted in a loop.
+    let tank = Tank::new(Vec3::ZERO, Vec3::new(0.5, 0.4, 0.3));
+    let pts = lattice_block(Vec3::ZERO, Vec3::new(0.4, 0.3, 0.2), 0.02, 0.01);
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut gpu = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
+    // Substeps of distinct lengths, so that a report names its frame by its simulated time.
+    let dt = |k: u32| 1e-4 * (1.0 + k as f32 / 64.0);
+    let async_bytes = || ctx.counters.counts().async_readback_bytes;
+    let skipped = (0..256).find(|&k| {
+        let before = async_bytes();
+        gpu.step(dt(k));
+        async_bytes() == before
+    });
+    let k = skipped.expect("a frame that found both report slots in flight");
+    let report = gpu.sync();
+    assert_eq!(
+        (report.substeps, report.simulated_time),
+        (1, dt(k)),
+        "frame {k} of {}",
+        k + 1
+    );
+}
+
 /// PBF's density error is that of the state its iterations leave, on both backends: the
 /// GPU's reported error is the mean compression of its own densities at the frame's end, and
 /// follows the CPU's.

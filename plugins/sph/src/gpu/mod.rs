@@ -196,6 +196,9 @@ pub struct GpuSolver {
     current: usize,
     /// Each frame's step state, for the report a frame late.
     readbacks: AsyncReadback,
+    /// The last submitted frame's step state went into a report slot. A frame that finds
+    /// every slot in flight is not read back then; [`GpuSolver::sync`] reads it.
+    last_reported: bool,
     /// The GPU's time for each frame, read back with its report (where the adapter can).
     frame_timer: Option<readback::FrameTimer>,
     report: StepReport,
@@ -314,6 +317,7 @@ impl GpuSolver {
             params_dirty: false,
             current: 0,
             readbacks: readback::report_readback(ctx),
+            last_reported: true,
             frame_timer: readback::FrameTimer::new(ctx),
             report: StepReport::default(),
             recorded: (0, 0),
@@ -460,7 +464,13 @@ impl GpuSolver {
             self.ctx.wait();
             self.poll_reports();
             if !self.readbacks.any_pending() {
-                break;
+                if self.last_reported {
+                    break;
+                }
+                // The last frame found both slots in flight (a GPU frames behind, as on a
+                // loaded CI machine) and was not read back: nothing has been submitted
+                // since, so the step buffer still holds its state. Read it now.
+                self.report_last_frame();
             }
             std::thread::yield_now();
         }
@@ -537,14 +547,8 @@ impl GpuSolver {
         if let Some(t) = &self.frame_timer {
             t.mark(&mut enc, true);
         }
-        let timer = &self.frame_timer;
-        let copied = self.readbacks.slot().map(|(k, dst)| {
-            enc.copy_buffer_to_buffer(&self.buffers.step, 0, dst, 0, readback::STEP_SIZE);
-            if let Some(t) = timer {
-                t.copy_to(&mut enc, dst);
-            }
-            k
-        });
+        let copied = self.record_report(&mut enc);
+        self.last_reported = copied.is_some();
         let forces = self
             .bodies
             .as_mut()

@@ -150,6 +150,33 @@ impl GpuSolver {
         }
     }
 
+    /// Records the copy of the step state and the frame's timestamps into a free report
+    /// slot; returns the slot, to map after the submission (None: every slot in flight).
+    pub(super) fn record_report(&mut self, enc: &mut wgpu::CommandEncoder) -> Option<usize> {
+        let (k, dst) = self.readbacks.slot()?;
+        enc.copy_buffer_to_buffer(&self.buffers.step, 0, dst, 0, STEP_SIZE);
+        if let Some(t) = &self.frame_timer {
+            t.copy_to(enc, dst);
+        }
+        Some(k)
+    }
+
+    /// Submits the report copy that the last frame could not have (see `sync`).
+    pub(super) fn report_last_frame(&mut self) {
+        let mut enc = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("sph late report"),
+            });
+        let Some(k) = self.record_report(&mut enc) else {
+            return;
+        };
+        self.ctx.queue.submit([enc.finish()]);
+        self.readbacks.map(k);
+        self.last_reported = true;
+    }
+
     pub(super) fn read<T: Pod>(&self, buffer: &wgpu::Buffer, count: usize) -> Vec<T> {
         let size = (count * std::mem::size_of::<T>()) as u64;
         if size == 0 {
