@@ -168,14 +168,7 @@ impl Bodies {
         enc: &mut wgpu::CommandEncoder,
         step: &wgpu::Buffer,
     ) -> Option<usize> {
-        if self.readback.slot_free().is_none() {
-            let _ = ctx.device.poll(wgpu::PollType::Poll);
-            self.take_forces();
-            if self.readback.slot_free().is_none() {
-                ctx.wait();
-                self.take_forces();
-            }
-        }
+        self.take_until(ctx, |b| b.readback.slot_free().is_some());
         let sums = self.boundary.body_count() as u64 * 32;
         let (k, dst) = self.readback.slot()?;
         if sums > 0 {
@@ -187,6 +180,24 @@ impl Bodies {
 
     pub fn map_readback(&mut self, k: usize) {
         self.expected = self.readback.map(k);
+    }
+
+    /// Takes what has come back until `done`: first without waiting, then waiting (each
+    /// wait counted) as often as it takes, boundedly. As in [`super::GpuSolver::sync`], a
+    /// map callback can run in a later poll than the wait that saw its submission finish.
+    fn take_until(&mut self, ctx: &GpuContext, done: impl Fn(&Self) -> bool) {
+        if done(self) {
+            return;
+        }
+        let _ = ctx.device.poll(wgpu::PollType::Poll);
+        self.take_forces();
+        for _ in 0..1000 {
+            if done(self) {
+                return;
+            }
+            ctx.wait();
+            self.take_forces();
+        }
     }
 
     /// The forces of the newest frame that has come back, into `forces` (in place).
@@ -251,14 +262,7 @@ impl GpuSolver {
         let Some(b) = &mut self.bodies else {
             return Vec::new();
         };
-        if b.taken < b.expected {
-            let _ = ctx.device.poll(wgpu::PollType::Poll);
-            b.take_forces();
-        }
-        if b.taken < b.expected {
-            ctx.wait();
-            b.take_forces();
-        }
+        b.take_until(&ctx, |b| b.taken >= b.expected);
         b.forces.clone()
     }
 
