@@ -187,8 +187,11 @@ pub struct PatternHost {
     pending: Vec<HostEvent>,
 }
 
-/// How long an interrupted frame hook is given to end and report where it was.
-const OVERRUN_GRACE: Duration = Duration::from_millis(100);
+/// How long an interrupted frame hook is given to end and report where it was. It usually
+/// takes a few ms (Python checks for the interrupt every 5 ms); the grace is spent in full
+/// only by a hook stuck inside a C call, once, before its hooks are skipped. On a loaded
+/// 2-core machine, with the interpreter lock passed between threads, 100 ms left little margin.
+const OVERRUN_GRACE: Duration = Duration::from_millis(300);
 
 static INIT: Once = Once::new();
 
@@ -741,6 +744,9 @@ fn worker(rx: Receiver<Request>, tx: Sender<Reply>, watch: Arc<Watch>) {
         if py.import("numpy").is_ok() {
             let _ = numpy::PyArray1::<f32>::zeros(py, 1, false);
         }
+        // And the traceback module that `error` formats with: an interrupted hook's report
+        // must not wait for its first import (tens of ms on a loaded machine).
+        let _ = py.import("traceback");
         unsafe { pyo3::ffi::PyThread_get_thread_ident() }
     });
     *watch.thread.lock().expect("watch") = Some(me);
