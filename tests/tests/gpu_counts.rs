@@ -38,6 +38,13 @@ fn per_frame(app: &mut App, warm: usize, frames: usize) -> Vec<GpuCounts> {
     let ctx = app.world().resource::<GpuContext>().clone();
     (0..frames)
         .map(|_| {
+            // The GPU idles between frames, as it does under a 60 Hz display; uncounted. A
+            // frame then shows its own path: on a loaded machine lavapipe can still be busy
+            // with the last frame, and then the props' forces wait for it (by design) and a
+            // report finds its slots in flight.
+            let _ = ctx
+                .device
+                .poll(noctiluca_engine::wgpu::PollType::wait_indefinitely());
             let before = ctx.counters.counts();
             app.update();
             ctx.counters.counts() - before

@@ -120,6 +120,9 @@ fn level_statistics_are_reduced_on_the_gpu_and_agree_with_the_cpu() {
         } else {
             vec![]
         };
+        // The GPU idles between frames (as under a 60 Hz display): a frame three behind on
+        // a loaded machine would find the readback's slots all in flight and not be read.
+        wg.gpu().unwrap().context().wait();
         for (w, g, l) in [(&mut wc, &mut gc, &mut lc), (&mut wg, &mut gg, &mut lg)] {
             g.prepare(w, t);
             w.advance(dt);

@@ -615,7 +615,26 @@ fn gpu_passes_are_timed_one_by_one_without_changing_the_water() {
         assert!(names.contains(&pass), "{pass} not timed: {times:?}");
     }
     assert!(times.iter().any(|(_, s)| *s > 0.0), "{times:?}");
-    assert_eq!(timed.read_positions(), plain.read_positions());
+    // The same water, particle by particle. Not to the bit: the sort ranks a cell's
+    // particles by atomic increments, so their order, and with it the order of the sums,
+    // can follow how the driver's threads interleave. A pass the timer broke would move
+    // particles by far more than rounding.
+    let state = |s: &GpuSolver| by_id(&s.read_positions(), &s.read_velocities(), &s.read_ids());
+    let ((pt, vt), (pp, vp)) = (state(&timed), state(&plain));
+    for i in 0..pt.len() {
+        assert!(
+            (pt[i] - pp[i]).length() < 1e-6,
+            "particle {i}: {} vs {}",
+            pt[i],
+            pp[i]
+        );
+        assert!(
+            (vt[i] - vp[i]).length() < 1e-4,
+            "particle {i}: {} vs {}",
+            vt[i],
+            vp[i]
+        );
+    }
 }
 
 #[test]
