@@ -415,26 +415,30 @@ fn a_recording_replays_into_the_engine() {
     let dir = tempfile::tempdir().unwrap();
     let svc = service("record");
     let rec_dir = dir.path().join("rec");
-    let rec_dir_s = rec_dir.to_str().unwrap().to_string();
-    let svc2 = svc.clone();
-    let recorder = std::thread::spawn(move || {
-        capture_cmd(&["record", "--service", &svc2, "--seconds", "3", &rec_dir_s])
-    });
-    std::thread::sleep(Duration::from_millis(500));
-    let (code, err) = capture_cmd(&[
-        "synthetic",
-        "--service",
-        &svc,
-        "--seconds",
-        "1.5",
-        "--points",
-        "1000",
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let (code, err) = recorder.join().unwrap();
-    assert_eq!(code, 0, "{err}");
-    let frames = std::fs::read_dir(&rec_dir).unwrap().count();
-    assert!(frames > 20, "{frames} frames recorded");
+    // The recorder runs until SIGTERM, the synthetic stir until it is dropped: no fixed
+    // waits for either to start, which a loaded machine can outlast.
+    let recorder = Command::new(env!("CARGO_BIN_EXE_noctiluca-capture"))
+        .args(["record", "--service", &svc, rec_dir.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn the recorder");
+    let stir = Capture::start(&svc, &["--points", "1000"]);
+    let recorded = || std::fs::read_dir(&rec_dir).map_or(0, |d| d.count());
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while recorded() <= 20 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // SIGTERM: the recorder ends the frame it is writing, and exits cleanly.
+    let _ = Command::new("kill")
+        .args(["-TERM", &recorder.id().to_string()])
+        .status();
+    let out = recorder.wait_with_output().unwrap();
+    drop(stir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let frames = recorded();
+    assert!(frames > 20, "{frames} frames recorded: {err}");
     // Replayed on a fresh service into an engine, looping (as installed): the engine sees
     // only the newest frames, so how many of one pass it gets depends on its frame rate.
     let svc3 = service("replay");

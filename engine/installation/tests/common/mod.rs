@@ -51,7 +51,15 @@ impl Xvfb {
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-        std::thread::sleep(Duration::from_millis(1500));
+        // Ready once its socket takes a connection: polled, not a fixed wait, which a
+        // loaded machine can outlast (a stale socket of an earlier server refuses).
+        let socket = format!("/tmp/.X11-unix/X{}", &display[1..]);
+        let deadline = std::time::Instant::now() + Duration::from_secs(20);
+        while std::os::unix::net::UnixStream::connect(&socket).is_err()
+            && std::time::Instant::now() < deadline
+        {
+            std::thread::sleep(Duration::from_millis(20));
+        }
         Some(Xvfb { child, display })
     }
 }
