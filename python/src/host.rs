@@ -136,6 +136,8 @@ enum Request {
 }
 
 enum Reply {
+    /// The worker has warmed up (NumPy imported) and serves requests.
+    Ready,
     Loaded {
         key: u64,
         result: Result<PatternSpec, PatternError>,
@@ -192,6 +194,10 @@ pub struct PatternHost {
 /// only by a hook stuck inside a C call, once, before its hooks are skipped. On a loaded
 /// 2-core machine, with the interpreter lock passed between threads, 100 ms left little margin.
 const OVERRUN_GRACE: Duration = Duration::from_millis(300);
+
+/// The longest `PatternHost::start` waits for the worker's warm-up before it sends the
+/// first load (which then also waits for the rest of it, within the load budget).
+const WARM_UP_LIMIT: Duration = Duration::from_secs(30);
 
 static INIT: Once = Once::new();
 
@@ -311,6 +317,9 @@ impl PatternHost {
             time: 0.0,
             pending: Vec::new(),
         };
+        // The load budget is the pattern's: it starts once the worker has warmed up (its
+        // NumPy import takes ~100 ms here, seconds on a slow disk or a loaded machine).
+        let _ = host.recv(Some(WARM_UP_LIMIT));
         let mut events = Vec::new();
         match std::fs::read_to_string(path) {
             Ok(source) => {
@@ -653,6 +662,8 @@ impl PatternHost {
                 self.arrays = Some(arrays);
                 self.stuck = false;
             }
+            // Only `start` waits for it; one that came later changes nothing.
+            Reply::Ready => {}
         }
     }
 
@@ -750,6 +761,9 @@ fn worker(rx: Receiver<Request>, tx: Sender<Reply>, watch: Arc<Watch>) {
         unsafe { pyo3::ffi::PyThread_get_thread_ident() }
     });
     *watch.thread.lock().expect("watch") = Some(me);
+    if tx.send(Reply::Ready).is_err() {
+        return;
+    }
     let mut patterns: HashMap<u64, Py<PyPattern>> = HashMap::new();
     let mut call_id = 0u64;
     // Detached while waiting: the interpreter lock is held only while Python runs.
