@@ -566,6 +566,9 @@ fn gpu_flow_statistics_are_reduced_on_the_gpu_and_follow_the_cpu() {
         cpu.advance(1.0 / 120.0);
         gpu.advance(1.0 / 120.0);
         unasked.advance(1.0 / 120.0);
+        // Each frame's report back before the next is planned: a GPU frames behind (a
+        // loaded machine) plans from an older one and can owe time, which the CPU does not.
+        gpu.sync();
     }
     let g = gpu
         .sync()
