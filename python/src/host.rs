@@ -192,11 +192,12 @@ pub struct PatternHost {
 /// How long an interrupted frame hook is given to end and report where it was. It usually
 /// takes a few ms (Python checks for the interrupt every 5 ms); the grace is spent in full
 /// only by a hook stuck inside a C call, once, before its hooks are skipped. On a loaded
-/// 2-core machine, with the interpreter lock passed between threads, 100 ms left little margin.
+/// 2-core machine, with the interpreter lock passed between threads, 100 ms left little
+/// margin.
 const OVERRUN_GRACE: Duration = Duration::from_millis(300);
 
 /// The longest `PatternHost::start` waits for the worker's warm-up before it sends the
-/// first load (which then also waits for the rest of it, within the load budget).
+/// first load anyway (whose budget then covers the rest of the warm-up).
 const WARM_UP_LIMIT: Duration = Duration::from_secs(30);
 
 static INIT: Once = Once::new();

@@ -467,7 +467,7 @@ impl GpuSolver {
                 if self.last_reported {
                     break;
                 }
-                // The last frame found both slots in flight (a GPU frames behind, as on a
+                // The last frame found both slots in flight (the GPU frames behind, as on a
                 // loaded CI machine) and was not read back: nothing has been submitted
                 // since, so the step buffer still holds its state. Read it now.
                 self.report_last_frame();
