@@ -419,6 +419,8 @@ fn sync_returns_the_last_frames_report_even_when_that_frame_was_not_read_back() 
     let mut gpu = GpuSolver::new(&ctx, params, tank, &pts, &vel).unwrap();
     // Substeps of distinct lengths, so that a report names its frame by its simulated time.
     let dt = |k: u32| 1e-4 * (1.0 + k as f32 / 64.0);
+    // `step` takes no report that has come back, so the third frame finds both slots in
+    // flight on any device; the search names the frame rather than assume it.
     let async_bytes = || ctx.counters.counts().async_readback_bytes;
     let skipped = (0..256).find(|&k| {
         let before = async_bytes();
