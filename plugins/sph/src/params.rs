@@ -164,7 +164,8 @@ pub struct SphParams {
     /// iterations the mean compression grew from 1.7 % to 4.5 % within 0.3 s, and the
     /// spring-back then threw particles out at 100 m/s (the approach condition cut the
     /// step, and a position correction over a shorter step is a faster velocity).
-    /// The doubled substeps stop that growth where it starts (docs/sph.md).
+    /// The doubled substeps stop that growth where it starts (docs/sph.md). Default
+    /// [`PBF_GUARD`].
     pub pbf_guard: f32,
     /// PBF: XSPH viscosity c in v_i += c Σ_j V0 (v_j − v_i) W_ij, V0 = m/ρ0 (Schechter &
     /// Bridson 2012; Macklin & Müller 2013 eq. 17; `cpu/pbf.rs` step 5), per substep.
@@ -213,7 +214,7 @@ impl Default for SphParams {
             pbf_relaxation: 0.01,
             pbf_tensile: 0.001,
             pbf_approach: PBF_APPROACH,
-            pbf_guard: 0.0,
+            pbf_guard: PBF_GUARD,
             xsph: 0.01,
             vorticity: 0.0,
             clamp_negative_pressure: true,
@@ -234,6 +235,14 @@ pub const PBF_DT_MAX: f32 = 1.0 / 120.0;
 /// faster than it closed (`tests/pbf.rs`). With even substeps, which run below the limit
 /// in most frames, 1.0 had kept it.
 pub const PBF_APPROACH: f32 = 0.9;
+
+/// PBF's [`SphParams::pbf_guard`] when none is given: 2 % mean compression, a net under the
+/// default 4 iterations (docs/sph.md, "PBF's guard"). Unguarded, the accuracy report's dam
+/// break at level 3 ran ahead of the experiments by 2.1 column widths (0.40 guarded, as at
+/// the coarser levels), and the reference dam break's worst substep reached 4.4 %
+/// compression (2.2 % guarded, at the same cost). At 1.5 % the level-3 blob collision's
+/// drift rose from 1.3e-3 to 2.2e-3 at dt factor ½; at 2 % it is unchanged.
+pub const PBF_GUARD: f32 = 0.02;
 
 /// PBF's CFL number when none is given: a particle may cross the support radius in a
 /// substep (its neighbour rows are found at the predicted positions), the largest

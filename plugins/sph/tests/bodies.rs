@@ -320,6 +320,9 @@ fn pushed_box_with_carried_substeps(backend: Backend) -> (Vec<(Vec3, f32)>, Vec<
     let params = SphParams {
         spacing: S,
         dt_max: 0.01,
+        // The guard off: its doubled substeps are compared with the CPU's in
+        // `gpu_backend.rs`; here the clocks are.
+        pbf_guard: 0.0,
         ..SphParams::for_solver(SolverKind::Pbf)
     };
     let mut sim = with_box(params, c, half, 0.2, at(0.0), backend);

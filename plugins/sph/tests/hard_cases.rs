@@ -472,6 +472,7 @@ fn pbf_settings_that_make_water_gain_energy_are_warned_with_the_reason() {
         pbf_iterations: 3,
         pbf_approach: 1.5,
         spacing: 0.025,
+        pbf_guard: 0.0,
         ..pbf
     };
     assert_eq!(warned(&few, 1.0), ["pbf_iterations", "pbf_approach"]);
