@@ -240,7 +240,7 @@ pub const PBF_APPROACH: f32 = 0.9;
 /// default 4 iterations (docs/sph.md, "PBF's guard"). Unguarded, the accuracy report's dam
 /// break at level 3 ran ahead of the experiments by 2.1 column widths (0.40 guarded, as at
 /// the coarser levels), and the reference dam break's worst substep reached 4.4 %
-/// compression (2.2 % guarded, at the same cost). At 1.5 % the level-3 blob collision's
+/// compression (2.2 % guarded, for 5 % more iterations). At 1.5 % the level-3 blob collision's
 /// drift rose from 1.3e-3 to 2.2e-3 at dt factor ½; at 2 % it is unchanged.
 pub const PBF_GUARD: f32 = 0.02;
 
