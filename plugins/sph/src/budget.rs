@@ -10,9 +10,12 @@
 //!
 //! 1. the CFL number, halfway and then all the way to [`SphParams::max_stable_cfl`] (fewer
 //!    substeps where the CFL condition sets the step);
-//! 2. then PBF's iterations, one at a time down to [`MIN_PBF_ITERATIONS`] (4: at PBF's
-//!    defaults, CFL 1 and 4 iterations, there is nothing to give up), or DFSPH's
-//!    tolerance, doubled up to [`MAX_TOLERANCE`] (1 %, beyond which the water bounces).
+//! 2. then PBF's iterations, one at a time down to [`MIN_PBF_ITERATIONS`], or DFSPH's
+//!    tolerance, doubled up to [`MAX_TOLERANCE`] (1 %, beyond which the water bounces);
+//! 3. then PBF's guard (`pbf_guard`): its substeps of twice the iterations. At 4
+//!    iterations the water is stable without it (it was PBF's default until 2026-12-24);
+//!    it gives the worst substeps' compression back (docs/sph.md, "PBF's guard"). At
+//!    PBF's defaults, CFL 1, 4 iterations and the guard, this is the only rung.
 //!
 //! `dt_max` and the viscous, force and approach conditions stay as they are. When the cost
 //! has been under half the share for [`RECOVER_FRAMES`] frames it climbs back one rung. At
@@ -54,6 +57,8 @@ pub const RECOVER_FRAMES: u32 = 120;
 pub struct Accuracy {
     pub cfl: f32,
     pub pbf_iterations: u32,
+    /// 0: the guard given up (or never asked for).
+    pub pbf_guard: f32,
     pub density_tolerance: f32,
 }
 
@@ -62,6 +67,7 @@ impl Accuracy {
         Accuracy {
             cfl: p.cfl_factor,
             pbf_iterations: p.pbf_iterations,
+            pbf_guard: p.pbf_guard,
             density_tolerance: p.density_tolerance,
         }
     }
@@ -70,6 +76,7 @@ impl Accuracy {
     pub fn apply(&self, p: &mut SphParams) {
         p.cfl_factor = self.cfl;
         p.pbf_iterations = self.pbf_iterations;
+        p.pbf_guard = self.pbf_guard;
         p.density_tolerance = self.density_tolerance;
     }
 }
@@ -89,6 +96,10 @@ pub fn ladder(p: &SphParams) -> Vec<Accuracy> {
         SolverKind::Pbf => {
             while a.pbf_iterations > MIN_PBF_ITERATIONS {
                 a.pbf_iterations -= 1;
+                rungs.push(a);
+            }
+            if a.pbf_guard > 0.0 {
+                a.pbf_guard = 0.0;
                 rungs.push(a);
             }
         }
@@ -228,6 +239,12 @@ impl FrameBudget {
                 now.pbf_iterations, asked.pbf_iterations
             ));
         }
+        if now.pbf_guard != asked.pbf_guard {
+            parts.push(format!(
+                "guard off (asked {:.1} %)",
+                100.0 * asked.pbf_guard
+            ));
+        }
         if now.density_tolerance != asked.density_tolerance {
             parts.push(format!(
                 "tolerance {:.2} % (asked {:.2} %)",
@@ -260,6 +277,7 @@ mod tests {
             for w in rungs.windows(2) {
                 let (a, b) = (w[0], w[1]);
                 assert!(b.cfl >= a.cfl && b.pbf_iterations <= a.pbf_iterations);
+                assert!(b.pbf_guard == a.pbf_guard || b.pbf_guard == 0.0);
                 assert!(b.density_tolerance >= a.density_tolerance);
                 assert_ne!(a, b, "{solver}: a rung that gives up nothing");
             }
@@ -272,16 +290,27 @@ mod tests {
                 assert!(r.density_tolerance <= MAX_TOLERANCE.max(p.density_tolerance));
             }
         }
-        // pbf (CFL 1, 4 iterations): nothing to give up; asking 6: 6 → 5 → 4. dfsph: CFL
-        // 0.4 → 0.5 → 0.6, then 0.1 % → 0.2 → 0.4 → 0.8 → 1 %.
-        assert_eq!(ladder(&params(SolverKind::Pbf)).len(), 1);
+        // pbf (CFL 1, 4 iterations, the guard): the guard alone; asking 6: 6 → 5 → 4, then
+        // the guard; unguarded at 4, nothing. dfsph: CFL 0.4 → 0.5 → 0.6, then 0.1 % → 0.2
+        // → 0.4 → 0.8 → 1 %.
+        let pbf = params(SolverKind::Pbf);
+        let rungs = ladder(&pbf);
+        assert_eq!(rungs.len(), 2);
+        assert_eq!((rungs[1].pbf_iterations, rungs[1].pbf_guard), (4, 0.0));
         let six = SphParams {
             pbf_iterations: 6,
-            ..params(SolverKind::Pbf)
+            ..pbf.clone()
         };
         let rungs = ladder(&six);
-        assert_eq!(rungs.len(), 3);
+        assert_eq!(rungs.len(), 4);
         assert_eq!(rungs[2].pbf_iterations, MIN_PBF_ITERATIONS);
+        assert_eq!(rungs[2].pbf_guard, pbf.pbf_guard);
+        assert_eq!(rungs[3].pbf_guard, 0.0);
+        let unguarded = SphParams {
+            pbf_guard: 0.0,
+            ..pbf
+        };
+        assert_eq!(ladder(&unguarded).len(), 1);
         assert_eq!(ladder(&params(SolverKind::Dfsph)).len(), 7);
     }
 
@@ -354,15 +383,17 @@ mod tests {
     fn a_start_up_over_the_share_passes_without_a_warning() {
         let p = params(SolverKind::Pbf);
         let mut b = FrameBudget::new(&p, 0.6);
-        // The first frames build the neighbour rows from nothing and catch up.
-        let mut changes: Vec<_> = (0..10)
-            .filter_map(|_| b.observe(0.03, 1.0 / 60.0))
+        let warning = |c: Option<Change>| c.filter(|c| matches!(c, Change::CannotKeepUp(_)));
+        // The first frames build the neighbour rows from nothing and catch up (giving up
+        // the guard on the way).
+        let mut warnings: Vec<_> = (0..10)
+            .filter_map(|_| warning(b.observe(0.03, 1.0 / 60.0)))
             .collect();
-        changes.extend((0..300).filter_map(|_| b.observe(0.005, 1.0 / 60.0)));
-        assert!(changes.is_empty(), "{changes:?}");
+        warnings.extend((0..300).filter_map(|_| warning(b.observe(0.005, 1.0 / 60.0))));
+        assert!(warnings.is_empty(), "{warnings:?}");
         // Over the share for good: one warning, after WARN_FRAMES.
         let over: Vec<_> = (0..WARN_FRAMES + 10)
-            .map(|_| b.observe(0.03, 1.0 / 60.0))
+            .map(|_| warning(b.observe(0.03, 1.0 / 60.0)))
             .collect();
         let at: Vec<_> = (0..over.len()).filter(|&k| over[k].is_some()).collect();
         assert_eq!(at.len(), 1, "{over:?}");

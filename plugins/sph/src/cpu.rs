@@ -564,9 +564,12 @@ impl CpuSolver {
     }
 
     /// The accuracy the frame budget affords (`budget.rs`): the CFL number, PBF's
-    /// iterations, DFSPH's tolerance. Allocates nothing.
+    /// iterations and guard, DFSPH's tolerance. Allocates nothing.
     pub fn set_accuracy(&mut self, accuracy: crate::budget::Accuracy) {
         accuracy.apply(&mut self.params);
+        // A guard given up doubles no more substeps, as on the GPU, which then records no
+        // doubled iterations.
+        self.pbf_guarded &= accuracy.pbf_guard > 0.0;
     }
 
     /// Gravity, kinematic viscosity and XSPH from `params`, from the next substep on (a

@@ -76,7 +76,10 @@ fn water_over_its_share_gives_up_accuracy_within_the_stable_limits() {
         );
         let p = params(&app);
         match kind {
-            SolverKind::Pbf => assert_eq!(p.pbf_iterations, 4, "{solver}"),
+            SolverKind::Pbf => {
+                assert_eq!(p.pbf_iterations, 4, "{solver}");
+                assert_eq!(p.pbf_guard, 0.0, "{solver}: the guard given up");
+            }
             _ => {
                 assert_eq!(p.cfl_factor, SphParams::max_stable_cfl(kind));
                 assert_eq!(p.density_tolerance, 0.01, "{solver}");
@@ -138,7 +141,9 @@ fn on_the_gpu_the_budget_counts_the_gpus_time_for_the_water() {
         "{json}"
     );
     assert_eq!(p.pbf_iterations, 4, "gave up its iterations: {p:?}");
-    assert!(diag.status["water budget"].contains("asked"));
+    // What it can give up, the guard, it gave up.
+    assert_eq!(p.pbf_guard, 0.0, "{p:?}");
+    assert!(diag.status["water budget"].contains("guard off"));
 }
 
 #[test]

@@ -221,6 +221,42 @@ fn gpu_pbf_follows_cpu() {
     assert!(effect > 3.0 * dx, "XSPH moves particles by {effect} m only");
 }
 
+/// The frame budget's last PBF rung gives up the guard (`budget.rs`, `set_accuracy`): on
+/// the GPU as on the CPU, no substep runs doubled from then on, not even one the guard had
+/// armed in the substep before.
+#[test]
+fn gpu_pbf_guard_given_up_doubles_no_more_substeps_like_the_cpu() {
+    let ctx = gpu();
+    let (params, tank, pts) = scene(SolverKind::Pbf);
+    let params = SphParams {
+        pbf_iterations: 1,
+        pbf_guard: 2e-3,
+        ..params
+    };
+    let vel = vec![Vec3::ZERO; pts.len()];
+    let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
+    let mut gpu = GpuSolver::new(&ctx, params.clone(), tank, &pts, &vel).unwrap();
+    // Frames of one substep (1/240 s) until one the guard doubled.
+    let doubled = (0..40).any(|_| {
+        cpu.advance(1.0 / 240.0);
+        gpu.advance(1.0 / 240.0);
+        let (c, g) = (cpu.last_report(), gpu.sync());
+        assert_eq!(c.iterations, g.iterations);
+        c.iterations == 2
+    });
+    assert!(doubled, "no substep doubled");
+    let mut given_up = noctiluca_sph::budget::Accuracy::of(&params);
+    given_up.pbf_guard = 0.0;
+    cpu.set_accuracy(given_up);
+    gpu.set_accuracy(given_up);
+    for frame in 0..3 {
+        cpu.advance(1.0 / 240.0);
+        gpu.advance(1.0 / 240.0);
+        let (c, g) = (cpu.last_report(), gpu.sync());
+        assert_eq!((c.iterations, g.iterations), (1, 1), "frame {frame}");
+    }
+}
+
 /// PBF's guard (`pbf_guard`) on the GPU: after a substep that leaves the column more
 /// compressed than the guard allows, the next runs twice the iterations, dispatched from the
 /// density error pass's verdict, and so on until one leaves less than half of it, as on the

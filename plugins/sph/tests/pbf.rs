@@ -173,3 +173,28 @@ fn the_guard_keeps_a_deep_column_from_blowing_up_with_too_few_iterations() {
     // It doubles some substeps, not all.
     assert!(per_substep > 2.0 && per_substep < 4.0, "{per_substep}");
 }
+
+/// The frame budget's last PBF rung gives up the guard (`budget.rs`): from the next substep
+/// on, none runs doubled, not even one the guard had armed before.
+#[test]
+fn a_guard_given_up_doubles_no_more_substeps() {
+    let mut sc = Scenario::dam_break(8, SolverKind::Pbf);
+    sc.params.pbf_iterations = 2;
+    // So low that every substep after a compressed one is doubled.
+    sc.params.pbf_guard = 1e-5;
+    let mut s = CpuSolver::new(sc.params.clone(), sc.tank, &sc.positions, &sc.velocities).unwrap();
+    let frame = 1.0 / 60.0;
+    // The column falls free at first; once it lands, every substep is doubled.
+    let doubled = (0..60).any(|_| {
+        let r = s.advance(frame);
+        r.iterations == 4 * r.substeps
+    });
+    assert!(doubled, "no frame of doubled substeps");
+    let mut given_up = noctiluca_sph::budget::Accuracy::of(s.params());
+    given_up.pbf_guard = 0.0;
+    s.set_accuracy(given_up);
+    for _ in 0..3 {
+        let r = s.advance(frame);
+        assert_eq!(r.iterations, 2 * r.substeps, "{r:?}");
+    }
+}

@@ -406,6 +406,7 @@ impl GpuSolver {
         self.param_data.dt_conditions.cfl = accuracy.cfl;
         self.param_data.solve.density_tolerance = accuracy.density_tolerance;
         self.param_data.pbf.iterations = accuracy.pbf_iterations;
+        self.param_data.pbf.guard = accuracy.pbf_guard;
         self.params_dirty = true;
     }
 
