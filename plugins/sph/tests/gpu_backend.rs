@@ -221,12 +221,9 @@ fn gpu_pbf_follows_cpu() {
     assert!(effect > 3.0 * dx, "XSPH moves particles by {effect} m only");
 }
 
-/// The frame budget's last PBF rung gives up the guard (`budget.rs`, `set_accuracy`): on
-/// the GPU as on the CPU, no substep runs doubled from then on, not even one the guard had
-/// armed in the substep before.
-#[test]
-fn gpu_pbf_guard_given_up_doubles_no_more_substeps_like_the_cpu() {
-    let ctx = gpu();
+/// The PBF column of [`scene`] at rest, at 1 iteration a substep with a guard of 0.2 %:
+/// the iterations cannot hold it as it lands, so the guard doubles some substeps.
+fn guarded_column() -> (SphParams, Tank, Vec<Vec3>, Vec<Vec3>) {
     let (params, tank, pts) = scene(SolverKind::Pbf);
     let params = SphParams {
         pbf_iterations: 1,
@@ -234,6 +231,16 @@ fn gpu_pbf_guard_given_up_doubles_no_more_substeps_like_the_cpu() {
         ..params
     };
     let vel = vec![Vec3::ZERO; pts.len()];
+    (params, tank, pts, vel)
+}
+
+/// The frame budget's last PBF rung gives up the guard (`budget.rs`, `set_accuracy`): on
+/// the GPU as on the CPU, no substep runs doubled from then on, not even one the guard had
+/// armed in the substep before.
+#[test]
+fn gpu_pbf_guard_given_up_doubles_no_more_substeps_like_the_cpu() {
+    let ctx = gpu();
+    let (params, tank, pts, vel) = guarded_column();
     let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
     let mut gpu = GpuSolver::new(&ctx, params.clone(), tank, &pts, &vel).unwrap();
     // Frames of one substep (1/240 s) until one the guard doubled.
@@ -266,13 +273,7 @@ fn gpu_pbf_guard_given_up_doubles_no_more_substeps_like_the_cpu() {
 #[test]
 fn gpu_pbf_guard_doubles_the_iterations_of_the_substeps_the_cpu_doubles() {
     let ctx = gpu();
-    let (params, tank, pts) = scene(SolverKind::Pbf);
-    let params = SphParams {
-        pbf_iterations: 1,
-        pbf_guard: 2e-3,
-        ..params
-    };
-    let vel = vec![Vec3::ZERO; pts.len()];
+    let (params, tank, pts, vel) = guarded_column();
     let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
     let mut gpu = GpuSolver::new(&ctx, params.clone(), tank, &pts, &vel).unwrap();
     let mut off = CpuSolver::new(
