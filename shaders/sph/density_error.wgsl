@@ -77,7 +77,10 @@ fn finish_error(@builtin(local_invocation_id) lid: vec3<u32>) {
     let err = red_tmp[0] / f32(max(params.counts.fluid, 1u));
     if mode == 0u {
         step.max_density_error = max(step.max_density_error, err);
-        if SOLVER == PBF && params.pbf.guard > 0.0 { pbf_guard(err); }
+        // A guard off (the frame budget gave it up) leaves none armed for when it is back.
+        if SOLVER == PBF {
+            if params.pbf.guard > 0.0 { pbf_guard(err); } else { disarm_solve(); }
+        }
         return;
     }
     if step.converged != 0u { return; }

@@ -236,11 +236,16 @@ fn guarded_column() -> (SphParams, Tank, Vec<Vec3>, Vec<Vec3>) {
 
 /// The frame budget's last PBF rung gives up the guard (`budget.rs`, `set_accuracy`): on
 /// the GPU as on the CPU, no substep runs doubled from then on, not even one the guard had
-/// armed in the substep before.
+/// armed in the substep before; and when the budget climbs back, the guard starts unarmed
+/// on both. A guard so low that every substep of the landed column arms the next.
 #[test]
 fn gpu_pbf_guard_given_up_doubles_no_more_substeps_like_the_cpu() {
     let ctx = gpu();
     let (params, tank, pts, vel) = guarded_column();
+    let params = SphParams {
+        pbf_guard: 1e-5,
+        ..params
+    };
     let mut cpu = CpuSolver::new(params.clone(), tank, &pts, &vel).unwrap();
     let mut gpu = GpuSolver::new(&ctx, params.clone(), tank, &pts, &vel).unwrap();
     // Frames of one substep (1/240 s) until one the guard doubled.
@@ -256,12 +261,21 @@ fn gpu_pbf_guard_given_up_doubles_no_more_substeps_like_the_cpu() {
     given_up.pbf_guard = 0.0;
     cpu.set_accuracy(given_up);
     gpu.set_accuracy(given_up);
-    for frame in 0..3 {
+    // One frame of one substep on both: their iterations.
+    let frame = |cpu: &mut CpuSolver, gpu: &mut GpuSolver| {
         cpu.advance(1.0 / 240.0);
         gpu.advance(1.0 / 240.0);
-        let (c, g) = (cpu.last_report(), gpu.sync());
-        assert_eq!((c.iterations, g.iterations), (1, 1), "frame {frame}");
+        (cpu.last_report().iterations, gpu.sync().iterations)
+    };
+    for f in 0..3 {
+        let it = frame(&mut cpu, &mut gpu);
+        assert_eq!(it, (1, 1), "frame {f} after giving the guard up");
     }
+    cpu.set_accuracy(noctiluca_sph::budget::Accuracy::of(&params));
+    gpu.set_accuracy(noctiluca_sph::budget::Accuracy::of(&params));
+    let it = frame(&mut cpu, &mut gpu);
+    assert_eq!(it, (1, 1), "the first substep with the guard back");
+    assert_eq!(frame(&mut cpu, &mut gpu), (2, 2), "then armed again");
 }
 
 /// PBF's guard (`pbf_guard`) on the GPU: after a substep that leaves the column more
