@@ -567,9 +567,6 @@ impl CpuSolver {
     /// iterations and guard, DFSPH's tolerance. Allocates nothing.
     pub fn set_accuracy(&mut self, accuracy: crate::budget::Accuracy) {
         accuracy.apply(&mut self.params);
-        // A guard given up doubles no more substeps, as on the GPU, which then records no
-        // doubled iterations.
-        self.pbf_guarded &= accuracy.pbf_guard > 0.0;
     }
 
     /// Gravity, kinematic viscosity and XSPH from `params`, from the next substep on (a

@@ -190,8 +190,10 @@ impl CpuSolver {
             .build(&self.pos, &self.grid, &self.boundary, &self.kc, true);
         self.kappa_sum.fill(0.0);
         // The guard (`SphParams::pbf_guard`): twice the iterations after a substep that left
-        // the water more compressed than it allows.
-        let iterations = self.params.pbf_iterations * if self.pbf_guarded { 2 } else { 1 };
+        // the water more compressed than it allows, while it is on (the frame budget may
+        // give it up with the substep before armed; the GPU then records no doubled ones).
+        let doubled = self.pbf_guarded && self.params.pbf_guard > 0.0;
+        let iterations = self.params.pbf_iterations * if doubled { 2 } else { 1 };
         for _ in 0..iterations {
             // The rows' kernel at x* in the first iteration, at the moved positions in every
             // later one.
@@ -205,7 +207,7 @@ impl CpuSolver {
         let err = self.pbf_density(xsph);
         // The guard (7): on above it, off again only under half of it.
         let guard = self.params.pbf_guard;
-        let limit = if self.pbf_guarded { 0.5 * guard } else { guard };
+        let limit = if doubled { 0.5 * guard } else { guard };
         self.pbf_guarded = guard > 0.0 && err > limit;
         if !xsph {
             self.v_approach = 0.0;
