@@ -4,7 +4,7 @@
 use glam::{Quat, Vec3};
 use noctiluca_engine::scene::Tank;
 use noctiluca_signals::{PropImpact, SpeedStimulus, Touch, TouchSource};
-use noctiluca_sph::{BodyForce, BodyHandle, BodyMotion, NewBody, Water, WaterBuilder};
+use noctiluca_sph::{BodyForce, BodyForces, BodyHandle, BodyMotion, NewBody, Water, WaterBuilder};
 use parry3d::shape::SharedShape;
 use rapier3d::prelude::*;
 
@@ -327,8 +327,13 @@ impl Props {
         if dt <= 0.0 || self.props.is_empty() {
             return;
         }
-        let forces = water.body_forces();
-        let water_speed = water.report.v_max;
+        // The limiter's water speed is the one at the end of the forces' frame: on the GPU
+        // the frame's report (`water.report`) may be a frame older, and a prop pushed by
+        // the first frame's water would be held to none.
+        let BodyForces {
+            bodies: forces,
+            v_max: water_speed,
+        } = water.body_forces();
         let t0 = self.time as f32;
         let mut start = std::mem::take(&mut self.start);
         start.clear();

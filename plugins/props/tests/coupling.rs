@@ -1,7 +1,8 @@
 //! Props in water with physical meaning: Archimedes (floating and sinking), a paddle
 //! stroke, a drop without leaks, and a thin wall that holds water back. Each runs its whole
 //! course on the CPU; the GPU follows the CPU through each one's first frames, where the
-//! props couple to the water (`common::gpu_follows_cpu`).
+//! props couple to the water (`common::gpu_follows_cpu`), at the coarser spacing
+//! [`S_GPU`].
 //!
 //! Resolution: spacing s = 2 cm, balls of radius 3 s, so a case is a few thousand
 //! particles. At this resolution the water's pressure on a body is too high by a third
@@ -22,13 +23,23 @@ use noctiluca_sph::{Backend, SphParams};
 
 const S: f32 = 0.02;
 
+/// The spacing of the GPU-follows-CPU runs: what they compare is the coupling, not the
+/// physics the CPU runs check at [`S`], and on lavapipe their cost goes with the particles
+/// (3.4× fewer here: the three took 88, 125 and 19 s at 2 cm, 23, 35 and 6 s at 3 cm). At
+/// 3 cm the water's first frame throws the half-submerged 0.75 ρ0 cube up (68 N on 0.75
+/// kg), which found a GPU-only fault the 2 cm runs never reached: the limiter held the cube
+/// to the GPU's frame-old report of the water's speed, and the backends' cubes parted by
+/// 10 cm in 10 frames.
+const S_GPU: f32 = 0.03;
+
 /// How far apart the GPU and the CPU may take the water (the RMS velocity difference by
 /// particle over the RMS speed) over a scenario's first frames (`common::gpu_follows_cpu`;
-/// the props' bounds are each test's own). Measured: water 0.10 (paddle), 0.11 (drop). The water's share starts at 3e-4 after one frame and grows by rounding
-/// amplified in the flow, not from a first-frame offset; a coupling term missing on one
-/// backend (a paddle that does not push, a body that feels no water) gives ~1 and moves
-/// the dynamic props by centimetres.
-const GPU_WATER_TOLERANCE: f32 = 0.4;
+/// the props' bounds are each test's own). Measured at [`S_GPU`] in four runs: 0.020–0.026
+/// (paddle), 0.0045–0.0082 (drop); at 2 cm 0.10 and 0.11. The difference starts at 3e-4
+/// after one frame and grows by rounding amplified in the flow, not from a first-frame
+/// offset; a coupling term missing on one backend (a paddle that does not push, a body that
+/// feels no water) gives ~1 and moves the dynamic props by centimetres.
+const GPU_WATER_TOLERANCE: f32 = 0.15;
 
 const FLOAT_LEVEL: f32 = 0.2;
 const FLOAT_R: f32 = 0.06;
@@ -124,16 +135,17 @@ fn floating_and_sinking_cpu() {
 /// speed, are rounding noise: 0.20 and 0.47 in two runs. The driven water of the paddle and
 /// the drop is compared below.)
 ///
-/// The props' poses parted by 0.13–0.21 mm in three runs and by 1.63 mm in a CI run (the
-/// GPU's summation order differs from run to run), which failed the old 1 mm bound. The
-/// bound is now a fifth of a spacing, and, as for the drop below, the test checks that it
-/// is small beside what the water did: the velocity it took from the sinking ball (against
-/// free fall) would move a ball that felt no water by several times the bound in one frame.
+/// The props' poses parted by 0.043–0.071 mm in four runs at [`S_GPU`] (at 2 cm, before
+/// the limiter's fix, by 0.13–0.21 mm in three runs and by 1.63 mm in a CI run: the GPU's
+/// summation order differs from run to run). The bound is a fifth of a spacing, and, as for
+/// the drop below, the test checks that it is small beside what the water did: the velocity
+/// it took from the sinking ball (against free fall) would move a ball that felt no water
+/// by several times the bound in one frame.
 #[test]
 fn floating_and_sinking_gpu_follows_cpu() {
     const FRAMES: usize = 20;
-    const BOUND: f32 = 0.2 * S;
-    let Lockstep { props: dx, cpu, .. } = gpu_follows_cpu(floating_world, params(S), FRAMES, 5);
+    const BOUND: f32 = 0.2 * S_GPU;
+    let Lockstep { props: dx, cpu, .. } = gpu_follows_cpu(floating_world, params(S_GPU), FRAMES, 5);
     let (v, _) = cpu.props.velocity(cpu.props.find("sink").unwrap());
     let free_fall = params(S).gravity * (FRAMES as f32 * FRAME);
     let taken = (v - free_fall).length();
@@ -236,7 +248,7 @@ fn paddle_stroke_gpu_follows_cpu() {
         props: dx,
         water: dv,
         ..
-    } = gpu_follows_cpu(paddle_world, params(S), 24, 6);
+    } = gpu_follows_cpu(paddle_world, params(S_GPU), 24, 6);
     eprintln!("paddle: GPU−CPU props {dx:.2e} m, water {dv:.2e} of its RMS speed");
     assert!(dx < 1e-5, "the kinematic paddle parts by {dx} m");
     assert!(
@@ -269,7 +281,7 @@ fn leak_world(backend: Backend, params: SphParams) -> World {
     let wall = PropSpec::dynamic(
         "wall",
         PropShape::Cuboid {
-            half_extents: Vec3::new(0.5 * S, 0.25, 0.15),
+            half_extents: Vec3::new(0.5 * params.spacing, 0.25, 0.15),
         },
         MassSpec::Density(RHO0),
         Vec3::new(0.3, 0.25, 0.15),
@@ -330,8 +342,8 @@ fn no_leaks_cpu() {
 /// jet whose details no two summation orders share.)
 ///
 /// The ball enters at 2 m/s (33 mm a frame) into water the two backends part in, so its
-/// poses can part more than the floating props': 1.5e-6 to 1.012 mm in four runs (the
-/// CI's 1.012 mm failed the old 1 mm bound). The bound is
+/// poses can part more than the floating props': 0.015–0.016 mm in four runs at [`S_GPU`]
+/// (at 2 cm 1.5e-6 to 1.012 mm in four runs). The bound is
 /// a tenth of a spacing, and the test checks that it is small beside what the water did to
 /// the ball: the velocity the water took from it on the CPU (against free fall, which
 /// rapier's symplectic Euler integrates exactly in velocity) would move a ball that felt no
@@ -339,12 +351,12 @@ fn no_leaks_cpu() {
 #[test]
 fn no_leaks_gpu_follows_cpu() {
     const FRAMES: usize = 15;
-    const BOUND: f32 = 0.1 * S;
+    const BOUND: f32 = 0.1 * S_GPU;
     let Lockstep {
         props: dx,
         water: dv,
         cpu,
-    } = gpu_follows_cpu(leak_world, params(S), FRAMES, 5);
+    } = gpu_follows_cpu(leak_world, params(S_GPU), FRAMES, 5);
     let (v, _) = cpu.props.velocity(cpu.props.find("drop").unwrap());
     let free_fall = params(S).gravity * (FRAMES as f32 * FRAME);
     let taken = (v - free_fall).length();

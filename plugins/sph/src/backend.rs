@@ -5,7 +5,7 @@
 //! accuracy report) steps, forces and reads the water through this trait, so a behaviour
 //! is written once and holds on both backends.
 
-use crate::boundary::{BodyForce, BodyHandle, BodyMotion};
+use crate::boundary::{BodyForces, BodyHandle, BodyMotion};
 use crate::budget::Accuracy;
 use crate::cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
 use crate::gpu::GpuSolver;
@@ -120,9 +120,9 @@ pub trait SphBackend: Send + Sync + 'static {
     fn set_forces(&mut self, params: &crate::SphParams);
     /// A body's motion over the coming frame (pose now, constant velocities).
     fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion);
-    /// The fluid's mean force and torque on each body over the last frame (index = handle;
-    /// GPU: a readback).
-    fn body_forces(&mut self) -> Vec<BodyForce>;
+    /// The fluid's mean force and torque on each body over the last frame, and the fastest
+    /// particle at its end (GPU: a readback).
+    fn body_forces(&mut self) -> BodyForces;
     /// The fluid's total force on the tank walls and bodies after the last substep (N).
     fn boundary_force(&self) -> Vec3;
 
@@ -222,7 +222,7 @@ impl SphBackend for CpuSolver {
     fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
         CpuSolver::set_body_motion(self, body, motion)
     }
-    fn body_forces(&mut self) -> Vec<BodyForce> {
+    fn body_forces(&mut self) -> BodyForces {
         CpuSolver::body_forces(self)
     }
     fn boundary_force(&self) -> Vec3 {
@@ -294,7 +294,7 @@ impl SphBackend for GpuSolver {
     fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
         GpuSolver::set_body_motion(self, body, motion)
     }
-    fn body_forces(&mut self) -> Vec<BodyForce> {
+    fn body_forces(&mut self) -> BodyForces {
         GpuSolver::body_forces(self)
     }
     fn boundary_force(&self) -> Vec3 {

@@ -111,6 +111,17 @@ pub struct BodyForce {
     pub wetted: f32,
 }
 
+/// What the water did to the bodies over its last frame ([`crate::Water::body_forces`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BodyForces {
+    /// The mean force on each body over the frame (index = handle).
+    pub bodies: Vec<BodyForce>,
+    /// The fastest fluid particle at the end of that frame (m/s), what the props' limiter
+    /// holds a driven prop to. On the GPU it comes back with the forces; the frame's
+    /// report, read back apart, may still be a frame older.
+    pub v_max: f32,
+}
+
 #[derive(Clone, Debug)]
 struct Body {
     motion: BodyMotion,

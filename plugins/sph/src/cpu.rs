@@ -40,7 +40,7 @@
 //! boundary particles gathering from fluid neighbours the opposite of the force each boundary
 //! particle exerted (Akinci eq. 11).
 
-use crate::boundary::{BodyForce, BodyHandle, BodyMotion, BoundarySet};
+use crate::boundary::{BodyForces, BodyHandle, BodyMotion, BoundarySet};
 use crate::grid::{UniformGrid, permute};
 use crate::kernels::KernelConstants;
 use crate::neighbours::NeighbourLists;
@@ -552,9 +552,12 @@ impl CpuSolver {
     }
 
     /// The fluid's mean force and torque on each body over the last `advance` or `step`
-    /// (index = handle).
-    pub fn body_forces(&self) -> Vec<BodyForce> {
-        self.boundary.body_forces()
+    /// (index = handle), and the fastest particle at its end.
+    pub fn body_forces(&self) -> BodyForces {
+        BodyForces {
+            bodies: self.boundary.body_forces(),
+            v_max: self.v_max,
+        }
     }
 
     /// Replace the velocity inputs (applied every substep until replaced; `&[]` clears).

@@ -30,7 +30,7 @@ pub mod timestep;
 pub mod validation;
 
 pub use backend::{Backend, NewBody, ParticleData, Snapshot, SphBackend, new_backend};
-pub use boundary::{BodyForce, BodyHandle, BodyMotion};
+pub use boundary::{BodyForce, BodyForces, BodyHandle, BodyMotion};
 pub use cpu::{CpuSolver, DerivedFields, FlowStats, StepReport, VelocityInput};
 pub use gpu::GpuSolver;
 pub use params::{FrameSubsteps, SolverKind, SphParams};

@@ -6,7 +6,7 @@
 //! themselves to the water (glow) build theirs in their own `finish`, which runs after.
 
 use crate::backend::{Backend, NewBody, ParticleData, Snapshot, SphBackend, new_backend};
-use crate::boundary::{BodyForce, BodyHandle, BodyMotion};
+use crate::boundary::{BodyForces, BodyHandle, BodyMotion};
 use crate::budget::{Change, FrameBudget};
 use crate::cpu::{CpuSolver, DerivedFields, StepReport, VelocityInput};
 use crate::gpu::GpuSolver;
@@ -214,8 +214,9 @@ impl Water {
         self.backend.set_body_motion(body, motion);
     }
 
-    /// The fluid's mean force and torque on each body over the last frame (GPU: a readback).
-    pub fn body_forces(&mut self) -> Vec<BodyForce> {
+    /// The fluid's mean force and torque on each body over the last frame, and the fastest
+    /// particle at its end (GPU: a readback, of the same frame as the forces).
+    pub fn body_forces(&mut self) -> BodyForces {
         self.backend.body_forces()
     }
 

@@ -65,7 +65,7 @@ fn advance(sim: &mut dyn SphBackend, dt: f32) {
 }
 
 fn force(sim: &mut dyn SphBackend) -> Vec3 {
-    sim.body_forces()[0].force
+    sim.body_forces().bodies[0].force
 }
 
 fn fluid(sim: &dyn SphBackend) -> (Vec<Vec3>, Vec<Vec3>) {
@@ -260,7 +260,7 @@ fn water_resource_bodies_on_both_backends() {
     let pts = lattice_block(-half, half, S, 0.5 * S);
     let psi = vec![1000.0 * S * S * S; pts.len()];
     let ctx = gpu_context();
-    let mut forces = Vec::new();
+    let (mut forces, mut speeds) = (Vec::new(), Vec::new());
     for backend in [WaterBackend::Cpu, WaterBackend::Gpu] {
         let motion = BodyMotion {
             position: c,
@@ -278,14 +278,33 @@ fn water_resource_bodies_on_both_backends() {
         let (mut w, _) = b.build(&tank, Some(&ctx)).unwrap();
         // The box is driven down at 0.5 m/s into a thin layer of water: the water pushes
         // back hardest around frame 4–5 (measured ≈ 47 N), then escapes round it.
-        let mut per_frame = Vec::new();
+        let (mut per_frame, mut v_max) = (Vec::new(), Vec::new());
         for _ in 0..6 {
             w.advance(1.0 / 60.0);
-            let f = w.body_forces()[0].force;
+            let got = w.body_forces();
+            let f = got.bodies[0].force;
             assert!(f.is_finite());
             per_frame.push(f);
+            // The fastest water of the forces' own frame, on either backend (the GPU's
+            // report of it may not have come back yet: the props' limiter reads this).
+            if backend == WaterBackend::Cpu {
+                assert_eq!(got.v_max, w.report.v_max);
+            }
+            v_max.push(got.v_max);
         }
         forces.push(per_frame);
+        speeds.push(v_max);
+    }
+    eprintln!(
+        "fastest water per frame: CPU {:?} GPU {:?}",
+        speeds[0], speeds[1]
+    );
+    for (a, b) in speeds[0].iter().zip(&speeds[1]) {
+        assert!(
+            *a > 0.0,
+            "the driven box moves the water from the first frame on"
+        );
+        assert!((a - b).abs() < 0.05 * a, "CPU {a} vs GPU {b} m/s");
     }
     eprintln!(
         "box pressing into the water, per frame: CPU {:?} GPU {:?}",

@@ -38,6 +38,8 @@ pub struct Bodies {
     expected: u64,
     taken: u64,
     forces: Vec<crate::BodyForce>,
+    /// The fastest particle at the end of the frame `forces` are from.
+    v_max: f32,
     /// Boundary particles and the boundary grid's cells.
     count: u32,
     cells: u32,
@@ -119,6 +121,7 @@ impl Bodies {
             expected: 0,
             taken: 0,
             forces: vec![crate::BodyForce::default(); boundary.body_count()],
+            v_max: 0.0,
             boundary: boundary.clone(),
             motions,
             buffers: bb,
@@ -202,7 +205,7 @@ impl Bodies {
 
     /// The forces of the newest frame that has come back, into `forces` (in place).
     fn take_forces(&mut self) {
-        let (boundary, forces) = (&self.boundary, &mut self.forces);
+        let (boundary, forces, v_max) = (&self.boundary, &mut self.forces, &mut self.v_max);
         let Some((serial, ())) = self.readback.take_newest(|bytes| {
             let sums = forces.len() * 32;
             let state: StepState =
@@ -212,6 +215,7 @@ impl Bodies {
                 return;
             }
             let d = state.simulated;
+            *v_max = f32::from_bits(state.v_max_bits);
             let counts = boundary.body_particle_counts();
             for (b, (f, n)) in forces.iter_mut().zip(counts).enumerate() {
                 let v: [Vec4; 2] = bytemuck::pod_read_unaligned(&bytes[b * 32..b * 32 + 32]);
@@ -252,18 +256,21 @@ impl GpuSolver {
         );
     }
 
-    /// The fluid's mean force and torque on each body over the last `advance` or `step`
-    /// (as [`crate::CpuSolver::body_forces`]). Summed per body on the GPU and read back
+    /// The fluid's mean force and torque on each body over the last `advance` or `step`, and
+    /// the fastest particle at its end (as [`crate::CpuSolver::body_forces`]). Summed per body on the GPU and read back
     /// without waiting: when the GPU has kept up, the last frame's have arrived by now; when
     /// it is a frame behind, this waits for them (a blocking wait, counted), so the coupling
     /// always sees the last frame's forces.
-    pub fn body_forces(&mut self) -> Vec<crate::BodyForce> {
+    pub fn body_forces(&mut self) -> crate::BodyForces {
         let ctx = self.ctx.clone();
         let Some(b) = &mut self.bodies else {
-            return Vec::new();
+            return crate::BodyForces::default();
         };
         b.take_until(&ctx, |b| b.taken >= b.expected);
-        b.forces.clone()
+        crate::BodyForces {
+            bodies: b.forces.clone(),
+            v_max: b.v_max,
+        }
     }
 
     /// The bodies' clocks at the next frame start (the GPU reads them from `angular.w`).
