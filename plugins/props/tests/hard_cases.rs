@@ -1,7 +1,8 @@
 //! Hard cases: props spawned overlapping the water, a very heavy and a very light one, and
 //! a fast kinematic stroke (5 m/s). On the CPU over two seconds, everything stays finite
-//! and bounded, and the heavy and light props end where they belong; the GPU follows the
-//! CPU through the stroke (`common::gpu_follows_cpu`).
+//! and bounded, and the heavy and light props end where they belong; on the GPU it stays
+//! bounded through the stroke, and follows the CPU through the spawn before it
+//! (`common::gpu_follows_cpu`).
 
 mod common;
 use common::*;
@@ -149,10 +150,9 @@ fn hard_cases_cpu() {
 }
 
 /// On the GPU, through the stroke (0.2–0.28 s) and the jet it throws up the far wall
-/// (0.6 s), at the default tolerance. (Not held to the CPU: props spawned into the water and
-/// a 7 g cube make the first frames violent enough that rounding alone moves the cube by
-/// centimetres, measured 9 mm after 6 frames, so this case checks bounds only; `coupling.rs`
-/// holds the GPU to the CPU.)
+/// (0.6 s), at the default tolerance: bounds only. Through the 5 m/s stroke the backends'
+/// water parts as two CPU starts 0.1 mm apart do (in lockstep at 3 cm, the props 0.15 mm
+/// apart at frame 15, 16 mm at frame 21); the spawn before it is held to the CPU below.
 ///
 /// The GPU records each solve's iterations before it knows how many the frame needs: those
 /// the last frames needed, and as many again in reserve (gpu/plan.rs). Without the reserve
@@ -166,4 +166,24 @@ fn hard_cases_gpu_stay_bounded() {
     let backend = Backend::Gpu;
     let mut w = hard_world(backend, params(S));
     stays_bounded(&mut w, backend, 36);
+}
+
+/// The spawn on both backends, up to the stroke (0.2 s): the water throws the props spawned
+/// into it out, the 7 g cube hardest, and the GPU's props must follow the CPU's. At [`S`]
+/// they parted by 9.5 mm within 3 frames while the props' limiter read the GPU's frame-old
+/// report of the water's speed (it held the thrown cube to none on the GPU only); with the
+/// speed of the forces' own frame, 5e-5 m after 12 frames at 2 cm and 3.8e-6 m at 3 cm,
+/// where this runs (a third of the particles: 10 s on lavapipe against 40).
+#[test]
+fn hard_cases_gpu_follows_cpu_through_the_spawn() {
+    const S_GPU: f32 = 0.03;
+    const BOUND: f32 = 0.1 * S_GPU;
+    let Lockstep { props: dx, cpu, .. } = gpu_follows_cpu(hard_world, params(S_GPU), 12, 3);
+    let (v, _) = cpu.props.velocity(cpu.props.find("light").unwrap());
+    eprintln!("spawn: GPU−CPU props {dx:.2e} m; the light cube at {v} m/s on the CPU");
+    assert!(
+        v.length() * FRAME > 3.0 * BOUND,
+        "the water barely moved the light cube ({v} m/s): the comparison shows nothing"
+    );
+    assert!(dx < BOUND, "the props part by {dx} m");
 }
