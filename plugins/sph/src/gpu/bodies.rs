@@ -257,10 +257,11 @@ impl GpuSolver {
     }
 
     /// The fluid's mean force and torque on each body over the last `advance` or `step`, and
-    /// the fastest particle at its end (as [`crate::CpuSolver::body_forces`]). Summed per body on the GPU and read back
-    /// without waiting: when the GPU has kept up, the last frame's have arrived by now; when
-    /// it is a frame behind, this waits for them (a blocking wait, counted), so the coupling
-    /// always sees the last frame's forces.
+    /// the fastest particle at its end (as [`crate::CpuSolver::body_forces`]). Summed per
+    /// body on the GPU and read back without waiting, with the frame's step state (so the
+    /// speed is the same frame's): when the GPU has kept up, the last frame's have arrived
+    /// by now; when it is a frame behind, this waits for them (a blocking wait, counted), so
+    /// the coupling always sees the last frame's forces.
     pub fn body_forces(&mut self) -> crate::BodyForces {
         let ctx = self.ctx.clone();
         let Some(b) = &mut self.bodies else {
