@@ -150,9 +150,10 @@ fn hard_cases_cpu() {
 }
 
 /// On the GPU, through the stroke (0.2–0.28 s) and the jet it throws up the far wall
-/// (0.6 s), at the default tolerance: bounds only. Through the 5 m/s stroke the backends'
-/// water parts as two CPU starts 0.1 mm apart do (in lockstep at 3 cm, the props 0.15 mm
-/// apart at frame 15, 16 mm at frame 21); the spawn before it is held to the CPU below.
+/// (0.6 s), at the default tolerance: bounds only. The stroke's jets are chaotic (see
+/// [`stays_bounded`]), and through it the backends part by their rounding (in lockstep at
+/// 3 cm, the props 0.15 mm apart at frame 15, 16 mm at frame 21); the spawn before it is
+/// held to the CPU below.
 ///
 /// The GPU records each solve's iterations before it knows how many the frame needs: those
 /// the last frames needed, and as many again in reserve (gpu/plan.rs). Without the reserve
