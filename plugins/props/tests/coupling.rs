@@ -23,14 +23,11 @@ use noctiluca_sph::{Backend, SphParams};
 
 const S: f32 = 0.02;
 
-/// The spacing of the GPU-follows-CPU runs: what they compare is the coupling, not the
-/// physics the CPU runs check at [`S`], and on lavapipe their cost goes with the particles
-/// (3.4× fewer here: the three took 88, 125 and 19 s at 2 cm, 23, 35 and 6 s at 3 cm). At
-/// 3 cm the water's first frame throws the half-submerged 0.75 ρ0 cube up (68 N on 0.75
-/// kg), which found a GPU-only fault the 2 cm runs never reached: the limiter held the cube
-/// to the GPU's frame-old report of the water's speed, and the backends' cubes parted by
-/// 10 cm in 10 frames.
-const S_GPU: f32 = 0.03;
+// The GPU-follows-CPU runs below use `S_GPU` (common): the three took 88, 125 and 19 s at
+// 2 cm, 23, 35 and 6 s at 3 cm. At 3 cm the water's first frame throws the half-submerged
+// 0.75 ρ0 cube up (68 N on 0.75 kg), which found a GPU-only fault the 2 cm runs never
+// reached: the limiter held the cube to the GPU's frame-old report of the water's speed,
+// and the backends' cubes parted by 10 cm in 10 frames.
 
 /// How far apart the GPU and the CPU may take the water (the RMS velocity difference by
 /// particle over the RMS speed) over a scenario's first frames (`common::gpu_follows_cpu`;

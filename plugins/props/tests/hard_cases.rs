@@ -177,7 +177,6 @@ fn hard_cases_gpu_stay_bounded() {
 /// where this runs (a third of the particles: 10 s on lavapipe against 40).
 #[test]
 fn hard_cases_gpu_follows_cpu_through_the_spawn() {
-    const S_GPU: f32 = 0.03;
     const BOUND: f32 = 0.1 * S_GPU;
     let Lockstep { props: dx, cpu, .. } = gpu_follows_cpu(hard_world, params(S_GPU), 12, 3);
     let (v, _) = cpu.props.velocity(cpu.props.find("light").unwrap());

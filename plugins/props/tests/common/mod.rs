@@ -12,6 +12,11 @@ use std::sync::OnceLock;
 pub const FRAME: f32 = 1.0 / 60.0;
 pub const RHO0: f32 = 1000.0;
 
+/// The spacing of the [`gpu_follows_cpu`] runs (m): what they compare is the coupling, not
+/// the physics the CPU runs check at 2 cm, and on lavapipe their cost goes with the
+/// particles (3.4× fewer than at 2 cm).
+pub const S_GPU: f32 = 0.03;
+
 pub fn gpu_context() -> GpuContext {
     static CTX: OnceLock<GpuContext> = OnceLock::new();
     CTX.get_or_init(|| GpuContext::new().expect("a GPU adapter (lavapipe on CI)"))
