@@ -12,7 +12,7 @@
 //! PBF (`cpu/pbf.rs`) keeps the rows of the predicted positions for all its iterations, but
 //! its positions move between them: [`NeighbourLists::sweep`] re-evaluates ∇W_ij and W_ij
 //! of every pair at the new positions, once per iteration, for both of its passes, and
-//! sums over each row while it is in cache.
+//! sums over each chunk's rows while they are in cache.
 //!
 //! PBF builds **half rows** instead: particle i's row holds only its neighbours in later
 //! slots (j > i; the walk's ranges clipped at i + 1, so it also tests half the candidates),
@@ -26,8 +26,9 @@
 //!
 //! Storage: the particles (slot order) are split into chunks of [`CHUNK`]; each chunk keeps
 //! its rows in buffers of its own, filled in one grid walk by one task (no counting walk
-//! first, and no shared buffer to split). 20 bytes per neighbour pair (the index, then
-//! gradient and kernel value in one `Vec4`): ~33 fluid neighbours at rest density and,
+//! first, and no shared buffer to split). 21 bytes per neighbour pair (the index, the row
+//! it belongs to, then gradient and kernel value in one `Vec4`): ~33 fluid neighbours at
+//! rest density and,
 //! near walls, boundary neighbours. A chunk's buffers are sized with headroom at the first
 //! build (at least [`FLUID_ROW`] and [`BOUNDARY_ROW`] pairs per particle, about 1.4 kB),
 //! grow when a substep has more pairs than they hold, and never shrink.
@@ -41,6 +42,8 @@ use rayon::prelude::*;
 
 /// Particles per chunk: the unit of storage and of parallel work.
 const CHUNK: usize = 128;
+// A pair's row within its chunk is a `u8` (`Chunk::owner`).
+const _: () = assert!(CHUNK <= 256);
 
 /// Chunks per part of a half-row sweep over `chunks` chunks: the unit one task sums in
 /// order. A function of the particle count, so that the sums do not depend on the threads.
@@ -62,6 +65,9 @@ const PARTS: usize = 12;
 struct Chunk {
     start: Vec<u32>,
     index: Vec<u32>,
+    /// The row of each pair (its particle i, counted from the chunk's first), so that the
+    /// kernels of all the chunk's pairs are one call of [`pairs::pair_kernels`].
+    owner: Vec<u8>,
     /// (∇W_ij, W_ij) per pair.
     kernel: Vec<Vec4>,
     /// One past the largest neighbour slot of any row (0 if none).
@@ -75,7 +81,10 @@ impl Chunk {
     }
 
     fn bytes(&self) -> usize {
-        self.start.capacity() * 4 + self.index.capacity() * 4 + self.kernel.capacity() * 16
+        self.start.capacity() * 4
+            + self.index.capacity() * 4
+            + self.owner.capacity()
+            + self.kernel.capacity() * 16
     }
 }
 
@@ -134,6 +143,7 @@ impl Rows {
                 let first = c.start.capacity() == 0;
                 c.start.clear();
                 c.index.clear();
+                c.owner.clear();
                 c.start.push(0);
                 c.end = 0;
                 for (k, x) in xs.iter().enumerate() {
@@ -151,27 +161,19 @@ impl Rows {
                         c.end = c.end.max(c.index[c.index.len() - 1] + 1);
                     }
                     c.start.push(c.index.len() as u32);
+                    c.owner.resize(c.index.len(), k as u8);
                 }
                 let n_pairs = c.index.len();
                 if first {
                     let want = (n_pairs + n_pairs / 2).max(xs.len() * min_row);
                     c.start.reserve(CHUNK + 1 - c.start.len());
                     c.index.reserve(want - n_pairs);
+                    c.owner.reserve(want - n_pairs);
                     c.kernel.reserve(want);
                 }
                 c.kernel.resize(n_pairs, Vec4::ZERO);
-                if !kernels {
-                    return;
-                }
-                for (k, x) in xs.iter().enumerate() {
-                    let r = c.range(k);
-                    pairs::row_kernels(
-                        kc,
-                        x.truncate(),
-                        set,
-                        &c.index[r.clone()],
-                        &mut c.kernel[r],
-                    );
+                if kernels {
+                    pairs::pair_kernels(kc, xs, &c.owner, set, &c.index, &mut c.kernel);
                 }
             });
     }
@@ -382,21 +384,24 @@ impl NeighbourLists {
                 acc.clear();
                 acc.resize(len, T::ZERO);
                 for (ck, (c, wc)) in cs.iter_mut().zip(ws.iter_mut()).enumerate() {
-                    for k in 0..c.start.len().saturating_sub(1) {
-                        let i = s + ck * CHUNK + k;
-                        let r = c.range(k);
-                        if let Some((pos, b, kc)) = refresh {
-                            let xi = pos[i].truncate();
-                            let (index, kernel) = (&c.index[r.clone()], &mut c.kernel[r.clone()]);
-                            pairs::row_kernels(kc, xi, pos, index, kernel);
+                    let (first, n_rows) = (s + ck * CHUNK, c.start.len().saturating_sub(1));
+                    if let Some((pos, b, kc)) = refresh {
+                        // The chunk's kernels, fluid and walls, then its rows' wall sums.
+                        let xs = &pos[first..first + n_rows];
+                        pairs::pair_kernels(kc, xs, &c.owner, pos, &c.index, &mut c.kernel);
+                        let set = b.positions();
+                        pairs::pair_kernels(kc, xs, &wc.owner, set, &wc.index, &mut wc.kernel);
+                        for k in 0..n_rows {
                             let rb = wc.range(k);
-                            let (index, kernel) = (&wc.index[rb.clone()], &mut wc.kernel[rb]);
-                            pairs::row_kernels(kc, xi, b.positions(), index, kernel);
-                            wall_sums[i - s] = index
+                            wall_sums[first - s + k] = wc.index[rb.clone()]
                                 .iter()
-                                .zip(kernel.iter())
+                                .zip(&wc.kernel[rb])
                                 .fold(Vec4::ZERO, |acc, (&j, g)| acc + *g * b.psi[j as usize]);
                         }
+                    }
+                    for k in 0..n_rows {
+                        let i = first + k;
+                        let r = c.range(k);
                         let mut sum = T::ZERO;
                         for (&j, &g) in c.index[r.clone()].iter().zip(&c.kernel[r]) {
                             let j = j as usize;

@@ -1,6 +1,6 @@
 //! The per-pair loops the neighbour rows spend their time in, a group of pairs at a time:
-//! the distance test of the grid walk ([`within`]) and the cubic kernel of a row
-//! ([`row_kernels`]). On x86_64 they take eight pairs at a time with AVX where the CPU has
+//! the distance test of the grid walk ([`within`]) and the cubic kernel of a chunk's rows
+//! ([`pair_kernels`]). On x86_64 they take eight pairs at a time with AVX where the CPU has
 //! it (detected at run time), four with SSE2 (part of the x86_64 baseline) for rows shorter
 //! than eight and where it has not; elsewhere the scalar form. All forms do the same operations in
 //! the same order (no fused multiply-add), and IEEE arithmetic rounds each the same at any
@@ -24,29 +24,39 @@ fn kernel(kc: &KernelConstants, d: Vec3, r2: f32) -> Vec4 {
     g.extend(w)
 }
 
-/// `out[k]` = (∇W_ij, W_ij) for the pair of the particle at `xi` with `set[index[k]]`.
-pub(crate) fn row_kernels(
+/// `out[k]` = (∇W_ij, W_ij) for pair k: the particle at `xs[owner[k]]` with `set[index[k]]`.
+/// One call takes all the rows of a chunk of particles (`xs` its particles, `owner` the row
+/// of each pair), so that the wide forms run over its pairs end to end: a half row holds
+/// ~16 pairs and a wall row often none or a few, and row by row the calls and each row's
+/// overlapping last group cost a fifth of the kernels' instructions.
+pub(crate) fn pair_kernels(
     kc: &KernelConstants,
-    xi: Vec3,
+    xs: &[Vec4],
+    owner: &[u8],
     set: &[Vec4],
     index: &[u32],
     out: &mut [Vec4],
 ) {
     assert_eq!(index.len(), out.len());
+    assert_eq!(index.len(), owner.len());
     // SAFETY: SSE2 is part of the x86_64 baseline (module docs of `sse`), and the AVX form
     // runs only where the CPU has AVX.
     #[cfg(target_arch = "x86_64")]
     let done = unsafe {
         if has_avx() {
-            avx::row_kernels(kc, xi, set, index, out)
+            avx::pair_kernels(kc, xs, owner, set, index, out)
         } else {
-            sse::row_kernels(kc, xi, set, index, out)
+            sse::pair_kernels(kc, xs, owner, set, index, out)
         }
     };
     #[cfg(not(target_arch = "x86_64"))]
     let done = 0;
-    for (o, &j) in out[done..].iter_mut().zip(&index[done..]) {
-        let d = xi - set[j as usize].truncate();
+    for ((o, &j), &i) in out[done..]
+        .iter_mut()
+        .zip(&index[done..])
+        .zip(&owner[done..])
+    {
+        let d = xs[i as usize].truncate() - set[j as usize].truncate();
         *o = kernel(kc, d, d.length_squared());
     }
 }
@@ -192,16 +202,17 @@ mod sse {
         [_mm_set1_ps(v.x), _mm_set1_ps(v.y), _mm_set1_ps(v.z)]
     }
 
-    /// (∇W_ij, W_ij) of four pairs of the particle at `p` (splat) with the particles at `x`.
+    /// (∇W_ij, W_ij) of four pairs, the particles at `xi` with those at `x`.
     #[inline]
     #[target_feature(enable = "sse2")]
-    fn kernels4(kc: &KernelConstants, p: [__m128; 3], x: [Vec4; 4]) -> [__m128; 4] {
+    fn kernels4(kc: &KernelConstants, xi: [Vec4; 4], x: [Vec4; 4]) -> [__m128; 4] {
         let one = _mm_set1_ps(1.0);
         let two = _mm_set1_ps(2.0);
         let six = _mm_set1_ps(6.0);
         let inv_h = _mm_set1_ps(kc.inv_h);
         let zero = _mm_setzero_ps();
-        let ([dx, dy, dz], r2) = differences(p, x);
+        let [ix, iy, iz, _] = transpose(xi[0].into(), xi[1].into(), xi[2].into(), xi[3].into());
+        let ([dx, dy, dz], r2) = differences([ix, iy, iz], x);
         let r = _mm_sqrt_ps(r2);
         let q = _mm_mul_ps(r, inv_h);
         let f = _mm_max_ps(_mm_sub_ps(one, q), zero);
@@ -224,47 +235,43 @@ mod sse {
         transpose(_mm_mul_ps(dx, g), _mm_mul_ps(dy, g), _mm_mul_ps(dz, g), w)
     }
 
-    /// The four-wide [`super::row_kernels`] over the whole row; returns how many pairs it
-    /// did (all of them). A row whose length is not a multiple of four ends with the group
-    /// of its last four pairs, which overlaps the one before and writes the same values
-    /// again; a row shorter than four repeats its last pair.
+    /// The four-wide [`super::pair_kernels`]; returns how many pairs it did (all of them
+    /// from four on). A length that is not a multiple of four ends with the group of the
+    /// last four pairs, which overlaps the one before and writes the same values again;
+    /// under four pairs are left to the scalar form.
     #[target_feature(enable = "sse2")]
-    pub(super) fn row_kernels(
+    pub(super) fn pair_kernels(
         kc: &KernelConstants,
-        xi: Vec3,
+        xs: &[Vec4],
+        owner: &[u8],
         set: &[Vec4],
         index: &[u32],
         out: &mut [Vec4],
     ) -> usize {
-        let p = splat3(xi);
         let n = index.len();
-        let at = |k: usize| set[index[k] as usize];
-        let put = |out: &mut [Vec4], k: usize, x: [Vec4; 4], lanes: usize| {
-            let v = kernels4(kc, p, x);
-            for (o, r) in out[k..k + lanes].iter_mut().zip(v) {
-                *o = Vec4::from(r);
-            }
-        };
         if n < 4 {
-            if n > 0 {
-                let x = [at(0), at(1.min(n - 1)), at(2.min(n - 1)), at(n - 1)];
-                put(out, 0, x, n);
-            }
-            return n;
+            return 0;
         }
-        // The whole groups, by chunks of four indices and four kernels: no bounds test of
-        // either per pair.
-        let (groups, _) = index.as_chunks::<4>();
-        let (outs, _) = out.as_chunks_mut::<4>();
-        for (js, os) in groups.iter().zip(outs) {
-            let v = kernels4(kc, p, js.map(|j| set[j as usize]));
+        let put = |os: &mut [Vec4; 4], is: &[u8; 4], js: &[u32; 4]| {
+            let v = kernels4(kc, is.map(|i| xs[i as usize]), js.map(|j| set[j as usize]));
             for (o, r) in os.iter_mut().zip(v) {
                 *o = Vec4::from(r);
             }
+        };
+        // The whole groups, by chunks of four: no bounds test per pair of the three arrays.
+        let (groups, _) = index.as_chunks::<4>();
+        let (owners, _) = owner.as_chunks::<4>();
+        let (outs, _) = out.as_chunks_mut::<4>();
+        for ((js, is), os) in groups.iter().zip(owners).zip(outs) {
+            put(os, is, js);
         }
         if !n.is_multiple_of(4) {
-            let k = n - 4;
-            put(out, k, [at(k), at(k + 1), at(k + 2), at(k + 3)], 4);
+            let (js, is) = (index.last_chunk::<4>(), owner.last_chunk::<4>());
+            put(
+                out.last_chunk_mut::<4>().expect("n ≥ 4"),
+                is.expect("n ≥ 4"),
+                js.expect("n ≥ 4"),
+            );
         }
         n
     }
@@ -387,21 +394,27 @@ mod avx {
         ]
     }
 
-    /// (∇W_ij, W_ij) of eight pairs of the particle at `p` (splat) with the particles at
-    /// `x`: the steps of `sse::kernels4`. Register k holds pair k in its low half and pair
-    /// k + 4 in its high half.
+    /// (∇W_ij, W_ij) of eight pairs, the particles at `xi` with those at `x`: the steps of
+    /// `sse::kernels4`. Register k holds pair k in its low half and pair k + 4 in its high
+    /// half.
     #[inline]
     #[target_feature(enable = "avx")]
-    fn kernels8(kc: &KernelConstants, p: [__m256; 3], x: [Vec4; 8]) -> [__m256; 4] {
+    fn kernels8(kc: &KernelConstants, xi: [Vec4; 8], x: [Vec4; 8]) -> [__m256; 4] {
         let one = _mm256_set1_ps(1.0);
         let two = _mm256_set1_ps(2.0);
         let six = _mm256_set1_ps(6.0);
         let inv_h = _mm256_set1_ps(kc.inv_h);
         let zero = _mm256_setzero_ps();
+        let [ix, iy, iz, _] = transpose(
+            halves(&xi, 0),
+            halves(&xi, 1),
+            halves(&xi, 2),
+            halves(&xi, 3),
+        );
         let [px, py, pz, _] = transpose(halves(&x, 0), halves(&x, 1), halves(&x, 2), halves(&x, 3));
-        let dx = _mm256_sub_ps(p[0], px);
-        let dy = _mm256_sub_ps(p[1], py);
-        let dz = _mm256_sub_ps(p[2], pz);
+        let dx = _mm256_sub_ps(ix, px);
+        let dy = _mm256_sub_ps(iy, py);
+        let dz = _mm256_sub_ps(iz, pz);
         let r2 = _mm256_add_ps(
             _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
             _mm256_mul_ps(dz, dz),
@@ -436,14 +449,15 @@ mod avx {
         )
     }
 
-    /// The eight-wide [`super::row_kernels`]; returns how many pairs it did (all of them). A
-    /// row of eight pairs or more whose length is not a multiple of eight ends with the group
-    /// of its last eight, which overlaps the one before and writes the same values again; a
-    /// shorter row goes to `sse::row_kernels`.
+    /// The eight-wide [`super::pair_kernels`]; returns how many pairs it did. From eight
+    /// pairs on, all: a length that is not a multiple of eight ends with the group of the
+    /// last eight, which overlaps the one before and writes the same values again; fewer go
+    /// to `sse::pair_kernels`.
     #[target_feature(enable = "avx")]
-    pub(super) fn row_kernels(
+    pub(super) fn pair_kernels(
         kc: &KernelConstants,
-        xi: Vec3,
+        xs: &[Vec4],
+        owner: &[u8],
         set: &[Vec4],
         index: &[u32],
         out: &mut [Vec4],
@@ -451,24 +465,28 @@ mod avx {
         let n = index.len();
         if n < 8 {
             // AVX implies SSE2, so the four-wide form is safe to call here.
-            return sse::row_kernels(kc, xi, set, index, out);
+            return sse::pair_kernels(kc, xs, owner, set, index, out);
         }
-        let p = splat3(xi);
-        let put = |os: &mut [Vec4; 8], js: &[u32; 8]| {
-            let v = kernels8(kc, p, js.map(|j| set[j as usize]));
+        let put = |os: &mut [Vec4; 8], is: &[u8; 8], js: &[u32; 8]| {
+            let v = kernels8(kc, is.map(|i| xs[i as usize]), js.map(|j| set[j as usize]));
             for (k, r) in v.into_iter().enumerate() {
                 os[k] = Vec4::from(_mm256_castps256_ps128(r));
                 os[k + 4] = Vec4::from(_mm256_extractf128_ps::<1>(r));
             }
         };
         let (groups, _) = index.as_chunks::<8>();
+        let (owners, _) = owner.as_chunks::<8>();
         let (outs, _) = out.as_chunks_mut::<8>();
-        for (js, os) in groups.iter().zip(outs) {
-            put(os, js);
+        for ((js, is), os) in groups.iter().zip(owners).zip(outs) {
+            put(os, is, js);
         }
         if !n.is_multiple_of(8) {
-            let (js, os) = (index.last_chunk::<8>(), out.last_chunk_mut::<8>());
-            put(os.expect("n ≥ 8"), js.expect("n ≥ 8"));
+            let (js, is) = (index.last_chunk::<8>(), owner.last_chunk::<8>());
+            put(
+                out.last_chunk_mut::<8>().expect("n ≥ 8"),
+                is.expect("n ≥ 8"),
+                js.expect("n ≥ 8"),
+            );
         }
         n
     }
@@ -621,21 +639,33 @@ mod tests {
         // The particle itself (r = 0) is among the pairs.
         set.push(xi.extend(0.0));
         found.insert(5, set.len() as u32 - 1);
-        for len in (0..=17).chain([found.len()]) {
-            let index = &found[..len];
+        // Three rows' pairs end to end, as a chunk holds them: the rows of xi and of two
+        // particles near it, each pair with its own first particle.
+        let xs = [xi.extend(0.0), set[0], set[1]];
+        let index: Vec<u32> = found.iter().chain(&found[..9]).copied().collect();
+        let owner: Vec<u8> = (0..index.len())
+            .map(|k| {
+                if k < found.len() {
+                    0
+                } else {
+                    1 + (k % 2) as u8
+                }
+            })
+            .collect();
+        for len in (0..=17).chain([found.len(), index.len()]) {
             let mut out = vec![Vec4::NAN; len];
-            row_kernels(&kc, xi, &set, index, &mut out);
-            for (o, &j) in out.iter().zip(index) {
-                let d = xi - set[j as usize].truncate();
+            pair_kernels(&kc, &xs, &owner[..len], &set, &index[..len], &mut out);
+            for ((o, &j), &i) in out.iter().zip(&index).zip(&owner) {
+                let d = xs[i as usize].truncate() - set[j as usize].truncate();
                 assert_eq!(
                     *o,
                     kernel(&kc, d, d.length_squared()),
-                    "pair with {j} in a row of {len}"
+                    "pair of {i} with {j} among {len}"
                 );
             }
         }
         let mut out = vec![Vec4::NAN; 6];
-        row_kernels(&kc, xi, &set, &found[..6], &mut out);
+        pair_kernels(&kc, &xs, &owner[..6], &set, &found[..6], &mut out);
         assert_eq!(out[5], Vec4::new(0.0, 0.0, 0.0, kc.cubic_k));
     }
 
@@ -685,21 +715,36 @@ mod tests {
         assert_eq!(a, b, "all ranges in one call");
         assert!(n_hits > 20, "the test needs neighbours: {n_hits}");
         let index: Vec<u32> = (0..300).rev().step_by(3).collect();
+        // Pairs of four particles, the first particle changing within groups of eight.
+        let xs = [xi.extend(0.0), set[10], set[20], set[30]];
+        let owner: Vec<u8> = (0..index.len()).map(|k| (k * 7 % 11 % 4) as u8).collect();
         for len in (0..=33).chain([index.len()]) {
-            let (mut a, mut b) = (vec![Vec4::NAN; len], vec![Vec4::NAN; len]);
-            // SAFETY: as above.
-            unsafe {
-                avx::row_kernels(&kc, xi, &set, &index[..len], &mut a);
-                sse::row_kernels(&kc, xi, &set, &index[..len], &mut b);
-            }
+            let (index, owner) = (&index[..len], &owner[..len]);
+            // Each form and the scalar rest after it, as `pair_kernels` runs them.
+            let run = |wide: &dyn Fn(&mut [Vec4]) -> usize| {
+                let mut out = vec![Vec4::NAN; len];
+                let done = wide(&mut out);
+                for k in done..len {
+                    let d = xs[owner[k] as usize].truncate() - set[index[k] as usize].truncate();
+                    out[k] = kernel(&kc, d, d.length_squared());
+                }
+                (done, out)
+            };
+            // SAFETY: the CPU has AVX (checked above); SSE2 is the x86_64 baseline.
+            let (done8, a) =
+                run(&|out| unsafe { avx::pair_kernels(&kc, &xs, owner, &set, index, out) });
+            let (done4, b) =
+                run(&|out| unsafe { sse::pair_kernels(&kc, &xs, owner, &set, index, out) });
+            assert_eq!(done8, if len < 4 { 0 } else { len }, "a run of {len}");
+            assert_eq!(done4, done8, "a run of {len}");
             // Bits, so that NaN (none expected) or −0 differences count too.
             let bits = |v: &[Vec4]| -> Vec<[u32; 4]> {
                 v.iter().map(|o| o.to_array().map(f32::to_bits)).collect()
             };
-            assert_eq!(bits(&a), bits(&b), "a row of {len}");
+            assert_eq!(bits(&a), bits(&b), "a run of {len}");
             assert!(
                 a.iter().any(|o| o.w > 0.0) || len < 8,
-                "a row of {len} has pairs in the support"
+                "a run of {len} has pairs in the support"
             );
         }
     }
