@@ -188,6 +188,13 @@ impl UniformGrid {
     /// the three cells of a row are contiguous in slot order).
     #[inline]
     pub fn candidate_ranges(&self, p: Vec3) -> CandidateRanges {
+        self.candidate_ranges_from(p, 0)
+    }
+
+    /// [`Self::candidate_ranges`] clipped to the slots from `from` on (a half row's walk),
+    /// the empty ones dropped.
+    #[inline]
+    pub fn candidate_ranges_from(&self, p: Vec3, from: usize) -> CandidateRanges {
         let (c, _) = self.cell_coord(p);
         let x0 = c.x.saturating_sub(1);
         let x1 = (c.x + 1).min(self.dims.x - 1);
@@ -203,7 +210,7 @@ impl UniformGrid {
             for y in y0..=y1 {
                 let a = self.linear(UVec3::new(x0, y, z)) as usize;
                 let b = self.linear(UVec3::new(x1, y, z)) as usize;
-                out.push(self.cell_start[a] as usize..self.cell_start[b + 1] as usize);
+                out.push((self.cell_start[a] as usize).max(from)..self.cell_start[b + 1] as usize);
             }
         }
         out
@@ -249,16 +256,6 @@ impl CandidateRanges {
             self.ranges[self.len] = r;
             self.len += 1;
         }
-    }
-
-    /// The ranges clipped to the slots from `from` on, the empty ones dropped.
-    #[inline]
-    pub fn from_slot(&self, from: usize) -> Self {
-        let mut out = Self::default();
-        for r in self.as_slice() {
-            out.push(r.start.max(from)..r.end);
-        }
-        out
     }
 
     #[inline]

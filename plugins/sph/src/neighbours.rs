@@ -148,12 +148,8 @@ impl Rows {
                 c.end = 0;
                 for (k, x) in xs.iter().enumerate() {
                     let xi = x.truncate();
-                    let ranges = grid.candidate_ranges(xi);
-                    let ranges = if half {
-                        ranges.from_slot(ci * CHUNK + k + 1)
-                    } else {
-                        ranges
-                    };
+                    let from = if half { ci * CHUNK + k + 1 } else { 0 };
+                    let ranges = grid.candidate_ranges_from(xi, from);
                     pairs::within(xi, cols, ranges.as_slice(), kc.h2, &mut c.index);
                     // The walk's ranges come in slot order, so a row's last slot is its largest
                     // (only the sweeps over half rows need it).
