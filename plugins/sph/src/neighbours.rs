@@ -282,6 +282,8 @@ pub(crate) struct NeighbourLists {
     /// Whether the rows' kernels and `walls` belong to the rows' positions: a half build
     /// leaves them to the first sweep's refresh.
     fresh: bool,
+    /// The particles of the last build.
+    len: usize,
 }
 
 impl NeighbourLists {
@@ -322,6 +324,12 @@ impl NeighbourLists {
             self.walls.resize(pos.len(), Vec4::ZERO);
         }
         self.fresh = !half;
+        self.len = pos.len();
+    }
+
+    /// The particles of the last build: every slot a sweep passes is under it.
+    pub(crate) fn len(&self) -> usize {
+        self.len
     }
 
     /// Σ_b ψ_b (∇W_ib, W_ib) over particle i's wall row (half rows: as of the last
@@ -333,7 +341,8 @@ impl NeighbourLists {
 
     /// Over the fluid's half rows (module docs): `sum[i] = Σ_j a_ij + Σ_k b_ki` for the pairs
     /// (i, j) of i's row and (k, i) of the rows that hold i, where
-    /// `(a_ij, b_ij) = pair(i, j, kernel)` (the pair's terms for i and for j). With
+    /// `(a_ij, b_ij) = pair(i, j, kernel)` (the pair's terms for i and for j); `pair` is
+    /// called with i < j < [`Self::len`] only, which a caller may rely on for safety. With
     /// `refresh` (the fluid's positions, slot order), the kernel of both of i's rows is
     /// re-evaluated there first, in the same task, and the walls' sum of i
     /// ([`Self::walls`]) summed over the new wall row. The first sweep after a build must
@@ -354,6 +363,7 @@ impl NeighbourLists {
             "the first sweep after a build refreshes the kernels"
         );
         self.fresh = true;
+        let n = self.len;
         let (fluid, walls) = (&mut self.fluid.chunks, &mut self.boundary.chunks);
         let per_part = part_chunks(fluid.len());
         let parts = fluid.len().div_ceil(per_part);
@@ -403,7 +413,9 @@ impl NeighbourLists {
                             let j = j as usize;
                             let (a, b) = pair(i, j, g);
                             sum.add(a);
-                            debug_assert!(j > i && j < end);
+                            // j < n: the walk that found j read its position (`pairs::within`
+                            // loads every candidate through a bounds-checked slice).
+                            debug_assert!(j > i && j < end && j < n);
                             // SAFETY: the rows are half rows (asserted above), so the row of
                             // i holds slots j with i < j < `c.end` ≤ `end` (`build`), and
                             // s ≤ i, so 0 < j − s < len.

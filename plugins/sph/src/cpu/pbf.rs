@@ -274,6 +274,7 @@ impl CpuSolver {
         let (m, w0) = (self.mass, self.kc.cubic(0.0));
         let b = &self.boundary;
         let (pos, vel) = (&self.pos, &self.vel);
+        assert!(pos.len() == self.lists.len() && vel.len() == pos.len());
         let sums = self.lists.sweep(
             Some((&self.pos[..], b, &self.kc)),
             &mut self.half.state,
@@ -282,12 +283,22 @@ impl CpuSolver {
                 // Positions and velocities have w = 0, so their differences are vectors as
                 // they are.
                 let (a, b) = if xsph {
-                    let vji = vel[j] - vel[i];
+                    // SAFETY: the sweep passes i < j < `lists.len()` = `vel.len()` =
+                    // `pos.len()` (asserted above).
+                    let (vi, vj, xi, xj) = unsafe {
+                        (
+                            *vel.get_unchecked(i),
+                            *vel.get_unchecked(j),
+                            *pos.get_unchecked(i),
+                            *pos.get_unchecked(j),
+                        )
+                    };
+                    let vji = vj - vi;
                     // The approach speed u = t/r, t = (v_j − v_i)·(x_i − x_j) > 0 where the two
                     // come closer; the same for both. u² as t|t|/r², negative where they part
                     // (below the sums' 0, so never the maximum): no branch on the sign, which
                     // is a coin toss.
-                    let d = pos[i] - pos[j];
+                    let d = xi - xj;
                     let t = vji.dot(d);
                     let u2 = t * t.abs() / d.length_squared().max(f32::MIN_POSITIVE);
                     let a = vji * g.w;
@@ -377,11 +388,15 @@ impl CpuSolver {
         let (lo, hi) = self.tank_interior();
         let inv_dt = 1.0 / dt;
         let lam = &self.p_rho2;
+        assert_eq!(lam.len(), self.lists.len());
         // The pair's term (λ_i + λ_j + s_corr) ∇W_ij for i, its opposite for j.
         let sums = self.lists.sweep(None, &mut self.half.v4, |i, j, g| {
             let w = g.w * pc.inv_w_dq;
             let s_corr = -pc.tensile * (w * w) * (w * w);
-            let f = g * (lam[i] + lam[j] + s_corr);
+            // SAFETY: the sweep passes i < j < `lists.len()` = `lam.len()` (asserted above).
+            // The bounds tests were 2.6 % of a PBF substep's instructions.
+            let (li, lj) = unsafe { (*lam.get_unchecked(i), *lam.get_unchecked(j)) };
+            let f = g * (li + lj + s_corr);
             (f, -f)
         });
         let lists = &self.lists;
