@@ -28,10 +28,10 @@
 //! its rows in buffers of its own, filled in one grid walk by one task (no counting walk
 //! first, and no shared buffer to split). 21 bytes per neighbour pair (the index, the row
 //! it belongs to, then gradient and kernel value in one `Vec4`): ~33 fluid neighbours at
-//! rest density and,
-//! near walls, boundary neighbours. A chunk's buffers are sized with headroom at the first
-//! build (at least [`FLUID_ROW`] and [`BOUNDARY_ROW`] pairs per particle, about 1.4 kB),
-//! grow when a substep has more pairs than they hold, and never shrink.
+//! rest density and, near walls, boundary neighbours. A chunk's buffers are sized with
+//! headroom at the first build (at least [`FLUID_ROW`] and [`BOUNDARY_ROW`] pairs per
+//! particle, about 1.5 kB), grow when a substep has more pairs than they hold, and never
+//! shrink.
 
 use crate::boundary::BoundarySet;
 use crate::grid::UniformGrid;

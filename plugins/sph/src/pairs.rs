@@ -1,10 +1,11 @@
 //! The per-pair loops the neighbour rows spend their time in, a group of pairs at a time:
 //! the distance test of the grid walk ([`within`]) and the cubic kernel of a chunk's rows
 //! ([`pair_kernels`]). On x86_64 they take eight pairs at a time with AVX where the CPU has
-//! it (detected at run time), four with SSE2 (part of the x86_64 baseline) for rows shorter
-//! than eight and where it has not; elsewhere the scalar form. All forms do the same operations in
-//! the same order (no fused multiply-add), and IEEE arithmetic rounds each the same at any
-//! width, so they give the same bits (`the_wide_forms_equal_the_scalar_ones`,
+//! it (detected at run time), four with SSE2 (part of the x86_64 baseline) for runs shorter
+//! than eight and where it has not, and the scalar form for runs shorter than four and on
+//! other targets. All forms do the same operations in the same order (no fused
+//! multiply-add), and IEEE arithmetic rounds each the same at any width, so they give the
+//! same bits (`the_wide_forms_equal_the_scalar_ones`,
 //! `the_eight_wide_forms_equal_the_four_wide_ones`).
 //!
 //! Measure a change here by the instructions it executes (`bench/ab.sh --instructions`):
