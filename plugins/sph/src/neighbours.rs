@@ -527,6 +527,34 @@ mod tests {
     }
 
     #[test]
+    fn every_pair_holds_the_kernel_of_its_own_two_particles() {
+        // A chunk's kernels are one call over all its rows, each pair's first particle found
+        // through its row (`Chunk::owner`): a pair given another row's particle shows here.
+        let (pos, grid, b, kc) = scene();
+        let mut whole = NeighbourLists::default();
+        whole.build(&pos, &grid, &b, &kc, false);
+        let mut half = NeighbourLists::default();
+        half.build(&pos, &grid, &b, &kc, true);
+        let mut scratch = HalfSums::<Vec4>::default();
+        half.sweep(Some((&pos, &b, &kc)), &mut scratch, |_, _, g| (g, g));
+        let mut pairs = 0;
+        for lists in [&whole, &half] {
+            for (i, xi) in pos.iter().enumerate() {
+                for (rows, set) in [(&lists.fluid, &pos[..]), (&lists.boundary, b.positions())] {
+                    let (js, gs) = rows.row(i);
+                    for (&j, g) in js.iter().zip(gs) {
+                        let d = (*xi - set[j as usize]).truncate();
+                        let (w, grad) = kc.cubic_pair(d, d.length_squared().sqrt());
+                        assert_eq!(*g, grad.extend(w), "particle {i}, neighbour {j}");
+                        pairs += 1;
+                    }
+                }
+            }
+        }
+        assert!(pairs > 30 * pos.len(), "{pairs} pairs");
+    }
+
+    #[test]
     fn the_wall_rows_follow_the_walls_when_they_change() {
         let (pos, grid, mut b, kc) = scene();
         let mut lists = NeighbourLists::default();
