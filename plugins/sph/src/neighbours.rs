@@ -282,8 +282,6 @@ pub(crate) struct NeighbourLists {
     /// Whether the rows' kernels and `walls` belong to the rows' positions: a half build
     /// leaves them to the first sweep's refresh.
     fresh: bool,
-    /// The particles of the last build.
-    len: usize,
 }
 
 impl NeighbourLists {
@@ -324,12 +322,11 @@ impl NeighbourLists {
             self.walls.resize(pos.len(), Vec4::ZERO);
         }
         self.fresh = !half;
-        self.len = pos.len();
     }
 
-    /// The particles of the last build: every slot a sweep passes is under it.
+    /// The particles of the last build (its columns): every slot a sweep passes is under it.
     pub(crate) fn len(&self) -> usize {
-        self.len
+        self.fluid_cols.len()
     }
 
     /// Σ_b ψ_b (∇W_ib, W_ib) over particle i's wall row (half rows: as of the last
@@ -363,7 +360,7 @@ impl NeighbourLists {
             "the first sweep after a build refreshes the kernels"
         );
         self.fresh = true;
-        let n = self.len;
+        let n = self.len();
         let (fluid, walls) = (&mut self.fluid.chunks, &mut self.boundary.chunks);
         let per_part = part_chunks(fluid.len());
         let parts = fluid.len().div_ceil(per_part);
@@ -413,8 +410,9 @@ impl NeighbourLists {
                             let j = j as usize;
                             let (a, b) = pair(i, j, g);
                             sum.add(a);
-                            // j < n: the walk that found j read its position (`pairs::within`
-                            // loads every candidate through a bounds-checked slice).
+                            // j < n: the walk that found j read its position from the fluid's
+                            // columns (`pairs::within` loads every candidate through a
+                            // bounds-checked slice).
                             debug_assert!(j > i && j < end && j < n);
                             // SAFETY: the rows are half rows (asserted above), so the row of
                             // i holds slots j with i < j < `c.end` ≤ `end` (`build`), and
@@ -475,13 +473,24 @@ mod tests {
         (sorted, grid, b, kc)
     }
 
+    /// The whole and the half rows of the scene's particles.
+    fn whole_and_half(
+        pos: &[Vec4],
+        grid: &UniformGrid,
+        b: &BoundarySet,
+        kc: &KernelConstants,
+    ) -> (NeighbourLists, NeighbourLists) {
+        let mut whole = NeighbourLists::default();
+        whole.build(pos, grid, b, kc, false);
+        let mut half = NeighbourLists::default();
+        half.build(pos, grid, b, kc, true);
+        (whole, half)
+    }
+
     #[test]
     fn a_sweep_over_half_rows_sums_what_the_whole_rows_sum() {
         let (pos, grid, b, kc) = scene();
-        let mut whole = NeighbourLists::default();
-        whole.build(&pos, &grid, &b, &kc, false);
-        let mut half = NeighbourLists::default();
-        half.build(&pos, &grid, &b, &kc, true);
+        let (whole, mut half) = whole_and_half(&pos, &grid, &b, &kc);
         // A symmetric sum (Σ W_ij, neighbour count) and an antisymmetric one (Σ ∇W_ij), with
         // weights of j, so that a term sent to the wrong particle shows.
         let weight = |j: usize| 1.0 + (j % 7) as f32;
@@ -531,10 +540,7 @@ mod tests {
         // A chunk's kernels are one call over all its rows, each pair's first particle found
         // through its row (`Chunk::owner`): a pair given another row's particle shows here.
         let (pos, grid, b, kc) = scene();
-        let mut whole = NeighbourLists::default();
-        whole.build(&pos, &grid, &b, &kc, false);
-        let mut half = NeighbourLists::default();
-        half.build(&pos, &grid, &b, &kc, true);
+        let (whole, mut half) = whole_and_half(&pos, &grid, &b, &kc);
         let mut scratch = HalfSums::<Vec4>::default();
         half.sweep(Some((&pos, &b, &kc)), &mut scratch, |_, _, g| (g, g));
         let mut pairs = 0;

@@ -86,6 +86,11 @@ impl Columns {
         (self.x.capacity() + self.y.capacity() + self.z.capacity()) * 4
     }
 
+    /// The positions the columns hold.
+    pub(crate) fn len(&self) -> usize {
+        self.x.len()
+    }
+
     #[inline]
     fn at(&self, s: usize) -> Vec3 {
         Vec3::new(self.x[s], self.y[s], self.z[s])
