@@ -68,7 +68,10 @@ pub struct SimClock {
     accumulator: f64,
     last: Option<Instant>,
     started: bool,
-    /// Wall seconds since the first frame began.
+    /// The frame before this one was closed: the wall time since it is closed time too,
+    /// not time the simulation owes.
+    after_closed: bool,
+    /// Wall seconds since the first frame began, closed hours left out.
     wall: f64,
 }
 
@@ -83,6 +86,7 @@ impl SimClock {
             accumulator: 0.0,
             last: None,
             started: false,
+            after_closed: false,
             wall: 0.0,
         }
     }
@@ -118,6 +122,7 @@ impl SimClock {
         self.end_last_frame();
         self.steps_this_frame = 0;
         self.accumulator = 0.0;
+        self.after_closed = true;
     }
 
     /// Counts the frame before this one as done (none before the first).
@@ -131,8 +136,14 @@ impl SimClock {
         had
     }
 
-    /// Begins a frame given the wall time elapsed since the last one.
+    /// Begins a frame given the wall time elapsed since the last one. After a closed
+    /// frame that time (up to a closed frame's sleep) was closed, so it counts as none.
     pub fn begin_frame(&mut self, wall_elapsed: f64) {
+        let wall_elapsed = if std::mem::take(&mut self.after_closed) {
+            0.0
+        } else {
+            wall_elapsed
+        };
         if self.end_last_frame() {
             self.wall += wall_elapsed.max(0.0);
         }
@@ -208,5 +219,34 @@ mod tests {
         assert_eq!(c.steps_this_frame, 4);
         c.begin_frame(0.0);
         assert_eq!(c.steps_this_frame, 0, "dropped time must not come back");
+    }
+
+    #[test]
+    fn reopening_after_closed_frames_adds_no_lag() {
+        let mut c = SimClock::new(ClockSettings::default(), ClockMode::Realtime);
+        for _ in 0..60 {
+            c.begin_frame(1.0 / 60.0);
+        }
+        let (lag, sim) = (c.lag(), c.sim_time);
+        // Closed at 2 frames a second: each closed frame sleeps half a second.
+        for _ in 0..8 {
+            c.begin_closed_frame();
+        }
+        // The first open frame comes half a second after the last closed one.
+        c.begin_frame(0.5);
+        assert_eq!(
+            c.steps_this_frame, 0,
+            "the closed half second is owed nothing"
+        );
+        assert!((c.lag() - lag).abs() < 1e-9, "{} against {lag}", c.lag());
+        for _ in 0..60 {
+            c.begin_frame(1.0 / 60.0);
+        }
+        assert!(c.lag() < lag + 1e-9, "{} against {lag}", c.lag());
+        assert!(
+            (c.sim_time - sim - 60.0 / 60.0).abs() < 2.0 / 60.0,
+            "{}",
+            c.sim_time
+        );
     }
 }

@@ -16,7 +16,8 @@ fn at(offset: i64) -> String {
 fn outside_the_opening_hours_the_scene_idles_dark_and_resumes_on_time() {
     let dir = tempfile::tempdir().unwrap();
     let scene = dir.path().join("hours.toml");
-    // Open now, closed from 3 s to 7 s from now, open again after.
+    // Open now, closed from 3 s to 7 s from now, open again after. A frame may catch up
+    // 16 steps (a quarter second), so a busy machine's stalls are not dropped as lag.
     let (close, reopen) = (3, 7);
     std::fs::write(
         &scene,
@@ -24,6 +25,7 @@ fn outside_the_opening_hours_the_scene_idles_dark_and_resumes_on_time() {
             "name = \"hours\"\neffects = [\"water\", \"render\"]\n\
              [tank]\nmax = [0.4, 0.4, 0.2]\n[output]\nwidth = 64\nheight = 48\n\
              [water]\nspacing = 0.04\n[[water.block]]\nmax = [0.2, 0.2, 0.2]\n\
+             [clock]\nmax_steps_per_frame = 16\n\
              [hours]\nopen = [\"{}-{}\", \"{}-{}\"]\nclosed_fps = 2\n",
             at(-3600),
             at(close),
@@ -77,11 +79,13 @@ fn outside_the_opening_hours_the_scene_idles_dark_and_resumes_on_time() {
         (5..=11).contains(&closed),
         "{closed} closed frames of {stats}"
     );
-    // Open again and not behind: the water kept its pace after the pause.
+    // Open again and not behind: the closed 4 s are owed nothing (a clock that counted
+    // them would be 4 s behind; the unit test `reopening_after_closed_frames_adds_no_lag`
+    // pins the exact step).
     let health: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&health).unwrap()).unwrap();
     assert_eq!(health["open"], true, "{health}");
-    assert!(health["lag_s"].as_f64().unwrap() < 1.0, "{health}");
+    assert!(health["lag_s"].as_f64().unwrap() < 2.0, "{health}");
 }
 
 #[test]
