@@ -348,7 +348,7 @@ impl NeighbourLists {
         &mut self,
         refresh: Option<(&[Vec4], &BoundarySet, &KernelConstants)>,
         scratch: &'s mut HalfSums<T>,
-        pair: impl Fn(usize, usize, Vec4) -> (T, T) + Sync,
+        pair: impl Fn(usize, usize, Vec4) -> (T, T) + Sync + Copy,
     ) -> Sums<'s, T> {
         // The unchecked writes below rely on it.
         assert!(
@@ -377,6 +377,11 @@ impl NeighbourLists {
             .zip(scratch.window.par_iter_mut())
             .enumerate()
             .for_each(|(p, (((cs, ws), wall_sums), acc))| {
+                // The task's own copy of `pair` (what it captures: references and numbers),
+                // so that the compiler keeps those in registers through the rows: read
+                // through the shared closure, they are loaded again after every store to
+                // `acc`, which might be theirs for all it can tell.
+                let own_pair = pair;
                 let s = p * part_len;
                 let rows: usize = cs.iter().map(|c| c.start.len().saturating_sub(1)).sum();
                 let end = cs.iter().map(|c| c.end as usize).max().unwrap_or(0);
@@ -386,6 +391,9 @@ impl NeighbourLists {
                 }
                 acc.clear();
                 acc.resize(len, T::ZERO);
+                // A slice: its pointer stays in a register (the `Vec`'s would be read again
+                // after every store through it, as `pair`'s captures would).
+                let acc = &mut acc[..];
                 for (ck, (c, wc)) in cs.iter_mut().zip(ws.iter_mut()).enumerate() {
                     let (first, n_rows) = (s + ck * CHUNK, c.start.len().saturating_sub(1));
                     if let Some((pos, b, kc)) = refresh {
@@ -408,7 +416,7 @@ impl NeighbourLists {
                         let mut sum = T::ZERO;
                         for (&j, &g) in c.index[r.clone()].iter().zip(&c.kernel[r]) {
                             let j = j as usize;
-                            let (a, b) = pair(i, j, g);
+                            let (a, b) = own_pair(i, j, g);
                             sum.add(a);
                             // j < n: the walk that found j read its position from the fluid's
                             // columns (`pairs::within` loads every candidate through a

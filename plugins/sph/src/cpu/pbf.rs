@@ -273,12 +273,13 @@ impl CpuSolver {
     pub(super) fn pbf_density(&mut self, xsph: bool) -> f32 {
         let (m, w0) = (self.mass, self.kc.cubic(0.0));
         let b = &self.boundary;
-        let (pos, vel) = (&self.pos, &self.vel);
+        // Slices, moved into the pair's closure: what it reads stays in registers.
+        let (pos, vel) = (&self.pos[..], &self.vel[..]);
         assert!(pos.len() == self.lists.len() && vel.len() == pos.len());
         let sums = self.lists.sweep(
             Some((&self.pos[..], b, &self.kc)),
             &mut self.half.state,
-            |i, j, g| {
+            move |i, j, g| {
                 let density = Vec4::new(g.w, 1.0, 0.0, 0.0);
                 // Positions and velocities have w = 0, so their differences are vectors as
                 // they are.
@@ -383,16 +384,17 @@ impl CpuSolver {
     fn pbf_correct(&mut self, dt: f32) -> u32 {
         let m = self.mass;
         let inv_rho0 = 1.0 / self.params.rest_density;
-        let pc = self.pbf;
+        let (tensile, inv_w_dq) = (self.pbf.tensile, self.pbf.inv_w_dq);
         let mir = mirror(SolverKind::Pbf);
         let (lo, hi) = self.tank_interior();
         let inv_dt = 1.0 / dt;
-        let lam = &self.p_rho2;
+        let lam = &self.p_rho2[..];
         assert_eq!(lam.len(), self.lists.len());
-        // The pair's term (λ_i + λ_j + s_corr) ∇W_ij for i, its opposite for j.
-        let sums = self.lists.sweep(None, &mut self.half.v4, |i, j, g| {
-            let w = g.w * pc.inv_w_dq;
-            let s_corr = -pc.tensile * (w * w) * (w * w);
+        // The pair's term (λ_i + λ_j + s_corr) ∇W_ij for i, its opposite for j. The
+        // constants and the slice are moved into the closure, so that they stay in registers.
+        let sums = self.lists.sweep(None, &mut self.half.v4, move |i, j, g| {
+            let w = g.w * inv_w_dq;
+            let s_corr = -tensile * (w * w) * (w * w);
             // SAFETY: the sweep passes i < j < `lists.len()` = `lam.len()` (asserted above).
             // The bounds tests were 2.6 % of a PBF substep's instructions.
             let (li, lj) = unsafe { (*lam.get_unchecked(i), *lam.get_unchecked(j)) };
@@ -425,9 +427,9 @@ impl CpuSolver {
     /// 6: vorticity confinement (module docs); ω into `tmp4`, the new velocities into `accel`.
     fn vorticity_confinement(&mut self, dt: f32) {
         let eps = self.params.vorticity;
-        let (vel, vol) = (&self.vel, &self.volume);
+        let (vel, vol) = (&self.vel[..], &self.volume[..]);
         // ω_i's term (m/ρ_j)(v_j − v_i) × (−∇W_ij); ω_j's is (m/ρ_i) times the same product.
-        let omega = self.lists.sweep(None, &mut self.half.v4, |i, j, g| {
+        let omega = self.lists.sweep(None, &mut self.half.v4, move |i, j, g| {
             let w = (vel[j].truncate() - vel[i].truncate()).cross(-g.truncate());
             ((w * vol[j]).extend(0.0), (w * vol[i]).extend(0.0))
         });
@@ -435,9 +437,9 @@ impl CpuSolver {
             .par_iter_mut()
             .enumerate()
             .for_each(|(i, o)| *o = omega.get(i));
-        let omega = &self.tmp4;
+        let omega = &self.tmp4[..];
         // η_i's term (m/ρ_j)(|ω_j| − |ω_i|)∇W_ij; η_j's is (m/ρ_i) times the same vector.
-        let eta = self.lists.sweep(None, &mut self.half.v4, |i, j, g| {
+        let eta = self.lists.sweep(None, &mut self.half.v4, move |i, j, g| {
             let d = omega[j].truncate().length() - omega[i].truncate().length();
             let e = g.truncate() * d;
             ((e * vol[j]).extend(0.0), (e * vol[i]).extend(0.0))
@@ -453,8 +455,8 @@ impl CpuSolver {
     /// (`update_derived`), into [`PbfSums::velocity_gradient`]: the term for j is
     /// V_i (v_j − v_i) ⊗ ∇W_ij, the same outer product.
     pub(super) fn pbf_velocity_gradient(&mut self) {
-        let (vel, vol) = (&self.vel, &self.volume);
-        self.lists.sweep(None, &mut self.half.mat, |i, j, g| {
+        let (vel, vol) = (&self.vel[..], &self.volume[..]);
+        self.lists.sweep(None, &mut self.half.mat, move |i, j, g| {
             let (dv, g) = (vel[j].truncate() - vel[i].truncate(), g.truncate());
             let l = Mat3::from_cols(dv * g.x, dv * g.y, dv * g.z);
             (l * vol[j], l * vol[i])
