@@ -473,8 +473,27 @@ mod avx {
             // AVX implies SSE2, so the four-wide form is safe to call here.
             return sse::pair_kernels(kc, xs, owner, set, index, out);
         }
+        // Every pair's two particles lie in their sets: tested once for all the pairs, by
+        // the largest index of each (a loop the compiler vectorises), in place of two
+        // bounds tests per pair (1.5 % of a PBF substep's instructions).
+        let max_j = index.iter().fold(0, |m, &j| m.max(j)) as usize;
+        let max_i = owner.iter().fold(0, |m, &i| m.max(i)) as usize;
+        assert!(
+            max_j < set.len() && max_i < xs.len(),
+            "a pair names particle {max_i} of {} or {max_j} of {}",
+            xs.len(),
+            set.len()
+        );
         let put = |os: &mut [Vec4; 8], is: &[u8; 8], js: &[u32; 8]| {
-            let v = kernels8(kc, is.map(|i| xs[i as usize]), js.map(|j| set[j as usize]));
+            // SAFETY: every owner is at most max_i < xs.len(), every index at most
+            // max_j < set.len() (asserted above).
+            let (xi, xj) = unsafe {
+                (
+                    is.map(|i| *xs.get_unchecked(i as usize)),
+                    js.map(|j| *set.get_unchecked(j as usize)),
+                )
+            };
+            let v = kernels8(kc, xi, xj);
             for (k, r) in v.into_iter().enumerate() {
                 os[k] = Vec4::from(_mm256_castps256_ps128(r));
                 os[k + 4] = Vec4::from(_mm256_extractf128_ps::<1>(r));
@@ -512,10 +531,19 @@ mod avx {
         let [px, py, pz] = splat3(p);
         let lim = _mm256_set1_ps(r2);
         let (xs, ys, zs) = (&set.x[..], &set.y[..], &set.z[..]);
+        // Every range lies in the columns: tested once per call, not for every eight
+        // candidates of each column.
+        let len = xs.len();
+        assert!(
+            ys.len() == len
+                && zs.len() == len
+                && ranges.iter().all(|r| r.start <= r.end && r.end <= len),
+            "candidate ranges {ranges:?} outside the {len} positions"
+        );
         let load = |c: &[f32], s: usize| {
-            let c: &[f32; 8] = c[s..s + 8].try_into().expect("eight lanes");
-            // SAFETY: `c` is eight f32 in bounds; `_mm256_loadu_ps` needs no alignment.
-            unsafe { _mm256_loadu_ps(c.as_ptr()) }
+            // SAFETY: the loads below read c[s..s + 8] with s + 8 ≤ the end of a range ≤
+            // `len` = c.len() (asserted above); `_mm256_loadu_ps` needs no alignment.
+            unsafe { _mm256_loadu_ps(c.as_ptr().add(s)) }
         };
         let test = |s: usize| {
             let dx = _mm256_sub_ps(px, load(xs, s));
