@@ -782,4 +782,41 @@ mod tests {
             );
         }
     }
+
+    /// The unchecked loads of the wide forms rest on their bounds tests per call: a pair or
+    /// a range outside its set is refused, never read.
+    #[test]
+    fn a_pair_outside_its_set_is_refused() {
+        let kc = KernelConstants::new(0.05);
+        let set = points(40, 3, 0.1);
+        let xs = [set[0], set[1]];
+        let mut out = vec![Vec4::ZERO; 16];
+        let owner = [1u8; 16];
+        let mut index: Vec<u32> = (0..16).collect();
+        let refused = |owner: &[u8], index: &[u32], out: &mut [Vec4]| {
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                pair_kernels(&kc, &xs, owner, &set, index, out)
+            }))
+            .is_err()
+        };
+        assert!(!refused(&owner, &index, &mut out));
+        index[9] = 40;
+        assert!(refused(&owner, &index, &mut out), "index 40 of 40");
+        index[9] = 9;
+        let mut bad_owner = owner;
+        bad_owner[15] = 2;
+        assert!(refused(&bad_owner, &index, &mut out), "particle 2 of 2");
+    }
+
+    #[test]
+    fn a_range_outside_the_columns_is_refused() {
+        let mut cols = Columns::default();
+        cols.fill(&points(40, 5, 0.1));
+        let p = Vec3::splat(0.05);
+        let walk = |ranges: &[std::ops::Range<usize>]| {
+            std::panic::catch_unwind(|| within(p, &cols, ranges, 0.01, &mut Vec::new())).is_err()
+        };
+        assert!(!walk(&[0..40, 8..16]));
+        assert!(walk(&[0..40, 30..41]), "a range past the end");
+    }
 }
