@@ -70,7 +70,8 @@ struct Chunk {
     owner: Vec<u8>,
     /// (∇W_ij, W_ij) per pair.
     kernel: Vec<Vec4>,
-    /// One past the largest neighbour slot of any row (0 if none).
+    /// One past the largest neighbour slot of any row (0 if none): every `index` is under
+    /// it, and under the length of the set the rows were found in (`Rows::build`).
     end: u32,
 }
 
@@ -130,6 +131,8 @@ impl Rows {
         half: bool,
         kernels: bool,
     ) {
+        // The walk's slots index `cols`; the kernels read them from `set`.
+        assert_eq!(cols.len(), set.len(), "the columns are those of the set");
         let chunks = pos.len().div_ceil(CHUNK);
         if self.chunks.len() != chunks {
             self.chunks.resize_with(chunks, Chunk::default);
@@ -151,9 +154,8 @@ impl Rows {
                     let from = if half { ci * CHUNK + k + 1 } else { 0 };
                     let ranges = grid.candidate_ranges_from(xi, from);
                     pairs::within(xi, cols, ranges.as_slice(), kc.h2, &mut c.index);
-                    // The walk's ranges come in slot order, so a row's last slot is its largest
-                    // (only the sweeps over half rows need it).
-                    if half && c.index.len() > *c.start.last().unwrap() as usize {
+                    // The walk's ranges come in slot order, so a row's last slot is its largest.
+                    if c.index.len() > *c.start.last().unwrap() as usize {
                         c.end = c.end.max(c.index[c.index.len() - 1] + 1);
                     }
                     c.start.push(c.index.len() as u32);
@@ -169,10 +171,26 @@ impl Rows {
                 }
                 c.kernel.resize(n_pairs, Vec4::ZERO);
                 if kernels {
-                    pairs::pair_kernels(kc, xs, &c.owner, set, &c.index, &mut c.kernel);
+                    // SAFETY: `chunk_kernels`' conditions: the rows were just found in `set`.
+                    unsafe { chunk_kernels(kc, xs, c, set) };
                 }
             });
     }
+}
+
+/// The kernels of chunk `c`'s rows: its particles `xs` with their neighbours in `set`.
+///
+/// # Safety
+///
+/// `c`'s rows were last built (`Rows::build`) for the particles `xs` against a set of
+/// `set.len()` particles or fewer. Then every pair's row is under `xs.len()` (a pair's
+/// owner is the row its walk filled) and every neighbour under `c.end` ≤ that set's length
+/// (the walk reads every slot it keeps from its columns, whose length is the set's):
+/// [`pairs::pair_kernels`]'s conditions. Only `Rows::build` writes a chunk's rows.
+unsafe fn chunk_kernels(kc: &KernelConstants, xs: &[Vec4], c: &mut Chunk, set: &[Vec4]) {
+    debug_assert!(c.end as usize <= set.len() && c.start.len() <= xs.len() + 1);
+    // SAFETY: this function's conditions, which are those of `pair_kernels`.
+    unsafe { pairs::pair_kernels(kc, xs, &c.owner, set, &c.index, &mut c.kernel) };
 }
 
 /// A value that pair terms add into (`add` associative and commutative, `ZERO` its
@@ -361,6 +379,19 @@ impl NeighbourLists {
         );
         self.fresh = true;
         let n = self.len();
+        // What the refresh reads the rows' neighbours from holds as many particles as the
+        // sets the rows were found in (`chunk_kernels`).
+        let walls_len = self.boundary_cols.len();
+        if let Some((pos, b, _)) = refresh {
+            assert!(
+                pos.len() == n && b.positions().len() == walls_len,
+                "a refresh reads the sets of the last build: {} and {} particles, not {} and {}",
+                n,
+                walls_len,
+                pos.len(),
+                b.positions().len()
+            );
+        }
         let (fluid, walls) = (&mut self.fluid.chunks, &mut self.boundary.chunks);
         let per_part = part_chunks(fluid.len());
         let parts = fluid.len().div_ceil(per_part);
@@ -399,9 +430,15 @@ impl NeighbourLists {
                     if let Some((pos, b, kc)) = refresh {
                         // The chunk's kernels, fluid and walls, then its rows' wall sums.
                         let xs = &pos[first..first + n_rows];
-                        pairs::pair_kernels(kc, xs, &c.owner, pos, &c.index, &mut c.kernel);
                         let set = b.positions();
-                        pairs::pair_kernels(kc, xs, &wc.owner, set, &wc.index, &mut wc.kernel);
+                        // SAFETY: both rows were built for these particles (`xs` are the
+                        // chunk's, as many as its rows) against sets of `n` and of
+                        // `walls_len` particles, no more than `pos` and `set` hold (asserted
+                        // above).
+                        unsafe {
+                            chunk_kernels(kc, xs, c, pos);
+                            chunk_kernels(kc, xs, wc, set);
+                        }
                         for k in 0..n_rows {
                             let rb = wc.range(k);
                             wall_sums[first - s + k] = wc.index[rb.clone()]
@@ -599,6 +636,23 @@ mod tests {
         half.build(&pos, &grid, &b, &kc, true);
         let mut scratch = HalfSums::<Vec4>::default();
         half.sweep(None, &mut scratch, |_, _, g| (g, g));
+    }
+
+    /// The refresh's unchecked kernels rest on its sets being those of the build: walls
+    /// added since are refused, never read past.
+    #[test]
+    #[should_panic(expected = "the sets of the last build")]
+    fn a_refresh_against_other_sets_than_the_builds_is_refused() {
+        let (pos, grid, mut b, kc) = scene();
+        let mut half = NeighbourLists::default();
+        half.build(&pos, &grid, &b, &kc, true);
+        b.add_body(
+            &[Vec3::splat(0.15)],
+            &[1.0],
+            crate::boundary::BodyMotion::default(),
+        );
+        let mut scratch = HalfSums::<Vec4>::default();
+        half.sweep(Some((&pos, &b, &kc)), &mut scratch, |_, _, g| (g, g));
     }
 
     #[test]

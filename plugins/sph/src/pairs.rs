@@ -30,7 +30,16 @@ fn kernel(kc: &KernelConstants, d: Vec3, r2: f32) -> Vec4 {
 /// of each pair), so that the wide forms run over its pairs end to end: a half row holds
 /// ~16 pairs and a wall row often none or a few, and row by row the calls and each row's
 /// overlapping last group cost a fifth of the kernels' instructions.
-pub(crate) fn pair_kernels(
+///
+/// No bounds test: the neighbour rows' builder knows their bounds (`neighbours.rs`). Two
+/// tests per pair, and what they kept the compiler from doing around them, were 5.8 % of a
+/// PBF substep's instructions; one pass over each call's indices for its largest took a
+/// tenth of the kernels' time.
+///
+/// # Safety
+///
+/// Every `owner[k]` is less than `xs.len()` and every `index[k]` less than `set.len()`.
+pub(crate) unsafe fn pair_kernels(
     kc: &KernelConstants,
     xs: &[Vec4],
     owner: &[u8],
@@ -41,7 +50,8 @@ pub(crate) fn pair_kernels(
     assert_eq!(index.len(), out.len());
     assert_eq!(index.len(), owner.len());
     // SAFETY: SSE2 is part of the x86_64 baseline (module docs of `sse`), and the AVX form
-    // runs only where the CPU has AVX.
+    // runs only where the CPU has AVX; its pairs lie in their sets (this function's
+    // contract).
     #[cfg(target_arch = "x86_64")]
     let done = unsafe {
         if has_avx() {
@@ -459,8 +469,13 @@ mod avx {
     /// pairs on, all: a length that is not a multiple of eight ends with the group of the
     /// last eight, which overlaps the one before and writes the same values again; fewer go
     /// to `sse::pair_kernels`.
+    ///
+    /// # Safety
+    ///
+    /// The CPU has AVX, and every `owner[k]` is less than `xs.len()` and every `index[k]`
+    /// less than `set.len()`.
     #[target_feature(enable = "avx")]
-    pub(super) fn pair_kernels(
+    pub(super) unsafe fn pair_kernels(
         kc: &KernelConstants,
         xs: &[Vec4],
         owner: &[u8],
@@ -473,20 +488,9 @@ mod avx {
             // AVX implies SSE2, so the four-wide form is safe to call here.
             return sse::pair_kernels(kc, xs, owner, set, index, out);
         }
-        // Every pair's two particles lie in their sets: tested once for all the pairs, by
-        // the largest index of each (a loop the compiler vectorises), in place of two
-        // bounds tests per pair (1.5 % of a PBF substep's instructions).
-        let max_j = index.iter().fold(0, |m, &j| m.max(j)) as usize;
-        let max_i = owner.iter().fold(0, |m, &i| m.max(i)) as usize;
-        assert!(
-            max_j < set.len() && max_i < xs.len(),
-            "a pair names particle {max_i} of {} or {max_j} of {}",
-            xs.len(),
-            set.len()
-        );
         let put = |os: &mut [Vec4; 8], is: &[u8; 8], js: &[u32; 8]| {
-            // SAFETY: every owner is at most max_i < xs.len(), every index at most
-            // max_j < set.len() (asserted above).
+            // SAFETY: every owner is less than xs.len() and every index less than
+            // set.len() (this function's contract).
             let (xi, xj) = unsafe {
                 (
                     is.map(|i| *xs.get_unchecked(i as usize)),
@@ -688,7 +692,8 @@ mod tests {
             .collect();
         for len in (0..=17).chain([found.len(), index.len()]) {
             let mut out = vec![Vec4::NAN; len];
-            pair_kernels(&kc, &xs, &owner[..len], &set, &index[..len], &mut out);
+            // SAFETY: the owners are 0–2 of three particles, the indices found in `set`.
+            unsafe { pair_kernels(&kc, &xs, &owner[..len], &set, &index[..len], &mut out) };
             for ((o, &j), &i) in out.iter().zip(&index).zip(&owner) {
                 let d = xs[i as usize].truncate() - set[j as usize].truncate();
                 assert_eq!(
@@ -699,7 +704,8 @@ mod tests {
             }
         }
         let mut out = vec![Vec4::NAN; 6];
-        pair_kernels(&kc, &xs, &owner[..6], &set, &found[..6], &mut out);
+        // SAFETY: as above.
+        unsafe { pair_kernels(&kc, &xs, &owner[..6], &set, &found[..6], &mut out) };
         assert_eq!(out[5], Vec4::new(0.0, 0.0, 0.0, kc.cubic_k));
     }
 
@@ -783,31 +789,8 @@ mod tests {
         }
     }
 
-    /// The unchecked loads of the wide forms rest on their bounds tests per call: a pair or
-    /// a range outside its set is refused, never read.
-    #[test]
-    fn a_pair_outside_its_set_is_refused() {
-        let kc = KernelConstants::new(0.05);
-        let set = points(40, 3, 0.1);
-        let xs = [set[0], set[1]];
-        let mut out = vec![Vec4::ZERO; 16];
-        let owner = [1u8; 16];
-        let mut index: Vec<u32> = (0..16).collect();
-        let refused = |owner: &[u8], index: &[u32], out: &mut [Vec4]| {
-            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                pair_kernels(&kc, &xs, owner, &set, index, out)
-            }))
-            .is_err()
-        };
-        assert!(!refused(&owner, &index, &mut out));
-        index[9] = 40;
-        assert!(refused(&owner, &index, &mut out), "index 40 of 40");
-        index[9] = 9;
-        let mut bad_owner = owner;
-        bad_owner[15] = 2;
-        assert!(refused(&bad_owner, &index, &mut out), "particle 2 of 2");
-    }
-
+    /// The unchecked loads of the wide distance test rest on its bounds test per call: a
+    /// range outside the columns is refused, never read.
     #[test]
     fn a_range_outside_the_columns_is_refused() {
         let mut cols = Columns::default();
