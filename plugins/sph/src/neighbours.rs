@@ -456,8 +456,8 @@ impl NeighbourLists {
                             let (a, b) = own_pair(i, j, g);
                             sum.add(a);
                             // j < n: the walk that found j read its position from the fluid's
-                            // columns (`pairs::within` loads every candidate through a
-                            // bounds-checked slice).
+                            // columns (`pairs::within` keeps only slots of ranges it asserts
+                            // lie within them).
                             debug_assert!(j > i && j < end && j < n);
                             // SAFETY: the rows are half rows (asserted above), so the row of
                             // i holds slots j with i < j < `c.end` ≤ `end` (`build`), and
