@@ -20,6 +20,7 @@ pub mod budget;
 pub mod cpu;
 pub mod gpu;
 pub mod grid;
+mod isa;
 pub mod kernels;
 mod neighbours;
 mod pairs;

@@ -12,7 +12,8 @@
 //! PBF (`cpu/pbf.rs`) keeps the rows of the predicted positions for all its iterations, but
 //! its positions move between them: [`NeighbourLists::sweep`] re-evaluates ∇W_ij and W_ij
 //! of every pair at the new positions, once per iteration, for both of its passes, and
-//! sums over each chunk's rows while they are in cache.
+//! sums over each chunk's rows while they are in cache. Its loops run compiled for AVX where
+//! the CPU has it (`isa.rs`: the same operations, the same bits, 7 % fewer instructions).
 //!
 //! PBF builds **half rows** instead: particle i's row holds only its neighbours in later
 //! slots (j > i; the walk's ranges clipped at i + 1, so it also tests half the candidates),
@@ -35,6 +36,7 @@
 
 use crate::boundary::BoundarySet;
 use crate::grid::UniformGrid;
+use crate::isa::Form;
 use crate::kernels::KernelConstants;
 use crate::pairs::{self, Columns};
 use glam::{Mat3, Vec4};
@@ -302,6 +304,95 @@ pub(crate) struct NeighbourLists {
     fresh: bool,
 }
 
+/// What one part of a sweep ([`sweep_part`]) is given besides its chunks.
+struct Part<'a> {
+    /// The part's first particle.
+    start: usize,
+    /// The particles of the last build.
+    n: usize,
+    /// The positions to re-evaluate the kernels at (the fluid's, slot order), the walls and
+    /// the kernel.
+    refresh: Option<(&'a [Vec4], &'a BoundarySet, &'a KernelConstants)>,
+}
+
+/// One part of [`NeighbourLists::sweep`], one task: its chunks' kernels re-evaluated (with
+/// a refresh), then its rows' terms summed into `acc`, its window: the sums of its particles
+/// and of the later ones its rows reach.
+///
+/// `pair` arrives by value, the task's own copy of what it captures (references and
+/// numbers), so that the compiler keeps those in registers through the rows: read through
+/// a shared closure, they are loaded again after every store to `acc`, which might be
+/// theirs for all it can tell.
+///
+/// # Safety
+///
+/// `cs` and `ws` are the part's chunks of half fluid rows and of wall rows, both last built
+/// for the particles from `part.start` on; `wall_sums` holds a sum for each of them. A
+/// refresh's sets are those of the last build: its positions are `part.n`, its walls as
+/// many as that build's.
+#[inline(always)]
+unsafe fn sweep_part<T: Acc>(
+    part: &Part,
+    cs: &mut [Chunk],
+    ws: &mut [Chunk],
+    wall_sums: &mut [Vec4],
+    acc: &mut Vec<T>,
+    pair: impl Fn(usize, usize, Vec4) -> (T, T) + Copy,
+) {
+    let (s, n) = (part.start, part.n);
+    let rows: usize = cs.iter().map(|c| c.start.len().saturating_sub(1)).sum();
+    let end = cs.iter().map(|c| c.end as usize).max().unwrap_or(0);
+    let len = end.max(s + rows) - s;
+    if acc.capacity() == 0 {
+        acc.reserve(len + len / 2);
+    }
+    acc.clear();
+    acc.resize(len, T::ZERO);
+    // A slice: its pointer stays in a register (the `Vec`'s would be read again after every
+    // store through it, as `pair`'s captures would).
+    let acc = &mut acc[..];
+    for (ck, (c, wc)) in cs.iter_mut().zip(ws.iter_mut()).enumerate() {
+        let (first, n_rows) = (s + ck * CHUNK, c.start.len().saturating_sub(1));
+        if let Some((pos, b, kc)) = part.refresh {
+            // The chunk's kernels, fluid and walls, then its rows' wall sums.
+            let xs = &pos[first..first + n_rows];
+            let set = b.positions();
+            // SAFETY: both rows were built for these particles (`xs` are the chunk's, as
+            // many as its rows) against the sets of the last build (this function's
+            // contract), which `pos` and `set` are.
+            unsafe {
+                chunk_kernels(kc, xs, c, pos);
+                chunk_kernels(kc, xs, wc, set);
+            }
+            for k in 0..n_rows {
+                let rb = wc.range(k);
+                wall_sums[first - s + k] = wc.index[rb.clone()]
+                    .iter()
+                    .zip(&wc.kernel[rb])
+                    .fold(Vec4::ZERO, |acc, (&j, g)| acc + *g * b.psi[j as usize]);
+            }
+        }
+        for k in 0..n_rows {
+            let i = first + k;
+            let r = c.range(k);
+            let mut sum = T::ZERO;
+            for (&j, &g) in c.index[r.clone()].iter().zip(&c.kernel[r]) {
+                let j = j as usize;
+                let (a, b) = pair(i, j, g);
+                sum.add(a);
+                // j < n: the walk that found j read its position from the fluid's columns
+                // (`pairs::within` keeps only slots of ranges it asserts lie within them).
+                debug_assert!(j > i && j < end && j < n);
+                // SAFETY: the rows are half rows (this function's contract), so the row of
+                // i holds slots j with i < j < `c.end` ≤ `end` (`build`), and s ≤ i, so
+                // 0 < j − s < len.
+                unsafe { acc.get_unchecked_mut(j - s) }.add(b);
+            }
+            acc[i - s].add(sum);
+        }
+    }
+}
+
 impl NeighbourLists {
     /// The rows of the fluid particles at `pos` (slot order of `grid`), against the fluid
     /// (half rows when `half`: module docs) and against the walls and bodies of `b` (always
@@ -368,6 +459,17 @@ impl NeighbourLists {
         scratch: &'s mut HalfSums<T>,
         pair: impl Fn(usize, usize, Vec4) -> (T, T) + Sync + Copy,
     ) -> Sums<'s, T> {
+        self.sweep_in(Form::best(), refresh, scratch, pair)
+    }
+
+    /// [`Self::sweep`], its loops compiled in `form`.
+    fn sweep_in<'s, T: Acc>(
+        &mut self,
+        form: Form,
+        refresh: Option<(&[Vec4], &BoundarySet, &KernelConstants)>,
+        scratch: &'s mut HalfSums<T>,
+        pair: impl Fn(usize, usize, Vec4) -> (T, T) + Sync + Copy,
+    ) -> Sums<'s, T> {
         // The unchecked writes below rely on it.
         assert!(
             self.fluid.half,
@@ -408,65 +510,18 @@ impl NeighbourLists {
             .zip(scratch.window.par_iter_mut())
             .enumerate()
             .for_each(|(p, (((cs, ws), wall_sums), acc))| {
-                // The task's own copy of `pair` (what it captures: references and numbers),
-                // so that the compiler keeps those in registers through the rows: read
-                // through the shared closure, they are loaded again after every store to
-                // `acc`, which might be theirs for all it can tell.
-                let own_pair = pair;
-                let s = p * part_len;
-                let rows: usize = cs.iter().map(|c| c.start.len().saturating_sub(1)).sum();
-                let end = cs.iter().map(|c| c.end as usize).max().unwrap_or(0);
-                let len = end.max(s + rows) - s;
-                if acc.capacity() == 0 {
-                    acc.reserve(len + len / 2);
-                }
-                acc.clear();
-                acc.resize(len, T::ZERO);
-                // A slice: its pointer stays in a register (the `Vec`'s would be read again
-                // after every store through it, as `pair`'s captures would).
-                let acc = &mut acc[..];
-                for (ck, (c, wc)) in cs.iter_mut().zip(ws.iter_mut()).enumerate() {
-                    let (first, n_rows) = (s + ck * CHUNK, c.start.len().saturating_sub(1));
-                    if let Some((pos, b, kc)) = refresh {
-                        // The chunk's kernels, fluid and walls, then its rows' wall sums.
-                        let xs = &pos[first..first + n_rows];
-                        let set = b.positions();
-                        // SAFETY: both rows were built for these particles (`xs` are the
-                        // chunk's, as many as its rows) against sets of `n` and of
-                        // `walls_len` particles, no more than `pos` and `set` hold (asserted
-                        // above).
-                        unsafe {
-                            chunk_kernels(kc, xs, c, pos);
-                            chunk_kernels(kc, xs, wc, set);
-                        }
-                        for k in 0..n_rows {
-                            let rb = wc.range(k);
-                            wall_sums[first - s + k] = wc.index[rb.clone()]
-                                .iter()
-                                .zip(&wc.kernel[rb])
-                                .fold(Vec4::ZERO, |acc, (&j, g)| acc + *g * b.psi[j as usize]);
-                        }
-                    }
-                    for k in 0..n_rows {
-                        let i = first + k;
-                        let r = c.range(k);
-                        let mut sum = T::ZERO;
-                        for (&j, &g) in c.index[r.clone()].iter().zip(&c.kernel[r]) {
-                            let j = j as usize;
-                            let (a, b) = own_pair(i, j, g);
-                            sum.add(a);
-                            // j < n: the walk that found j read its position from the fluid's
-                            // columns (`pairs::within` keeps only slots of ranges it asserts
-                            // lie within them).
-                            debug_assert!(j > i && j < end && j < n);
-                            // SAFETY: the rows are half rows (asserted above), so the row of
-                            // i holds slots j with i < j < `c.end` ≤ `end` (`build`), and
-                            // s ≤ i, so 0 < j − s < len.
-                            unsafe { acc.get_unchecked_mut(j - s) }.add(b);
-                        }
-                        acc[i - s].add(sum);
-                    }
-                }
+                let part = Part {
+                    start: p * part_len,
+                    n,
+                    refresh,
+                };
+                // SAFETY: the rows are half rows, and a refresh's sets are those of the
+                // last build (both asserted above); `wall_sums` is this part's slice of
+                // `walls`, as `cs` and `ws` are its chunks.
+                form.run(
+                    #[inline(always)]
+                    || unsafe { sweep_part(&part, cs, ws, wall_sums, acc, pair) },
+                );
             });
         // Per part q, the first part whose window may reach it: a window that reaches q
         // reaches q − 1 too, so the bound only moves on.
@@ -663,6 +718,48 @@ mod tests {
         whole.build(&pos, &grid, &b, &kc, false);
         let mut scratch = HalfSums::<Vec4>::default();
         whole.sweep(None, &mut scratch, |_, _, g| (g, g));
+    }
+
+    /// The sweeps' loops compiled for AVX (`isa`) must round every operation as the
+    /// baseline's do: pair terms with a square root, a division and products, refreshed
+    /// kernels and the walls' sums, bit for bit.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn a_sweep_compiled_for_avx_gives_the_baseline_bits() {
+        if !crate::isa::has_avx() {
+            eprintln!("this CPU has no AVX: nothing to compare");
+            return;
+        }
+        let (pos, grid, b, kc) = scene();
+        let run = |form: Form| {
+            let mut lists = NeighbourLists::default();
+            lists.build(&pos, &grid, &b, &kc, true);
+            let mut scratch = HalfSums::<Vec4>::default();
+            let p = &pos[..];
+            let sums = lists.sweep_in(form, Some((p, &b, &kc)), &mut scratch, |i, j, g| {
+                let d = p[i] - p[j];
+                let u = d.dot(g) / (d.length_squared().sqrt() + 1e-3);
+                let a = g * u - d * (g.w * 0.5);
+                (a, (-a).with_w(u * u))
+            });
+            let out: Vec<Vec4> = (0..pos.len()).map(|i| sums.get(i)).collect();
+            let walls: Vec<Vec4> = (0..pos.len()).map(|i| lists.walls(i)).collect();
+            (out, walls)
+        };
+        let (base, base_walls) = run(Form::Baseline);
+        let (avx, avx_walls) = run(Form::Avx);
+        assert!(base.iter().any(|s| s.w > 0.0));
+        assert!(base_walls.iter().any(|s| s.w > 0.0));
+        for i in 0..pos.len() {
+            // Bits, not values: NaN and −0 would compare wrongly as floats.
+            let bits = |v: Vec4| v.to_array().map(f32::to_bits);
+            assert_eq!(bits(base[i]), bits(avx[i]), "particle {i}");
+            assert_eq!(
+                bits(base_walls[i]),
+                bits(avx_walls[i]),
+                "particle {i}'s walls"
+            );
+        }
     }
 
     #[test]

@@ -14,6 +14,8 @@
 //! Positions are `Vec4` (xyz, w ignored). Four of them load as the rows of a 4×4 matrix;
 //! its transpose gives x, y and z of four pairs in three registers.
 
+#[cfg(target_arch = "x86_64")]
+use crate::isa::has_avx;
 use crate::kernels::KernelConstants;
 use glam::{Vec3, Vec4};
 
@@ -135,13 +137,6 @@ pub(crate) fn within(
             }
         }
     }
-}
-
-/// Whether this CPU runs the AVX forms (the standard library caches the answer).
-#[cfg(target_arch = "x86_64")]
-#[inline]
-fn has_avx() -> bool {
-    std::arch::is_x86_feature_detected!("avx")
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -363,7 +358,7 @@ mod sse {
 #[cfg(target_arch = "x86_64")]
 mod avx {
     //! The eight-wide forms: every function here is `#[target_feature(enable = "avx")]`, so
-    //! the intrinsics are safe to call inside; callers check [`super::has_avx`] first. Each
+    //! the intrinsics are safe to call inside; callers check [`crate::isa::has_avx`] first. Each
     //! 256-bit register holds two groups of four pairs, one per 128-bit half, and every step
     //! of [`super::sse`] runs on both halves at once (AVX's shuffles act within each half),
     //! so a pair's value comes out of the same operations in the same order.
