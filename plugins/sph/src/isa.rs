@@ -22,6 +22,7 @@ pub(crate) enum Form {
     /// As the target's baseline compiles it.
     Baseline,
     /// Compiled for AVX (module docs); only where the CPU has it.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     Avx,
 }
 

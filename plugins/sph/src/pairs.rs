@@ -358,10 +358,10 @@ mod sse {
 #[cfg(target_arch = "x86_64")]
 mod avx {
     //! The eight-wide forms: every function here is `#[target_feature(enable = "avx")]`, so
-    //! the intrinsics are safe to call inside; callers check [`crate::isa::has_avx`] first. Each
-    //! 256-bit register holds two groups of four pairs, one per 128-bit half, and every step
-    //! of [`super::sse`] runs on both halves at once (AVX's shuffles act within each half),
-    //! so a pair's value comes out of the same operations in the same order.
+    //! the intrinsics are safe to call inside; callers check [`crate::isa::has_avx`] first.
+    //! Each 256-bit register holds two groups of four pairs, one per 128-bit half, and every
+    //! step of [`super::sse`] runs on both halves at once (AVX's shuffles act within each
+    //! half), so a pair's value comes out of the same operations in the same order.
     use super::*;
     use std::arch::x86_64::*;
 
