@@ -324,12 +324,13 @@ struct Part<'a> {
 /// a shared closure, they are loaded again after every store to `acc`, which might be
 /// theirs for all it can tell.
 ///
+/// `wall_sums` holds a sum for each of the part's particles (an index test guards it).
+///
 /// # Safety
 ///
 /// `cs` and `ws` are the part's chunks of half fluid rows and of wall rows, both last built
-/// for the particles from `part.start` on; `wall_sums` holds a sum for each of them. A
-/// refresh's sets are those of the last build: its positions are `part.n`, its walls as
-/// many as that build's.
+/// for the particles from `part.start` on. A refresh's sets are those of the last build:
+/// its positions are `part.n`, its walls as many as that build's.
 #[inline(always)]
 unsafe fn sweep_part<T: Acc>(
     part: &Part,
