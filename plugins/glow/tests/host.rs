@@ -1,6 +1,7 @@
 //! The pattern host with the real embedded interpreter: hot reload, transitions, and every
 //! fault case (each keeps the last good pattern running).
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use noctiluca_python::api::FrameArrays;
@@ -31,6 +32,17 @@ fn config() -> HostConfig {
         load_budget: Duration::from_secs(2),
         reload_interval: Duration::from_millis(100),
     }
+}
+
+/// The tests of this file, one at a time. They share the process's one interpreter and its
+/// lock: an endless loop of one test holds that lock for seconds, in 5 ms turns with every
+/// other thread that waits for it, and the interrupt another test times has to pass it
+/// (a hook interrupted within its 500 ms budget once missed the 300 ms it is given to
+/// report its line, while the endless load ran beside it). An installation runs one host.
+fn one_at_a_time() -> MutexGuard<'static, ()> {
+    static ONE: Mutex<()> = Mutex::new(());
+    // A test that failed while holding it leaves it poisoned; the next may still run.
+    ONE.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 fn start(path: &Path) -> PatternHost {
@@ -73,6 +85,7 @@ fn fault_message(ev: &[HostEvent]) -> String {
 
 #[test]
 fn parameters_load_and_an_edit_applies_within_a_second() {
+    let _one = one_at_a_time();
     let d = Dir::new();
     let p = d.write(
         "p.py",
@@ -99,6 +112,7 @@ fn parameters_load_and_an_edit_applies_within_a_second() {
 
 #[test]
 fn a_syntax_error_keeps_the_last_good_pattern_and_names_the_line() {
+    let _one = one_at_a_time();
     let d = Dir::new();
     let p = d.write("p.py", "pattern = nl.Pattern('good', decay=0.5)");
     let mut host = start(&p);
@@ -120,6 +134,7 @@ fn a_syntax_error_keeps_the_last_good_pattern_and_names_the_line() {
 
 #[test]
 fn an_exception_or_a_wrong_type_at_load_keeps_the_last_good_pattern() {
+    let _one = one_at_a_time();
     let d = Dir::new();
     let p = d.write("p.py", "pattern = nl.Pattern('good')");
     let mut host = start(&p);
@@ -156,6 +171,7 @@ fn an_exception_or_a_wrong_type_at_load_keeps_the_last_good_pattern() {
 
 #[test]
 fn a_hook_writes_colours_by_particle() {
+    let _one = one_at_a_time();
     let d = Dir::new();
     let p = d.write(
         "p.py",
@@ -178,6 +194,7 @@ fn a_hook_writes_colours_by_particle() {
 
 #[test]
 fn a_hook_that_raises_or_writes_the_wrong_shape_falls_back_to_the_last_good_pattern() {
+    let _one = one_at_a_time();
     let d = Dir::new();
     let p = d.write("p.py", "pattern = nl.Pattern('good', decay=0.4)");
     let mut host = start(&p);
@@ -222,6 +239,7 @@ fn a_hook_that_raises_or_writes_the_wrong_shape_falls_back_to_the_last_good_patt
 
 #[test]
 fn an_endless_hook_is_interrupted_within_its_budget_and_the_show_goes_on() {
+    let _one = one_at_a_time();
     let d = Dir::new();
     let p = d.write("p.py", "pattern = nl.Pattern('good')");
     let mut host = start(&p);
@@ -271,6 +289,7 @@ fn an_endless_hook_is_interrupted_within_its_budget_and_the_show_goes_on() {
 
 #[test]
 fn an_endless_loop_at_load_is_interrupted_too() {
+    let _one = one_at_a_time();
     let d = Dir::new();
     let p = d.write("p.py", "pattern = nl.Pattern('good')");
     let mut host = start(&p);
@@ -284,6 +303,7 @@ fn an_endless_loop_at_load_is_interrupted_too() {
 
 #[test]
 fn touches_reach_on_touch_before_the_frame_hook() {
+    let _one = one_at_a_time();
     let d = Dir::new();
     let p = d.write(
         "p.py",
@@ -309,6 +329,7 @@ fn touches_reach_on_touch_before_the_frame_hook() {
 
 #[test]
 fn a_transition_blends_to_the_next_pattern() {
+    let _one = one_at_a_time();
     let d = Dir::new();
     d.write("b.py", "pattern = nl.Pattern('b', decay=1.1)");
     let p = d.write(
@@ -341,6 +362,7 @@ fn a_transition_blends_to_the_next_pattern() {
 
 #[test]
 fn a_missing_pattern_file_runs_the_defaults_until_it_appears() {
+    let _one = one_at_a_time();
     let d = Dir::new();
     let p = d.0.path().join("later.py");
     let (mut host, events) = PatternHost::start(&p, config());
@@ -363,6 +385,7 @@ fn a_missing_pattern_file_runs_the_defaults_until_it_appears() {
 /// in a pattern is a fault, never the end of the installation.
 #[test]
 fn a_load_that_never_finishes_and_a_pattern_that_exits_are_faults() {
+    let _one = one_at_a_time();
     let d = Dir::new();
     let p = d.write(
         "sleepy.py",
