@@ -25,7 +25,7 @@
 //! past its part's end goes to that part's spill window and is added after all parts, in
 //! part order, by a task per part that gathers its particles' terms from the earlier
 //! windows into its own sums ([`HalfSums::gather`]: then a pass reads one sum a particle,
-//! not one from each window that reaches it; 4.9 % fewer instructions for PBF).
+//! not one from each window that reaches it; 4.7 % fewer instructions for PBF).
 //!
 //! Storage: the particles (slot order) are split into chunks of [`CHUNK`]; each chunk keeps
 //! its rows in buffers of its own, filled in one grid walk by one task (no counting walk
