@@ -292,6 +292,15 @@ impl<T: Acc> HalfSums<T> {
     /// windows' tails (past their first `part_len`), which no task writes.
     fn gather(&mut self, parts: usize) {
         let part_len = self.part_len;
+        // Per part q, the first part whose window may reach it: a window that reaches q
+        // reaches q − 1 too, so the bound only moves on.
+        let mut lo = 0;
+        for q in 0..parts {
+            while lo < q && lo * part_len + self.window[lo].len() <= q * part_len {
+                lo += 1;
+            }
+            self.first[q] = lo as u32;
+        }
         self.spans.clear();
         self.spans
             .extend(self.window[..parts].iter_mut().map(|w| Span {
@@ -321,6 +330,8 @@ impl<T: Acc> HalfSums<T> {
                 }
             }
         });
+        // No pointer outlives the loop it was taken for.
+        self.spans.clear();
     }
 
     /// The sums of the last sweep.
@@ -574,15 +585,6 @@ impl NeighbourLists {
                     || unsafe { sweep_part(&part, cs, ws, wall_sums, acc, pair) },
                 );
             });
-        // Per part q, the first part whose window may reach it: a window that reaches q
-        // reaches q − 1 too, so the bound only moves on.
-        let mut lo = 0;
-        for q in 0..parts {
-            while lo < q && lo * part_len + scratch.window[lo].len() <= q * part_len {
-                lo += 1;
-            }
-            scratch.first[q] = lo as u32;
-        }
         scratch.gather(parts);
         Sums { h: scratch }
     }
