@@ -36,8 +36,9 @@ pub struct BoundarySet {
     pub psi: Vec<f32>,
     /// Velocities (xyz; zero for the static tank; moving props set them).
     pub velocities: Vec<Vec4>,
-    /// Force of the fluid on each boundary particle (N), filled each substep when
-    /// `SphParams::compute_boundary_forces` is set.
+    /// Force of the fluid on each boundary particle (N), filled each substep: every
+    /// particle's when `SphParams::compute_boundary_forces` is set, else the bodies' (what
+    /// their impulses sum), the tank's walls left at 0.
     pub forces: Vec<Vec4>,
     /// Neighbour grid over the boundary particles.
     pub grid: UniformGrid,
@@ -64,6 +65,21 @@ fn new_version() -> u64 {
 
 /// `src_body` of particles that do not move.
 pub const STATIC: u32 = u32::MAX;
+
+/// Which body each slot's particle belongs to ([`BoundarySet::forces_mut`]).
+#[derive(Clone, Copy)]
+pub(crate) struct SlotBodies<'a> {
+    slot_source: &'a [u32],
+    src_body: &'a [u32],
+}
+
+impl SlotBodies<'_> {
+    /// Whether the particle in `slot` belongs to a body (a prop), not to the tank.
+    #[inline]
+    pub(crate) fn moves(&self, slot: usize) -> bool {
+        self.src_body[self.slot_source[slot] as usize] != STATIC
+    }
+}
 
 /// A rigid body sampled by boundary particles (a prop), addressed by handle.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -325,13 +341,18 @@ impl BoundarySet {
         &self.positions
     }
 
-    /// The forces to write, beside the positions, ψ and velocities they follow from.
-    pub(crate) fn forces_mut(&mut self) -> (&mut [Vec4], &[Vec4], &[f32], &[Vec4]) {
+    /// The forces to write, beside the positions, ψ and velocities they follow from, and
+    /// which slots belong to bodies.
+    pub(crate) fn forces_mut(&mut self) -> (&mut [Vec4], &[Vec4], &[f32], &[Vec4], SlotBodies<'_>) {
         (
             &mut self.forces,
             &self.positions,
             &self.psi,
             &self.velocities,
+            SlotBodies {
+                slot_source: &self.slot_source,
+                src_body: &self.src_body,
+            },
         )
     }
 

@@ -36,9 +36,10 @@
 //! `pbf` (Macklin & Müller 2013): predict, then the grid and lists on the predicted positions,
 //! then a few Jacobi projections of the density constraint (`cpu/pbf.rs`).
 //!
-//! Last, when `SphParams::compute_boundary_forces` is set: **boundary forces**, a pass over
-//! boundary particles gathering from fluid neighbours the opposite of the force each boundary
-//! particle exerted (Akinci eq. 11).
+//! Last, when `SphParams::compute_boundary_forces` is set or bodies (props) are in the
+//! water: **boundary forces**, a pass over boundary particles gathering from fluid neighbours
+//! the opposite of the force each boundary particle exerted (Akinci eq. 11); the tank's
+//! walls' only when asked for.
 
 use crate::boundary::{BodyForces, BodyHandle, BodyMotion, BoundarySet};
 use crate::grid::{UniformGrid, permute};
@@ -1336,7 +1337,10 @@ impl CpuSolver {
     }
 
     /// Pass over boundary particles: F_b = −Σ_i m a_{i←b} (Akinci eq. 11), gathering from the
-    /// fluid neighbours the same pair term the fluid pass used.
+    /// fluid neighbours the same pair term the fluid pass used. The tank's walls only when
+    /// `compute_boundary_forces` asks for them: the bodies' impulses read only the bodies'
+    /// particles. In `scenes/props.toml` the walls are 10,700 of the 11,400, and their
+    /// forces were 14 % of the water's instructions (PBF).
     fn boundary_forces(&mut self) {
         let solver = self.params.solver;
         // PBF has no wall viscosity.
@@ -1348,7 +1352,8 @@ impl CpuSolver {
         let rho0 = self.params.rest_density;
         // Gather only needs the fluid grid and fluid arrays; the boundary set is split so its
         // forces can be written while its positions are read.
-        let (forces, positions, psi, velocities) = self.boundary.forces_mut();
+        let walls_too = self.params.compute_boundary_forces;
+        let (forces, positions, psi, velocities, bodies) = self.boundary.forces_mut();
         let (fpos, grid, vel, rho, prr) = (
             &self.pos,
             &self.grid,
@@ -1362,7 +1367,12 @@ impl CpuSolver {
             .par_iter_mut()
             .zip(positions.par_iter())
             .zip(psi.par_iter().zip(velocities.par_iter()))
-            .for_each(|((f, xb), (&psi_b, vb))| {
+            .enumerate()
+            .for_each(|(slot, ((f, xb), (&psi_b, vb)))| {
+                if !walls_too && !bodies.moves(slot) {
+                    *f = Vec4::ZERO;
+                    return;
+                }
                 let xb = xb.truncate();
                 let vb = vb.truncate();
                 let mut sum = Vec3::ZERO;

@@ -32,6 +32,19 @@ fn with_box(
     motion: BodyMotion,
     backend: Backend,
 ) -> Box<dyn SphBackend> {
+    let (tank, pts, vel, body) = box_scene(&params, center, half, level, motion);
+    let ctx = (backend == Backend::Gpu).then(gpu_context);
+    new_backend(backend, ctx.as_ref(), params, tank, &pts, &vel, &[body]).unwrap()
+}
+
+/// [`with_box`]'s tank, water (positions, velocities) and box.
+fn box_scene(
+    params: &SphParams,
+    center: Vec3,
+    half: Vec3,
+    level: f32,
+    motion: BodyMotion,
+) -> (Tank, Vec<Vec3>, Vec<Vec3>, NewBody) {
     let tank = Tank::new(Vec3::ZERO, Vec3::new(0.3, 0.35, 0.3));
     let lo = center - half - Vec3::splat(0.5 * S);
     let hi = center + half + Vec3::splat(0.5 * S);
@@ -54,8 +67,7 @@ fn with_box(
         psi,
         motion,
     };
-    let ctx = (backend == Backend::Gpu).then(gpu_context);
-    new_backend(backend, ctx.as_ref(), params, tank, &pts, &vel, &[body]).unwrap()
+    (tank, pts, vel, body)
 }
 
 /// One frame, waited for.
@@ -229,6 +241,56 @@ fn gpu_body_forces_match_cpu() {
         (fc - fg).length() < 1e-3 * fc.length().max(1.0),
         "CPU {fc} vs GPU {fg}"
     );
+}
+
+/// With a body in the water the tank's walls' forces are left out unless asked for
+/// (`compute_boundary_forces`), and the body's come out the same to the bit either way.
+#[test]
+fn with_a_body_in_the_water_the_walls_forces_are_left_out_unless_asked_for() {
+    use noctiluca_sph::CpuSolver;
+    let (c, half) = (Vec3::new(0.15, 0.13, 0.15), Vec3::splat(0.05));
+    let motion = BodyMotion {
+        position: c,
+        linear_velocity: Vec3::new(0.3, 0.0, 0.0),
+        ..Default::default()
+    };
+    let run = |walls: bool| {
+        let params = SphParams {
+            compute_boundary_forces: walls,
+            ..box_params(SolverKind::Pbf)
+        };
+        let (tank, pts, vel, body) = box_scene(&params, c, half, 0.275, motion);
+        let mut s = CpuSolver::new(params, tank, &pts, &vel).unwrap();
+        s.add_body(&body.points, &body.psi, body.motion);
+        for _ in 0..6 {
+            s.advance(1.0 / 60.0);
+        }
+        let b = s.boundary();
+        let (_, _, body_of) = b.sources();
+        // The walls' forces, and the body's particles' total.
+        let (mut walls, mut on_body) = (Vec3::ZERO, Vec3::ZERO);
+        for (f, &k) in b.forces.iter().zip(&b.slot_source) {
+            if body_of[k as usize] == noctiluca_sph::boundary::STATIC {
+                walls += f.truncate().abs();
+            } else {
+                on_body += f.truncate();
+            }
+        }
+        (s.body_forces().bodies[0].force, walls, on_body)
+    };
+    let (asked, walls_asked, body_asked) = run(true);
+    let (left_out, walls_left_out, body_left_out) = run(false);
+    assert!(
+        walls_asked.y > 1.0,
+        "the water weighs on the walls: {walls_asked} N"
+    );
+    assert_eq!(walls_left_out, Vec3::ZERO, "walls' forces not asked for");
+    assert!(
+        body_asked.length() > 0.1,
+        "the box feels the water: {body_asked} N"
+    );
+    assert_eq!(body_left_out, body_asked);
+    assert_eq!(left_out, asked);
 }
 
 /// The `water` resource's body interface on both backends (bodies added to the builder, the
