@@ -501,7 +501,18 @@ impl CpuSolver {
         rep.capped = remaining > eps;
         rep.v_max = self.v_max;
         if self.derived.speed || self.derived.shear_rate {
-            self.update_derived_on_pool();
+            // A PBF substep ends with a sweep at its final positions (`pbf_density`): the
+            // densities, and the rows' kernels, are those of the state it leaves, so the
+            // derived fields read them as they are. Sorting and building the rows again
+            // cost a seventh of a `scenes/default.toml` frame's instructions (two
+            // substeps). Rows built at the substep's predicted positions miss only the
+            // pairs that came within h during its iterations, where W and ∇W are near 0
+            // (tests/pbf.rs: densities within 6e-5, shear rates within 0.2 % of the
+            // largest, of rows built afresh).
+            if self.params.solver != SolverKind::Pbf || rep.substeps == 0 {
+                self.sort_and_density();
+            }
+            self.derived_fields();
         }
         if self.flow_stats {
             rep.flow = Some(FlowStats::of(self.velocities()));
@@ -608,12 +619,15 @@ impl CpuSolver {
     /// Re-sort, recompute density and the requested derived fields for the current state.
     /// `advance` calls it; call it directly after `step` or `new`.
     pub fn update_derived(&mut self) {
-        on_pool(|| self.update_derived_on_pool())
+        on_pool(|| {
+            self.sort_and_density();
+            self.derived_fields();
+        })
     }
 
-    /// [`Self::update_derived`], on a worker of the pool.
-    fn update_derived_on_pool(&mut self) {
-        self.sort_and_density();
+    /// The requested derived fields from the current rows and densities (the state's own:
+    /// [`Self::sort_and_density`], or the sweep that ends a PBF substep).
+    fn derived_fields(&mut self) {
         if self.derived.speed {
             self.speed
                 .par_iter_mut()

@@ -32,8 +32,14 @@ fn density_at(s: &CpuSolver, x: Vec3) -> f32 {
     fluid + walls
 }
 
-/// The densities a frame leaves (read by the glow's derived fields and the report) are
-/// those of the particles in the same slots, at their positions at the end of the frame.
+/// The densities a frame leaves (read by the glow's derived fields, the renderer's density
+/// view and the export) are those of the particles in the same slots, at their positions
+/// at the end of the frame. PBF's come from its last substep's final sweep, over rows built
+/// at the substep's predicted positions: a pair that came within h during the iterations
+/// is missing from them, where W is near 0. Measured over 12 frames: none beyond rounding
+/// in the first 6, then, as the water hits the far wall, up to a tenth of the particles, by
+/// up to 6e-5 (the density error PBF reports and corrects is ~1e-2). All the densities
+/// from before its last correction were off, by up to 9e-6.
 #[test]
 fn densities_after_a_frame_belong_to_the_particles_in_their_slots() {
     for solver in [SolverKind::Pbf, SolverKind::Dfsph] {
@@ -44,22 +50,84 @@ fn densities_after_a_frame_belong_to_the_particles_in_their_slots() {
             speed: true,
             shear_rate: true,
         });
-        for _ in 0..6 {
+        for frame in 0..12 {
             s.advance(1.0 / 60.0);
+            let off: Vec<f32> = s
+                .positions()
+                .iter()
+                .zip(s.densities())
+                .map(|(p, &rho)| (density_at(&s, p.truncate()) - rho).abs() / rho)
+                .collect();
+            // Rounding (summation order) is ~2e-7.
+            let beyond = off.iter().filter(|&&e| e > 2e-6).count();
+            let worst = off.iter().copied().fold(0.0f32, f32::max);
+            eprintln!(
+                "{solver}, frame {frame}: densities within {worst:.1e} of their particles', \
+                 {beyond} of {} beyond rounding",
+                off.len()
+            );
+            let (most, all) = match solver {
+                SolverKind::Pbf => (off.len() / 5, 2e-4),
+                _ => (0, 2e-6),
+            };
+            assert!(
+                beyond <= most && worst < all,
+                "{solver}, frame {frame}: {beyond} densities beyond rounding, one {worst} off"
+            );
         }
-        let worst = s
-            .positions()
-            .iter()
-            .zip(s.densities())
-            .map(|(p, &rho)| (density_at(&s, p.truncate()) - rho).abs() / rho)
-            .fold(0.0f32, f32::max);
-        eprintln!("{solver}: densities within {worst:.1e} of their particles'");
-        // Rounding (summation order) is ~2e-7; PBF's densities from before its last
-        // correction were 9e-6 off.
-        assert!(
-            worst < 2e-6,
-            "{solver}: a density {worst} off its particle's"
-        );
+    }
+}
+
+/// A PBF frame's derived fields come from the rows its last substep built at the predicted
+/// positions and its final sweep evaluated at the moved ones, with no sort and build of
+/// their own. Against rows built afresh at the final positions (`update_derived`) they
+/// miss only the pairs that came within h during the iterations, where ∇W is near 0: the
+/// densities to a few 1e-5 (`densities_after_a_frame_belong_to_the_particles_in_their_slots`),
+/// most shear rates to rounding, and the rest within a few tenths of a per cent of the
+/// largest (measured after 12 frames: 20 of 504 particles, by up to 0.18 %).
+#[test]
+fn a_pbf_frames_derived_fields_are_those_of_rows_built_afresh_but_for_pairs_at_h() {
+    let mut s = dam_break(4);
+    s.set_derived(DerivedFields {
+        speed: true,
+        shear_rate: true,
+    });
+    let by_id = |s: &CpuSolver, vals: &[f32]| {
+        let mut out = vec![0.0f32; vals.len()];
+        for (slot, &id) in s.particle_ids().iter().enumerate() {
+            out[id as usize] = vals[slot];
+        }
+        out
+    };
+    for _ in 0..12 {
+        s.advance(1.0 / 60.0);
+    }
+    let (shear, density) = (by_id(&s, s.shear_rate()), by_id(&s, s.densities()));
+    s.update_derived();
+    let (afresh, density_afresh) = (by_id(&s, s.shear_rate()), by_id(&s, s.densities()));
+    let max = afresh.iter().copied().fold(0.0f32, f32::max);
+    assert!(max > 1.0, "the falling column shears ({max} 1/s)");
+    let off: Vec<f32> = shear
+        .iter()
+        .zip(&afresh)
+        .map(|(a, b)| (a - b).abs())
+        .filter(|&d| d > 1e-5 * max)
+        .collect();
+    let worst = off.iter().copied().fold(0.0f32, f32::max);
+    eprintln!(
+        "{} of {} shear rates off by more than rounding, by up to {worst:.1e} of {max:.1} 1/s",
+        off.len(),
+        shear.len()
+    );
+    assert!(
+        off.len() * 10 < shear.len(),
+        "{} of {}",
+        off.len(),
+        shear.len()
+    );
+    assert!(worst < 5e-3 * max, "a shear rate off by {worst} (of {max})");
+    for (a, b) in density.iter().zip(&density_afresh) {
+        assert!((a - b).abs() < 2e-4 * b, "density {a} against {b}");
     }
 }
 
