@@ -6,6 +6,10 @@
 //! accumulator (a window at any refresh rate sees the same physics); in
 //! [`ClockMode::Lockstep`] every frame is exactly one step (headless runs are
 //! reproducible and do not depend on how fast the machine renders).
+//!
+//! A realtime frame catches up at most `max_steps_per_frame` steps, and fewer where the
+//! steps cost more wall time than they simulate ([`SimClock::steps_cap`]): catching up
+//! cannot succeed there, and more steps a frame would only draw fewer frames.
 
 use crate::scene::{Bounds, Key, SectionReader};
 use bevy_ecs::prelude::*;
@@ -36,7 +40,7 @@ impl Default for ClockSettings {
 /// The `[clock]` section's keys.
 pub const CLOCK_KEYS: &[Key<ClockSettings>] = &[
     crate::key!(f64 "fixed_dt" => fixed_dt, Bounds::above_to(0.0, 1.0), "s", "simulated seconds per fixed step (the physics' frame)"),
-    crate::key!(u32 "max_steps_per_frame" => max_steps_per_frame, 1..=64, "", "catch-up bound in a window: beyond it the simulation slows instead of the frame rate collapsing"),
+    crate::key!(u32 "max_steps_per_frame" => max_steps_per_frame, 1..=64, "", "catch-up bound in a window: beyond it the simulation slows instead of the frame rate collapsing (and a frame takes fewer where a step costs more wall time than it simulates)"),
     crate::key!(f64 "max_lag" => max_lag, Bounds::above_to(0.0, 86_400.0), "s", "under systemd: the watchdog heartbeat stops while simulated time is this far behind the wall clock (realtime runs), so a piece that cannot keep up is restarted"),
 ];
 
@@ -73,7 +77,16 @@ pub struct SimClock {
     after_closed: bool,
     /// Wall seconds since the first frame began, closed hours left out.
     wall: f64,
+    /// The wall seconds a fixed step cost in the last frames that took steps (their
+    /// simulate phase over their steps), newest at `costs_next - 1`; 0 = none yet.
+    step_costs: [f64; COST_FRAMES],
+    costs_next: usize,
 }
+
+/// Frames whose step cost [`SimClock::steps_cap`] looks back over: it takes their
+/// cheapest, so that one slow frame (a stall, a shader compiled) does not cost the next
+/// its catch-up.
+const COST_FRAMES: usize = 8;
 
 impl SimClock {
     pub fn new(settings: ClockSettings, mode: ClockMode) -> Self {
@@ -88,6 +101,8 @@ impl SimClock {
             started: false,
             after_closed: false,
             wall: 0.0,
+            step_costs: [0.0; COST_FRAMES],
+            costs_next: 0,
         }
     }
 
@@ -136,6 +151,37 @@ impl SimClock {
         had
     }
 
+    /// Takes the wall time the frame now ending spent in its simulate phase (s), before
+    /// [`Self::begin_frame`] begins the next: its cost per step, if it took any.
+    pub fn observe_simulate(&mut self, wall_s: f64) {
+        if self.steps_this_frame > 0 && wall_s.is_finite() && wall_s > 0.0 {
+            self.step_costs[self.costs_next % COST_FRAMES] = wall_s / self.steps_this_frame as f64;
+            self.costs_next += 1;
+        }
+    }
+
+    /// The most steps a realtime frame may take: `max_steps_per_frame`, or, where a step
+    /// cost more wall time than it simulates in each of the last [`COST_FRAMES`] frames
+    /// that took steps, as many as fit at the cheapest of those costs in the wall time
+    /// `max_steps_per_frame` steps take at real time (at least one). There the water
+    /// cannot catch up, whatever a frame takes: each step costs more than it brings, and
+    /// more steps a frame only draw fewer frames. `scenes/dam_break.toml`'s DFSPH (about
+    /// 50 ms a step on 2 cores) drew a frame every 0.23 s at 4 steps, its water at 0.29×
+    /// real time; at 1 step every 0.08 s, at 0.21×.
+    pub fn steps_cap(&self) -> u32 {
+        let max = self.settings.max_steps_per_frame.max(1);
+        let seen = self.costs_next.min(COST_FRAMES);
+        let cheapest = self.step_costs[..seen]
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        if seen == 0 || !(cheapest > self.settings.fixed_dt) {
+            return max;
+        }
+        let fit = (max as f64 * self.settings.fixed_dt / cheapest).floor();
+        (fit as u32).clamp(1, max)
+    }
+
     /// Begins a frame given the wall time elapsed since the last one. After a closed
     /// frame that time (up to a closed frame's sleep) was closed, so it counts as none.
     pub fn begin_frame(&mut self, wall_elapsed: f64) {
@@ -153,7 +199,7 @@ impl SimClock {
                 self.accumulator += wall_elapsed.max(0.0);
                 let dt = self.settings.fixed_dt;
                 let n = (self.accumulator / dt).floor() as u64;
-                let capped = n.min(self.settings.max_steps_per_frame as u64);
+                let capped = n.min(self.steps_cap() as u64);
                 // Time beyond the cap is dropped: the simulation slows rather than spirals.
                 self.accumulator = if n > capped {
                     0.0
@@ -167,10 +213,17 @@ impl SimClock {
 }
 
 /// First system of every frame.
-pub(crate) fn tick_clock(mut clock: ResMut<SimClock>, opening: Res<crate::hours::Opening>) {
+pub(crate) fn tick_clock(
+    mut clock: ResMut<SimClock>,
+    opening: Res<crate::hours::Opening>,
+    diagnostics: Res<crate::diagnostics::Diagnostics>,
+) {
     let now = Instant::now();
     let elapsed = clock.last.map_or(0.0, |t| (now - t).as_secs_f64());
     clock.last = Some(now);
+    if let Some(s) = diagnostics.last_phase_s(crate::phase::Phase::Simulate) {
+        clock.observe_simulate(s);
+    }
     if opening.open {
         clock.begin_frame(elapsed);
     } else {
@@ -219,6 +272,52 @@ mod tests {
         assert_eq!(c.steps_this_frame, 4);
         c.begin_frame(0.0);
         assert_eq!(c.steps_this_frame, 0, "dropped time must not come back");
+    }
+
+    #[test]
+    fn steps_that_cost_more_than_they_simulate_are_not_caught_up_and_the_frames_keep_coming() {
+        let dt = 1.0 / 60.0;
+        // Frames of `cost` wall seconds a step: `frames` of them, each as long as its steps.
+        let run = |cost: f64, frames: usize| {
+            let mut c = SimClock::new(ClockSettings::default(), ClockMode::Realtime);
+            c.begin_frame(0.0);
+            let mut elapsed = dt;
+            let mut steps = Vec::new();
+            for _ in 0..frames {
+                c.observe_simulate(c.steps_this_frame as f64 * cost);
+                c.begin_frame(elapsed);
+                steps.push(c.steps_this_frame);
+                elapsed = (c.steps_this_frame as f64 * cost).max(dt);
+            }
+            (steps, c)
+        };
+        // Three times real time: one step a frame, and the frame rate is a step's.
+        let (steps, c) = run(3.0 * dt, 20);
+        assert!(steps[2..].iter().all(|&n| n == 1), "{steps:?}");
+        assert!(c.lag() > 0.5, "simulated time falls behind: {}", c.lag());
+        // A little over real time: once behind, as many as fit in four steps' real time.
+        let (steps, _) = run(1.2 * dt, 40);
+        assert!(steps[20..].iter().all(|&n| n == 3), "{steps:?}");
+        // Under real time the frame keeps up, at one step a frame.
+        let (steps, c) = run(0.5 * dt, 20);
+        assert!(steps[1..].iter().all(|&n| n == 1), "{steps:?}");
+        assert!(c.lag() < dt, "{}", c.lag());
+    }
+
+    #[test]
+    fn one_slow_frame_does_not_cost_the_next_its_catch_up() {
+        let dt = 1.0 / 60.0;
+        let mut c = SimClock::new(ClockSettings::default(), ClockMode::Realtime);
+        c.begin_frame(0.0);
+        for _ in 0..10 {
+            c.observe_simulate(c.steps_this_frame as f64 * 0.1 * dt);
+            c.begin_frame(dt);
+        }
+        // A stall of a tenth of a second inside the simulate phase.
+        c.observe_simulate(0.1);
+        c.begin_frame(0.1);
+        assert_eq!(c.steps_this_frame, 4, "the stall's time is caught up");
+        assert_eq!(c.steps_cap(), 4);
     }
 
     #[test]

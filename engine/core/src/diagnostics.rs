@@ -169,6 +169,14 @@ impl Diagnostics {
         }
     }
 
+    /// The wall time the last frame that ended spent in `phase` (s); none before the
+    /// first ends.
+    pub fn last_phase_s(&self, phase: Phase) -> Option<f64> {
+        let k = phase as usize;
+        let (start, end) = (self.marks[k]?, self.marks[k + 1]?);
+        Some(end.saturating_duration_since(start).as_secs_f64())
+    }
+
     fn mark(&mut self, k: usize) {
         let now = Instant::now();
         self.marks[k] = Some(now);
