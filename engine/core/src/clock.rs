@@ -166,8 +166,8 @@ impl SimClock {
     /// `max_steps_per_frame` steps take at real time (at least one). There the water
     /// cannot catch up, whatever a frame takes: each step costs more than it brings, and
     /// more steps a frame only draw fewer frames. `scenes/dam_break.toml`'s DFSPH (about
-    /// 50 ms a step on 2 cores) drew a frame every 0.23 s at 4 steps, its water at 0.29×
-    /// real time; at 1 step every 0.08 s, at 0.21×.
+    /// 70 ms a step on 2 cores), headless with `--realtime`, drew 3.4 frames a second at 4
+    /// steps, its water at 0.22× real time; at 1 step 7.3 frames a second, at 0.17×.
     pub fn steps_cap(&self) -> u32 {
         let max = self.settings.max_steps_per_frame.max(1);
         let seen = self.costs_next.min(COST_FRAMES);
