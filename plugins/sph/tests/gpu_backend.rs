@@ -1,5 +1,7 @@
 //! The GPU backend held to the CPU reference: same initial state, same substeps.
 
+mod common;
+use common::per_id;
 use glam::{Vec3, Vec4};
 use noctiluca_engine::gpu::GpuContext;
 use noctiluca_sph::params::{SolverKind, SphParams, Tank};
@@ -713,13 +715,6 @@ fn gpu_derived_fields_match_cpu() {
     }
     cpu.update_derived();
     gpu.sync();
-    let per_id = |vals: &[f32], ids: &[u32]| {
-        let mut out = vec![0.0f32; vals.len()];
-        for (slot, &id) in ids.iter().enumerate() {
-            out[id as usize] = vals[slot];
-        }
-        out
-    };
     let (gs, gh) = gpu.read_derived();
     let gids = gpu.read_ids();
     let (cs, ch) = (

@@ -1,6 +1,8 @@
 //! Position-based fluids (`cpu/pbf.rs`): what its state reports after a frame, and what its
 //! iterations buy.
 
+mod common;
+use common::per_id;
 use glam::Vec3;
 use noctiluca_sph::kernels::KernelConstants;
 use noctiluca_sph::params::SolverKind;
@@ -92,13 +94,7 @@ fn a_pbf_frames_derived_fields_are_those_of_rows_built_afresh_but_for_pairs_at_h
         speed: true,
         shear_rate: true,
     });
-    let by_id = |s: &CpuSolver, vals: &[f32]| {
-        let mut out = vec![0.0f32; vals.len()];
-        for (slot, &id) in s.particle_ids().iter().enumerate() {
-            out[id as usize] = vals[slot];
-        }
-        out
-    };
+    let by_id = |s: &CpuSolver, vals: &[f32]| per_id(vals, s.particle_ids());
     for _ in 0..12 {
         s.advance(1.0 / 60.0);
     }

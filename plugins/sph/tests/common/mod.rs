@@ -417,6 +417,15 @@ pub fn mean_speed(s: &impl State) -> f32 {
         / s.len().max(1) as f32
 }
 
+/// Per-slot values `vals` in particle-id order (`ids[slot]` the particle in each slot).
+pub fn per_id(vals: &[f32], ids: &[u32]) -> Vec<f32> {
+    let mut out = vec![0.0f32; vals.len()];
+    for (slot, &id) in ids.iter().enumerate() {
+        out[id as usize] = vals[slot];
+    }
+    out
+}
+
 pub fn v4(v: Vec4) -> Vec3 {
     v.truncate()
 }
