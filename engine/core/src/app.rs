@@ -3,7 +3,7 @@
 use crate::clock::{ClockMode, SimClock, tick_clock};
 use crate::diagnostics::{Diagnostics, begin_frame_mark, end_frame_mark, phase_mark};
 use crate::frame::{FrameCapture, FrameImage, write_frame};
-use crate::phase::{EngineSet, Frame, Phase};
+use crate::phase::{EngineSet, Frame, Phase, Step, StepTime, Stepping};
 use crate::scene::{SceneCommon, ScenePlan};
 use bevy_app::{App, Plugin};
 use bevy_ecs::change_detection::Tick;
@@ -142,6 +142,7 @@ pub struct EnginePlugin {
 impl Plugin for EnginePlugin {
     fn build(&self, app: &mut App) {
         app.init_schedule(Frame);
+        app.init_schedule(Step);
         app.main_mut().update_schedule = Some(Frame.intern());
         app.configure_sets(
             Frame,
@@ -157,6 +158,7 @@ impl Plugin for EnginePlugin {
             )
                 .chain(),
         );
+        app.configure_sets(Frame, EngineSet::Steps.in_set(Phase::Simulate));
         // Outside the opening hours no phase runs: the scene idles dark.
         for phase in Phase::ALL {
             app.configure_sets(Frame, phase.run_if(crate::hours::scene_open));
@@ -180,6 +182,8 @@ impl Plugin for EnginePlugin {
             .insert_resource(self.common.output.clone())
             .insert_resource(self.options.clone())
             .insert_resource(diagnostics)
+            .init_resource::<Stepping>()
+            .init_resource::<StepTime>()
             .insert_resource(FrameCapture::new(self.options.frames_dir.clone()))
             .init_resource::<FrameImage>()
             .init_resource::<StartupErrors>()
@@ -197,6 +201,7 @@ impl Plugin for EnginePlugin {
                 .chain()
                 .in_set(EngineSet::BeginFrame),
         )
+        .add_systems(Frame, run_steps.in_set(EngineSet::Steps))
         .add_systems(
             Frame,
             (
@@ -222,6 +227,20 @@ impl Plugin for EnginePlugin {
                 .chain()
                 .in_set(EngineSet::EndFrame),
         );
+    }
+}
+
+/// The frame's runs of the [`Step`] schedule ([`Stepping::runs`]), each with its
+/// [`StepTime`].
+fn run_steps(world: &mut World) {
+    let (steps, fixed_dt) = {
+        let clock = world.resource::<SimClock>();
+        (clock.steps_this_frame, clock.settings.fixed_dt)
+    };
+    let (dt, count) = world.resource::<Stepping>().runs(steps, fixed_dt);
+    for index in 0..count {
+        *world.resource_mut::<StepTime>() = StepTime { dt, index, count };
+        world.run_schedule(Step);
     }
 }
 

@@ -1,7 +1,8 @@
 //! Noctiluca's engine core: a plugin host on bevy_ecs / bevy_app.
 //!
 //! - [`phase`]: the [`Frame`](phase::Frame) schedule and its phases
-//!   input → simulate → effects → output → render.
+//!   input → simulate → effects → output → render, and inside the simulate phase the
+//!   [`Step`](phase::Step) schedule of the solvers.
 //! - [`scene`]: scene files (TOML), validated with every error's file, line and column.
 //! - [`effect`]: the effects a scene may ask for; only those plugins are built.
 //! - [`clock`]: fixed-step simulation clock.
@@ -37,7 +38,7 @@ pub mod prelude {
     pub use crate::effect::{Effect, EffectRegistry};
     pub use crate::frame::{FrameCapture, FrameImage};
     pub use crate::gpu::GpuContext;
-    pub use crate::phase::{EngineSet, Frame, Phase};
+    pub use crate::phase::{EngineSet, Frame, Phase, Step, StepTime, Stepping};
     pub use crate::scene::{Bounds, SceneCommon, ScenePlan, SectionReader, Tank};
     pub use bevy_app::{App, Plugin};
     pub use bevy_ecs::prelude::*;

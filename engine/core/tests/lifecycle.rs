@@ -164,3 +164,74 @@ fn startup_errors_fail_the_build_with_the_message() {
         .expect_err("must fail");
     assert_eq!(err, vec!["broken: the device is missing".to_string()]);
 }
+
+/// The `Step` schedule runs inside the simulate phase, after the systems that prepare it:
+/// once a frame over the frame's time, or, once a plugin asks for it
+/// (`Stepping::per_fixed_step`), once per fixed step in order; in a frame that takes no
+/// step, once with no time.
+#[test]
+fn the_step_schedule_runs_once_a_frame_or_once_per_fixed_step() {
+    #[derive(Resource, Default)]
+    struct Runs(Vec<(&'static str, f64, u32, u32)>);
+    for per_fixed_step in [false, true] {
+        let mut app = build("[clock]\nfixed_dt = 0.02\n");
+        if per_fixed_step {
+            app.world_mut().resource_mut::<Stepping>().per_fixed_step();
+        }
+        app.init_resource::<Runs>()
+            .init_resource::<StepsWanted>()
+            .add_systems(
+                Frame,
+                (
+                    (|mut c: ResMut<SimClock>, w: Res<StepsWanted>| {
+                        c.steps_this_frame = w.0;
+                    })
+                    .in_set(Phase::Input),
+                    (|mut r: ResMut<Runs>| r.0.push(("prepare", 0.0, 0, 0)))
+                        .in_set(Phase::Simulate)
+                        .before(EngineSet::Steps),
+                    (|mut r: ResMut<Runs>| r.0.push(("effects", 0.0, 0, 0))).in_set(Phase::Effects),
+                ),
+            )
+            .add_systems(Step, |mut r: ResMut<Runs>, s: Res<StepTime>| {
+                r.0.push(("step", s.dt, s.index, s.count))
+            });
+        let mut seen = Vec::new();
+        for steps in [3, 0, 1] {
+            app.world_mut().resource_mut::<StepsWanted>().0 = steps;
+            app.update();
+            seen.push(std::mem::take(
+                &mut app.world_mut().resource_mut::<Runs>().0,
+            ));
+        }
+        let step = |dt: f64, i, n| ("step", dt, i, n);
+        let (p, e) = (("prepare", 0.0, 0, 0), ("effects", 0.0, 0, 0));
+        let three = if per_fixed_step {
+            vec![p, step(0.02, 0, 3), step(0.02, 1, 3), step(0.02, 2, 3), e]
+        } else {
+            vec![p, step(0.06, 0, 1), e]
+        };
+        let expected = vec![
+            three,
+            vec![p, step(0.0, 0, 1), e],
+            vec![p, step(0.02, 0, 1), e],
+        ];
+        for (got, want) in seen.iter().zip(&expected) {
+            assert_eq!(
+                got.len(),
+                want.len(),
+                "per fixed step {per_fixed_step}: {got:?}"
+            );
+            for (g, w) in got.iter().zip(want) {
+                assert!(
+                    g.0 == w.0 && (g.1 - w.1).abs() < 1e-12 && (g.2, g.3) == (w.2, w.3),
+                    "per fixed step {per_fixed_step}: {got:?}, expected {want:?}"
+                );
+            }
+        }
+    }
+}
+
+/// The fixed steps a test frame takes (set in its input phase, after the clock's tick).
+#[derive(Resource, Default)]
+struct StepsWanted(u32);
