@@ -324,6 +324,9 @@ impl Props {
     /// One frame of `dt` before the water advances: the water's forces of the last frame
     /// go to rapier, rapier steps, and the props' motion over this frame goes to the water.
     pub fn step(&mut self, water: &mut Water, dt: f32, hands: &[HandTarget]) {
+        // A step that takes no time (a realtime frame faster than the fixed step) has no
+        // impacts of its own: the last step's are not reported twice.
+        self.impacts.clear();
         if dt <= 0.0 || self.props.is_empty() {
             return;
         }
@@ -385,7 +388,6 @@ impl Props {
         let n = (dt / MAX_RAPIER_STEP).ceil().max(1.0) as u32;
         let h = dt / n as f32;
         self.world.integration_parameters.dt = h;
-        self.impacts.clear();
         for j in 1..=n {
             let t = t0 + h * j as f32;
             for (p, &(x0, _)) in self.props.iter().zip(start.iter()) {

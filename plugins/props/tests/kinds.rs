@@ -178,8 +178,8 @@ fn only_a_prop_moving_through_the_water_lights_it() {
 }
 
 /// A ball dropped onto the dry floor of the tank makes one impact, at the floor below it,
-/// at the speed it fell to (√(2 g h)); lying there makes none. Its surface points are
-/// where the ball is.
+/// at the speed it fell to (√(2 g h)), reported once; lying there makes none. Its surface
+/// points are where the ball is.
 #[test]
 fn a_dropped_ball_makes_one_impact_at_its_falling_speed() {
     let r = 0.03;
@@ -187,10 +187,17 @@ fn a_dropped_ball_makes_one_impact_at_its_falling_speed() {
     let water = water_block(Backend::Cpu, params(S), tank(), Vec3::splat(0.05));
     let mut w = World::with_water(water, tank(), vec![ball("ball", r, 500.0, start)]);
     let mut impacts = Vec::new();
+    let mut replayed = 0;
     for _ in 0..90 {
         w.frame();
+        let new = w.props.impacts().len();
         impacts.extend(w.props.impacts().iter().cloned());
+        // A step of no time after it (a realtime frame faster than the fixed step) has
+        // none of its own.
+        w.props.step(&mut w.water, 0.0, &[]);
+        replayed += w.props.impacts().len().min(new);
     }
+    assert_eq!(replayed, 0, "impacts reported again by a step of no time");
     let first = impacts
         .first()
         .unwrap_or_else(|| panic!("no impact; ball at {:?}", w.pose("ball").0));
