@@ -1,16 +1,16 @@
 //! Simulate only the effects a scene calls for, with the real plugins.
 
+use noctiluca_engine::bevy_ecs::schedule::ScheduleLabel;
 use noctiluca_engine::prelude::*;
 use noctiluca_tests::*;
 
+/// The systems a frame runs: the `Frame` schedule's and the `Step` schedule's it runs.
 fn names(app: &mut App) -> Vec<String> {
     app.update();
-    app.world()
-        .resource::<Schedules>()
-        .get(Frame)
-        .unwrap()
-        .systems()
-        .unwrap()
+    let schedules = app.world().resource::<Schedules>();
+    [Frame.intern(), Step.intern()]
+        .into_iter()
+        .flat_map(|label| schedules.get(label).unwrap().systems().unwrap())
         .map(|(_, s)| s.name().to_string())
         .collect()
 }

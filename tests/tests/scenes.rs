@@ -78,6 +78,43 @@ fn the_props_scene_stirs_the_water_with_its_paddle() {
     );
 }
 
+/// In a window or with `--realtime` a frame on this machine is often several fixed steps.
+/// The props are coupled to the water once per fixed step (they ask the engine for
+/// `Stepping::per_fixed_step`), so the floats bob as they do at one step a frame (the ball
+/// 0.20–0.30 m over 15 s). Coupled once a frame of four steps, the force a prop was given
+/// was a frame old: in these 3 s the ball went from 0.11 to 0.34 m, thrown out of the water
+/// and pushed down; over 15 s it touched the floor and the cork was tossed 24 cm up.
+#[test]
+fn the_props_bob_on_the_water_when_each_frame_is_four_fixed_steps() {
+    let mut app = build(&repo().join("scenes/props.toml"), EngineOptions::default());
+    app.add_systems(
+        Frame,
+        (|mut c: ResMut<SimClock>| c.steps_this_frame = 4).in_set(Phase::Input),
+    );
+    // The heights the float (a ball of radius 6 cm) and the cork (4 cm half-height) span;
+    // the water stands 25 cm deep.
+    let mut span = [(f32::INFINITY, f32::NEG_INFINITY); 2];
+    for _ in 0..45 {
+        app.update();
+        let props = app.world().resource::<noctiluca_props::Props>();
+        for (s, name) in span.iter_mut().zip(["float", "cork"]) {
+            let y = props.pose(props.find(name).unwrap()).0.y;
+            *s = (s.0.min(y), s.1.max(y));
+        }
+    }
+    let clock = app.world().resource::<SimClock>();
+    assert!((clock.sim_time - 44.0 * 4.0 * clock.settings.fixed_dt).abs() < 1e-6);
+    let [(float_lo, float_hi), (cork_lo, cork_hi)] = span;
+    assert!(
+        float_lo > 0.17 && float_hi < 0.33,
+        "the ball between {float_lo} and {float_hi} m"
+    );
+    assert!(
+        cork_lo > 0.2 && cork_hi < 0.33,
+        "the cork between {cork_lo} and {cork_hi} m"
+    );
+}
+
 #[test]
 fn props_scene_errors_name_file_line_and_field() {
     use noctiluca_engine::scene::SourceFile;

@@ -14,7 +14,7 @@ use noctiluca_python::{
     GlowParams, HookOutcome, HostConfig, HostEvent, PatternError, PatternHost, PatternSpec,
     TouchEvent,
 };
-use noctiluca_sph::{DerivedFields, ParticleData, Water, WaterSet};
+use noctiluca_sph::{DerivedFields, ParticleData, Water};
 use rayon::prelude::*;
 
 use crate::gpu::{GlowGpu, WaterBuffers};
@@ -814,9 +814,11 @@ impl Plugin for GlowPlugin {
             (
                 set_live
                     .before(prepare_glow)
-                    .before(WaterSet::Step)
+                    .before(EngineSet::Steps)
                     .in_set(Phase::Simulate),
-                prepare_glow.before(WaterSet::Step).in_set(Phase::Simulate),
+                prepare_glow
+                    .before(EngineSet::Steps)
+                    .in_set(Phase::Simulate),
                 update_glow.in_set(GlowSet::Update).in_set(Phase::Effects),
             ),
         );

@@ -1,6 +1,10 @@
 //! The fluid → body half of the two-way coupling: what force rapier is given.
 //!
-//! **Scheme.** Staggered, one coupling step per frame: at the start of frame n the fluid's
+//! **Scheme.** Staggered, one coupling step per fixed step of the clock (the plugin asks
+//! the engine to run its `Step` schedule once per fixed step, so a window's frame of four
+//! steps couples four times; coupled once for all four, the force was 1/15 s old and a
+//! floating ball was thrown out of the water). Below, a "frame" is that step: at the start
+//! of frame n the fluid's
 //! mean force and torque over frame n−1 (`Water::body_forces`, the impulse of every SPH
 //! substep divided by the frame time) are applied to the rapier bodies, rapier steps the
 //! frame (in steps of at most 1/60 s), and the bodies' motion from their pose at the start

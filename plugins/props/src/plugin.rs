@@ -503,12 +503,15 @@ impl Plugin for PropsPlugin {
                     props.props().len(),
                     props.boundary_particles()
                 );
+                // Staggered coupling meets the water at the ends of each props step: stepped
+                // once per frame, a frame of several fixed steps (a window or `--realtime`
+                // catching up) would hand the bodies a force a whole frame old. At 1/15 s a
+                // float bobbing in `scenes/props.toml` was thrown out of the water and
+                // pushed to the floor; at 1/60 s it bobs (`coupling`).
+                app.world_mut().resource_mut::<Stepping>().per_fixed_step();
                 app.insert_resource(props).add_systems(
-                    Frame,
-                    step_props
-                        .in_set(PropsSet::Step)
-                        .in_set(Phase::Simulate)
-                        .before(WaterSet::Step),
+                    Step,
+                    step_props.in_set(PropsSet::Step).before(WaterSet::Step),
                 );
             }
             Err(e) => startup_error(app, format!("props: {e}")),
@@ -516,10 +519,13 @@ impl Plugin for PropsPlugin {
     }
 }
 
+/// One run of the engine's `Step` schedule (one fixed step: the props plugin asks the
+/// engine for [`Stepping::per_fixed_step`]). The frame's stimuli and surface points are made
+/// at its last step, its impacts at each.
 fn step_props(
     mut props: ResMut<Props>,
     mut water: ResMut<Water>,
-    clock: Res<SimClock>,
+    step: Res<StepTime>,
     tracked: Res<TrackedHands>,
     mut touches: MessageWriter<Touch>,
     mut impacts: MessageWriter<PropImpact>,
@@ -527,20 +533,30 @@ fn step_props(
     mut diag: ResMut<Diagnostics>,
     mut hands: Local<Vec<HandTarget>>,
     mut scratch: Local<Vec<Touch>>,
+    mut frame_ms: Local<f64>,
 ) {
-    let dt = clock.frame_dt() as f32;
     let t0 = Instant::now();
-    hands.clear();
-    hands.extend(tracked.present().iter().map(|h| HandTarget {
-        position: h.centroid,
-    }));
-    props.step(&mut water, dt, &hands);
+    if step.is_first() {
+        hands.clear();
+        hands.extend(tracked.present().iter().map(|h| HandTarget {
+            position: h.centroid,
+        }));
+        *frame_ms = 0.0;
+    }
+    props.step(&mut water, step.dt as f32, &hands);
+    impacts.write_batch(props.impacts().iter().cloned());
+    if !step.is_last() {
+        *frame_ms += t0.elapsed().as_secs_f64() * 1e3;
+        return;
+    }
     scratch.clear();
     props.touches(&mut scratch);
     touches.write_batch(scratch.drain(..));
-    impacts.write_batch(props.impacts().iter().cloned());
     props.surface_points(&mut surfaces.points);
-    diag.record("props.step_ms", t0.elapsed().as_secs_f64() * 1e3);
+    diag.record(
+        "props.step_ms",
+        *frame_ms + t0.elapsed().as_secs_f64() * 1e3,
+    );
     let wet = props
         .props()
         .iter()

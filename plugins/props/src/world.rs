@@ -321,8 +321,10 @@ impl Props {
         self.props.iter().position(|p| p.name == name)
     }
 
-    /// One frame of `dt` before the water advances: the water's forces of the last frame
-    /// go to rapier, rapier steps, and the props' motion over this frame goes to the water.
+    /// One step of `dt` before the water advances as far (in an app, one fixed step: the
+    /// plugin runs in the engine's `Step` schedule, once per fixed step): the water's forces
+    /// of the last step go to rapier, rapier steps, and the props' motion over this step
+    /// goes to the water.
     pub fn step(&mut self, water: &mut Water, dt: f32, hands: &[HandTarget]) {
         // A step that takes no time (a realtime frame faster than the fixed step) has no
         // impacts of its own: the last step's are not reported twice.

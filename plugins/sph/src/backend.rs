@@ -103,6 +103,11 @@ pub trait SphBackend: Send + Sync + 'static {
     fn step(&mut self, dt: f32);
     /// Advances by `frame_dt` in adaptive substeps; see the trait's note on timing.
     fn advance(&mut self, frame_dt: f32) -> StepReport;
+    /// As [`Self::advance`], for a part of a frame that later calls go on with (the engine
+    /// runs the water once per fixed step where props are coupled to it): the derived
+    /// fields and flow statistics, which describe a frame's end, are left to the call that
+    /// ends it.
+    fn advance_part(&mut self, dt: f32) -> StepReport;
     /// Waits for submitted work; the report of the last frame.
     fn sync(&mut self) -> StepReport;
 
@@ -203,6 +208,9 @@ impl SphBackend for CpuSolver {
     fn advance(&mut self, frame_dt: f32) -> StepReport {
         CpuSolver::advance(self, frame_dt)
     }
+    fn advance_part(&mut self, dt: f32) -> StepReport {
+        CpuSolver::advance_part(self, dt)
+    }
     fn sync(&mut self) -> StepReport {
         self.last_report()
     }
@@ -274,6 +282,9 @@ impl SphBackend for GpuSolver {
     }
     fn advance(&mut self, frame_dt: f32) -> StepReport {
         GpuSolver::advance(self, frame_dt)
+    }
+    fn advance_part(&mut self, dt: f32) -> StepReport {
+        GpuSolver::advance_part(self, dt)
     }
     fn sync(&mut self) -> StepReport {
         GpuSolver::sync(self)

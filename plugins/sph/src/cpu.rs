@@ -98,6 +98,36 @@ pub struct StepReport {
     pub gpu_seconds: Option<f32>,
 }
 
+impl StepReport {
+    /// The report of this call and the `later` one after it, as one call over both: counts
+    /// and times summed, extremes taken over both, what describes the end (speed, flow,
+    /// GPU seconds) the later one's.
+    pub fn then(&self, later: &StepReport) -> StepReport {
+        let dt_min = match (self.substeps, later.substeps) {
+            (0, _) => later.dt_min,
+            (_, 0) => self.dt_min,
+            _ => self.dt_min.min(later.dt_min),
+        };
+        StepReport {
+            substeps: self.substeps + later.substeps,
+            dt_min,
+            dt_max: self.dt_max.max(later.dt_max),
+            simulated_time: self.simulated_time + later.simulated_time,
+            requested_time: self.requested_time + later.requested_time,
+            capped: self.capped || later.capped,
+            max_density_error: self.max_density_error.max(later.max_density_error),
+            iterations: self.iterations + later.iterations,
+            max_iterations_in_substep: self
+                .max_iterations_in_substep
+                .max(later.max_iterations_in_substep),
+            clamped: self.clamped + later.clamped,
+            v_max: later.v_max,
+            flow: later.flow,
+            gpu_seconds: later.gpu_seconds,
+        }
+    }
+}
+
 /// The fluid's motion at a frame's end, summed over its particles (sound's flow figures).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct FlowStats {
@@ -453,6 +483,18 @@ impl CpuSolver {
     /// within the lead) keeps the bodies' forces of the last one that did.
     pub fn advance(&mut self, frame_dt: f32) -> StepReport {
         on_pool(|| self.advance_on_pool(frame_dt))
+    }
+
+    /// [`Self::advance`] over a part of a frame that later calls go on with: the derived
+    /// fields and flow statistics, which describe the frame's end, are left to the call
+    /// that ends it (they keep their last values meanwhile).
+    pub fn advance_part(&mut self, dt: f32) -> StepReport {
+        let derived = std::mem::take(&mut self.derived);
+        let flow = std::mem::replace(&mut self.flow_stats, false);
+        let report = self.advance(dt);
+        self.derived = derived;
+        self.flow_stats = flow;
+        report
     }
 
     /// [`Self::advance`], on a worker of the pool.

@@ -151,6 +151,7 @@ impl WaterBuilder {
                 backend,
                 config: self.config,
                 report: StepReport::default(),
+                parts: None,
             },
             removed,
         ))
@@ -164,6 +165,8 @@ pub struct Water {
     pub config: WaterConfig,
     /// The last frame's step report.
     pub report: StepReport,
+    /// The reports of this frame's parts so far ([`Water::advance_part`]).
+    parts: Option<StepReport>,
 }
 
 impl Water {
@@ -260,11 +263,29 @@ impl Water {
         Ok(())
     }
 
-    /// Advances by `frame_dt` simulated seconds in adaptive substeps.
-    pub fn advance(&mut self, frame_dt: f32) -> StepReport {
-        let report = self.backend.advance(frame_dt);
-        self.report = report;
-        report
+    /// Advances by `dt` simulated seconds in adaptive substeps, to the end of a frame:
+    /// [`Water::report`] is then the frame's, over this call and the
+    /// [`Water::advance_part`] calls before it (on the GPU, whose reports come a frame
+    /// late, the last one that arrived).
+    pub fn advance(&mut self, dt: f32) -> StepReport {
+        let last = self.backend.advance(dt);
+        self.report = match self.parts.take() {
+            Some(parts) if self.backend() == Backend::Cpu => parts.then(&last),
+            _ => last,
+        };
+        self.report
+    }
+
+    /// Advances by `dt` of a frame that a later call goes on with (the engine's `Step`
+    /// schedule, run once per fixed step where props are coupled to the water): the
+    /// bodies' forces are those of this part, but the derived fields and flow statistics,
+    /// which describe a frame's end, are left to [`Water::advance`].
+    pub fn advance_part(&mut self, dt: f32) {
+        let r = self.backend.advance_part(dt);
+        self.parts = Some(match self.parts {
+            Some(parts) => parts.then(&r),
+            None => r,
+        });
     }
 
     /// The CPU solver, when that is the backend (tests, benchmarks).
@@ -285,7 +306,8 @@ impl Water {
 /// System sets of the water plugin.
 #[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum WaterSet {
-    /// Advances the fluid by the frame's simulated time.
+    /// Advances the fluid, in the engine's [`Step`] schedule (once per frame, or once per
+    /// fixed step where props are coupled to it).
     Step,
 }
 
@@ -593,11 +615,9 @@ impl Plugin for SphPlugin {
         app.insert_resource(WaterBuilder::new(self.config.clone()))
             .add_systems(
                 Frame,
-                (
-                    set_live.in_set(Phase::Simulate).before(WaterSet::Step),
-                    step_water.in_set(WaterSet::Step).in_set(Phase::Simulate),
-                ),
-            );
+                set_live.in_set(Phase::Simulate).before(EngineSet::Steps),
+            )
+            .add_systems(Step, step_water.in_set(WaterSet::Step));
     }
 
     /// Builds the water once, with every body the other plugins added during `build`.
@@ -655,25 +675,47 @@ fn water_seconds(wall: f32, frame_dt: f32, r: &StepReport) -> f32 {
     }
 }
 
+/// The wall and simulated seconds of the frame's runs of the `Step` schedule so far.
+#[derive(Default)]
+struct FrameSoFar {
+    wall: f32,
+    dt: f32,
+}
+
+/// One run of the engine's `Step` schedule: the whole frame, or one fixed step of it (then
+/// the frame's figures are its steps', reported at its last).
 fn step_water(
     mut water: ResMut<Water>,
     mut budget: ResMut<WaterBudget>,
     mut inputs: MessageReader<VelocityInput>,
     mut scratch: Local<Vec<VelocityInput>>,
+    mut so_far: Local<FrameSoFar>,
+    step: Res<StepTime>,
     clock: Res<SimClock>,
     mut diag: ResMut<Diagnostics>,
 ) {
-    // Every producer's inputs of this frame, drained whether or not the clock moves.
-    scratch.clear();
-    scratch.extend(inputs.read().copied());
-    water.set_velocity_inputs(&scratch);
-    let frame_dt = clock.frame_dt() as f32;
-    if frame_dt <= 0.0 {
+    if step.is_first() {
+        // Every producer's inputs of this frame, drained whether or not the clock moves;
+        // they hold for all its steps.
+        scratch.clear();
+        scratch.extend(inputs.read().copied());
+        water.set_velocity_inputs(&scratch);
+        *so_far = FrameSoFar::default();
+    }
+    let dt = step.dt as f32;
+    if dt <= 0.0 {
         return;
     }
     let t0 = std::time::Instant::now();
-    let r = water.advance(frame_dt);
-    let wall = t0.elapsed().as_secs_f32();
+    if !step.is_last() {
+        water.advance_part(dt);
+        so_far.wall += t0.elapsed().as_secs_f32();
+        so_far.dt += dt;
+        return;
+    }
+    let r = water.advance(dt);
+    let wall = so_far.wall + t0.elapsed().as_secs_f32();
+    let frame_dt = so_far.dt + dt;
     if clock.mode == ClockMode::Realtime && water.config.realtime_share > 0.0 {
         let b = &mut budget.0;
         match b.observe(water_seconds(wall, frame_dt, &r), frame_dt) {

@@ -153,3 +153,73 @@ fn validation_cases_observe_the_water_at_its_own_time() {
         );
     }
 }
+
+/// A frame the engine runs in fixed-step parts (props coupled to the water:
+/// `Water::advance_part`, then `Water::advance` for the last) is, to the bit, the water of
+/// as many frames of a step each; it is reported as one frame over all its parts, and its
+/// derived fields are made at its end only.
+#[test]
+fn a_frame_advanced_in_parts_is_its_steps_advanced_alone_and_derives_its_fields_at_its_end() {
+    use noctiluca_sph::{DerivedFields, FluidBlock, Water, WaterConfig};
+    let tank = noctiluca_engine::scene::Tank::new(Vec3::ZERO, Vec3::new(0.3, 0.3, 0.1));
+    let config = WaterConfig {
+        backend: Backend::Cpu,
+        params: SphParams {
+            spacing: 0.02,
+            ..SphParams::for_solver(SolverKind::Pbf)
+        },
+        // A column that falls and spreads: substeps of every length, shear to derive.
+        blocks: vec![FluidBlock {
+            min: Vec3::ZERO,
+            max: Vec3::new(0.1, 0.2, 0.1),
+            velocity: Vec3::ZERO,
+        }],
+        ..Default::default()
+    };
+    let derived = DerivedFields {
+        speed: true,
+        shear_rate: true,
+    };
+    let mut alone = Water::new(config.clone(), &tank, None).expect("water");
+    let mut parts = Water::new(config, &tank, None).expect("water");
+    alone.request_derived(derived);
+    parts.request_derived(derived);
+    let step = 1.0 / 60.0;
+    for frame in 0..6 {
+        let reports: Vec<StepReport> = (0..4).map(|_| alone.advance(step)).collect();
+        for _ in 0..3 {
+            parts.advance_part(step);
+        }
+        if frame == 0 {
+            // Three parts in, nothing derived yet, though the water moves.
+            let cpu = parts.cpu().unwrap();
+            assert!(cpu.velocities().iter().any(|v| v.length() > 0.1));
+            assert!(
+                cpu.speed()
+                    .iter()
+                    .chain(cpu.shear_rate())
+                    .all(|&x| x == 0.0)
+            );
+        }
+        let p = parts.advance(step);
+        assert_eq!(p, parts.report);
+        let sum = |f: fn(&StepReport) -> f32| reports.iter().map(f).sum::<f32>();
+        let max = |f: fn(&StepReport) -> f32| reports.iter().map(f).fold(0.0, f32::max);
+        assert_eq!(p.substeps, reports.iter().map(|r| r.substeps).sum::<u32>());
+        assert_eq!(
+            p.iterations,
+            reports.iter().map(|r| r.iterations).sum::<u32>()
+        );
+        assert!((p.simulated_time - sum(|r| r.simulated_time)).abs() < 1e-6);
+        assert!((p.simulated_time - 4.0 * step).abs() < 0.01, "{p:?}");
+        assert_eq!(p.max_density_error, max(|r| r.max_density_error));
+        assert_eq!(p.dt_max, max(|r| r.dt_max));
+        assert_eq!(p.v_max, reports[3].v_max);
+        let (a, b) = (parts.cpu().unwrap(), alone.cpu().unwrap());
+        assert_eq!(a.particle_ids(), b.particle_ids(), "frame {frame}");
+        assert_eq!(a.positions(), b.positions(), "frame {frame}");
+        assert_eq!(a.speed(), b.speed(), "frame {frame}");
+        assert_eq!(a.shear_rate(), b.shear_rate(), "frame {frame}");
+        assert!(a.shear_rate().iter().any(|&g| g > 0.0));
+    }
+}

@@ -450,6 +450,16 @@ impl GpuSolver {
         self.report
     }
 
+    /// [`Self::advance`] over a part of a frame that later calls go on with: the derived
+    /// fields and flow statistics, which describe the frame's end, are not recorded.
+    pub fn advance_part(&mut self, dt: f32) -> StepReport {
+        let (speed, shear, flow) = (self.derived_speed, self.derived_shear, self.flow_stats);
+        (self.derived_speed, self.derived_shear, self.flow_stats) = (false, false, false);
+        let report = self.advance(dt);
+        (self.derived_speed, self.derived_shear, self.flow_stats) = (speed, shear, flow);
+        report
+    }
+
     /// What the last report's frame left owing (s): < 0 when its last substep ran past it
     /// ([`crate::FrameSubsteps::Carry`]).
     fn report_owed(&self) -> f32 {
