@@ -190,12 +190,11 @@ fn a_dropped_ball_makes_one_impact_at_its_falling_speed() {
     let mut replayed = 0;
     for _ in 0..90 {
         w.frame();
-        let new = w.props.impacts().len();
         impacts.extend(w.props.impacts().iter().cloned());
         // A step of no time after it (a realtime frame faster than the fixed step) has
         // none of its own.
         w.props.step(&mut w.water, 0.0, &[]);
-        replayed += w.props.impacts().len().min(new);
+        replayed += w.props.impacts().len();
     }
     assert_eq!(replayed, 0, "impacts reported again by a step of no time");
     let first = impacts

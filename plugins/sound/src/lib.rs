@@ -597,7 +597,9 @@ impl Plugin for SoundPlugin {
                 app.insert_resource(s).add_systems(
                     Frame,
                     (
-                        ask_for_light.in_set(Phase::Simulate),
+                        ask_for_light
+                            .in_set(Phase::Simulate)
+                            .before(EngineSet::Steps),
                         send_sound.in_set(SoundSet::Send).in_set(Phase::Output),
                         send_impacts.in_set(SoundSet::Send).in_set(Phase::Output),
                         // Also while closed (outside the opening hours).

@@ -105,8 +105,9 @@ pub trait SphBackend: Send + Sync + 'static {
     fn advance(&mut self, frame_dt: f32) -> StepReport;
     /// As [`Self::advance`], for a part of a frame that later calls go on with (the engine
     /// runs the water once per fixed step where props are coupled to it): the derived
-    /// fields and flow statistics, which describe a frame's end, are left to the call that
-    /// ends it.
+    /// fields, which describe a frame's end, are left to the call that ends it (on the CPU
+    /// the flow statistics too; the GPU's reports, a frame late, carry them from every
+    /// part).
     fn advance_part(&mut self, dt: f32) -> StepReport;
     /// Waits for submitted work; the report of the last frame.
     fn sync(&mut self) -> StepReport;
@@ -123,10 +124,11 @@ pub trait SphBackend: Send + Sync + 'static {
     /// The forces a running scene may change (gravity, viscosity, XSPH), from the next
     /// substep on; the other fields of `params` are ignored.
     fn set_forces(&mut self, params: &crate::SphParams);
-    /// A body's motion over the coming frame (pose now, constant velocities).
+    /// A body's motion over the coming `advance` call (pose now, constant velocities).
     fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion);
-    /// The fluid's mean force and torque on each body over the last frame, and the fastest
-    /// particle at its end (GPU: a readback).
+    /// The fluid's mean force and torque on each body over the last `advance` (or
+    /// `advance_part`, or `step`) call, and the fastest particle at its end (GPU: a
+    /// readback).
     fn body_forces(&mut self) -> BodyForces;
     /// The fluid's total force on the tank walls and bodies after the last substep (N). The
     /// walls' part needs `SphParams::compute_boundary_forces`; the GPU also sums it whenever

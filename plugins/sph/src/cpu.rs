@@ -101,7 +101,9 @@ pub struct StepReport {
 impl StepReport {
     /// The report of this call and the `later` one after it, as one call over both: counts
     /// and times summed, extremes taken over both, what describes the end (speed, flow,
-    /// GPU seconds) the later one's.
+    /// GPU seconds) the later one's. The time owed is the frame's less the lead at the
+    /// first call's start: the later call owed its own less this one's lead
+    /// ([`crate::FrameSubsteps::Carry`]), which the sum adds back.
     pub fn then(&self, later: &StepReport) -> StepReport {
         let dt_min = match (self.substeps, later.substeps) {
             (0, _) => later.dt_min,
@@ -113,7 +115,9 @@ impl StepReport {
             dt_min,
             dt_max: self.dt_max.max(later.dt_max),
             simulated_time: self.simulated_time + later.simulated_time,
-            requested_time: self.requested_time + later.requested_time,
+            requested_time: self.requested_time
+                + later.requested_time
+                + (self.simulated_time - self.requested_time).max(0.0),
             capped: self.capped || later.capped,
             max_density_error: self.max_density_error.max(later.max_density_error),
             iterations: self.iterations + later.iterations,

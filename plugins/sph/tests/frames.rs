@@ -156,53 +156,40 @@ fn validation_cases_observe_the_water_at_its_own_time() {
 
 /// A frame the engine runs in fixed-step parts (props coupled to the water:
 /// `Water::advance_part`, then `Water::advance` for the last) is, to the bit, the water of
-/// as many frames of a step each; it is reported as one frame over all its parts, and its
+/// as many frames of a step each. It is reported as one frame over all its parts (the time
+/// it owed is the frame's less the lead at its start), with the flow at its end, and its
 /// derived fields are made at its end only.
 #[test]
 fn a_frame_advanced_in_parts_is_its_steps_advanced_alone_and_derives_its_fields_at_its_end() {
-    use noctiluca_sph::{DerivedFields, FluidBlock, Water, WaterConfig};
-    let tank = noctiluca_engine::scene::Tank::new(Vec3::ZERO, Vec3::new(0.3, 0.3, 0.1));
-    let config = WaterConfig {
-        backend: Backend::Cpu,
-        params: SphParams {
-            spacing: 0.02,
-            ..SphParams::for_solver(SolverKind::Pbf)
-        },
-        // A column that falls and spreads: substeps of every length, shear to derive.
-        blocks: vec![FluidBlock {
-            min: Vec3::ZERO,
-            max: Vec3::new(0.1, 0.2, 0.1),
-            velocity: Vec3::ZERO,
-        }],
-        ..Default::default()
-    };
+    use noctiluca_sph::{DerivedFields, Water};
     let derived = DerivedFields {
         speed: true,
         shear_rate: true,
     };
-    let mut alone = Water::new(config.clone(), &tank, None).expect("water");
-    let mut parts = Water::new(config, &tank, None).expect("water");
-    alone.request_derived(derived);
-    parts.request_derived(derived);
+    let mut alone = falling_column(Backend::Cpu);
+    let mut parts = falling_column(Backend::Cpu);
+    for w in [&mut alone, &mut parts] {
+        w.request_derived(derived);
+        w.request_flow_stats();
+    }
+    let derived_of = |w: &Water| {
+        let cpu = w.cpu().unwrap();
+        (cpu.speed().to_vec(), cpu.shear_rate().to_vec())
+    };
     let step = 1.0 / 60.0;
+    let (mut lead, mut led) = (0.0, false);
     for frame in 0..6 {
         let reports: Vec<StepReport> = (0..4).map(|_| alone.advance(step)).collect();
+        let before = derived_of(&parts);
         for _ in 0..3 {
             parts.advance_part(step);
-        }
-        if frame == 0 {
-            // Three parts in, nothing derived yet, though the water moves.
-            let cpu = parts.cpu().unwrap();
-            assert!(cpu.velocities().iter().any(|v| v.length() > 0.1));
-            assert!(
-                cpu.speed()
-                    .iter()
-                    .chain(cpu.shear_rate())
-                    .all(|&x| x == 0.0)
+            assert_eq!(
+                derived_of(&parts),
+                before,
+                "frame {frame}: derived by a part"
             );
         }
         let p = parts.advance(step);
-        assert_eq!(p, parts.report);
         let sum = |f: fn(&StepReport) -> f32| reports.iter().map(f).sum::<f32>();
         let max = |f: fn(&StepReport) -> f32| reports.iter().map(f).fold(0.0, f32::max);
         assert_eq!(p.substeps, reports.iter().map(|r| r.substeps).sum::<u32>());
@@ -211,15 +198,64 @@ fn a_frame_advanced_in_parts_is_its_steps_advanced_alone_and_derives_its_fields_
             reports.iter().map(|r| r.iterations).sum::<u32>()
         );
         assert!((p.simulated_time - sum(|r| r.simulated_time)).abs() < 1e-6);
-        assert!((p.simulated_time - 4.0 * step).abs() < 0.01, "{p:?}");
+        assert!(
+            (p.requested_time - (4.0 * step - lead)).abs() < 1e-6,
+            "frame {frame}: owed {} with a lead of {lead}",
+            p.requested_time
+        );
+        lead = (p.simulated_time - p.requested_time).max(0.0);
+        led |= lead > 0.0;
         assert_eq!(p.max_density_error, max(|r| r.max_density_error));
         assert_eq!(p.dt_max, max(|r| r.dt_max));
         assert_eq!(p.v_max, reports[3].v_max);
+        assert_eq!(p.flow, reports[3].flow);
+        assert!(p.flow.is_some_and(|f| f.max_speed > 0.1), "{p:?}");
         let (a, b) = (parts.cpu().unwrap(), alone.cpu().unwrap());
         assert_eq!(a.particle_ids(), b.particle_ids(), "frame {frame}");
         assert_eq!(a.positions(), b.positions(), "frame {frame}");
-        assert_eq!(a.speed(), b.speed(), "frame {frame}");
-        assert_eq!(a.shear_rate(), b.shear_rate(), "frame {frame}");
+        assert_eq!(derived_of(&parts), derived_of(&alone), "frame {frame}");
         assert!(a.shear_rate().iter().any(|&g| g > 0.0));
     }
+    assert!(led, "PBF carries its substeps: the water's clock led");
+}
+
+/// On the GPU the reports come back a frame late, so in a run of frames of several parts
+/// the newest to arrive is often a part's: every part's report carries the flow sound asks
+/// for.
+#[test]
+fn every_part_of_a_gpu_frame_reports_the_flow() {
+    let mut w = falling_column(Backend::Gpu);
+    w.request_flow_stats();
+    for _ in 0..3 {
+        for _ in 0..3 {
+            w.advance_part(1.0 / 60.0);
+            let r = w.solver_mut().sync();
+            assert!(r.flow.is_some_and(|f| f.max_speed > 0.0), "{r:?}");
+        }
+        w.advance(1.0 / 60.0);
+    }
+}
+
+/// PBF water in a column that falls and spreads, shear to derive.
+fn falling_column(backend: Backend) -> noctiluca_sph::Water {
+    use noctiluca_sph::{FluidBlock, Water, WaterConfig};
+    let tank = noctiluca_engine::scene::Tank::new(Vec3::ZERO, Vec3::new(0.3, 0.3, 0.1));
+    let config = WaterConfig {
+        backend,
+        // dt_max 1/100 s, which does not divide a fixed step: the parts' ends cut substeps,
+        // and the water's clock leads.
+        params: SphParams {
+            spacing: 0.02,
+            dt_max: 0.01,
+            ..SphParams::for_solver(SolverKind::Pbf)
+        },
+        blocks: vec![FluidBlock {
+            min: Vec3::ZERO,
+            max: Vec3::new(0.1, 0.2, 0.1),
+            velocity: Vec3::ZERO,
+        }],
+        ..Default::default()
+    };
+    let gpu = (backend == Backend::Gpu).then(gpu_context);
+    Water::new(config, &tank, gpu.as_ref()).expect("water")
 }

@@ -451,12 +451,14 @@ impl GpuSolver {
     }
 
     /// [`Self::advance`] over a part of a frame that later calls go on with: the derived
-    /// fields and flow statistics, which describe the frame's end, are not recorded.
+    /// fields, which describe the frame's end, are not recorded. The flow statistics are
+    /// (one small reduction): the reports come back a frame late, and in a run of frames of
+    /// several parts the newest one to arrive is a part's.
     pub fn advance_part(&mut self, dt: f32) -> StepReport {
-        let (speed, shear, flow) = (self.derived_speed, self.derived_shear, self.flow_stats);
-        (self.derived_speed, self.derived_shear, self.flow_stats) = (false, false, false);
+        let (speed, shear) = (self.derived_speed, self.derived_shear);
+        (self.derived_speed, self.derived_shear) = (false, false);
         let report = self.advance(dt);
-        (self.derived_speed, self.derived_shear, self.flow_stats) = (speed, shear, flow);
+        (self.derived_speed, self.derived_shear) = (speed, shear);
         report
     }
 
