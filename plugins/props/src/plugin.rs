@@ -1,4 +1,5 @@
-//! The `props` effect: scene section, set-up and the per-frame system.
+//! The `props` effect: scene section, set-up and the per-step system (run once per fixed
+//! step in the engine's `Step` schedule).
 
 use std::time::Instant;
 

@@ -131,9 +131,9 @@ pub struct Prop {
     pub volume: f32,
     pub mass: f32,
     pub bounding_radius: f32,
-    /// The fluid's mean force over the last frame (torque about the body origin).
+    /// The fluid's mean force over the last step (torque about the body origin).
     pub fluid: BodyForce,
-    /// Force and torque (about the centre of mass) given to rapier last frame.
+    /// Force and torque (about the centre of mass) given to rapier last step.
     last_applied: (Vec3, Vec3),
     collider: ColliderHandle,
     /// Points on the surface, in the body frame (for drawing).
@@ -497,7 +497,7 @@ impl Props {
         std::mem::swap(&mut self.contacts, &mut self.contacts_now);
     }
 
-    /// The impacts of the last frame (contacts that began, closing faster than
+    /// The impacts of the last step (contacts that began, closing faster than
     /// `min_impact_speed`).
     pub fn impacts(&self) -> &[PropImpact] {
         &self.impacts

@@ -18,10 +18,11 @@
 //! | [`PropImpact`] | message | props | sound |
 //! | [`PropSurfaces`] | resource | props | render |
 //!
-//! Frame order (docs/architecture.md): stereo writes in `Phase::Input`, props in
-//! `Phase::Simulate` before the water steps, the water drains its velocity inputs in
-//! `Phase::Simulate`, the glow reads touches and publishes light in `Phase::Effects`, sound
-//! and render read in `Phase::Output` and `Phase::Render`.
+//! Frame order (docs/architecture.md): stereo writes in `Phase::Input`; in `Phase::Simulate`
+//! the engine's `Step` schedule runs the props (impacts at every fixed step, touches at the
+//! frame's last) before the water, which drains its velocity inputs at the frame's first
+//! step; the glow reads touches and publishes light in `Phase::Effects`, sound and render
+//! read in `Phase::Output` and `Phase::Render`.
 
 pub mod control;
 pub mod flow;

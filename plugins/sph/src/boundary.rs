@@ -127,10 +127,11 @@ pub struct BodyForce {
     pub wetted: f32,
 }
 
-/// What the water did to the bodies over its last frame ([`crate::Water::body_forces`]).
+/// What the water did to the bodies over its last `advance` call, a frame or (props
+/// coupled) a fixed step ([`crate::Water::body_forces`]).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct BodyForces {
-    /// The mean force on each body over the frame (index = handle).
+    /// The mean force on each body over that call (index = handle).
     pub bodies: Vec<BodyForce>,
     /// The fastest fluid particle at the end of that frame (m/s), what the props' limiter
     /// holds a driven prop to. On the GPU it comes back with the forces; the frame's

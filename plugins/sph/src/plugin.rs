@@ -212,13 +212,15 @@ impl Water {
         self.backend.set_velocity_inputs(inputs);
     }
 
-    /// The body's motion over the coming frame (pose now, constant velocities).
+    /// The body's motion over the coming `advance` or `advance_part` (pose now, constant
+    /// velocities).
     pub fn set_body_motion(&mut self, body: BodyHandle, motion: BodyMotion) {
         self.backend.set_body_motion(body, motion);
     }
 
-    /// The fluid's mean force and torque on each body over the last frame, and the fastest
-    /// particle at its end (GPU: a readback, of the same frame as the forces).
+    /// The fluid's mean force and torque on each body over the last `advance` or
+    /// `advance_part` (a frame, or a fixed step where props are coupled), and the fastest
+    /// particle at its end (GPU: a readback, of the same call as the forces).
     pub fn body_forces(&mut self) -> BodyForces {
         self.backend.body_forces()
     }
@@ -230,7 +232,7 @@ impl Water {
     }
 
     /// Asks for flow statistics in every report from now on ([`StepReport::flow`]; on the
-    /// GPU they come back with the report, a frame late).
+    /// GPU they come back with the report, a frame late, or with a part's).
     pub fn request_flow_stats(&mut self) {
         self.backend.set_flow_stats(true);
     }
@@ -266,7 +268,7 @@ impl Water {
     /// Advances by `dt` simulated seconds in adaptive substeps, to the end of a frame:
     /// [`Water::report`] is then the frame's, over this call and the
     /// [`Water::advance_part`] calls before it (on the GPU, whose reports come a frame
-    /// late, the last one that arrived).
+    /// late, the last one that arrived: in frames of several parts, one part's).
     pub fn advance(&mut self, dt: f32) -> StepReport {
         let last = self.backend.advance(dt);
         self.report = match self.parts.take() {
@@ -278,8 +280,8 @@ impl Water {
 
     /// Advances by `dt` of a frame that a later call goes on with (the engine's `Step`
     /// schedule, run once per fixed step where props are coupled to the water): the
-    /// bodies' forces are those of this part, but the derived fields and flow statistics,
-    /// which describe a frame's end, are left to [`Water::advance`].
+    /// bodies' forces are those of this part, but the derived fields (and on the CPU the
+    /// flow statistics), which describe a frame's end, are left to [`Water::advance`].
     pub fn advance_part(&mut self, dt: f32) {
         let r = self.backend.advance_part(dt);
         self.parts = Some(match self.parts {
@@ -380,7 +382,7 @@ const KEYS: &[Key<WaterConfig>] = &[
     key!(f32 "force_dt_factor" => params.force_dt_factor, Bounds::above_to(0.0, 1.0), "", "force condition dt ≤ factor · √(h / a_max)"),
     key!(f32 "dt_max" => params.dt_max, Bounds::above_to(0.0, 1.0), "s", "largest substep (pbf: 1/120 s unless given)"),
     key!(choice "substeps" => params.frame_substeps, FRAME_SUBSTEPS, "", "how a frame is cut into substeps: even (equal ones that end on the frame) or carry (each as long as the step limit allows; the water's clock may lead the frame's by less than one; pbf's unless given)"),
-    key!(u32 "max_substeps" => params.max_substeps_per_frame, 1..=100_000, "", "substeps per frame at most (beyond: the frame simulates less time)"),
+    key!(u32 "max_substeps" => params.max_substeps_per_frame, 1..=100_000, "", "substeps per frame at most, per fixed step where props are coupled (beyond: it simulates less time)"),
     key!(f32 "density_tolerance" => params.density_tolerance, Bounds::above_to(0.0, 0.5), "", "dfsph: mean relative density error per solve"),
     key!(u32 "max_iterations" => params.max_iterations, 1..=10_000, "", "dfsph: iterations per solve at most"),
     key!(u32 "min_iterations" => params.min_iterations, 0..=10_000, "", "dfsph: iterations of the density solve at least"),
