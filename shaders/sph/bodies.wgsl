@@ -40,7 +40,8 @@ fn quat_from_scaled_axis(v: vec3<f32>) -> vec4<f32> {
 }
 
 // World position and rigid-body velocity v + ω × (x − c) of every boundary particle at the
-// start of the substep just planned (boundary.rs place_bodies).
+// start of the substep just planned (boundary.rs place_bodies); the velocity's w is 1 for
+// a body's particle, 0 for a wall's (forces.wgsl boundary_forces reads it).
 @compute @workgroup_size(WG)
 fn move_bodies(@builtin(global_invocation_id) gid: vec3<u32>) {
     let k = gid.x;
@@ -58,7 +59,7 @@ fn move_bodies(@builtin(global_invocation_id) gid: vec3<u32>) {
     let q = quat_mul(quat_from_scaled_axis(body.angular.xyz * t), body.rotation);
     let x = c + quat_rotate(q, src.xyz);
     bworld[k] = vec4<f32>(x, src.w);
-    bworld_vel[k] = vec4<f32>(body.linear.xyz + cross(body.angular.xyz, x - c), 0.0);
+    bworld_vel[k] = vec4<f32>(body.linear.xyz + cross(body.angular.xyz, x - c), 1.0);
 }
 
 // The substep's fluid force on each body particle times dt, summed per source particle

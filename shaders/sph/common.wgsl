@@ -100,7 +100,7 @@ struct SolveUniform {
     max_iterations: u32,
     clamp_negative_pressure: u32, // mueller2003: 0/1
     wall_mirror: f32,        // fluid–boundary pressure factor (cpu.rs mirror)
-    _pad0: u32,
+    walls_forces: u32,       // 1: boundary_forces computes the walls' too; 0: bodies' only
     _pad1: u32,
 };
 

@@ -150,11 +150,18 @@ fn advect(@builtin(global_invocation_id) gid: vec3<u32>) {
     atomicMax(&step.v_max_bits, float_bits(length(c.v)));
 }
 
-// Fluid force on each boundary particle, F_b = −Σ_i m a_{i←b} (Akinci eq. 11).
+// Fluid force on each boundary particle, F_b = −Σ_i m a_{i←b} (Akinci eq. 11). A wall's
+// (bvel.w = 0, bodies.wgsl move_bodies) only when asked for (`compute_boundary_forces`;
+// the bodies' impulses read their own particles' alone), else 0, as on the CPU
+// (boundary.rs SlotBodies::moves).
 @compute @workgroup_size(WG)
 fn boundary_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     let b = gid.x;
     if b >= params.counts.boundary || step.dt <= 0.0 { return; }
+    if params.solve.walls_forces == 0u && bvel[b].w == 0.0 {
+        bforce[b] = vec4<f32>(0.0);
+        return;
+    }
     let xb = bpos[b].xyz;
     let psi = bpos[b].w;
     let vb = bvel[b].xyz;

@@ -131,8 +131,7 @@ pub trait SphBackend: Send + Sync + 'static {
     /// readback).
     fn body_forces(&mut self) -> BodyForces;
     /// The fluid's total force on the tank walls and bodies after the last substep (N). The
-    /// walls' part needs `SphParams::compute_boundary_forces`; the GPU also sums it whenever
-    /// bodies are in the water, the CPU only when asked.
+    /// walls' part needs `SphParams::compute_boundary_forces` (on both backends).
     fn boundary_force(&self) -> Vec3;
 
     /// Where the particle state lives, for passes that read it in place.

@@ -293,6 +293,49 @@ fn with_a_body_in_the_water_the_walls_forces_are_left_out_unless_asked_for() {
     assert_eq!(left_out, asked);
 }
 
+/// The same on the GPU backend: with a body in the water the walls' forces are 0 unless
+/// asked for (the pass tells a body's particle by its velocity's w), so the total boundary
+/// force is the body's alone, and the body's forces do not change beyond the GPU's scatter.
+#[test]
+fn on_the_gpu_too_the_walls_forces_are_left_out_unless_asked_for() {
+    let (c, half) = (Vec3::new(0.15, 0.13, 0.15), Vec3::splat(0.05));
+    let motion = BodyMotion {
+        position: c,
+        linear_velocity: Vec3::new(0.3, 0.0, 0.0),
+        ..Default::default()
+    };
+    let run = |walls: bool| {
+        let params = SphParams {
+            compute_boundary_forces: walls,
+            ..box_params(SolverKind::Pbf)
+        };
+        let mut s = with_box(params, c, half, 0.275, motion, Backend::Gpu);
+        for _ in 0..6 {
+            s.advance(1.0 / 60.0);
+        }
+        s.sync();
+        let weight = s.len() as f32 * s.params().particle_mass() * 9.81;
+        (s.body_forces().bodies[0].force, s.boundary_force(), weight)
+    };
+    let (asked, total_asked, weight) = run(true);
+    let (left_out, total_left_out, _) = run(false);
+    // The water's weight rests on the floor; the box alone feels a few per cent of it.
+    assert!(
+        -total_asked.y > 0.5 * weight,
+        "walls and box {total_asked} N, the water weighs {weight} N"
+    );
+    assert!(
+        total_left_out.length() < 0.1 * weight && total_left_out.length() > 0.1,
+        "the box alone {total_left_out} N, the water weighs {weight} N"
+    );
+    // Two identical GPU runs differ by a few per cent here (atomics order the sort within
+    // a cell, and the splash amplifies it: 2.05 and 2.00 N in x of 5.8 N).
+    assert!(
+        (left_out - asked).length() <= 0.1 * asked.length(),
+        "the box's mean force {left_out} against {asked} N"
+    );
+}
+
 /// The `water` resource's body interface on both backends (bodies added to the builder, the
 /// water built once): the same driven box gets the same mean force from either.
 #[test]

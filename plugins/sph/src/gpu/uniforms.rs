@@ -108,7 +108,9 @@ pub(crate) struct SolveUniform {
     pub clamp_negative_pressure: u32,
     /// The fluid–boundary pressure factor ([`crate::cpu::mirror`]).
     pub wall_mirror: f32,
-    pub _pad0: u32,
+    /// 1: the boundary-force pass computes the walls' forces too
+    /// (`SphParams::compute_boundary_forces`); 0: the bodies' only, 0 for the walls.
+    pub walls_forces: u32,
     pub _pad1: u32,
 }
 
@@ -229,6 +231,7 @@ impl Params {
                 max_iterations: params.max_iterations,
                 clamp_negative_pressure: params.clamp_negative_pressure as u32,
                 wall_mirror: crate::cpu::mirror(params.solver),
+                walls_forces: params.compute_boundary_forces as u32,
                 ..Default::default()
             },
             pbf: {
@@ -443,7 +446,7 @@ mirrored! {
     },
     SolveUniform {
         density_tolerance, alpha_threshold, min_iterations, max_iterations,
-        clamp_negative_pressure, wall_mirror, _pad0, _pad1,
+        clamp_negative_pressure, wall_mirror, walls_forces, _pad1,
     },
     PbfUniform { iterations, relaxation, tensile, inv_w_dq, xsph, vorticity, guard, _pad1 },
     CountsUniform { fluid, boundary, inputs, scan_blocks },
