@@ -243,29 +243,34 @@ fn gpu_body_forces_match_cpu() {
     );
 }
 
-/// With a body in the water the tank's walls' forces are left out unless asked for
-/// (`compute_boundary_forces`), and the body's come out the same to the bit either way.
-#[test]
-fn with_a_body_in_the_water_the_walls_forces_are_left_out_unless_asked_for() {
-    use noctiluca_sph::CpuSolver;
-    let (c, half) = (Vec3::new(0.15, 0.13, 0.15), Vec3::splat(0.05));
+/// The box of [`with_box`] pushed through water 27.5 cm deep for 6 frames on `backend`, the
+/// walls' forces asked for or not (`compute_boundary_forces`).
+fn pushed_box(walls: bool, backend: Backend) -> Box<dyn SphBackend> {
+    let c = Vec3::new(0.15, 0.13, 0.15);
     let motion = BodyMotion {
         position: c,
         linear_velocity: Vec3::new(0.3, 0.0, 0.0),
         ..Default::default()
     };
+    let params = SphParams {
+        compute_boundary_forces: walls,
+        ..box_params(SolverKind::Pbf)
+    };
+    let mut s = with_box(params, c, Vec3::splat(0.05), 0.275, motion, backend);
+    for _ in 0..6 {
+        s.advance(1.0 / 60.0);
+    }
+    s.sync();
+    s
+}
+
+/// With a body in the water the tank's walls' forces are left out unless asked for
+/// (`compute_boundary_forces`), and the body's come out the same to the bit either way.
+#[test]
+fn with_a_body_in_the_water_the_walls_forces_are_left_out_unless_asked_for() {
     let run = |walls: bool| {
-        let params = SphParams {
-            compute_boundary_forces: walls,
-            ..box_params(SolverKind::Pbf)
-        };
-        let (tank, pts, vel, body) = box_scene(&params, c, half, 0.275, motion);
-        let mut s = CpuSolver::new(params, tank, &pts, &vel).unwrap();
-        s.add_body(&body.points, &body.psi, body.motion);
-        for _ in 0..6 {
-            s.advance(1.0 / 60.0);
-        }
-        let b = s.boundary();
+        let mut s = pushed_box(walls, Backend::Cpu);
+        let b = s.as_cpu().unwrap().boundary();
         let (_, _, body_of) = b.sources();
         // The walls' forces, and the body's particles' total.
         let (mut walls, mut on_body) = (Vec3::ZERO, Vec3::ZERO);
@@ -298,22 +303,8 @@ fn with_a_body_in_the_water_the_walls_forces_are_left_out_unless_asked_for() {
 /// force is the body's alone, and the body's forces do not change beyond the GPU's scatter.
 #[test]
 fn on_the_gpu_too_the_walls_forces_are_left_out_unless_asked_for() {
-    let (c, half) = (Vec3::new(0.15, 0.13, 0.15), Vec3::splat(0.05));
-    let motion = BodyMotion {
-        position: c,
-        linear_velocity: Vec3::new(0.3, 0.0, 0.0),
-        ..Default::default()
-    };
     let run = |walls: bool| {
-        let params = SphParams {
-            compute_boundary_forces: walls,
-            ..box_params(SolverKind::Pbf)
-        };
-        let mut s = with_box(params, c, half, 0.275, motion, Backend::Gpu);
-        for _ in 0..6 {
-            s.advance(1.0 / 60.0);
-        }
-        s.sync();
+        let mut s = pushed_box(walls, Backend::Gpu);
         let weight = s.len() as f32 * s.params().particle_mass() * 9.81;
         (s.body_forces().bodies[0].force, s.boundary_force(), weight)
     };
